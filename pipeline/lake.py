@@ -1,0 +1,72 @@
+"""The Parquet lake: one partition per (batch, game), written atomically with provenance.
+
+Examples
+--------
+>>> PROVENANCE_KEYS[:3]
+('source_name', 'sha256', 'layout')
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline import schema
+from pipeline.atomic import atomic_path
+from pipeline.paths import Warehouse
+
+#: Provenance carried in every partition's key-value metadata (and in MCAP metadata).
+PROVENANCE_KEYS = ("source_name", "sha256", "layout", "pipeline_version", "flow_run_id", "game_id", "batch_id",
+                   "observer_unum", "kickoff_time", "server_port")
+META_PREFIX = "ss2d."
+COMPRESSION = "zstd"
+COMPRESSION_LEVEL = 1
+ROW_GROUP_SIZE = 8192
+
+
+def provenance_metadata(provenance: dict) -> dict[bytes, bytes]:
+    unknown = set(provenance) - set(PROVENANCE_KEYS)
+    if unknown:
+        raise ValueError(f"unknown provenance keys: {sorted(unknown)}")
+    return {(META_PREFIX + k).encode(): ("" if v is None else str(v)).encode() for k, v in provenance.items()}
+
+
+def read_provenance(path: str | Path) -> dict[str, str]:
+    md = pq.read_schema(path).metadata or {}
+    return {k.decode()[len(META_PREFIX):]: v.decode() for k, v in md.items() if k.decode().startswith(META_PREFIX)
+            and k.decode()[len(META_PREFIX):] in PROVENANCE_KEYS}
+
+
+def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: str, provenance: dict, *,
+                 compression: str = COMPRESSION) -> dict:
+    """Write one game's canonical frames as ``part-0.parquet`` of its partition, atomically.
+    Returns ``{"path", "rows", "bytes"}``."""
+    if table.schema.names != list(schema.FRAME_COLUMNS):
+        raise ValueError("write_frames takes a canonical frame table (pipeline.schema.FRAME_SCHEMA)")
+    table = table.cast(schema.FRAME_SCHEMA)
+    md = dict(schema.FRAME_SCHEMA.metadata or {})
+    md.update(provenance_metadata({**provenance, "game_id": game_id, "batch_id": batch_id,
+                                   "pipeline_version": schema.PIPELINE_VERSION}))
+    table = table.replace_schema_metadata(md)
+    dest = warehouse.frames_file(batch_id, game_id)
+    with atomic_path(dest) as tmp:
+        pq.write_table(table, tmp, compression=compression,
+                       compression_level=COMPRESSION_LEVEL if compression == "zstd" else None,
+                       row_group_size=ROW_GROUP_SIZE, use_dictionary=False, write_statistics=True)
+    return {"path": str(dest), "rows": table.num_rows, "bytes": dest.stat().st_size}
+
+
+def remove_partition(warehouse: Warehouse, batch_id: str, game_id: str) -> None:
+    shutil.rmtree(warehouse.frames_partition(batch_id, game_id), ignore_errors=True)
+
+
+def read_frames(path: str | Path) -> pa.Table:
+    return pq.read_table(path, schema=schema.FRAME_SCHEMA)
+
+
+def provenance_json(provenance: dict) -> str:
+    return json.dumps(provenance, sort_keys=True, default=str)

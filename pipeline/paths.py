@@ -1,0 +1,95 @@
+"""Where everything is stored, declared once as templates (after lerobot's datasets).
+
+The warehouse root defaults to ``<repo>/warehouse`` and is overridden by ``SS2D_WAREHOUSE``
+or by passing ``root=`` explicitly.
+
+Examples
+--------
+>>> from pathlib import Path
+>>> w = Warehouse(Path("/tmp/wh"))
+>>> str(w.frames_partition("b1", "g0123"))
+'/tmp/wh/lake/frames/batch_id=b1/game_id=g0123'
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SQL_DIR = REPO_ROOT / "sql"
+DEFAULT_ROOT = REPO_ROOT / "warehouse"
+ENV_ROOT = "SS2D_WAREHOUSE"
+
+FRAMES_PARTITION = "lake/frames/batch_id={batch_id}/game_id={game_id}"
+FRAMES_FILE = "part-0.parquet"
+ARCHIVE_FILE = "archive/batch_id={batch_id}/{game_id}.mcap"
+QUARANTINE_DIR = "quarantine/batch_id={batch_id}"
+DATABASE_FILE = "ss2d.duckdb"
+SNAPSHOT_DIR = "snapshots/{snapshot_id}"
+MODELS_DIR = "models"
+REPORTS_DIR = "reports"
+#: Files inside a training snapshot (see pipeline/snapshot.py).
+SNAPSHOT_FEATURES = "features.f32"
+SNAPSHOT_ROWS = "rows.parquet"
+SNAPSHOT_WINDOWS = "windows.parquet"
+SNAPSHOT_MANIFEST = "manifest.json"
+
+
+def default_root() -> Path:
+    return Path(os.environ.get(ENV_ROOT, DEFAULT_ROOT))
+
+
+@dataclass(frozen=True)
+class Warehouse:
+    """Every path of one warehouse root."""
+
+    root: Path
+
+    @classmethod
+    def at(cls, root: str | Path | None = None) -> "Warehouse":
+        return cls(Path(root) if root is not None else default_root())
+
+    @property
+    def lake(self) -> Path:
+        return self.root / "lake"
+
+    @property
+    def frames(self) -> Path:
+        return self.root / "lake" / "frames"
+
+    @property
+    def frames_glob(self) -> str:
+        return str(self.frames / "*" / "*" / FRAMES_FILE)
+
+    def frames_partition(self, batch_id: str, game_id: str) -> Path:
+        return self.root / FRAMES_PARTITION.format(batch_id=batch_id, game_id=game_id)
+
+    def frames_file(self, batch_id: str, game_id: str) -> Path:
+        return self.frames_partition(batch_id, game_id) / FRAMES_FILE
+
+    def archive_file(self, batch_id: str, game_id: str) -> Path:
+        return self.root / ARCHIVE_FILE.format(batch_id=batch_id, game_id=game_id)
+
+    def quarantine_dir(self, batch_id: str) -> Path:
+        return self.root / QUARANTINE_DIR.format(batch_id=batch_id)
+
+    @property
+    def database(self) -> Path:
+        return self.root / DATABASE_FILE
+
+    def snapshot_dir(self, snapshot_id: str) -> Path:
+        return self.root / SNAPSHOT_DIR.format(snapshot_id=snapshot_id)
+
+    @property
+    def snapshots(self) -> Path:
+        return self.root / "snapshots"
+
+    @property
+    def models(self) -> Path:
+        return self.root / MODELS_DIR
+
+    @property
+    def reports(self) -> Path:
+        return self.root / REPORTS_DIR

@@ -1,0 +1,123 @@
+"""Validation results: stable reason codes and a report object, never a bare exception.
+
+Every problem names the file, the row (1-based line of the file), the cycle where
+known, the column and the rule, so that a user reading an ingest report knows
+what to fix without opening a debugger.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+
+
+class Reason(str, Enum):
+    """Stable reason codes. The values are what manifests and reports store."""
+
+    EMPTY_FILE = "empty_file"
+    NOT_TEXT = "not_text"
+    UNKNOWN_LAYOUT = "unknown_layout"
+    WRONG_FIELD_COUNT = "wrong_field_count"
+    NON_NUMERIC = "non_numeric"
+    TRUNCATED_LAST_ROW = "truncated_last_row"
+    MISSING_REQUIRED = "missing_required"
+    NON_FINITE = "non_finite"
+    INCOMPLETE_OBJECT = "incomplete_object"
+    CYCLE_MISMATCH = "cycle_mismatch"
+    CYCLE_ORDER = "cycle_order"
+    COUNT_OUT_OF_RANGE = "count_out_of_range"
+    OUT_OF_DOMAIN = "out_of_domain"
+    IO_ERROR = "io_error"
+
+    def __str__(self) -> str:  # so f-strings print the code
+        return self.value
+
+
+#: One line per code: the rule it stands for.
+RULES: dict[Reason, str] = {
+    Reason.EMPTY_FILE: "a game file holds at least one row",
+    Reason.NOT_TEXT: "a game file is uncompressed ASCII text",
+    Reason.UNKNOWN_LAYOUT: "the first row has 371 (A), 369 (B) or 275 (C) fields",
+    Reason.WRONG_FIELD_COUNT: "every row has the layout's field count",
+    Reason.NON_NUMERIC: "every field is a number (or nan where a value may be unknown)",
+    Reason.TRUNCATED_LAST_ROW: "the last row is complete",
+    Reason.MISSING_REQUIRED: "the cycle and the accurate block are always present",
+    Reason.NON_FINITE: "values are finite",
+    Reason.INCOMPLETE_OBJECT: "an object's x, y and pos_count are known or unknown together",
+    Reason.CYCLE_MISMATCH: "the second cycle column equals the first",
+    Reason.CYCLE_ORDER: "cycles strictly increase (no duplicate, no step back)",
+    Reason.COUNT_OUT_OF_RANGE: "counts lie in their range",
+    Reason.OUT_OF_DOMAIN: "values lie in their physical domain",
+    Reason.IO_ERROR: "the file can be read",
+}
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One violated rule at one place in one file."""
+
+    code: Reason
+    file: str
+    message: str
+    row: int | None = None  # 1-based line number in the file
+    cycle: int | None = None
+    column: str | None = None  # canonical name, or "field <i>" before mapping
+    column_index: int | None = None  # 0-based field index in the file
+    value: str | None = None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["code"] = self.code.value
+        return d
+
+
+def make_problem(code: Reason, file: str, detail: str, *, row: int | None = None, cycle: int | None = None,
+                 column: str | None = None, column_index: int | None = None, value: object = None) -> Problem:
+    """Build a problem whose message names file, row/cycle, column and rule."""
+    where = [file]
+    if row is not None:
+        where.append(f"row {row}")
+    if cycle is not None:
+        where.append(f"cycle {cycle}")
+    if column is not None:
+        where.append(f"column {column}" + (f" (field {column_index})" if column_index is not None else ""))
+    elif column_index is not None:
+        where.append(f"field {column_index}")
+    msg = f"{', '.join(where)}: [{code.value}] {detail} (rule: {RULES[code]})"
+    return Problem(code, file, msg, row, cycle, column, column_index, None if value is None else str(value))
+
+
+@dataclass
+class Report:
+    """The verdict on one file. ``ok`` when no problem was found."""
+
+    file: str
+    layout: str | None = None
+    rows: int = 0
+    problems: list[Problem] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    @property
+    def reason(self) -> Reason | None:
+        """The first problem's code: the file's quarantine reason."""
+        return self.problems[0].code if self.problems else None
+
+    @property
+    def codes(self) -> list[str]:
+        return sorted({p.code.value for p in self.problems})
+
+    def add(self, problem: Problem) -> None:
+        self.problems.append(problem)
+
+    def summary(self) -> str:
+        if self.ok:
+            return "valid"
+        return "invalid: " + "; ".join(p.message for p in self.problems[:5]) + (
+            f" (+{len(self.problems) - 5} more)" if len(self.problems) > 5 else "")
+
+    def to_dict(self) -> dict:
+        return {"file": self.file, "layout": self.layout, "rows": self.rows, "ok": self.ok,
+                "problems": [p.to_dict() for p in self.problems]}

@@ -1,0 +1,102 @@
+"""The training snapshot: the contract between the warehouse (writer) and the trainer.
+
+A snapshot directory (``paths.SNAPSHOT_DIR``) holds:
+
+- ``features.f32``: one contiguous C-order float32 array of shape (n_rows, 184): the
+  scaled, imputed noisy features (``pipeline.features``), rows in (game, cycle) order, games
+  in the order of ``manifest.games``.
+- ``rows.parquet``: one row per feature row: ``row`` (int64), ``game_id``, ``batch_id``,
+  ``cycle``, ``sequence_id``, the 22 targets ``a_opp<u>_x/y`` (raw metres) and the observer's
+  accurate position ``a_obs_x/y``.
+- ``windows.parquet``: the window index, one row per (lookback, window): ``snapshot_id``,
+  ``game_id``, ``sequence_id``, ``lookback``, ``end_cycle``, ``end_row`` (row of the window's
+  last step in the feature array; inputs are rows end_row-L+1 .. end_row), ``split``,
+  targets ``a_opp<u>_x/y``, strata ``n_opp<u>_pos_count`` (NULL = unknown) and ``dist_opp<u>``
+  (accurate distance observer - opponent, metres).
+- ``manifest.json``: ``SnapshotManifest``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline import paths, schema
+
+SPLITS = ("train", "validation", "test")
+
+
+@dataclass
+class SnapshotGame:
+    game_id: str
+    batch_id: str
+    sha256: str
+    source_name: str
+    split: str
+    rows: int
+    row_start: int  # first row of the game in features.f32
+
+
+@dataclass
+class SnapshotManifest:
+    snapshot_id: str
+    created_at: str
+    n_rows: int
+    n_features: int
+    feature_columns: list[str]
+    lookbacks: list[int]
+    parameters: dict
+    games: list[SnapshotGame]
+    windows: dict = field(default_factory=dict)  # {"5": {"train": n, ...}, ...}
+
+    def __post_init__(self) -> None:
+        self.games = [g if isinstance(g, SnapshotGame) else SnapshotGame(**g) for g in self.games]
+        if self.n_features != len(self.feature_columns):
+            raise ValueError(f"snapshot {self.snapshot_id}: n_features {self.n_features} != "
+                             f"{len(self.feature_columns)} feature columns")
+        if list(self.feature_columns) != list(schema.FEATURE_COLUMNS):
+            raise ValueError(f"snapshot {self.snapshot_id}: feature order differs from pipeline.schema")
+        bad = {g.split for g in self.games} - set(SPLITS)
+        if bad:
+            raise ValueError(f"snapshot {self.snapshot_id}: unknown split(s) {sorted(bad)}")
+
+    def games_in(self, split: str) -> list[SnapshotGame]:
+        return [g for g in self.games if g.split == split]
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, default=str)
+
+    @classmethod
+    def from_json(cls, text: str) -> "SnapshotManifest":
+        return cls(**json.loads(text))
+
+
+@dataclass
+class Snapshot:
+    """An opened snapshot: the memory-mapped features, the window index and the manifest."""
+
+    path: Path
+    manifest: SnapshotManifest
+    features: np.ndarray  # memmap, read-only
+    windows: pa.Table
+
+    @property
+    def snapshot_id(self) -> str:
+        return self.manifest.snapshot_id
+
+    def rows(self) -> pa.Table:
+        return pq.read_table(self.path / paths.SNAPSHOT_ROWS)
+
+
+def open_snapshot(path: str | Path) -> Snapshot:
+    path = Path(path)
+    manifest = SnapshotManifest.from_json((path / paths.SNAPSHOT_MANIFEST).read_text())
+    feats = np.memmap(path / paths.SNAPSHOT_FEATURES, dtype=np.float32, mode="r",
+                      shape=(manifest.n_rows, manifest.n_features))
+    windows = pq.read_table(path / paths.SNAPSHOT_WINDOWS)
+    return Snapshot(path, manifest, feats, windows)
