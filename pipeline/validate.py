@@ -6,11 +6,17 @@ break it, so that the message points at a place to look.
 
 from __future__ import annotations
 
+import math
+
 import pyarrow as pa
 import pyarrow.compute as pc
 
 from pipeline import schema
 from pipeline.problems import Problem, Reason, make_problem
+
+
+def _fmt(v: object) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
 def _first(mask: pa.Array) -> int:
@@ -35,7 +41,7 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
         if bad:
             i = _first(mask)
             v = table.column(name)[i].as_py()
-            problems.append(make_problem(code, source, f"{detail}; got {v} ({bad} of {n} rows)",
+            problems.append(make_problem(code, source, f"{detail}; got {_fmt(v)} ({bad} of {n} rows)",
                                          column=name, value=v, **where(i)))
 
     required = [c for c in schema.COLUMNS if not c.nullable and (carried is None or c.name in carried)]
@@ -52,18 +58,19 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
             if col.name == "cycle":
                 return problems
     for col in schema.COLUMNS:
-        arr = table.column(col.name)
-        if pa.types.is_floating(arr.type):
-            emit(Reason.NON_FINITE, col.name, pc.is_inf(arr), "value is infinite")
-            finite = pc.if_else(pc.is_inf(arr), None, arr)
-        else:
-            finite = arr
         if col.name == "cycle":
             continue
+        arr = table.column(col.name)
         d = col.domain
-        mn, mx = pc.min_max(finite).values()
-        if mn.as_py() is None or (mn.as_py() >= d.lo and mx.as_py() <= d.hi):
+        # one min/max per column; infinities and out-of-domain values both show here,
+        # and only a failing column is looked at row by row
+        mn, mx = (v.as_py() for v in pc.min_max(arr).values())
+        if mn is None or (mn >= d.lo and mx <= d.hi):
             continue
+        finite = arr
+        if pa.types.is_floating(arr.type) and (math.isinf(mn) or math.isinf(mx)):
+            emit(Reason.NON_FINITE, col.name, pc.is_inf(arr), "value is infinite")
+            finite = pc.if_else(pc.is_inf(arr), None, arr)
         code = Reason.COUNT_OUT_OF_RANGE if col.is_count else Reason.OUT_OF_DOMAIN
         emit(code, col.name, pc.or_(pc.less(finite, d.lo), pc.greater(finite, d.hi)), d.describe())
     # an object's x, y and pos_count are known or unknown together
@@ -71,13 +78,15 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
         x, y, p = (f"n_{o}_{f}" for f in ("x", "y", "pos_count"))
         if carried is not None and p not in carried:
             continue
+        if table.column(x).null_count == table.column(y).null_count == table.column(p).null_count == 0:
+            continue
         nx = pc.is_null(table.column(x))
         partial = pc.or_(pc.xor(nx, pc.is_null(table.column(y))), pc.xor(nx, pc.is_null(table.column(p))))
         if pc.any(partial).as_py():
             i = _first(partial)
             problems.append(make_problem(Reason.INCOMPLETE_OBJECT, source,
-                                         f"object {o}: x={table.column(x)[i].as_py()}, y={table.column(y)[i].as_py()}, "
-                                         f"pos_count={table.column(p)[i].as_py()}", column=x, **where(i)))
+                                         f"object {o}: x={_fmt(table.column(x)[i].as_py())}, y={_fmt(table.column(y)[i].as_py())}, "
+                                         f"pos_count={_fmt(table.column(p)[i].as_py())}", column=x, **where(i)))
     if n > 1:
         d = pc.pairwise_diff(cycles)
         bad = pc.fill_null(pc.less_equal(d, 0), False)
