@@ -1,0 +1,197 @@
+"""The per-file work of ingest: plain Python, run on a Dask worker (or anywhere).
+
+``ingest_file`` takes a path and what the manifest knows about that (batch, file name),
+writes the outputs atomically (Parquet partition + MCAP archive, or a quarantine copy with
+a JSON reason next to it) and returns a small dict for the manifest. It never returns a
+table. It never raises for bad input: a schema failure is quarantined; only IO errors are
+retried (``IO_RETRIES`` times with backoff) and, if they persist, reported as ``failed``
+(the manifest then holds no sha256 for the file, so the next run tries again).
+
+Order of writes, so that a SIGKILL at any moment followed by a re-run ends in the state of
+one clean run: new outputs first (temporary name, fsync, rename), then the previous
+outputs of the same (batch, file name) are removed, then (in the flow process) the
+manifest row is upserted. A re-run after a crash sees the old manifest row, redoes the
+file, rewrites identical outputs and removes what is left of the old ones.
+
+Examples
+--------
+>>> plan_status(None, "abc", ok=True)
+'ingested'
+>>> plan_status({"sha256": "old", "status": "ingested"}, "new", ok=True)
+'replaced'
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import resource
+import shutil
+import time
+from pathlib import Path
+
+from pipeline import archive, lake, schema
+from pipeline.atomic import atomic_path, write_bytes_atomic
+from pipeline.gamefile import GameFile, read_game_bytes
+from pipeline.paths import Warehouse
+from pipeline.problems import Reason
+
+IO_RETRIES = 3
+IO_BACKOFF_S = 0.2
+REASON_SUFFIX = ".reason.json"
+
+
+class PersistentIOError(OSError):
+    pass
+
+
+def _retry_io(fn, *args, attempts: int = IO_RETRIES):
+    """Call ``fn(*args)``, retrying OSError only; returns (result, tries)."""
+    for i in range(attempts):
+        try:
+            return fn(*args), i + 1
+        except OSError:
+            if i == attempts - 1:
+                raise
+            time.sleep(IO_BACKOFF_S * 2 ** i)
+    raise AssertionError("unreachable")
+
+
+def plan_status(known: dict | None, sha256: str, *, ok: bool) -> str:
+    """Manifest status of a file given its previous manifest row."""
+    if not ok:
+        return "quarantined"
+    if known is None or not known.get("sha256"):
+        return "ingested"
+    return "unchanged" if known["sha256"] == sha256 else "replaced"
+
+
+def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Path, Path]:
+    d = warehouse.quarantine_dir(batch_id)
+    return d / name, d / (name + REASON_SUFFIX)
+
+
+def _outputs_present(known: dict) -> bool:
+    """Whether the outputs the manifest row names are still on disk."""
+    if known.get("status") == "quarantined" or known.get("reason"):
+        return bool(known.get("quarantine_path")) and Path(known["quarantine_path"]).exists()
+    paths = [known.get("parquet_path")] + ([known["mcap_path"]] if known.get("mcap_path") else [])
+    return all(p and Path(p).exists() for p in paths)
+
+
+def _remove_previous(known: dict | None, keep: set[str], warehouse: Warehouse) -> None:
+    """Remove outputs of the previous version of this file that the new version does not reuse."""
+    if not known:
+        return
+    for key in ("parquet_path", "mcap_path", "quarantine_path"):
+        p = known.get(key)
+        if not p or p in keep:
+            continue
+        p = Path(p)
+        if key == "parquet_path":
+            # the partition directory: batch_id=B/game_id=G
+            if p.parent.name.startswith("game_id=") and p.parent.parent.parent == warehouse.frames:
+                shutil.rmtree(p.parent, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+            if key == "quarantine_path":
+                Path(str(p) + REASON_SUFFIX).unlink(missing_ok=True)
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | None = None, *,
+                flow_run_id: str | None = None, mcap: bool = True, scene: bool = True,
+                compression: str = lake.COMPRESSION) -> dict:
+    """Ingest one file. Returns a manifest-shaped dict (see ``pipeline.manifest``) plus
+    ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``."""
+    t0, c0 = time.perf_counter(), _cpu()
+    wh = Warehouse.at(warehouse_root)
+    p = Path(path)
+    name = p.name
+    out: dict = {"batch_id": batch_id, "source_name": name, "source_path": str(p), "flow_run_id": flow_run_id,
+                 "parquet_path": None, "parquet_bytes": None, "mcap_path": None, "mcap_bytes": None,
+                 "mcap_messages": None, "quarantine_path": None, "bytes_out": 0, "io_tries": 1}
+
+    def done(**kw) -> dict:
+        out.update(kw)
+        out.update(cpu_s=_cpu() - c0, wall_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), pid=os.getpid())
+        return out
+
+    try:
+        data, tries = _retry_io(p.read_bytes)
+    except OSError as exc:
+        return done(status="failed", reason=Reason.IO_ERROR.value, io_tries=IO_RETRIES,
+                    message=f"{p}: [io_error] cannot read after {IO_RETRIES} tries: {exc}", sha256=None,
+                    bytes=None, rows=None)
+    out["io_tries"] = tries
+    sha = hashlib.sha256(data).hexdigest()
+    if known and known.get("sha256") == sha and _outputs_present(known):
+        # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
+        keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
+                                          "kickoff_time", "server_port", "reason", "message", "parquet_path",
+                                          "parquet_bytes", "mcap_path", "mcap_bytes", "mcap_messages",
+                                          "quarantine_path")}
+        status = "quarantined" if known.get("status") == "quarantined" else "unchanged"
+        return done(status=status, sha256=sha, bytes=len(data), **keep)
+
+    gf = read_game_bytes(data, str(p))
+    md = gf.metadata()
+    for k in ("game_id", "sha256", "bytes", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
+              "kickoff_time", "server_port", "reason", "message"):
+        out[k] = md[k]
+    if md["message"] is None:
+        out["message"] = None
+    status = plan_status(known, sha, ok=gf.ok)
+    try:
+        if gf.ok:
+            written = _write_outputs(gf, md, wh, batch_id, flow_run_id, mcap=mcap, scene=scene,
+                                     compression=compression)
+            out.update(written)
+        else:
+            out.update(_quarantine(data, gf, md, wh, batch_id, name, flow_run_id))
+            out["game_id"] = md["game_id"] if md["sha256"] else None
+        _remove_previous(known, {v for k, v in out.items() if k.endswith("_path") and v}, wh)
+    except OSError as exc:
+        return done(status="failed", reason=Reason.IO_ERROR.value,
+                    message=f"{p}: [io_error] cannot write outputs: {exc}", sha256=None)
+    return done(status=status)
+
+
+def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None, *, mcap: bool,
+                   scene: bool, compression: str) -> dict:
+    prov = {"source_name": md["source_name"], "sha256": md["sha256"], "layout": md["layout"],
+            "flow_run_id": flow_run_id, "observer_unum": md["observer_unum"], "kickoff_time": md["kickoff_time"],
+            "server_port": md["server_port"]}
+    res, _ = _retry_io(lambda: lake.write_frames(gf.table, wh, batch_id, gf.game_id, prov, compression=compression))
+    out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"]}
+    if mcap:
+        full = {**prov, "game_id": gf.game_id, "batch_id": batch_id, "pipeline_version": schema.PIPELINE_VERSION,
+                "rows": str(gf.table.num_rows)}
+        dest = wh.archive_file(batch_id, gf.game_id)
+        a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, full, kickoff_time=md["kickoff_time"],
+                                                        scene=scene))
+        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"])
+        out["bytes_out"] += a["bytes"]
+    return out
+
+
+def _quarantine(data: bytes, gf: GameFile, md: dict, wh: Warehouse, batch_id: str, name: str,
+                flow_run_id: str | None) -> dict:
+    dest, reason_path = quarantine_paths(wh, batch_id, name)
+    reason = {"source_name": name, "batch_id": batch_id, "sha256": md["sha256"], "bytes": md["bytes"],
+              "layout": md["layout"], "reason": md["reason"], "message": md["message"],
+              "problems": md["problems"], "flow_run_id": flow_run_id, "pipeline_version": schema.PIPELINE_VERSION}
+    # the reason first, then the copy: a copy is never without its reason
+    _retry_io(write_bytes_atomic, reason_path, json.dumps(reason, indent=2, default=str).encode())
+    with atomic_path(dest) as tmp:
+        _retry_io(tmp.write_bytes, data)
+    return {"quarantine_path": str(dest), "bytes_out": len(data)}
