@@ -1,0 +1,178 @@
+"""Torch datasets over a training snapshot: windows are gathered from the memory-mapped
+feature array by the window index, one batch at a time (nothing is copied per window ahead).
+
+A window with end row ``e`` and lookback ``L`` is the rows ``e-L+1 .. e`` of ``features.f32``.
+Shapes:
+
+- ``"sequence"``: (L, 184), for LSTM / Transformer models;
+- ``"flat"``: (L * 184,), a flattened window for row models;
+- ``"row"``: (184,), the window's last step only.
+
+The order of an epoch is a pure function of (seed, epoch) (``epoch_order``).
+
+Examples
+--------
+>>> import numpy as np
+>>> feats = np.arange(10 * 184, dtype=np.float32).reshape(10, 184)
+>>> w = Windows(end_rows=np.array([4, 9]), lookback=3, targets=np.zeros((2, 22), np.float32),
+...             pos_count=np.zeros((2, 11), np.float32), dist=np.zeros((2, 11), np.float32),
+...             game_id=np.array(["g", "g"]), end_cycle=np.array([4, 9]))
+>>> gather(feats, w.end_rows, 3).shape
+(2, 3, 184)
+>>> float(gather(feats, w.end_rows, 3)[1, -1, 0]) == 9 * 184
+True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import torch
+
+from pipeline import schema
+from pipeline.snapshot import Snapshot
+
+SHAPES = ("sequence", "flat", "row")
+N_OPP = schema.N_PLAYERS
+
+
+@dataclass
+class Windows:
+    """The part of the window index the trainer and the evaluation need, as numpy arrays.
+
+    ``pos_count`` is NaN where the opponent is unknown (forgotten) at the window's last row.
+    """
+
+    end_rows: np.ndarray  # int64 (n,)
+    lookback: int
+    targets: np.ndarray  # float32 (n, 22) metres, a_opp<u>_x/y
+    pos_count: np.ndarray  # float32 (n, 11), NaN = unknown
+    dist: np.ndarray  # float32 (n, 11) metres observer - opponent (accurate)
+    game_id: np.ndarray
+    end_cycle: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.end_rows)
+
+    def subset(self, idx: np.ndarray) -> "Windows":
+        return Windows(self.end_rows[idx], self.lookback, self.targets[idx], self.pos_count[idx], self.dist[idx],
+                       self.game_id[idx], self.end_cycle[idx])
+
+    def with_lookback(self, lookback: int) -> "Windows":
+        """The same windows read with a shorter lookback (the last ``lookback`` rows)."""
+        if lookback > self.lookback:
+            raise ValueError(f"windows of lookback {self.lookback} cannot be read with lookback {lookback}")
+        return Windows(self.end_rows, lookback, self.targets, self.pos_count, self.dist, self.game_id, self.end_cycle)
+
+
+def _np(col: pa.ChunkedArray, dtype) -> np.ndarray:
+    if col.null_count:
+        col = col.cast(pa.float64()).fill_null(np.nan)
+    return col.to_numpy(zero_copy_only=False).astype(dtype)
+
+
+def load_windows(snapshot: Snapshot, split: str | None, lookback: int, *, index_lookback: int | None = None) -> Windows:
+    """Windows of one split (None: all) read with ``lookback``, taken from the index rows of
+    ``index_lookback`` (default: ``lookback``; a larger one gives the same windows to models
+    of different lookbacks)."""
+    index_lookback = index_lookback or lookback
+    if lookback > index_lookback:
+        raise ValueError(f"lookback {lookback} exceeds index lookback {index_lookback}")
+    t = snapshot.windows
+    have = sorted(set(t.column("lookback").to_pylist())) if t.num_rows else []
+    if index_lookback not in have:
+        raise ValueError(f"snapshot {snapshot.snapshot_id} has no windows of lookback {index_lookback}; it has {have}")
+    mask = pc.equal(t.column("lookback"), index_lookback)
+    if split is not None:
+        mask = pc.and_(mask, pc.equal(t.column("split"), split))
+    t = t.filter(mask).sort_by("end_row")
+    targets = np.stack([_np(t.column(c), np.float32) for c in schema.TARGET_COLUMNS], axis=1) if t.num_rows else \
+        np.zeros((0, 2 * N_OPP), np.float32)
+    pcs = np.stack([_np(t.column(f"n_opp{u}_pos_count"), np.float32) for u in range(1, N_OPP + 1)], axis=1) \
+        if t.num_rows else np.zeros((0, N_OPP), np.float32)
+    dist = np.stack([_np(t.column(f"dist_opp{u}"), np.float32) for u in range(1, N_OPP + 1)], axis=1) \
+        if t.num_rows else np.zeros((0, N_OPP), np.float32)
+    return Windows(_np(t.column("end_row"), np.int64), lookback, targets.reshape(-1, 2 * N_OPP), pcs.reshape(-1, N_OPP),
+                   dist.reshape(-1, N_OPP), np.asarray(t.column("game_id").to_pylist(), dtype=object),
+                   _np(t.column("end_cycle"), np.int64))
+
+
+def gather(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> np.ndarray:
+    """(n, L, 184) float32 inputs of the windows ending at ``end_rows`` (one fancy-index read)."""
+    rows = np.asarray(end_rows, dtype=np.int64)[:, None] + np.arange(-lookback + 1, 1, dtype=np.int64)[None, :]
+    return np.asarray(features[rows], dtype=np.float32)
+
+
+def shape_inputs(x: np.ndarray, shape: str) -> np.ndarray:
+    if shape == "sequence":
+        return x
+    if shape == "flat":
+        return x.reshape(x.shape[0], -1)
+    if shape == "row":
+        return x[:, -1, :]
+    raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
+
+
+def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
+    """The permutation of ``n`` windows for one epoch: a pure function of (seed, epoch)."""
+    return np.random.default_rng([int(seed), int(epoch)]).permutation(n)
+
+
+class WindowDataset(torch.utils.data.Dataset):
+    """Windows of a snapshot as (inputs, targets in metres). ``__getitems__`` gathers a whole
+    batch with one read, so a ``DataLoader`` with a batch sampler does not collate items."""
+
+    def __init__(self, features: np.ndarray, windows: Windows, *, shape: str = "sequence"):
+        if shape not in SHAPES:
+            raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
+        self.features, self.windows, self.shape = features, windows, shape
+
+    @classmethod
+    def from_snapshot(cls, snapshot: Snapshot, split: str, lookback: int, *, shape: str = "sequence",
+                      index_lookback: int | None = None) -> "WindowDataset":
+        return cls(snapshot.features, load_windows(snapshot, split, lookback, index_lookback=index_lookback), shape=shape)
+
+    def __len__(self) -> int:
+        return len(self.windows)
+
+    def batch(self, idx) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = np.asarray(idx, dtype=np.int64)
+        x = shape_inputs(gather(self.features, self.windows.end_rows[idx], self.windows.lookback), self.shape)
+        return torch.from_numpy(x), torch.from_numpy(self.windows.targets[idx])
+
+    def __getitems__(self, idx):
+        return self.batch(idx)
+
+    def __getitem__(self, i):
+        x, y = self.batch([i])
+        return x[0], y[0]
+
+
+class EpochBatchSampler(torch.utils.data.Sampler):
+    """Batches of indices in the (seed, epoch) order; call ``set_epoch`` before each epoch."""
+
+    def __init__(self, n: int, batch_size: int, *, seed: int = 0, shuffle: bool = True, drop_last: bool = False):
+        self.n, self.batch_size, self.seed, self.shuffle, self.drop_last, self.epoch = n, batch_size, seed, shuffle, drop_last, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __iter__(self):
+        order = epoch_order(self.n, self.seed, self.epoch) if self.shuffle else np.arange(self.n)
+        for i in range(0, self.n, self.batch_size):
+            b = order[i:i + self.batch_size]
+            if self.drop_last and len(b) < self.batch_size:
+                return
+            yield b.tolist()
+
+    def __len__(self) -> int:
+        return self.n // self.batch_size if self.drop_last else -(-self.n // self.batch_size)
+
+
+def loader(ds: WindowDataset, batch_size: int, *, seed: int = 0, shuffle: bool = True, num_workers: int = 0):
+    """A DataLoader whose batches are gathered whole (``collate_fn`` passes them through)."""
+    sampler = EpochBatchSampler(len(ds), batch_size, seed=seed, shuffle=shuffle)
+    return torch.utils.data.DataLoader(ds, batch_sampler=sampler, collate_fn=lambda b: b, num_workers=num_workers)

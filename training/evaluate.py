@@ -1,0 +1,298 @@
+"""Evaluation: every model and every baseline scored by the same code on the same windows.
+
+Error = distance (metres) between a method's predicted position and the accurate one, per
+(window, opponent). Metrics (n, coverage, mean, median, p90) are given for all 11 opponents and
+for the paper's case (opponent 5; the observer is the file's writer, player 9 in the real
+data), over these slices:
+
+- ``overall``: every slot the method answers; ``coverage`` says which share that is;
+- ``known``: slots the observer holds at the window's last row;
+- ``unknown``: slots it has forgotten (last-seen has no answer; a model and the kinematic
+  baseline may have);
+- ``pos_count_ge3``: known slots with pos_count >= 3 (the paper's best use, the promotion rule);
+- ``pos_count``: known slots by pos_count bin; ``distance``: known slots by observer distance;
+- ``cell``: known slots by (pos_count bin, distance bin), for the heatmaps.
+
+Metrics land in the warehouse table ``eval_metrics`` (``store_metrics``).
+
+Examples
+--------
+>>> import numpy as np
+>>> pred = np.zeros((2, 22)); truth = np.zeros((2, 22)); truth[:, 0] = [3.0, 4.0]
+>>> position_errors(pred, truth)[:, 0].tolist()
+[3.0, 4.0]
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import torch
+
+from pipeline import schema
+from pipeline.paths import Warehouse
+from pipeline.snapshot import Snapshot
+from training.baselines import BASELINES
+from training.data import Windows, gather, load_windows
+
+N_OPP = schema.N_PLAYERS
+PAPER_OPPONENT = 5
+PAPER_OBSERVER = 9
+#: pos_count bins (inclusive lower, exclusive upper) and distance bins (metres)
+POS_COUNT_BINS = [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 8), (8, 10), (10, 15), (15, 20), (20, 30)]
+DISTANCE_EDGES = [0.0, 1.5, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, float("inf")]
+MIN_CELL_SAMPLES = 100
+TABLE = "eval_metrics"
+
+METRICS_SCHEMA = pa.schema([
+    ("eval_id", pa.string()), ("created_at", pa.string()), ("source_kind", pa.string()), ("source_id", pa.string()),
+    ("snapshot_id", pa.string()), ("split", pa.string()), ("lookback", pa.int32()), ("method", pa.string()),
+    ("method_kind", pa.string()), ("run_id", pa.string()), ("scope", pa.string()), ("slice", pa.string()),
+    ("pos_count_bin", pa.string()), ("distance_bin", pa.string()), ("n", pa.int64()), ("coverage", pa.float64()),
+    ("mean", pa.float64()), ("median", pa.float64()), ("p90", pa.float64()),
+])
+
+
+def pc_label(lo: int, hi: int) -> str:
+    return str(lo) if hi == lo + 1 else f"{lo}-{hi - 1}"
+
+
+def dist_label(i: int) -> str:
+    lo, hi = DISTANCE_EDGES[i], DISTANCE_EDGES[i + 1]
+    return f"{lo:g}+" if hi == float("inf") else f"{lo:g}-{hi:g}"
+
+
+PC_LABELS = [pc_label(*b) for b in POS_COUNT_BINS]
+DIST_LABELS = [dist_label(i) for i in range(len(DISTANCE_EDGES) - 1)]
+
+
+def position_errors(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """(n, 11) distances between predicted and true (x, y) pairs; NaN where no prediction."""
+    p = np.asarray(pred, dtype=np.float64).reshape(len(pred), N_OPP, 2)
+    t = np.asarray(truth, dtype=np.float64).reshape(len(truth), N_OPP, 2)
+    return np.hypot(p[..., 0] - t[..., 0], p[..., 1] - t[..., 1])
+
+
+@torch.no_grad()
+def predict_model(model, features: np.ndarray, windows: Windows, *, lookback: int | None = None,
+                  batch_size: int = 2048, device: str = "cpu") -> np.ndarray:
+    """(n, 22) positions in metres from a ``Denoiser`` reading the last ``lookback`` rows."""
+    lookback = lookback or windows.lookback
+    model = model.to(device).eval()
+    out = np.empty((len(windows), 2 * N_OPP), dtype=np.float64)
+    for i in range(0, len(windows), batch_size):
+        x = torch.from_numpy(gather(features, windows.end_rows[i:i + batch_size], lookback)).to(device)
+        out[i:i + batch_size] = model(x).cpu().numpy()
+    return out
+
+
+def predict_baseline(name: str, features: np.ndarray, windows: Windows, *, batch_size: int = 8192) -> np.ndarray:
+    fn = BASELINES[name]
+    out = np.empty((len(windows), 2 * N_OPP), dtype=np.float64)
+    for i in range(0, len(windows), batch_size):
+        out[i:i + batch_size] = fn(gather(features, windows.end_rows[i:i + batch_size], windows.lookback))
+    return out
+
+
+def _stats(e: np.ndarray) -> tuple[int, float | None, float | None, float | None]:
+    e = e[~np.isnan(e)]
+    if len(e) == 0:
+        return 0, None, None, None
+    return len(e), float(e.mean()), float(np.median(e)), float(np.percentile(e, 90))
+
+
+def slice_masks(windows: Windows, scope: str) -> list[tuple[str, str | None, str | None, np.ndarray]]:
+    """(slice, pos_count bin, distance bin, mask over (n, 11)) for one scope (``all`` or ``opp5``)."""
+    pc = windows.pos_count
+    known = ~np.isnan(pc)
+    scope_mask = np.ones_like(known)
+    if scope == "opp5":
+        scope_mask = np.zeros_like(known)
+        scope_mask[:, PAPER_OPPONENT - 1] = True
+    elif scope != "all":
+        raise ValueError(f"scope must be 'all' or 'opp5', got {scope!r}")
+    pcv = np.where(known, pc, -1)
+    dbin = np.digitize(windows.dist, DISTANCE_EDGES[1:-1])  # 0 .. len-2
+    out = [("overall", None, None, scope_mask), ("known", None, None, scope_mask & known),
+           ("unknown", None, None, scope_mask & ~known), ("pos_count_ge3", None, None, scope_mask & known & (pcv >= 3))]
+    pc_masks = [(PC_LABELS[i], known & (pcv >= lo) & (pcv < hi)) for i, (lo, hi) in enumerate(POS_COUNT_BINS)]
+    d_masks = [(DIST_LABELS[j], dbin == j) for j in range(len(DIST_LABELS))]
+    out += [("pos_count", lab, None, scope_mask & m) for lab, m in pc_masks]
+    out += [("distance", None, lab, scope_mask & known & m) for lab, m in d_masks]
+    out += [("cell", pl, dl, scope_mask & pm & dm) for pl, pm in pc_masks for dl, dm in d_masks]
+    return out
+
+
+def summarize(errors: dict[str, np.ndarray], windows: Windows, *, scopes=("all", "opp5")) -> list[dict]:
+    """One metrics row per (method, scope, slice) from per-slot errors (NaN = no answer)."""
+    rows = []
+    for scope in scopes:
+        for sl, pcb, db, mask in slice_masks(windows, scope):
+            total = int(mask.sum())
+            for method, e in errors.items():
+                n, mean, med, p90 = _stats(e[mask])
+                rows.append({"method": method, "scope": scope, "slice": sl, "pos_count_bin": pcb, "distance_bin": db,
+                             "n": n, "coverage": (n / total) if total else None, "mean": mean, "median": med, "p90": p90})
+    return rows
+
+
+@dataclass
+class Method:
+    """Something to score: a baseline by name or a model (``Denoiser``) with its lookback."""
+
+    name: str
+    kind: str  # "baseline" or "model"
+    model: object = None
+    lookback: int | None = None
+    run_id: str | None = None
+
+
+@dataclass
+class EvalResult:
+    eval_id: str
+    source_kind: str
+    source_id: str
+    snapshot_id: str
+    split: str
+    lookback: int
+    windows: Windows
+    errors: dict[str, np.ndarray]
+    metrics: list[dict]
+    methods: list[Method] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def metric(self, method: str, slice_: str = "pos_count_ge3", scope: str = "all", stat: str = "mean",
+               pos_count_bin: str | None = None, distance_bin: str | None = None):
+        for r in self.metrics:
+            if (r["method"], r["scope"], r["slice"], r["pos_count_bin"], r["distance_bin"]) == \
+                    (method, scope, slice_, pos_count_bin, distance_bin):
+                return r[stat]
+        raise KeyError((method, scope, slice_, pos_count_bin, distance_bin))
+
+    def table(self) -> pa.Table:
+        created = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+        kinds = {m.name: (m.kind, m.run_id) for m in self.methods}
+        recs = [{"eval_id": self.eval_id, "created_at": created, "source_kind": self.source_kind,
+                 "source_id": self.source_id, "snapshot_id": self.snapshot_id, "split": self.split,
+                 "lookback": self.lookback, "method_kind": kinds.get(r["method"], ("baseline", None))[0],
+                 "run_id": kinds.get(r["method"], (None, None))[1], **r} for r in self.metrics]
+        return pa.Table.from_pylist(recs, schema=METRICS_SCHEMA)
+
+
+def default_methods(models: dict | None = None, *, baselines=("last_seen", "kinematic")) -> list[Method]:
+    """Methods from ``{name: (Denoiser, config)}`` plus the named baselines."""
+    out = [Method(b, "baseline") for b in baselines]
+    for name, (m, cfg) in (models or {}).items():
+        out.append(Method(name, "model", m, int(cfg["lookback"]), cfg.get("run_id")))
+    return out
+
+
+def evaluate_windows(features: np.ndarray, windows: Windows, methods: list[Method], *, device: str = "cpu") -> dict[str, np.ndarray]:
+    errors = {}
+    for m in methods:
+        if m.kind == "baseline":
+            pred = predict_baseline(m.name, features, windows)
+        else:
+            pred = predict_model(m.model, features, windows, lookback=m.lookback, device=device)
+        errors[m.name] = position_errors(pred, windows.targets)
+    return errors
+
+
+def evaluate_snapshot(snapshot: Snapshot, methods: list[Method], *, split: str = "test", lookback: int | None = None,
+                      source_kind: str = "snapshot", source_id: str | None = None, device: str = "cpu") -> EvalResult:
+    """Score ``methods`` on the windows of ``split``. The windows are those of ``lookback``
+    (default: the largest lookback any model needs, at least 5 if the snapshot has it), and every
+    model reads its own last L rows of them, so all methods see the same (window, opponent) slots."""
+    t0 = time.perf_counter()
+    have = sorted(snapshot.manifest.lookbacks) or sorted(set(snapshot.windows.column("lookback").to_pylist()))
+    need = max([m.lookback or 1 for m in methods] + [1])
+    if lookback is None:
+        cands = [L for L in have if L >= max(need, 5)] or [L for L in have if L >= need]
+        if not cands:
+            raise ValueError(f"snapshot {snapshot.snapshot_id}: no windows of lookback >= {need} (has {have})")
+        lookback = cands[0]
+    windows = load_windows(snapshot, split, lookback)
+    if len(windows) == 0:
+        raise ValueError(f"snapshot {snapshot.snapshot_id}: no {split} windows of lookback {lookback}")
+    errors = evaluate_windows(snapshot.features, windows, methods, device=device)
+    return EvalResult("e" + uuid.uuid4().hex[:12], source_kind, source_id or snapshot.snapshot_id, snapshot.snapshot_id,
+                      split, lookback, windows, errors, summarize(errors, windows), methods, time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------------------------
+# warehouse
+
+def store_metrics(result: EvalResult, database: str | Path, *, retries: int = 20) -> int:
+    """Append the metrics to ``eval_metrics`` in the DuckDB file (created if missing); returns rows.
+    A busy database (another process writing) is retried for a while."""
+    import duckdb
+
+    t = result.table()
+    Path(database).parent.mkdir(parents=True, exist_ok=True)
+    delay = 0.2
+    for attempt in range(retries):
+        try:
+            con = duckdb.connect(str(database))
+        except duckdb.IOException:
+            if attempt == retries - 1:
+                raise
+            time.sleep(delay)
+            delay = min(delay * 1.5, 3.0)
+            continue
+        try:
+            con.register("new_metrics", t)
+            con.execute(f"create table if not exists {TABLE} as select * from new_metrics limit 0")
+            con.execute(f"insert into {TABLE} by name select * from new_metrics")
+            return t.num_rows
+        finally:
+            con.close()
+    return 0
+
+
+def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
+    import duckdb
+
+    con = duckdb.connect(str(database), read_only=True)
+    try:
+        q = f"select * from {TABLE}" + (" where eval_id = ?" if eval_id else "")
+        return con.execute(q, [eval_id] if eval_id else []).fetch_arrow_table()
+    finally:
+        con.close()
+
+
+def batch_snapshot(warehouse: Warehouse, batch_id: str, out: str | Path, *, lookbacks=(5, 10, 15)) -> Path:
+    """An evaluation snapshot (all games ``test``) of one ingested batch, from the lake."""
+    from pipeline.gamefile import infer_observer
+    from pipeline.lake import read_frames, read_provenance
+    from training.adhoc_snapshot import GameInput, write_snapshot
+
+    part = warehouse.frames / f"batch_id={batch_id}"
+    files = sorted(part.glob("game_id=*/part-0.parquet"))
+    if not files:
+        raise FileNotFoundError(f"batch {batch_id!r}: no frames under {part}")
+    games = []
+    for f in files:
+        prov = read_provenance(f)
+        t = read_frames(f)
+        obs = int(prov["observer_unum"]) if prov.get("observer_unum") else (infer_observer(t) or PAPER_OBSERVER)
+        gid = prov.get("game_id") or f.parent.name.split("=", 1)[1]
+        games.append(GameInput(gid, t, "test", obs, batch_id, prov.get("sha256", ""), prov.get("source_name", "")))
+    return write_snapshot(games, out, lookbacks=lookbacks)
+
+
+def headline(result: EvalResult) -> list[dict]:
+    """The table people read first: per method, mean error at pos_count >= 3, known, unknown, opp5."""
+    rows = []
+    for m in result.errors:
+        g = lambda *a, **k: result.metric(m, *a, **k)  # noqa: E731
+        rows.append({"method": m, "mean_pc_ge3": g("pos_count_ge3"), "median_pc_ge3": g("pos_count_ge3", stat="median"),
+                     "p90_pc_ge3": g("pos_count_ge3", stat="p90"), "n_pc_ge3": g("pos_count_ge3", stat="n"),
+                     "mean_known": g("known"), "mean_unknown": g("unknown"), "coverage_unknown": g("unknown", stat="coverage"),
+                     "opp5_mean_pc_ge3": g("pos_count_ge3", scope="opp5"), "opp5_mean_known": g("known", scope="opp5")})
+    return rows
