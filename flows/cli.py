@@ -12,6 +12,7 @@ import sys
 #: subcommand modules, in the order ``ss2d --help`` lists them
 COMMANDS = [
     "flows.commands.inspect",
+    "flows.commands.ingest",
 ]
 
 

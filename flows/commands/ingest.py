@@ -1,0 +1,42 @@
+"""``ss2d ingest DIR``: run the ingest flow directly (progress bar), print the batch report.
+
+Without ``PREFECT_API_URL`` Prefect starts a throw-away server for the run (10-30 s here);
+with it (see docs/operations.md) the run is recorded on that server.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def run(args) -> int:
+    from flows.ingest import format_report, ingest
+
+    from pipeline import lake
+
+    report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
+                    dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
+                    scene=not args.no_scene, compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
+    if args.json:
+        json.dump(report, sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print(format_report(report))
+    return 1 if report["counts"]["failed"] else 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("ingest", help="ingest a batch directory into the warehouse (Prefect flow on Dask)")
+    p.add_argument("batch_dir", help="directory of match CSV files")
+    p.add_argument("--batch-id", help="partition value (default: the directory name)")
+    p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
+    p.add_argument("--dask-address", help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
+    p.add_argument("--no-mcap", action="store_true", help="skip the MCAP archive")
+    p.add_argument("--no-scene", action="store_true", help="MCAP without the Foxglove scene topic")
+    p.add_argument("--compression", choices=["snappy", "zstd"], default=None,
+                   help="Parquet compression (default: pipeline.lake.COMPRESSION)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)

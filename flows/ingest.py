@@ -1,0 +1,306 @@
+"""The ``ingest`` flow: a batch directory of match files -> Parquet lake + MCAP archive +
+quarantine + one manifest row per file, and a per-batch report (Prefect artifact).
+
+Orchestration is coarse on purpose: a Prefect task costs ~165 ms of CPU on a Dask or
+process runner here, a Dask item ~2 ms. So the flow has three tasks on the default thread
+runner - ``plan_batch`` (clean stale temporaries, list files, read the manifest),
+``process_files`` (one task that fans the files out with ``distributed.Client.map`` and
+upserts manifest rows as results arrive) and ``publish_report`` - and per-file outcomes live
+in the manifest and the report, never in task runs.
+
+The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
+small dicts). Only this process writes to DuckDB.
+
+Examples
+--------
+>>> safe_batch_id("AutoTest 2026/12 #3")
+'AutoTest_2026_12_3'
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import resource
+import sys
+import time
+import uuid
+from collections import Counter
+from pathlib import Path
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact, create_table_artifact
+from prefect.runtime import flow_run as runtime_flow_run
+
+from pipeline import lake, manifest
+from pipeline.atomic import remove_stale_temporaries
+from pipeline.ingest_worker import ingest_file
+from pipeline.paths import Warehouse
+
+#: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
+FLUSH_EVERY = 100
+FLUSH_SECONDS = 2.0
+
+
+def safe_batch_id(name: str) -> str:
+    """A batch id usable as a Hive partition value: letters, digits, ``._-``."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
+    return s or "batch"
+
+
+def list_batch(batch_dir: Path) -> list[Path]:
+    """Regular, non-hidden files of the batch directory (not recursive), sorted by name."""
+    return sorted(p for p in batch_dir.iterdir() if p.is_file() and not p.name.startswith("."))
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def _io_error_only(task, task_run, state) -> bool:
+    """Retry condition: only an IO error (e.g. the database or the batch directory
+    momentarily unavailable) is retried; anything else fails the task at once."""
+    try:
+        state.result()
+    except OSError:
+        return True
+    except Exception:
+        return False
+    return False
+
+
+@task(name="plan_batch", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
+def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str) -> dict:
+    """Clean stale temporaries of this batch, list its files, read what the manifest knows."""
+    wh = Warehouse.at(warehouse_root)
+    stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
+                                                       wh.root / "archive" / f"batch_id={batch_id}",
+                                                       wh.quarantine_dir(batch_id)))
+    files = [str(p) for p in list_batch(Path(batch_dir))]
+    con = manifest.connect(wh.database)
+    try:
+        known = manifest.read_batch(con, batch_id)
+        interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
+        manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
+    finally:
+        con.close()
+    return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale}
+
+
+def _open_client(dask_address: str | None, workers: int | None):
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
+                 "distributed.worker", "distributed.http.proxy"):
+        logging.getLogger(name).setLevel(logging.WARNING)
+    if dask_address:
+        return Client(dask_address), None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+    return Client(cluster), cluster
+
+
+def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
+    """A file a killed run already finished keeps the status that run gave it, so that
+    kill + re-run ends in the same manifest as one clean run."""
+    if (result["status"] == "unchanged" and known and known.get("flow_run_id") in interrupted
+            and known.get("status") in ("ingested", "replaced")):
+        result["status"] = known["status"]
+    return result
+
+
+@task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
+def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
+                  dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
+                  scene: bool = True, compression: str = lake.COMPRESSION, progress: bool = False) -> list[dict]:
+    """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    files, known, interrupted = plan["files"], plan["known"], set(plan["interrupted"])
+    wh = Warehouse.at(warehouse_root)
+    results: list[dict] = []
+    if not files:
+        return results
+    client, cluster = _open_client(dask_address, workers)
+    pending: list[dict] = []
+    last_flush = time.monotonic()
+
+    def flush() -> None:
+        nonlocal last_flush
+        if pending:
+            con = manifest.connect(wh.database)
+            try:
+                manifest.upsert(con, pending)
+            finally:
+                con.close()
+            pending.clear()
+        last_flush = time.monotonic()
+
+    try:
+        names = [Path(f).name for f in files]
+        futures = client.map(ingest_file, files, [batch_id] * len(files), [str(wh.root)] * len(files),
+                             [known.get(n) for n in names], flow_run_id=flow_run_id, mcap=mcap, scene=scene,
+                             compression=compression, pure=False, key=[f"ingest-{uuid.uuid4().hex[:12]}-{i}"
+                                                                      for i in range(len(files))])
+        by_key = {f.key: (f, n) for f, n in zip(futures, names)}
+        bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+        for fut in as_completed(futures):
+            name = by_key[fut.key][1]
+            try:
+                res = fut.result()
+            except Exception as exc:  # a bug or a lost worker: the batch goes on, the row says why
+                res = {"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
+                       "message": f"{name}: worker error {type(exc).__name__}: {exc}", "flow_run_id": flow_run_id,
+                       "bytes": None, "bytes_out": 0}
+            fut.release()
+            res = _adopt(res, known.get(name), interrupted)
+            results.append(res)
+            pending.append(res)
+            bar.update(1)
+            if len(pending) >= FLUSH_EVERY or time.monotonic() - last_flush > FLUSH_SECONDS:
+                flush()
+        bar.close()
+        flush()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return results
+
+
+def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
+                 orchestration_cpu_s: float, stale_temporaries: int = 0) -> dict:
+    """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
+    counts = Counter(r["status"] for r in results)
+    reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
+    worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
+    bytes_in = sum(r.get("bytes") or 0 for r in results)
+    rows = sum(r.get("rows") or 0 for r in results if r["status"] in ("ingested", "replaced", "unchanged"))
+    processed = [r for r in results if r["status"] in ("ingested", "replaced")]
+    return {
+        "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
+        "files_seen": len(results), "counts": {s: counts.get(s, 0) for s in manifest.ALL_STATUSES},
+        "quarantined_by_reason": dict(sorted((str(k), v) for k, v in reasons.items())),
+        "rows": rows, "rows_written": sum(r.get("rows") or 0 for r in processed),
+        "bytes_in": bytes_in, "bytes_out": sum(r.get("bytes_out") or 0 for r in results),
+        "parquet_bytes": sum(r.get("parquet_bytes") or 0 for r in processed),
+        "mcap_bytes": sum(r.get("mcap_bytes") or 0 for r in processed),
+        "wall_s": wall_s, "throughput_mb_s": bytes_in / 1e6 / wall_s if wall_s else None,
+        "files_per_s": len(results) / wall_s if wall_s else None,
+        "worker_cpu_s": worker_cpu, "orchestration_cpu_s": orchestration_cpu_s,
+        "orchestration_share": orchestration_cpu_s / (orchestration_cpu_s + worker_cpu)
+        if (orchestration_cpu_s + worker_cpu) else None,
+        "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
+        "stale_temporaries_removed": stale_temporaries,
+        "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
+                      "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
+                     if r["status"] in ("quarantined", "failed")],
+    }
+
+
+def _mb(n: float) -> str:
+    return f"{n / 1e6:,.1f} MB"
+
+
+def format_report(report: dict) -> str:
+    """Markdown (also readable as plain text) of a batch report."""
+    c = report["counts"]
+    lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
+             f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
+             "| files seen | ingested | replaced | unchanged | quarantined | failed |",
+             "|---:|---:|---:|---:|---:|---:|",
+             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
+             f"{c['quarantined']} | {c['failed']} |", "",
+             "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|",
+             f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
+             f"{_mb(report['bytes_out'])} | {_mb(report['parquet_bytes'])} | {_mb(report['mcap_bytes'])} | "
+             f"{report['wall_s']:.1f} s | {report['throughput_mb_s'] or 0:.1f} MB/s |", ""]
+    share = report["orchestration_share"]
+    lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
+                 + (f" ({100 * share:.1f} %)" if share is not None else "")
+                 + f", peak worker RSS {report['peak_worker_rss_mb']:.0f} MB.")
+    if report["quarantined_by_reason"]:
+        lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
+        lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
+        lines += ["", "## Files", "", "| file | status | reason | message |", "|---|---|---|---|"]
+        for p in report["problems"][:200]:
+            msg = (p["message"] or "").replace("|", "\\|")
+            lines.append(f"| {p['file']} | {p['status']} | {p['reason']} | {msg[:300]} |")
+    return "\n".join(lines) + "\n"
+
+
+def _artifact_key(batch_id: str) -> str:
+    return ("ingest-" + re.sub(r"[^a-z0-9-]+", "-", batch_id.lower())).strip("-")[:100]
+
+
+@task(name="publish_report", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
+def publish_report(report: dict, warehouse_root: str) -> str:
+    """Mark the run finished in the warehouse and publish the report as Prefect artifacts."""
+    wh = Warehouse.at(warehouse_root)
+    con = manifest.connect(wh.database)
+    try:
+        manifest.finish_run(con, report["flow_run_id"], report)
+    finally:
+        con.close()
+    md = format_report(report)
+    key = _artifact_key(report["batch_id"])
+    create_markdown_artifact(key=key, markdown=md, description=f"ingest report of batch {report['batch_id']}")
+    c = report["counts"]
+    table = [{"metric": k, "value": v} for k, v in (
+        ("files seen", report["files_seen"]), *c.items(), ("rows", report["rows"]), ("bytes in", report["bytes_in"]),
+        ("bytes out", report["bytes_out"]), ("wall s", round(report["wall_s"], 2)),
+        ("throughput MB/s", round(report["throughput_mb_s"] or 0, 1)))]
+    table += [{"metric": f"quarantined: {k}", "value": v} for k, v in report["quarantined_by_reason"].items()]
+    create_table_artifact(key=key + "-table", table=table, description="ingest counts")
+    return md
+
+
+@flow(name="ingest", log_prints=True)
+def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
+           dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
+           scene: bool = True, compression: str = lake.COMPRESSION, progress: bool = False) -> dict:
+    """Ingest one AutoTest batch directory.
+
+    Parameters
+    ----------
+    batch_dir : directory of match CSV files (one game each).
+    batch_id : partition value; default the directory's name.
+    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
+    dask_address : ``tcp://host:8786`` of an existing Dask scheduler; default a LocalCluster
+        of ``workers`` process workers (default one per CPU).
+    mcap, scene : write the MCAP archive, and its Foxglove scene topic.
+    compression : Parquet compression (``snappy`` or ``zstd``).
+    progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
+
+    Returns the batch report (see ``build_report``).
+    """
+    t0, c0 = time.perf_counter(), _cpu()
+    bdir = Path(batch_dir).expanduser().resolve()
+    if not bdir.is_dir():
+        raise NotADirectoryError(f"batch directory {bdir} does not exist")
+    bid = safe_batch_id(batch_id or bdir.name)
+    root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
+    run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
+    logger = get_run_logger()
+    plan = plan_batch(str(bdir), bid, root, run_id)
+    logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
+                len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
+    results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
+                            scene=scene, compression=compression, progress=progress)
+    report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
+                          wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
+                          stale_temporaries=plan["stale_temporaries"])
+    publish_report(report, root)
+    c = report["counts"]
+    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed", bid,
+                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"])
+    return report
+
+
+if __name__ == "__main__":  # pragma: no cover - `python -m flows.ingest DIR`
+    print(format_report(ingest(sys.argv[1], progress=True)))
