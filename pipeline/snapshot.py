@@ -6,14 +6,22 @@ A snapshot directory (``paths.SNAPSHOT_DIR``) holds:
   scaled, imputed noisy features (``pipeline.features``), rows in (game, cycle) order, games
   in the order of ``manifest.games``.
 - ``rows.parquet``: one row per feature row: ``row`` (int64), ``game_id``, ``batch_id``,
-  ``cycle``, ``sequence_id``, the 22 targets ``a_opp<u>_x/y`` (raw metres) and the observer's
-  accurate position ``a_obs_x/y``.
-- ``windows.parquet``: the window index, one row per (lookback, window): ``snapshot_id``,
-  ``game_id``, ``sequence_id``, ``lookback``, ``end_cycle``, ``end_row`` (row of the window's
-  last step in the feature array; inputs are rows end_row-L+1 .. end_row), ``split``,
-  targets ``a_opp<u>_x/y``, strata ``n_opp<u>_pos_count`` (NULL = unknown) and ``dist_opp<u>``
-  (accurate distance observer - opponent, metres).
-- ``manifest.json``: ``SnapshotManifest``.
+  ``cycle``, ``sequence_id`` (int32, 0-based PlayOn sequence number within the game: unique
+  with ``game_id``) and the observer's accurate position ``a_obs_x/y``; the 22 targets
+  ``a_opp<u>_x/y`` (raw metres) only when built with ``row_targets=True`` (``parameters``
+  says; they are in ``windows.parquet`` anyway and would cost ~8 % of the feature array).
+- ``windows.parquet``: the window index, one row per (lookback, window), ordered by
+  (game, sequence_id, lookback, end_row) (readers select a lookback and sort by end_row): ``snapshot_id``, ``game_id``, ``batch_id``, ``sequence_id``,
+  ``lookback`` (int16), ``end_cycle``, ``end_row`` (int64, row of the window's last step in the
+  feature array; inputs are rows end_row-L+1 .. end_row, all in one sequence), ``split``,
+  targets ``a_opp<u>_x/y`` (float32 metres), strata ``n_opp<u>_pos_count`` (int16, NULL =
+  unknown) and ``dist_opp<u>`` (float32, accurate distance observer - opponent, metres,
+  rounded to 1/128 m).
+- ``manifest.json``: ``SnapshotManifest`` (``sources``: the ingest manifest row of every game,
+  with the CSV's sha256, so that a model traces back to its files).
+
+Writers: ``pipeline.snapshot_build.build_snapshot`` (from a warehouse) and
+``training.adhoc_snapshot`` (from a few canonical tables).
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ class SnapshotManifest:
     parameters: dict
     games: list[SnapshotGame]
     windows: dict = field(default_factory=dict)  # {"5": {"train": n, ...}, ...}
+    sources: list = field(default_factory=list)  # ingest manifest rows of the games (lineage)
 
     def __post_init__(self) -> None:
         self.games = [g if isinstance(g, SnapshotGame) else SnapshotGame(**g) for g in self.games]

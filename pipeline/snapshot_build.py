@@ -1,0 +1,355 @@
+"""Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
+
+1. refresh the SQL layers (staging views over the lake, ``int_playon_sequences``);
+2. choose the games (current manifest rows whose partition is in the lake; optionally some
+   batches or games only), order them by game id and give each its split (``pipeline.splits``);
+3. stream the features game by game into one contiguous float32 file (bounded memory), with
+   ``rows.parquet`` beside it;
+4. render ``sql/marts/fct_windows.sql`` for the snapshot and stream its rows into
+   ``windows.parquet``;
+5. write ``manifest.json`` (games per split, parameters, the source manifest rows, so that a
+   model traces back to CSV checksums), move the directory into place atomically and record the
+   snapshot in ``dim_snapshots`` / ``dim_snapshot_games``.
+
+Examples
+--------
+>>> default_snapshot_id({"lookbacks": [5]}, ["abc"])
+'s72b2bfcae6ad'
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import json
+import os
+import shutil
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline import paths, schema, warehouse as wh_mod
+from pipeline.features import UNKNOWN_VARIANTS, make_features_matrix
+from pipeline.paths import Warehouse
+from pipeline.snapshot import SPLITS, SnapshotGame, SnapshotManifest
+from pipeline.splits import SplitSpec, assign_splits
+
+DEFAULT_LOOKBACKS = (5, 10, 15)
+BUILDER = "pipeline.snapshot_build"
+WINDOW_ROWS_PER_GROUP = 256 * 1024
+FLOAT_WINDOW_COLUMNS = [n for n, t in wh_mod.window_columns_sql() if t == "float"]
+
+
+def window_schema() -> pa.Schema:
+    types = {"varchar": pa.string(), "integer": pa.int32(), "smallint": pa.int16(), "bigint": pa.int64(),
+             "float": pa.float32()}
+    return pa.schema([pa.field(n, types[t]) for n, t in wh_mod.window_columns_sql()])
+
+
+def rows_schema(row_targets: bool) -> pa.Schema:
+    fields = [("row", pa.int64()), ("game_id", pa.string()), ("batch_id", pa.string()), ("cycle", pa.int32()),
+              ("sequence_id", pa.int32())]
+    if row_targets:
+        fields += [(c, pa.float32()) for c in schema.TARGET_COLUMNS]
+    fields += [("a_obs_x", pa.float32()), ("a_obs_y", pa.float32())]
+    return pa.schema(fields)
+
+
+def default_snapshot_id(parameters: dict, sha256s: list[str]) -> str:
+    """Content id: the same parameters over the same files give the same snapshot id."""
+    h = hashlib.sha256(json.dumps([parameters, sorted(sha256s)], sort_keys=True, default=str).encode())
+    return "s" + h.hexdigest()[:12]
+
+
+@dataclass
+class BuildResult:
+    path: Path
+    manifest: SnapshotManifest
+    seconds: dict = field(default_factory=dict)
+    bytes: dict = field(default_factory=dict)
+
+    @property
+    def snapshot_id(self) -> str:
+        return self.manifest.snapshot_id
+
+
+def _check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec]:
+    lbs = tuple(sorted({int(L) for L in lookbacks}))
+    if not lbs or lbs[0] < 1:
+        raise ValueError(f"lookbacks must be positive integers, got {lookbacks!r}")
+    if unknown not in UNKNOWN_VARIANTS:
+        raise ValueError(f"unknown must be one of {UNKNOWN_VARIANTS}, got {unknown!r}")
+    if split is None:
+        split = SplitSpec()
+    elif isinstance(split, dict):
+        split = SplitSpec.from_dict(split)
+    return lbs, split
+
+
+def select_games(con, *, batches=None, games=None) -> list[dict]:
+    """Current manifest rows of the games in the lake, one per game id (first batch wins),
+    ordered by game id. Raises when the manifest's row count disagrees with the lake's."""
+    q = """
+        select g.*, lake.lake_rows
+        from stg_games as g
+        join (select batch_id, game_id, sum(length) as lake_rows
+              from int_playon_sequences group by batch_id, game_id) as lake
+            using (batch_id, game_id)
+        order by g.game_id, g.batch_id
+    """
+    rel = con.execute(q)
+    cols = [d[0] for d in rel.description]
+    rows = [dict(zip(cols, r)) for r in rel.fetchall()]
+    if batches is not None:
+        bs = set(batches)
+        rows = [r for r in rows if r["batch_id"] in bs]
+    if games is not None:
+        gs = set(games)
+        rows = [r for r in rows if r["game_id"] in gs]
+        missing = gs - {r["game_id"] for r in rows}
+        if missing:
+            raise ValueError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}")
+    seen, out = set(), []
+    for r in rows:
+        if r["game_id"] in seen:
+            continue
+        seen.add(r["game_id"])
+        if r["rows"] is not None and int(r["rows"]) != int(r["lake_rows"]):
+            raise ValueError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
+                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}")
+        out.append(r)
+    return out
+
+
+def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tuple[np.ndarray, pa.Table]:
+    """Features and ``rows`` columns of one game, rows in cycle order."""
+    obs = g["observer_unum"]
+    obs_cols = [f"a_tm{obs}_x", f"a_tm{obs}_y"] if obs else []
+    cols = ["cycle", *schema.FEATURE_COLUMNS, *(schema.TARGET_COLUMNS if row_targets else ()), *obs_cols]
+    t = pq.read_table(wh.frames_file(g["batch_id"], g["game_id"]), columns=list(dict.fromkeys(cols)))
+    cycles = t.column("cycle").to_numpy()
+    if len(cycles) > 1 and not np.all(np.diff(cycles) > 0):
+        order = np.argsort(cycles, kind="stable")
+        t = t.take(pa.array(order))
+        cycles = cycles[order]
+        if np.any(np.diff(cycles) == 0):
+            dup = int(cycles[np.flatnonzero(np.diff(cycles) == 0)[0]])
+            raise ValueError(f"game {g['game_id']} (batch {g['batch_id']}): cycle {dup} appears twice in the lake")
+    n = t.num_rows
+    noisy = np.empty((n, len(schema.FEATURE_COLUMNS)), dtype=np.float32)
+    for j, c in enumerate(schema.FEATURE_COLUMNS):
+        col = t.column(c)
+        noisy[:, j] = col.to_numpy() if col.null_count == 0 else \
+            col.cast(pa.float32()).fill_null(np.nan).to_numpy()
+    feats = make_features_matrix(noisy, unknown=unknown)
+    seq = np.concatenate([[0], np.cumsum(np.diff(cycles) != 1)]) if n else np.zeros(0)
+    arrays = {"row": pa.array(np.arange(g["row_start"], g["row_start"] + n, dtype=np.int64)),
+              "game_id": pa.array([g["game_id"]] * n, pa.string()),
+              "batch_id": pa.array([g["batch_id"]] * n, pa.string()),
+              "cycle": pa.array(cycles.astype(np.int32)), "sequence_id": pa.array(seq.astype(np.int32))}
+    if row_targets:
+        for c in schema.TARGET_COLUMNS:
+            arrays[c] = t.column(c).cast(pa.float32())
+    for k, c in zip(("a_obs_x", "a_obs_y"), obs_cols or (None, None)):
+        arrays[k] = t.column(c).cast(pa.float32()) if c else pa.nulls(n, pa.float32())
+    return feats, pa.table(arrays, schema=rows_schema(row_targets))
+
+
+def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str, row_targets: bool,
+                   workers: int = 2) -> dict:
+    """Stream every game's features into ``features.f32`` and its rows into ``rows.parquet``.
+    At most ``2 * workers`` games are in memory at once."""
+    feat_path, rows_path = out / paths.SNAPSHOT_FEATURES, out / paths.SNAPSHOT_ROWS
+    n_rows = 0
+    with open(feat_path, "wb") as f, \
+            pq.ParquetWriter(rows_path, rows_schema(row_targets), compression="zstd",
+                             use_dictionary=["game_id", "batch_id"],
+                             use_byte_stream_split=["a_obs_x", "a_obs_y", *(schema.TARGET_COLUMNS if row_targets else ())]
+                             ) as writer, ThreadPoolExecutor(max_workers=workers) as pool:
+        pending: deque = deque()
+        it = iter(games)
+        batch: list[pa.Table] = []
+        batch_rows = 0
+
+        def submit_next() -> bool:
+            g = next(it, None)
+            if g is None:
+                return False
+            pending.append((g, pool.submit(_game_arrays, wh, g, unknown, row_targets)))
+            return True
+
+        for _ in range(2 * workers):
+            submit_next()
+        while pending:
+            g, fut = pending.popleft()
+            feats, rows = fut.result()
+            submit_next()
+            if feats.shape[0] != g["rows_in_snapshot"]:
+                raise ValueError(f"game {g['game_id']}: the lake partition changed while the snapshot was built "
+                                 f"({feats.shape[0]} rows, expected {g['rows_in_snapshot']})")
+            f.write(np.ascontiguousarray(feats, dtype=np.float32).tobytes())
+            n_rows += feats.shape[0]
+            batch.append(rows)
+            batch_rows += rows.num_rows
+            if batch_rows >= WINDOW_ROWS_PER_GROUP:
+                writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
+                batch, batch_rows = [], 0
+        if batch:
+            writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
+        f.flush()
+        os.fsync(f.fileno())
+    return {"n_rows": n_rows}
+
+
+def windows_query(snapshot_id: str, lookbacks: tuple[int, ...]) -> str:
+    text = (paths.SQL_DIR / "marts" / "fct_windows.sql").read_text()
+    q = wh_mod.render(text, snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks))
+    # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
+    # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).
+    return f"select * from (\n{q}\n) order by game_id, sequence_id, lookback, end_row"
+
+
+def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path) -> dict:
+    """Stream the window mart of one snapshot into ``windows.parquet``; counts per (L, split)."""
+    sch = window_schema()
+    counts = {str(L): {s: 0 for s in SPLITS} for L in lookbacks}
+    reader = con.sql(windows_query(snapshot_id, lookbacks)).to_arrow_reader(WINDOW_ROWS_PER_GROUP)
+    path = out / paths.SNAPSHOT_WINDOWS
+    with pq.ParquetWriter(path, sch, compression="zstd",
+                          use_dictionary=["snapshot_id", "game_id", "batch_id", "split", "lookback"],
+                          use_byte_stream_split=FLOAT_WINDOW_COLUMNS) as writer:
+        for b in reader:
+            t = pa.Table.from_batches([b]).cast(sch)
+            writer.write_table(t, row_group_size=WINDOW_ROWS_PER_GROUP)
+    summary = con.execute(f"select lookback, split, count(*) from read_parquet({wh_mod.quote_path(path)}) "
+                          "group by all").fetchall()
+    for L, s, n in summary:
+        counts[str(L)][s] = int(n)
+    return counts
+
+
+def _record(con, manifest: SnapshotManifest, path: Path, games: list[dict]) -> None:
+    sid = manifest.snapshot_id
+    con.execute("begin")
+    try:
+        con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
+        con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
+                    [sid, manifest.created_at, str(path), manifest.n_rows, len(games),
+                     json.dumps(manifest.parameters, default=str)])
+        con.execute("commit")
+    except Exception:
+        con.execute("rollback")
+        raise
+
+
+def _register_games(con, snapshot_id: str, games: list[dict]) -> None:
+    con.execute("delete from dim_snapshot_games where snapshot_id = ?", [snapshot_id])
+    t = pa.table({
+        "snapshot_id": [snapshot_id] * len(games),
+        "game_id": [g["game_id"] for g in games], "batch_id": [g["batch_id"] for g in games],
+        "sha256": [g["sha256"] for g in games], "source_name": [g["source_name"] for g in games],
+        "observer_unum": pa.array([g["observer_unum"] for g in games], pa.int8()),
+        "split": [g["split"] for g in games],
+        "rows": pa.array([g["rows_in_snapshot"] for g in games], pa.int64()),
+        "row_start": pa.array([g["row_start"] for g in games], pa.int64())})
+    con.register("_snapshot_games_in", t)
+    try:
+        con.execute("insert into dim_snapshot_games by name select * from _snapshot_games_in")
+    finally:
+        con.unregister("_snapshot_games_in")
+
+
+def _source_row(g: dict) -> dict:
+    keep = ("batch_id", "source_name", "game_id", "sha256", "layout", "rows", "cycle_min", "cycle_max",
+            "observer_unum", "kickoff_time", "server_port", "status", "parquet_path", "flow_run_id", "updated_at")
+    return {k: (g[k].isoformat() if isinstance(g.get(k), (dt.datetime, dt.date)) else g.get(k)) for k in keep}
+
+
+def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
+                   lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
+                   batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
+                   workers: int = 2, memory_limit: str | None = wh_mod.DEFAULT_MEMORY_LIMIT,
+                   con=None) -> BuildResult:
+    """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``.
+
+    Parameters
+    ----------
+    warehouse : the warehouse root (default ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``).
+    lookbacks : window lengths L; one ``windows.parquet`` row per (L, window).
+    split : ``SplitSpec`` (hash 80/10/10 by default; by batch; by explicit game lists).
+    unknown : "paper" (-105, -68) or "code" (-105, -105) for unknown positions.
+    batches, games : restrict to these batch ids / game ids (default: every game).
+    snapshot_id : default a content hash of the parameters and the games' sha256.
+    row_targets : also write the 22 targets per row into ``rows.parquet``.
+
+    Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
+    """
+    lbs, spec = _check_options(lookbacks, unknown, split)
+    wh = wh_mod.as_warehouse(warehouse)
+    own = con is None
+    con = con or wh_mod.connect(wh, memory_limit=memory_limit)
+    t = {}
+    try:
+        t0 = time.perf_counter()
+        wh_mod.refresh(con, wh)
+        t["refresh"] = time.perf_counter() - t0
+        chosen = select_games(con, batches=batches, games=games)
+        if not chosen:
+            raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
+        split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), spec)
+        row = 0
+        for g in chosen:
+            g["split"] = split_of[g["game_id"]]
+            g["row_start"] = row
+            g["rows_in_snapshot"] = int(g["lake_rows"])
+            row += g["rows_in_snapshot"]
+        parameters = {"lookbacks": list(lbs), "unknown": unknown, "split": spec.to_dict(),
+                      "batches": sorted(batches) if batches is not None else None,
+                      "games": sorted(games) if games is not None else None, "row_targets": row_targets,
+                      "builder": BUILDER, "pipeline_version": schema.PIPELINE_VERSION}
+        sid = snapshot_id or default_snapshot_id(parameters, [g["sha256"] or g["game_id"] for g in chosen])
+        tmp = wh.root / ".tmp" / f"snapshot-{sid}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        try:
+            t1 = time.perf_counter()
+            n_rows = write_features(wh, chosen, tmp, unknown=unknown, row_targets=row_targets,
+                                    workers=workers)["n_rows"]
+            t["features"] = time.perf_counter() - t1
+            t2 = time.perf_counter()
+            _register_games(con, sid, chosen)
+            counts = write_windows(con, sid, lbs, tmp)
+            t["windows"] = time.perf_counter() - t2
+            manifest = SnapshotManifest(
+                snapshot_id=sid, created_at=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+                n_rows=n_rows, n_features=len(schema.FEATURE_COLUMNS), feature_columns=list(schema.FEATURE_COLUMNS),
+                lookbacks=list(lbs), parameters=parameters,
+                games=[SnapshotGame(g["game_id"], g["batch_id"], g["sha256"], g["source_name"], g["split"],
+                                    g["rows_in_snapshot"], g["row_start"]) for g in chosen],
+                windows=counts, sources=[_source_row(g) for g in chosen])
+            (tmp / paths.SNAPSHOT_MANIFEST).write_text(manifest.to_json())
+            dest = wh.snapshot_dir(sid)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            if dest.exists():
+                old = dest.with_name(f".old-{sid}-{os.getpid()}")
+                os.replace(dest, old)
+                os.replace(tmp, dest)
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                os.replace(tmp, dest)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        _record(con, manifest, dest, chosen)
+        con.execute(f"create or replace view fct_windows as select * from {wh_mod.windows_source(wh)}")
+        t["total"] = time.perf_counter() - t0
+        sizes = {p.name: p.stat().st_size for p in dest.iterdir()}
+        return BuildResult(dest, manifest, t, sizes)
+    finally:
+        if own:
+            con.close()

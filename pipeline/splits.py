@@ -1,0 +1,115 @@
+"""Train / validation / test assignment by game, never by row (DESIGN.md "Splits by game").
+
+Three ways, each a pure function of its inputs:
+
+- ``hash``: a game's split is decided by ``sha256(salt + ":" + game_id)`` mapped to [0, 1) and
+  compared with the cumulative fractions (default 80/10/10). Adding games never moves the others.
+- ``batch``: whole batches are held out (``validation_batches``, ``test_batches``), the rest train.
+- ``games``: explicit lists (``validation_games``, ``test_games``), the rest train.
+
+Examples
+--------
+>>> hash_split("g66e4c0517d4f9882")
+'train'
+>>> spec = SplitSpec(method="batch", test_batches=("b2",))
+>>> assign_splits([("g1", "b1"), ("g2", "b2")], spec)
+{'g1': 'train', 'g2': 'test'}
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass, field
+
+SPLITS = ("train", "validation", "test")
+METHODS = ("hash", "batch", "games")
+DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
+DEFAULT_SALT = "ss2d"
+
+
+def unit_hash(game_id: str, salt: str = DEFAULT_SALT) -> float:
+    """A stable number in [0, 1) for a game (the first 64 bits of a sha256)."""
+    digest = hashlib.sha256(f"{salt}:{game_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") / 2.0 ** 64
+
+
+def check_fractions(fractions: Iterable[float]) -> tuple[float, float, float]:
+    f = tuple(float(x) for x in fractions)
+    if len(f) != 3 or any(x < 0 for x in f) or abs(sum(f) - 1.0) > 1e-9:
+        raise ValueError(f"split fractions must be three non-negative numbers summing to 1 "
+                         f"(train, validation, test), got {f}")
+    return f  # type: ignore[return-value]
+
+
+def hash_split(game_id: str, *, salt: str = DEFAULT_SALT, fractions: Iterable[float] = DEFAULT_FRACTIONS) -> str:
+    """The split of one game under the hash method."""
+    train, validation, _ = check_fractions(fractions)
+    u = unit_hash(game_id, salt)
+    if u < train:
+        return "train"
+    if u < train + validation:
+        return "validation"
+    return "test"
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """How games are assigned to splits; frozen into the snapshot manifest as ``asdict``."""
+
+    method: str = "hash"
+    fractions: tuple[float, float, float] = DEFAULT_FRACTIONS
+    salt: str = DEFAULT_SALT
+    validation_batches: tuple[str, ...] = ()
+    test_batches: tuple[str, ...] = ()
+    validation_games: tuple[str, ...] = ()
+    test_games: tuple[str, ...] = ()
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"split method must be one of {METHODS}, got {self.method!r}")
+        object.__setattr__(self, "fractions", check_fractions(self.fractions))
+        for name in ("validation_batches", "test_batches", "validation_games", "test_games"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+        for a, b in (("validation_batches", "test_batches"), ("validation_games", "test_games")):
+            both = set(getattr(self, a)) & set(getattr(self, b))
+            if both:
+                raise ValueError(f"{sorted(both)} listed in both {a} and {b}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("extra")
+        d["fractions"] = list(self.fractions)
+        for k in ("validation_batches", "test_batches", "validation_games", "test_games"):
+            d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SplitSpec":
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
+def split_of(game_id: str, batch_id: str, spec: SplitSpec) -> str:
+    """The split of one game (``batch_id`` is used by the batch method only)."""
+    if spec.method == "hash":
+        return hash_split(game_id, salt=spec.salt, fractions=spec.fractions)
+    if spec.method == "batch":
+        if batch_id in spec.test_batches:
+            return "test"
+        return "validation" if batch_id in spec.validation_batches else "train"
+    if game_id in spec.test_games:
+        return "test"
+    return "validation" if game_id in spec.validation_games else "train"
+
+
+def assign_splits(games: Iterable[tuple[str, str]], spec: SplitSpec = SplitSpec()) -> dict[str, str]:
+    """``{game_id: split}`` for ``(game_id, batch_id)`` pairs. A game in two batches must get
+    one split (it can under the batch method only if the batches disagree: that is an error)."""
+    out: dict[str, str] = {}
+    for game_id, batch_id in games:
+        s = split_of(game_id, batch_id, spec)
+        if out.setdefault(game_id, s) != s:
+            raise ValueError(f"game {game_id} is in batches assigned to different splits "
+                             f"({out[game_id]} and {s}); a game must have one split")
+    return out

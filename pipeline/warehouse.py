@@ -1,0 +1,497 @@
+"""The embedded DuckDB warehouse: open the file, (re)create the SQL layers, run the assertions.
+
+``warehouse/ss2d.duckdb`` holds the ingest ``manifest`` (pipeline.manifest), the staging views
+over the Parquet lake, the intermediate tables, the snapshot dimension tables and the
+``fct_windows`` view over every snapshot's ``windows.parquet``. The SQL lives in ``sql/``:
+
+- ``sql/staging/stg_*.sql``       views, rename and cast only
+- ``sql/intermediate/int_*.sql``  logic; a file whose first lines say ``-- materialized: table``
+  becomes a table, the others views
+- ``sql/marts/fct_windows.sql``   rendered per snapshot by ``pipeline.snapshot_build``
+- ``sql/analysis/*.sql``          plain queries, runnable by ``ss2d sql <name>``
+- ``sql/tests/*.sql``             assertions: each must return zero rows
+
+A view over the lake names the lake's glob as an absolute path (DuckDB resolves relative paths
+against the process's working directory, not the database file). ``refresh`` re-creates every
+view, so a moved warehouse is right again after one ``ss2d sql --refresh`` (or any builder run).
+
+Files with ``{{ name }}`` placeholders are templates; ``render`` fills them. Files that would
+list the 369 columns (staging, the long observations view, the window mart) are generated from
+``pipeline.schema`` by ``python -m pipeline.warehouse generate``; a test keeps them in sync.
+
+Examples
+--------
+>>> render("select {{ x }} as x", x=1)
+'select 1 as x'
+>>> sql_type(schema.COLUMN_BY_NAME["n_opp5_pos_count"].type)
+'smallint'
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import duckdb
+import pyarrow as pa
+
+from pipeline import manifest, schema
+from pipeline.paths import SQL_DIR, SNAPSHOT_WINDOWS, Warehouse
+
+LAYERS = ("staging", "intermediate")
+PLACEHOLDER = re.compile(r"\{\{\s*(\w+)\s*\}\}")
+MATERIALIZED = re.compile(r"^--\s*materialized:\s*(\w+)", re.M)
+GENERATED_NOTE = "-- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit."
+
+#: DuckDB memory cap for the big statements (window mart copies); spills to temp files beyond.
+DEFAULT_MEMORY_LIMIT = "2GB"
+
+#: Observer distance bands (metres): 3 m is the sense-anything radius, 20 m and 40 m the
+#: distances beyond which a player may lose its number and then its team (FORMATS.md 6).
+DISTANCE_BANDS = (0.0, 3.0, 20.0, 40.0)
+#: Window strata: distances are rounded to this step (metres) so that the column compresses.
+DIST_STEP = 1.0 / 128
+
+
+def sql_type(t: pa.DataType) -> str:
+    return {pa.int16(): "smallint", pa.int32(): "integer", pa.float32(): "float", pa.int8(): "tinyint",
+            pa.int64(): "bigint", pa.string(): "varchar", pa.float64(): "double"}[t]
+
+
+def render(text: str, **params) -> str:
+    """Fill ``{{ name }}`` placeholders; a placeholder without a value is an error."""
+    def sub(m):
+        if m.group(1) not in params:
+            raise KeyError(f"SQL template needs a value for {{{{ {m.group(1)} }}}}")
+        return str(params[m.group(1)])
+    return PLACEHOLDER.sub(sub, text)
+
+
+def quote_path(p: str | Path) -> str:
+    return "'" + str(p).replace("'", "''") + "'"
+
+
+# -------------------------------------------------------------------------------------------
+# Generated SQL
+
+
+def _cte(name: str, body: str) -> str:
+    body = "\n".join(("    " + line) if line else line for line in body.strip("\n").split("\n"))
+    return f"{name} as (\n\n{body}\n\n)"
+
+
+def _model(header: str, ctes: list[tuple[str, str]]) -> str:
+    parts = ",\n\n".join(_cte(n, b) for n, b in ctes)
+    return f"{header.rstrip()}\nwith\n\n{parts}\n\nselect * from final\n"
+
+
+def frame_columns_sql() -> list[tuple[str, str]]:
+    """(name, DuckDB type) of ``stg_frames``: partition keys, then the canonical columns."""
+    return [("batch_id", "varchar"), ("game_id", "varchar")] + [(c.name, sql_type(c.type)) for c in schema.COLUMNS]
+
+
+def empty_relation(columns: list[tuple[str, str]]) -> str:
+    cols = ", ".join(f"null::{t} as {n}" for n, t in columns)
+    return f"(select {cols} limit 0)"
+
+
+def gen_stg_frames() -> str:
+    header = ("-- stg_frames: one row per (batch, game, cycle): the lake's frames, renamed and cast only.\n"
+              "-- Units: metres, metres per cycle, degrees, counts in cycles (1000 = never known); NULL = unknown.\n"
+              + GENERATED_NOTE)
+    casts = ",\n".join(f"    {n}::{t} as {n}" for n, t in frame_columns_sql())
+    return _model(header, [("source", "select * from {{ frames_source }}"),
+                           ("final", f"select\n{casts}\nfrom source")])
+
+
+def gen_stg_observations() -> str:
+    header = ("-- stg_observations: the frames long, one row per (batch, game, cycle, world, object, unum).\n"
+              "-- world: noisy | accurate; object: ball | tm | opp; unum NULL for the ball.\n" + GENERATED_NOTE)
+    slots = []
+    for w in schema.WORLDS:
+        for o in schema.OBJECTS:
+            kind, unum = ("ball", 0) if o == "ball" else (("tm", o[2:]) if o.startswith("tm") else ("opp", o[3:]))
+            cols = ", ".join(schema.object_columns(w, o))
+            slots.append(f'        ({cols}) as "{w}.{kind}.{unum}"')
+    fields = ", ".join(schema.FIELDS)
+    unpivot = (f"from frames unpivot include nulls (\n    ({fields}) for slot in (\n"
+               + ",\n".join(slots) + "\n    )\n)")
+    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n"
+             "    case split_part(slot, '.', 1) when 'n' then 'noisy' else 'accurate' end as world,\n"
+             "    split_part(slot, '.', 2) as object,\n"
+             "    nullif(split_part(slot, '.', 3)::tinyint, 0) as unum,\n"
+             + ",\n".join(f"    {f}" for f in schema.FIELDS) + "\nfrom unpivoted")
+    return _model(header, [("frames", "select * from stg_frames"), ("unpivoted", unpivot), ("final", final)])
+
+
+def _observer_case(field: str, prefix: str = "frames.") -> str:
+    whens = " ".join(f"when {u} then {prefix}a_tm{u}_{field}" for u in range(1, schema.N_PLAYERS + 1))
+    return f"case observer_unum {whens} end"
+
+
+def _band_case(expr: str) -> str:
+    b = DISTANCE_BANDS
+    whens = []
+    for lo, hi in zip(b, b[1:]):
+        whens.append(f"when {expr} < {hi:g} then '{lo:g}-{hi:g} m'")
+    return "case " + " ".join(whens) + f" when {expr} >= {b[-1]:g} then '{b[-1]:g}+ m' end"
+
+
+def gen_int_observations() -> str:
+    header = ("-- int_observations: one row per (batch, game, cycle, object): the noisy estimate beside the\n"
+              "-- accurate position, the accurate distance to the observer (metres, band) and the noisy error.\n"
+              + GENERATED_NOTE)
+    keep = []
+    slots = []
+    for o in schema.OBJECTS:
+        cols = [f"n_{o}_x", f"n_{o}_y", f"n_{o}_pos_count", f"a_{o}_x", f"a_{o}_y"]
+        keep += cols
+        kind, unum = ("ball", 0) if o == "ball" else (("tm", o[2:]) if o.startswith("tm") else ("opp", o[3:]))
+        slots.append(f'        ({", ".join(cols)}) as "{kind}.{unum}"')
+    observed = ("select\n    frames.batch_id,\n    frames.game_id,\n    frames.cycle,\n    games.observer_unum,\n"
+                f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
+                + ",\n".join(f"    frames.{c}" for c in keep)
+                + "\nfrom frames\nleft join games using (batch_id, game_id)")
+    unpivot = ("from observed unpivot include nulls (\n    (n_x, n_y, n_pos_count, a_x, a_y) for slot in (\n"
+               + ",\n".join(slots) + "\n    )\n)")
+    measured = ("select\n    batch_id,\n    game_id,\n    cycle,\n    observer_unum,\n"
+                "    split_part(slot, '.', 1) as object,\n"
+                "    nullif(split_part(slot, '.', 2)::tinyint, 0) as unum,\n"
+                "    n_x,\n    n_y,\n    n_pos_count,\n    a_x,\n    a_y,\n"
+                "    sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2) as distance,\n"
+                "    sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as error\nfrom unpivoted")
+    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n    object,\n    unum,\n"
+             "    case object when 'ball' then 'ball' else 'player' end as object_class,\n"
+             "    case object when 'tm' then 'teammate' when 'opp' then 'opponent' end as team,\n"
+             "    coalesce(object = 'tm' and unum = observer_unum, false) as is_observer,\n"
+             "    n_x is null as is_unknown,\n"
+             "    n_x,\n    n_y,\n    n_pos_count,\n    a_x,\n    a_y,\n    distance,\n"
+             f"    {_band_case('distance')} as distance_band,\n"
+             "    error\nfrom measured")
+    return _model(header, [("frames", "select * from stg_frames"),
+                           ("games", "select batch_id, game_id, observer_unum from stg_games"),
+                           ("observed", observed), ("unpivoted", unpivot), ("measured", measured),
+                           ("final", final)])
+
+
+def window_columns_sql() -> list[tuple[str, str]]:
+    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows)."""
+    cols = [("snapshot_id", "varchar"), ("game_id", "varchar"), ("batch_id", "varchar"),
+            ("sequence_id", "integer"), ("lookback", "smallint"), ("end_cycle", "integer"),
+            ("end_row", "bigint"), ("split", "varchar")]
+    cols += [(c, "float") for c in schema.TARGET_COLUMNS]
+    cols += [(f"n_{o}_pos_count", "smallint") for o in schema.OPPONENTS]
+    cols += [(f"dist_{o}", "float") for o in schema.OPPONENTS]
+    return cols
+
+
+def gen_fct_windows() -> str:
+    header = ("-- fct_windows: one row per (lookback, window) of one snapshot: an index into the snapshot's\n"
+              "-- feature array (inputs are rows end_row - lookback + 1 .. end_row), not a copy.\n"
+              "-- materialized: snapshot (rendered by pipeline.snapshot_build, copied to windows.parquet;\n"
+              "-- the fct_windows view in ss2d.duckdb unions every snapshot's file)\n"
+              "-- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy\n"
+              f"-- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,\n"
+              f"-- rounded to 1/{round(1 / DIST_STEP)} m).\n" + GENERATED_NOTE)
+    opp_t = [f"frames.{c}" for c in schema.TARGET_COLUMNS]
+    opp_pc = [f"frames.n_{o}_pos_count" for o in schema.OPPONENTS]
+    frames = ("select\n    frames.batch_id,\n    frames.game_id,\n    frames.cycle,\n"
+              "    (row_number() over (partition by frames.batch_id, frames.game_id order by frames.cycle) - 1)"
+              " as game_row,\n"
+              f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
+              + ",\n".join(f"    {c}" for c in opp_t + opp_pc)
+              + "\nfrom stg_frames as frames\njoin snapshot_games using (batch_id, game_id)")
+    steps = ("select\n    frames.*,\n    sequences.sequence_id,\n    frames.cycle - sequences.start_cycle as step\n"
+             "from frames\njoin sequences\n    on frames.batch_id = sequences.batch_id\n"
+             "    and frames.game_id = sequences.game_id\n"
+             "    -- cycle - row is constant along a sequence (the gap grouping)\n"
+             "    and frames.cycle - frames.game_row = sequences.start_cycle - sequences.start_row")
+    step = round(1 / DIST_STEP)
+    dists = [f"    (round(sqrt((steps.a_{o}_x - steps.obs_x) ** 2 + (steps.a_{o}_y - steps.obs_y) ** 2) * {step})"
+             f" / {step})::float as dist_{o}" for o in schema.OPPONENTS]
+    windows = ("select\n    snapshot_games.snapshot_id,\n    steps.game_id,\n    steps.batch_id,\n"
+               "    steps.sequence_id::integer as sequence_id,\n    lookbacks.lookback,\n"
+               "    steps.cycle as end_cycle,\n    (snapshot_games.row_start + steps.game_row)::bigint as end_row,\n"
+               "    snapshot_games.split,\n"
+               + ",\n".join(f"    steps.{c}" for c in schema.TARGET_COLUMNS) + ",\n"
+               + ",\n".join(f"    steps.n_{o}_pos_count" for o in schema.OPPONENTS) + ",\n"
+               + ",\n".join(dists)
+               + "\nfrom steps\njoin snapshot_games using (batch_id, game_id)\ncross join lookbacks\n"
+               "-- a window of L rows ends at step L - 1 of its sequence or later: none crosses a gap\n"
+               "where steps.step >= lookbacks.lookback - 1")
+    return _model(header, [
+        ("snapshot_games", "select * from dim_snapshot_games\nwhere snapshot_id = '{{ snapshot_id }}'"),
+        ("sequences", "select * from int_playon_sequences"),
+        ("lookbacks", "select unnest({{ lookbacks }})::smallint as lookback"),
+        ("frames", frames), ("steps", steps), ("windows", windows),
+        ("final", "select * from windows")])
+
+
+GENERATED = {
+    "staging/stg_frames.sql": gen_stg_frames,
+    "staging/stg_observations.sql": gen_stg_observations,
+    "intermediate/int_observations.sql": gen_int_observations,
+    "marts/fct_windows.sql": gen_fct_windows,
+}
+
+
+def generate(sql_dir: Path = SQL_DIR, *, check: bool = False) -> list[str]:
+    """Write the generated SQL files (or, with ``check``, list those that are out of sync)."""
+    stale = []
+    for rel, fn in GENERATED.items():
+        path = sql_dir / rel
+        text = fn()
+        if path.exists() and path.read_text() == text:
+            continue
+        stale.append(rel)
+        if not check:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text)
+    return stale
+
+
+# -------------------------------------------------------------------------------------------
+# Connecting and refreshing
+
+SNAPSHOT_DDL = """
+create table if not exists dim_snapshots (
+    snapshot_id varchar primary key,
+    created_at timestamp,
+    path varchar,
+    n_rows bigint,
+    n_games integer,
+    parameters json
+);
+create table if not exists dim_snapshot_games (
+    snapshot_id varchar not null,
+    game_id varchar not null,
+    batch_id varchar not null,
+    sha256 varchar,
+    source_name varchar,
+    observer_unum tinyint,
+    split varchar not null,
+    rows bigint not null,
+    row_start bigint not null,
+    primary key (snapshot_id, game_id)
+);
+"""
+
+
+def as_warehouse(warehouse: Warehouse | str | Path | None) -> Warehouse:
+    if isinstance(warehouse, Warehouse):
+        return warehouse if isinstance(warehouse.root, Path) else Warehouse(Path(warehouse.root))
+    return Warehouse.at(warehouse)
+
+
+def connect(warehouse: Warehouse | str | Path | None = None, *, read_only: bool = False,
+            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None) -> duckdb.DuckDBPyConnection:
+    """Open ``ss2d.duckdb`` of a warehouse (created if missing, unless ``read_only``)."""
+    wh = as_warehouse(warehouse)
+    if not read_only:
+        wh.root.mkdir(parents=True, exist_ok=True)
+    con = duckdb.connect(str(wh.database), read_only=read_only)
+    if memory_limit:
+        con.execute(f"set memory_limit = '{memory_limit}'")
+    if threads:
+        con.execute(f"set threads = {int(threads)}")
+    tmp = wh.root / ".duckdb_tmp"
+    con.execute(f"set temp_directory = {quote_path(tmp)}")
+    return con
+
+
+def sql_files(layer: str, sql_dir: Path = SQL_DIR) -> list[Path]:
+    return sorted((sql_dir / layer).glob("*.sql"))
+
+
+def materialization(text: str, layer: str) -> str:
+    m = MATERIALIZED.search(text)
+    if m:
+        return m.group(1)
+    return "view" if layer in ("staging", "intermediate") else "table"
+
+
+def lake_has_files(wh: Warehouse) -> bool:
+    return wh.frames.exists() and next(wh.frames.glob("*/*/*.parquet"), None) is not None
+
+
+def frames_source(wh: Warehouse) -> str:
+    if not lake_has_files(wh):
+        return empty_relation(frame_columns_sql())
+    glob = str(Path(wh.frames_glob).absolute())
+    return (f"read_parquet({quote_path(glob)}, hive_partitioning = true, "
+            "hive_types = {'batch_id': varchar, 'game_id': varchar})")
+
+
+def windows_source(wh: Warehouse) -> str:
+    snaps = wh.snapshots
+    if not snaps.exists() or next(snaps.glob(f"*/{SNAPSHOT_WINDOWS}"), None) is None:
+        return empty_relation(window_columns_sql())
+    glob = str((snaps / "*" / SNAPSHOT_WINDOWS).absolute())
+    return f"read_parquet({quote_path(glob)}, union_by_name = true)"
+
+
+def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
+    """'view', 'table' or None for a name in the main schema."""
+    row = con.execute("select 'view' from duckdb_views() where view_name = ? and schema_name = 'main' "
+                      "and not internal union all select 'table' from duckdb_tables() where table_name = ? "
+                      "and schema_name = 'main'", [name, name]).fetchone()
+    return row[0] if row else None
+
+
+@dataclass
+class RefreshResult:
+    objects: dict  # name -> "view" | "table"
+    seconds: float
+
+
+def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR) -> RefreshResult:
+    """(Re)create the manifest and snapshot tables if missing, every staging and intermediate
+    object in layer order, and the ``fct_windows`` view over the snapshots' window files."""
+    t0 = time.perf_counter()
+    warehouse = as_warehouse(warehouse)
+    con.execute(manifest.manifest_ddl())
+    con.execute(SNAPSHOT_DDL)
+    params = {"frames_source": frames_source(warehouse)}
+    objects = {}
+    for layer in LAYERS:
+        for path in sql_files(layer, sql_dir):
+            text = path.read_text()
+            kind = materialization(text, layer)
+            query = render(text, **params)
+            name = path.stem
+            existing = object_kind(con, name)
+            if kind not in ("view", "table"):
+                raise ValueError(f"{path}: unknown materialization {kind!r}")
+            if existing and existing != kind:
+                con.execute(f"drop {existing} {name}")
+            if kind == "view":
+                con.execute(f"create or replace view {name} as\n{query}")
+            else:
+                con.execute(f"create or replace table {name} as\n{query}")
+            objects[name] = kind
+    con.execute(f"create or replace view fct_windows as select * from {windows_source(warehouse)}")
+    objects["fct_windows"] = "view"
+    return RefreshResult(objects, time.perf_counter() - t0)
+
+
+def open_warehouse(warehouse: Warehouse | str | Path | None = None, **kw) -> duckdb.DuckDBPyConnection:
+    """``connect`` then ``refresh``: a connection on which every layer is current."""
+    wh = as_warehouse(warehouse)
+    con = connect(wh, **kw)
+    refresh(con, wh)
+    return con
+
+
+# -------------------------------------------------------------------------------------------
+# Assertions and ad-hoc queries
+
+
+@dataclass
+class SqlTestResult:
+    name: str
+    failures: int
+    sample: list
+    seconds: float
+
+    @property
+    def ok(self) -> bool:
+        return self.failures == 0
+
+
+def run_sql_tests(con: duckdb.DuckDBPyConnection, *, sql_dir: Path = SQL_DIR,
+                  names: list[str] | None = None) -> list[SqlTestResult]:
+    """Run every ``sql/tests/*.sql``; each returns the rows that break its rule."""
+    out = []
+    for path in sql_files("tests", sql_dir):
+        if names and path.stem not in names:
+            continue
+        t0 = time.perf_counter()
+        rel = con.sql(path.read_text())
+        rows = rel.fetchall()
+        out.append(SqlTestResult(path.stem, len(rows), rows[:5], time.perf_counter() - t0))
+    return out
+
+
+def analysis_path(name: str, sql_dir: Path = SQL_DIR) -> Path:
+    path = sql_dir / "analysis" / f"{name}.sql"
+    if not path.exists():
+        have = ", ".join(p.stem for p in sql_files("analysis", sql_dir))
+        raise FileNotFoundError(f"no analysis named {name!r} (sql/analysis/{name}.sql); have: {have}")
+    return path
+
+
+def analysis_names(sql_dir: Path = SQL_DIR) -> list[str]:
+    return [p.stem for p in sql_files("analysis", sql_dir)]
+
+
+def run_query(con: duckdb.DuckDBPyConnection, text: str) -> pa.Table:
+    """Run a SQL text (several statements allowed; the last one's result is returned)."""
+    statements = [s for s in split_statements(text) if s.strip()]
+    result = None
+    for s in statements:
+        result = con.execute(s)
+    if result is None or result.description is None:
+        return pa.table({})
+    return result.to_arrow_table()
+
+
+def split_statements(text: str) -> list[str]:
+    """Split on ``;`` outside quotes and comments (enough for the project's SQL files)."""
+    out, buf, i, n = [], [], 0, len(text)
+    quote = None
+    while i < n:
+        ch = text[i]
+        if quote:
+            buf.append(ch)
+            if ch == quote:
+                quote = None
+        elif ch in ("'", '"'):
+            quote = ch
+            buf.append(ch)
+        elif text.startswith("--", i):
+            j = text.find("\n", i)
+            j = n if j < 0 else j
+            buf.append(text[i:j])
+            i = j
+            continue
+        elif ch == ";":
+            out.append("".join(buf))
+            buf = []
+        else:
+            buf.append(ch)
+        i += 1
+    out.append("".join(buf))
+    return [s for s in out if s.strip() and not all(l.strip().startswith("--") or not l.strip()
+                                                     for l in s.splitlines())]
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    cmd = argv[0] if argv else "generate"
+    if cmd == "generate":
+        for rel in generate():
+            print(f"wrote sql/{rel}")
+        return 0
+    if cmd == "check":
+        stale = generate(check=True)
+        for rel in stale:
+            print(f"out of sync: sql/{rel}")
+        return 1 if stale else 0
+    if cmd in ("refresh", "test"):
+        wh = Warehouse.at(argv[1] if len(argv) > 1 else None)
+        con = open_warehouse(wh)
+        if cmd == "test":
+            results = run_sql_tests(con)
+            for r in results:
+                print(f"{'ok  ' if r.ok else 'FAIL'} {r.name} ({r.failures} rows, {r.seconds:.2f} s)")
+            return 0 if all(r.ok for r in results) else 1
+        return 0
+    print(f"usage: python -m pipeline.warehouse generate|check|refresh [ROOT]|test [ROOT]", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
