@@ -12,7 +12,10 @@ import sys
 #: subcommand modules, in the order ``ss2d --help`` lists them
 COMMANDS = [
     "flows.commands.inspect",
+    "flows.commands.train",
+    "flows.commands.evaluate",
     "flows.commands.ingest",
+    "flows.commands.server",
 ]
 
 

@@ -1,0 +1,237 @@
+"""``ss2d server start|serve|status|stop|env``: the project's local Prefect server and the
+process that serves its deployments.
+
+- ``start``: ``prefect server start`` on 127.0.0.1 (SQLite under ``PREFECT_HOME``, default
+  ``<repo>/.prefect``, analytics off), detached, logs in ``$PREFECT_HOME/server.log``; returns
+  once ``/api/health`` answers (not after a sleep). Prints the ``PREFECT_API_URL`` to export.
+- ``serve``: ``python -m flows.serve`` with that URL; ``--detach`` runs it in the background
+  (logs in ``$PREFECT_HOME/serve.log``).
+- ``stop``: stops the serve process, then the server (SIGTERM to its process group, a second
+  SIGTERM since a Prefect runner ignores its first, SIGKILL after ``--timeout``).
+- ``status``: health and process ids. ``env``: the shell lines to export.
+
+Examples
+--------
+>>> api_url("127.0.0.1", 4200)
+'http://127.0.0.1:4200/api'
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+from pipeline.paths import REPO_ROOT
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 4200
+START_TIMEOUT_S = 180.0
+
+
+def prefect_home() -> Path:
+    return Path(os.environ.get("PREFECT_HOME") or REPO_ROOT / ".prefect").resolve()
+
+
+def api_url(host: str, port: int) -> str:
+    return f"http://{host}:{port}/api"
+
+
+def server_env(host: str, port: int) -> dict[str, str]:
+    """Environment of every process that talks to the project's server."""
+    env = dict(os.environ)
+    env.update(PREFECT_HOME=str(prefect_home()), PREFECT_API_URL=api_url(host, port),
+               PREFECT_SERVER_ANALYTICS_ENABLED="false", DO_NOT_TRACK="1",
+               PREFECT_SERVER_API_HOST=host, PREFECT_SERVER_API_PORT=str(port))
+    return env
+
+
+def healthy(url: str, timeout: float = 2.0) -> bool:
+    try:
+        with urllib.request.urlopen(url.rstrip("/") + "/health", timeout=timeout) as r:
+            return r.status == 200
+    except (urllib.error.URLError, OSError, ValueError):
+        return False
+
+
+def wait_healthy(url: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if healthy(url):
+            return True
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.25)
+    return False
+
+
+#: deployments ``serve --detach`` waits for before it returns
+SERVED_NAMES = ("ingest/batch",)
+
+
+def wait_deployments(url: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:
+    """Until the served deployments are registered (so ``prefect deployment run`` finds them)."""
+    deadline = time.monotonic() + timeout
+    todo = list(SERVED_NAMES)
+    while todo and time.monotonic() < deadline:
+        try:
+            with urllib.request.urlopen(f"{url.rstrip('/')}/deployments/name/{todo[0]}", timeout=2.0) as r:
+                if r.status == 200:
+                    todo.pop(0)
+                    continue
+        except (urllib.error.URLError, OSError, ValueError):
+            pass
+        if proc is not None and proc.poll() is not None:
+            return False
+        time.sleep(0.25)
+    return not todo
+
+
+def _pid_file(name: str) -> Path:
+    return prefect_home() / f"{name}.pid"
+
+
+def _read_pid(name: str) -> int | None:
+    try:
+        pid = int(_pid_file(name).read_text().strip())
+    except (OSError, ValueError):
+        return None
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return None
+    return pid
+
+
+def _spawn(name: str, cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
+    home = prefect_home()
+    home.mkdir(parents=True, exist_ok=True)
+    log = open(home / f"{name}.log", "ab")
+    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            cwd=str(REPO_ROOT), start_new_session=True)
+    _pid_file(name).write_text(str(proc.pid))
+    return proc
+
+
+def _stop(name: str, timeout: float) -> bool:
+    """SIGTERM the process group we started, again after a moment, SIGKILL at the deadline."""
+    pid = _read_pid(name)
+    if pid is None:
+        _pid_file(name).unlink(missing_ok=True)
+        return False
+    deadline = time.monotonic() + timeout
+    sent = 0
+    while time.monotonic() < deadline:
+        try:
+            if sent < 2:
+                os.killpg(pid, signal.SIGTERM)
+                sent += 1
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(1.0)
+    else:
+        try:
+            os.killpg(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    # reap when it is our child, wait until it is gone otherwise
+    for _ in range(50):
+        try:
+            os.kill(pid, 0)
+            time.sleep(0.1)
+        except ProcessLookupError:
+            break
+    _pid_file(name).unlink(missing_ok=True)
+    return True
+
+
+def start(args) -> int:
+    url = api_url(args.host, args.port)
+    if healthy(url):
+        print(f"server already healthy at {url}")
+    else:
+        env = server_env(args.host, args.port)
+        cmd = [sys.executable, "-m", "prefect", "server", "start", "--host", args.host, "--port", str(args.port),
+               "--log-level", "WARNING", "--analytics-off"] + (["--no-services"] if args.no_services else [])
+        proc = _spawn("server", cmd, env)
+        t0 = time.monotonic()
+        if not wait_healthy(url, args.timeout, proc):
+            print(f"server did not become healthy at {url} within {args.timeout:.0f} s; "
+                  f"see {prefect_home() / 'server.log'}", file=sys.stderr)
+            _stop("server", 10)
+            return 1
+        print(f"server healthy at {url} after {time.monotonic() - t0:.1f} s (pid {proc.pid}, "
+              f"PREFECT_HOME={prefect_home()})")
+    print(f"export PREFECT_API_URL={url}")
+    return 0
+
+
+def serve(args) -> int:
+    url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)
+    if not wait_healthy(url, args.timeout):
+        print(f"no healthy Prefect server at {url}: run `ss2d server start` first", file=sys.stderr)
+        return 1
+    env = server_env(args.host, args.port)
+    env["PREFECT_API_URL"] = url
+    cmd = [sys.executable, "-m", "flows.serve"]
+    if args.detach:
+        if _read_pid("serve"):
+            print(f"serve already running (pid {_read_pid('serve')})")
+            return 0
+        proc = _spawn("serve", cmd, env)
+        if not wait_deployments(url, args.timeout, proc):
+            print(f"deployments not registered within {args.timeout:.0f} s; see {prefect_home() / 'serve.log'}",
+                  file=sys.stderr)
+            return 1
+        print(f"serving deployments against {url} (pid {proc.pid}, log {prefect_home() / 'serve.log'})")
+        return 0
+    os.execve(sys.executable, cmd, env)  # foreground: Ctrl-C stops it
+
+
+def stop(args) -> int:
+    stopped_serve = _stop("serve", args.timeout)
+    stopped_server = _stop("server", args.timeout)
+    print(f"serve: {'stopped' if stopped_serve else 'not running'}; "
+          f"server: {'stopped' if stopped_server else 'not running'}")
+    return 0
+
+
+def status(args) -> int:
+    url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)
+    info = {"api_url": url, "healthy": healthy(url), "server_pid": _read_pid("server"),
+            "serve_pid": _read_pid("serve"), "prefect_home": str(prefect_home())}
+    print(json.dumps(info, indent=2))
+    return 0 if info["healthy"] else 1
+
+
+def env(args) -> int:
+    print(f"export PREFECT_HOME={prefect_home()}")
+    print(f"export PREFECT_API_URL={api_url(args.host, args.port)}")
+    print("export PREFECT_SERVER_ANALYTICS_ENABLED=false")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("server", help="local Prefect server and the process serving the deployments")
+    ssub = p.add_subparsers(dest="server_command", required=True)
+    for name, fn, helptext in (("start", start, "start the Prefect server (detached), wait for /api/health"),
+                               ("serve", serve, "serve the deployments of flows/deployments.py"),
+                               ("stop", stop, "stop the serve process and the server"),
+                               ("status", status, "health and process ids"),
+                               ("env", env, "print the environment lines to export")):
+        q = ssub.add_parser(name, help=helptext)
+        q.add_argument("--host", default=DEFAULT_HOST)
+        q.add_argument("--port", type=int, default=int(os.environ.get("SS2D_PREFECT_PORT", DEFAULT_PORT)))
+        q.add_argument("--timeout", type=float, default=START_TIMEOUT_S if name != "stop" else 30.0)
+        if name == "start":
+            q.add_argument("--no-services", action="store_true", help="API only (no scheduler services)")
+        if name == "serve":
+            q.add_argument("--detach", action="store_true", help="run in the background")
+        q.set_defaults(func=fn)

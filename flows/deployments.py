@@ -1,0 +1,28 @@
+"""The deployments that ``flows/serve.py`` serves, listed explicitly in one place.
+
+A new deployment is one factory in ``DEPLOYMENTS`` (the retrain flow adds its own here).
+Users trigger them by name, e.g. ``prefect deployment run 'ingest/batch' --param batch_dir=DIR``.
+"""
+
+from __future__ import annotations
+
+
+def ingest_deployment():
+    """``ingest/batch``: ingest the batch directory given as ``batch_dir``."""
+    from flows.ingest import ingest
+
+    return ingest.to_deployment(
+        name="batch",
+        description="Ingest one AutoTest batch directory: Parquet lake, MCAP archive, quarantine, manifest.",
+        tags=["ss2d", "ingest"],
+    )
+
+
+#: factories of the served deployments, in the order ``serve`` lists them
+DEPLOYMENTS = [
+    ingest_deployment,
+]
+
+
+def all_deployments() -> list:
+    return [make() for make in DEPLOYMENTS]
