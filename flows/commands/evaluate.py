@@ -1,0 +1,67 @@
+"""``ss2d evaluate``: score registered models and the baselines on a snapshot's test split or on
+any ingested batch; metrics go to the warehouse table ``eval_metrics``, figures and a markdown
+report to ``warehouse/reports/<eval_id>/``."""
+
+from __future__ import annotations
+
+import json
+import tempfile
+
+
+def run(args) -> int:
+    from pipeline.paths import Warehouse
+    from pipeline.snapshot import open_snapshot
+    from training.evaluate import Method, batch_snapshot, evaluate_snapshot, headline, store_metrics
+    from training.registry import Registry
+    from training.report import write_report
+    from training.train import resolve_snapshot
+
+    wh = Warehouse.at(args.warehouse)
+    reg = Registry(wh.root)
+    refs = args.model or (["champion"] if reg.champion() else [])
+    methods = [] if args.no_baselines else [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
+    for ref in refs:
+        model, cfg = reg.load(ref)
+        name = ref if ref not in ("champion", "latest") else f"{cfg['model']}:{cfg['run_id'][-6:]}"
+        methods.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
+                              model, int(cfg["lookback"]), cfg["run_id"]))
+    if not methods:
+        print("ss2d evaluate: nothing to score (no --model, no champion, --no-baselines)")
+        return 2
+    tmp = None
+    if args.batch:
+        tmp = tempfile.TemporaryDirectory(prefix="ss2d-eval-")
+        snap = open_snapshot(batch_snapshot(wh, args.batch, tmp.name))
+        res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="batch",
+                                source_id=args.batch)
+    else:
+        if not args.snapshot:
+            print("ss2d evaluate: give --snapshot S or --batch B")
+            return 2
+        snap = resolve_snapshot(args.snapshot, args.warehouse)
+        res = evaluate_snapshot(snap, methods, split=args.split, lookback=args.lookback)
+    n = store_metrics(res, wh.database)
+    report = write_report(res, args.report or wh.reports / res.eval_id)
+    for m in methods:
+        if m.kind == "model":
+            reg.write_metrics(m.run_id, {"evaluation": {"eval_id": res.eval_id, "source": res.source_id,
+                                                        "mean_pc_ge3": res.metric(m.name)}})
+    print(json.dumps({"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
+                      "headline": headline(res)}, indent=2, default=str))
+    if tmp:
+        tmp.cleanup()
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("evaluate", help="score models and baselines (last-seen, kinematic); metrics, figures, report")
+    p.add_argument("--snapshot", help="snapshot directory or id")
+    p.add_argument("--batch", help="an ingested batch id: every game of it is scored")
+    p.add_argument("--model", action="append", help="run id, prefix, 'champion' or 'latest' (repeatable; "
+                                                      "default: the champion)")
+    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--lookback", type=int, default=None, help="window set (default: the largest a model needs, >= 5)")
+    p.add_argument("--no-baselines", action="store_true")
+    p.add_argument("--report", default=None, help="report folder (default warehouse/reports/<eval_id>)")
+    p.add_argument("--warehouse", default=None)
+    p.set_defaults(func=run)

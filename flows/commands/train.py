@@ -1,0 +1,115 @@
+"""``ss2d train``: train one model on a snapshot; ``ss2d models``: the model registry."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from training.models import ARCHITECTURES, TARGETS
+
+
+def run_train(args) -> int:
+    from training.train import TrainConfig, train
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    resume = bool(args.resume)
+    if resume:
+        from training.registry import Registry
+        from training.train import config_from_json
+
+        reg = Registry(args.warehouse)
+        cfg = config_from_json(reg.run_dir(args.resume) / "config.json")
+        cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
+        cfg.progress = not args.quiet
+    else:
+        cfg = TrainConfig(snapshot=args.snapshot, model=args.model, lookback=args.lookback, target=args.target,
+                          dnn_window=args.dnn_window, batch_size=args.batch_size, lr=args.lr,
+                          epochs=30 if args.epochs is None else args.epochs, patience=args.patience,
+                          eval_batches=args.eval_batches, max_minutes=args.max_minutes, seed=args.seed,
+                          device=args.device, warehouse=args.warehouse, run_id=args.run_id,
+                          num_threads=args.threads, progress=not args.quiet)
+    res = train(cfg, resume=resume)
+    out = {"run_id": res.run_id, "run_dir": str(res.run_dir), "best_val_loss": res.best_val_loss,
+           "best_epoch": res.best_epoch, "epochs_run": res.epochs_run, "stopped": res.stopped}
+    if args.promote:
+        from training.registry import Registry
+
+        Registry(args.warehouse).promote(res.run_id, reason="ss2d train --promote")
+        out["promoted"] = True
+    print(json.dumps(out, indent=2))
+    return 0
+
+
+def run_models(args) -> int:
+    from training.registry import Registry
+
+    reg = Registry(args.warehouse)
+    if args.action == "list":
+        champ = (reg.champion() or {}).get("run_id")
+        for r in reg.runs():
+            c, tr = r["config"], r["metrics"].get("training", {})
+            ev = r["metrics"].get("evaluation", {})
+            print(f"{'*' if r['run_id'] == champ else ' '} {r['run_id']}  {c['model']:<11} L={c['lookback']:<2} "
+                  f"{c['target']:<8} snapshot={c.get('snapshot_id')}  val={tr.get('best_val_loss', float('nan')):.5f}"
+                  + (f"  pc>=3 mean={ev['mean_pc_ge3']:.2f} m" if ev.get("mean_pc_ge3") is not None else ""))
+        return 0
+    if args.action == "champion":
+        print(json.dumps(reg.champion(), indent=2))
+        return 0
+    if args.action == "promote":
+        if not args.run:
+            print("ss2d models promote RUN", file=sys.stderr)
+            return 2
+        print(json.dumps(reg.promote(reg.resolve(args.run), reason=args.reason), indent=2))
+        return 0
+    if args.action == "export":
+        from training.export import export_registered
+
+        print(json.dumps(export_registered(reg, args.run or "champion", path=args.output), indent=2))
+        return 0
+    if args.action == "decisions":
+        for d in reg.decisions():
+            print(json.dumps(d))
+        return 0
+    return 2
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train a model (DNN, LSTM, Transformer) on a training snapshot")
+    p.add_argument("--snapshot", help="snapshot directory or id (under the warehouse's snapshots/)")
+    p.add_argument("--model", default="lstm7", choices=list(ARCHITECTURES))
+    p.add_argument("--lookback", type=int, default=5)
+    p.add_argument("--target", default="residual", choices=list(TARGETS),
+                   help="residual: predict accurate - noisy where held (default); absolute: the position")
+    p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 30)")
+    p.add_argument("--patience", type=int, default=4, help="early stopping: epochs without validation gain")
+    p.add_argument("--eval-batches", type=int, default=50, help="batches per split in the loss estimate")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--run-id", default=None)
+    p.add_argument("--resume", metavar="RUN_ID", default=None, help="continue a run from its last checkpoint")
+    p.add_argument("--promote", action="store_true", help="make the run the champion")
+    p.add_argument("--warehouse", default=None, help="warehouse root (default $SS2D_WAREHOUSE or ./warehouse)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=lambda a: run_train(a) if (a.snapshot or a.resume) else _need_snapshot())
+
+    m = sub.add_parser("models", help="model registry: list, champion, promote, export (ONNX), decisions")
+    m.add_argument("action", choices=["list", "champion", "promote", "export", "decisions"])
+    m.add_argument("run", nargs="?", help="run id, prefix, 'latest' or 'champion'")
+    m.add_argument("--reason", default="manual (ss2d models promote)")
+    m.add_argument("--output", default=None, help="export: ONNX path (default <run>/model.onnx)")
+    m.add_argument("--warehouse", default=None)
+    m.set_defaults(func=run_models)
+
+
+def _need_snapshot() -> int:
+    print("ss2d train: --snapshot is required (or --resume RUN_ID)", file=sys.stderr)
+    return 2

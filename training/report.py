@@ -1,0 +1,73 @@
+"""A markdown report of one evaluation: the headline table, the breakdowns and the figures.
+
+``write_report(result, folder)`` writes ``report.md`` and its PNG figures into ``folder``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from training import figures
+from training.evaluate import DIST_LABELS, PC_LABELS, EvalResult, headline
+
+
+def _f(v, digits=2):
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def _pct(v):
+    return "-" if v is None else f"{100 * v:.0f} %"
+
+
+def write_report(result: EvalResult, folder: str | Path, *, title: str | None = None,
+                 reference: str = "last_seen") -> Path:
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    methods = list(result.errors)
+    models = [m.name for m in result.methods if m.kind == "model"]
+    figs = {"samples": figures.samples_per_pos_count(result, folder / "samples_per_pos_count.png"),
+            "distance": figures.error_vs_distance(result, folder / "error_vs_distance.png"),
+            "pos_count": figures.error_vs_pos_count(result, folder / "error_vs_pos_count.png")}
+    heat = []
+    pairs = [(m, reference) for m in models] + [(m, "kinematic") for m in models[:1]]
+    if len(models) >= 2:
+        pairs.append((models[0], models[1]))
+    for a, b in pairs:
+        for scope in ("all", "opp5"):
+            p = folder / f"heatmap_{a}_minus_{b}_{scope}.png".replace(" ", "_").replace("(", "").replace(")", "")
+            heat.append((a, b, scope, figures.heatmap_difference(result, a, b, p, scope=scope)))
+    ref = result.metric(reference, "pos_count_ge3")
+    L = [f"# {title or 'Evaluation ' + result.eval_id}", "",
+         f"Source: {result.source_kind} `{result.source_id}` (snapshot `{result.snapshot_id}`), split `{result.split}`, "
+         f"{len(result.windows)} windows of lookback {result.lookback}, {len(set(result.windows.game_id))} games.", "",
+         "## Headline (metres)", "",
+         "| method | mean pc>=3 | median | p90 | vs last-seen | known | forgotten (coverage) | opp5 pc>=3 | opp5 known |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for h in headline(result):
+        gain = None if ref is None or h["mean_pc_ge3"] is None or h["method"] == reference else 1 - h["mean_pc_ge3"] / ref
+        L.append(f"| {h['method']} | {_f(h['mean_pc_ge3'])} | {_f(h['median_pc_ge3'])} | {_f(h['p90_pc_ge3'])} | "
+                 f"{_pct(gain)} | {_f(h['mean_known'])} | {_f(h['mean_unknown'])} ({_pct(h['coverage_unknown'])}) | "
+                 f"{_f(h['opp5_mean_pc_ge3'])} | {_f(h['opp5_mean_known'])} |")
+    for scope in ("all", "opp5"):
+        L += ["", f"## Mean error by pos_count ({scope}; n = samples)", "",
+              "| pos_count | n | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+        for lab in PC_LABELS:
+            n = result.metric(methods[0], "pos_count", scope=scope, stat="n", pos_count_bin=lab)
+            L.append(f"| {lab} | {n} | " + " | ".join(_f(result.metric(m, "pos_count", scope=scope, pos_count_bin=lab))
+                                                    for m in methods) + " |")
+        L += ["", f"## Mean error by observer distance ({scope}, held opponents)", "",
+              "| distance (m) | n | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+        for lab in DIST_LABELS:
+            n = result.metric(methods[0], "distance", scope=scope, stat="n", distance_bin=lab)
+            L.append(f"| {lab} | {n} | " + " | ".join(_f(result.metric(m, "distance", scope=scope, distance_bin=lab))
+                                                    for m in methods) + " |")
+    L += ["", "## Figures", "", f"![samples per pos_count]({figs['samples'].name})", "",
+          f"![error against distance]({figs['distance'].name})", "", f"![error against pos_count]({figs['pos_count'].name})", ""]
+    for a, b, scope, p in heat:
+        L += [f"Error difference {a} - {b} ({scope}; negative: {a} better):", "", f"![{a} - {b}]({p.name})", ""]
+    L += ["Cells and bins with fewer than 100 samples are hidden in the heatmaps.", ""]
+    out = folder / "report.md"
+    out.write_text("\n".join(L))
+    (folder / "metrics.json").write_text(json.dumps(result.metrics, default=str))
+    return out
