@@ -94,12 +94,12 @@ def write_snapshot(games: list[GameInput], out: str | Path, *, lookbacks=(5, 10,
         feats.append(f)
         cycles = t.column("cycle").to_numpy().astype(np.int64)
         seq = sequence_ids(cycles)
-        seq_ids = np.array([f"{g.game_id}:{s}" for s in seq], dtype=object)
+        seq_ids = seq.astype(np.int32)
         targets = {c: _col(t, c).astype(np.float32) for c in schema.TARGET_COLUMNS}
         ox = _col(t, f"a_tm{g.observer_unum}_x").astype(np.float32)
         oy = _col(t, f"a_tm{g.observer_unum}_y").astype(np.float32)
         rows = {"row": np.arange(row_start, row_start + n, dtype=np.int64), "game_id": [g.game_id] * n,
-                "batch_id": [g.batch_id] * n, "cycle": cycles, "sequence_id": seq_ids, **targets,
+                "batch_id": [g.batch_id] * n, "cycle": cycles.astype(np.int32), "sequence_id": seq_ids,
                 "a_obs_x": ox, "a_obs_y": oy}
         row_tabs.append(pa.table(rows))
         pcs = {u: t.column(f"n_opp{u}_pos_count").cast(pa.int16()) for u in range(1, schema.N_PLAYERS + 1)}
@@ -108,8 +108,8 @@ def write_snapshot(games: list[GameInput], out: str | Path, *, lookbacks=(5, 10,
         for L in lookbacks:
             ends = window_end_rows(seq, L)
             m = len(ends)
-            cols = {"snapshot_id": [snapshot_id] * m, "game_id": [g.game_id] * m, "sequence_id": seq_ids[ends],
-                    "lookback": np.full(m, L, dtype=np.int32), "end_cycle": cycles[ends],
+            cols = {"snapshot_id": [snapshot_id] * m, "game_id": [g.game_id] * m, "batch_id": [g.batch_id] * m,
+                    "sequence_id": seq_ids[ends], "lookback": np.full(m, L, dtype=np.int16), "end_cycle": cycles[ends],
                     "end_row": (ends + row_start).astype(np.int64), "split": [g.split] * m}
             for c in schema.TARGET_COLUMNS:
                 cols[c] = targets[c][ends]
@@ -134,7 +134,8 @@ def write_snapshot(games: list[GameInput], out: str | Path, *, lookbacks=(5, 10,
     pq.write_table(pa.concat_tables(win_tabs), out / paths.SNAPSHOT_WINDOWS)
     manifest = SnapshotManifest(snapshot_id, dt.datetime.now(dt.timezone.utc).isoformat(), int(arr.shape[0]),
                                 len(schema.FEATURE_COLUMNS), list(schema.FEATURE_COLUMNS), list(lookbacks),
-                                {"unknown": unknown, "builder": "training.adhoc_snapshot"}, metas, wcount)
+                                {"lookbacks": list(lookbacks), "unknown": unknown, "row_targets": False,
+                                 "builder": "training.adhoc_snapshot"}, metas, wcount)
     (out / paths.SNAPSHOT_MANIFEST).write_text(manifest.to_json())
     return out
 

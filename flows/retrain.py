@@ -1,0 +1,198 @@
+"""The ``retrain`` flow: snapshot the ingested batches, train a challenger, score it on the frozen
+test games beside the champion, promote it only if it is better, and record the decision.
+
+Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build``; the test games
+are a pure function of the game ids, so they stay the same from one snapshot to the next),
+``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
+champion and both baselines on the same test windows; metrics into ``eval_metrics``, a report
+into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
+``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
+
+Rule: the challenger is promoted when there is no champion, or when its mean position error at
+pos_count >= 3 on the test games is below the champion's by more than ``min_improvement``
+(a fraction; default 0: any gain).
+
+Served as the deployment ``retrain/nightly`` (cron, nightly by default) in
+``flows/deployments.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+
+from pipeline.paths import Warehouse
+
+DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
+DECISIONS_TABLE = "model_decisions"
+RULE = "mean position error at pos_count >= 3 on the snapshot's test games (all opponents)"
+
+
+@task(name="build_training_snapshot")
+def build_training_snapshot(warehouse_root: str, batches: list[str] | None, lookbacks: list[int],
+                            split: dict | None) -> str:
+    from pipeline.snapshot_build import build_snapshot
+
+    res = build_snapshot(warehouse_root, batches=batches, lookbacks=tuple(sorted(set(lookbacks))), split=split)
+    return str(res.path)
+
+
+@task(name="train_challenger")
+def train_challenger(snapshot: str, warehouse_root: str, train_config: dict) -> str:
+    from training.train import TrainConfig, train
+
+    cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse_root, progress=False, **train_config)
+    return train(cfg).run_id
+
+
+@task(name="score")
+def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | None) -> dict:
+    from pipeline.snapshot import open_snapshot
+    from training.evaluate import Method, evaluate_snapshot, store_metrics
+    from training.registry import Registry
+    from training.report import write_report
+
+    wh = Warehouse.at(warehouse_root)
+    reg = Registry(wh.root)
+    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
+    names = {}
+    for role, run_id in (("challenger", challenger), ("champion", champion)):
+        if run_id is None:
+            continue
+        model, cfg = reg.load(run_id)
+        names[role] = f"{role}:{cfg['model']}"
+        methods.append(Method(names[role], "model", model, int(cfg["lookback"]), run_id))
+    res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
+    store_metrics(res, wh.database)
+    report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
+    out = {"eval_id": res.eval_id, "report": str(report), "n_test_windows": len(res.windows)}
+    for role, name in names.items():
+        out[role] = {"name": name, "mean_pc_ge3": res.metric(name), "median_pc_ge3": res.metric(name, stat="median"),
+                     "mean_known": res.metric(name, "known"), "mean_unknown": res.metric(name, "unknown")}
+    out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
+    out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
+    for role in names:
+        reg.write_metrics(challenger if role == "challenger" else champion, {"evaluation": {"eval_id": res.eval_id, "snapshot_id": res.snapshot_id,
+                                                                                     **out[role]}})
+    return out
+
+
+def decide_rule(challenger: float | None, champion: float | None, min_improvement: float = 0.0) -> tuple[bool, str]:
+    """(promote?, why) from the two mean errors at pos_count >= 3."""
+    if champion is None:
+        return True, "no champion yet"
+    if challenger is None:
+        return False, "challenger has no score at pos_count >= 3"
+    if challenger < champion * (1.0 - min_improvement):
+        return True, f"challenger {challenger:.3f} m < champion {champion:.3f} m"
+    return False, f"challenger {challenger:.3f} m does not beat champion {champion:.3f} m"
+
+
+def _record_decision_table(database: Path, decision: dict) -> None:
+    import duckdb
+
+    for attempt in range(20):
+        try:
+            con = duckdb.connect(str(database))
+            break
+        except duckdb.IOException:
+            time.sleep(0.5)
+    else:
+        raise RuntimeError(f"{database}: busy")
+    try:
+        con.execute(f"create table if not exists {DECISIONS_TABLE} (decided_at timestamp, flow_run_id varchar, "
+                    "snapshot_id varchar, challenger varchar, champion_before varchar, champion_after varchar, "
+                    "promoted boolean, reason varchar, challenger_mean_pc_ge3 double, champion_mean_pc_ge3 double, "
+                    "eval_id varchar, detail json)")
+        con.execute(f"insert into {DECISIONS_TABLE} values (current_timestamp, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    [decision.get("flow_run_id"), decision["snapshot_id"], decision["challenger"],
+                     decision["champion_before"], decision["champion_after"], decision["promoted"], decision["reason"],
+                     decision["challenger_mean_pc_ge3"], decision["champion_mean_pc_ge3"], decision["eval_id"],
+                     json.dumps(decision, default=str)])
+    finally:
+        con.close()
+
+
+@task(name="decide")
+def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | None, scores: dict,
+           min_improvement: float, flow_run_id: str | None) -> dict:
+    from pipeline.snapshot import open_snapshot
+    from training.registry import Registry
+
+    reg = Registry(warehouse_root)
+    ch = scores.get("challenger", {}).get("mean_pc_ge3")
+    cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
+    promote, why = decide_rule(ch, cp, min_improvement)
+    if promote:
+        reg.promote(challenger, reason=f"retrain: {why}")
+    decision = {"flow_run_id": flow_run_id, "snapshot_id": open_snapshot(snapshot).snapshot_id,
+                "challenger": challenger, "champion_before": champion,
+                "champion_after": challenger if promote else champion, "promoted": promote, "reason": why,
+                "rule": RULE, "min_improvement": min_improvement, "challenger_mean_pc_ge3": ch,
+                "champion_mean_pc_ge3": cp, "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
+                "kinematic_mean_pc_ge3": scores["kinematic"]["mean_pc_ge3"], "eval_id": scores["eval_id"],
+                "report": scores["report"]}
+    reg.record_decision(decision)
+    _record_decision_table(Warehouse.at(warehouse_root).database, decision)
+    return decision
+
+
+def _markdown(d: dict) -> str:
+    f = lambda v: "-" if v is None else f"{v:.3f} m"  # noqa: E731
+    return "\n".join([f"# retrain: {'PROMOTED' if d['promoted'] else 'kept champion'}", "",
+                      f"{d['reason']} (rule: {d['rule']})", "", "| | mean error pc>=3 |", "|---|---|",
+                      f"| challenger `{d['challenger']}` | {f(d['challenger_mean_pc_ge3'])} |",
+                      f"| champion `{d['champion_before']}` | {f(d['champion_mean_pc_ge3'])} |",
+                      f"| last-seen | {f(d['last_seen_mean_pc_ge3'])} |", f"| kinematic | {f(d['kinematic_mean_pc_ge3'])} |",
+                      "", f"snapshot `{d['snapshot_id']}`, eval `{d['eval_id']}`, report `{d['report']}`"])
+
+
+@flow(name="retrain", log_prints=True)
+def retrain(warehouse_root: str | None = None, batches: list[str] | None = None, model: str = "lstm7",
+            lookback: int = 5, target: str = "residual", epochs: int = 30, max_minutes: float | None = 30.0,
+            seed: int = 0, split: dict | None = None, min_improvement: float = 0.0,
+            train_overrides: dict | None = None, snapshot: str | None = None) -> dict:
+    """Retrain and maybe promote.
+
+    Parameters
+    ----------
+    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
+    batches : batch ids to snapshot (default every ingested batch).
+    model, lookback, target, epochs, max_minutes, seed : the challenger's training config;
+        ``train_overrides`` sets any other ``TrainConfig`` field (``lr``, ``patience``, ...).
+    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
+    min_improvement : the share by which the challenger must beat the champion.
+    snapshot : an existing snapshot directory instead of building one.
+
+    Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``).
+    """
+    from prefect.runtime import flow_run as runtime_flow_run
+
+    from training.registry import Registry
+
+    logger = get_run_logger()
+    root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
+    reg = Registry(root)
+    champ = (reg.champion() or {}).get("run_id")
+    champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
+    snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], split)
+    logger.info("snapshot %s", snap)
+    cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
+           "seed": seed, **(train_overrides or {})}
+    challenger = train_challenger(snap, root, cfg)
+    logger.info("challenger %s trained; champion %s", challenger, champ)
+    scores = score(snap, root, challenger, champ)
+    decision = decide(root, snap, challenger, champ, scores, min_improvement,
+                      str(runtime_flow_run.id) if runtime_flow_run.id else None)
+    create_markdown_artifact(_markdown(decision), key="retrain-decision",
+                             description="retrain: challenger vs champion")
+    logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])
+    return decision
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(json.dumps(retrain(), indent=2, default=str))
