@@ -1,0 +1,62 @@
+"""A batch of games in parallel worker processes (``concurrent.futures``).
+
+Each worker runs :func:`pipeline.simulate.game.simulate_game` for one game index at a time and
+returns a small summary; a worker holds one game in memory at a time, whatever the batch size.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Callable, Iterator
+
+from pipeline import schema
+from pipeline.simulate import constants as K
+from pipeline.simulate.game import simulate_game
+
+
+def _one(args: tuple) -> dict:
+    seed, index, out_dir, writers, n_cycles, servers = args
+    s = simulate_game(seed, index, out_dir, writers=writers, n_cycles=n_cycles, servers=servers)
+    try:
+        import resource
+        s["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    except ImportError:  # pragma: no cover - not on Linux
+        pass
+    s["pid"] = os.getpid()
+    return s
+
+
+def iter_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int = 1, writers: tuple[int, ...] = (9,),
+               n_cycles: int = schema.CYCLES_PER_MATCH, servers: int = K.DEFAULT_SERVERS,
+               start: int = 0) -> Iterator[dict]:
+    """Simulate games ``start .. start + n_games - 1`` of batch ``seed``; yields each game's
+    summary in game order as it completes."""
+    if n_games < 0 or workers < 1:
+        raise ValueError("n_games must be >= 0 and workers >= 1")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jobs = [(seed, i, str(out_dir), tuple(writers), n_cycles, servers) for i in range(start, start + n_games)]
+    if workers == 1:
+        for j in jobs:
+            yield _one(j)
+        return
+    # fork is cheap and safe here (no threads yet); spawn elsewhere
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=50) as ex:
+        yield from ex.map(_one, jobs, chunksize=1)
+
+
+def simulate_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int = 1,
+                   writers: tuple[int, ...] = (9,), n_cycles: int = schema.CYCLES_PER_MATCH,
+                   servers: int = K.DEFAULT_SERVERS, progress: Callable[[dict], None] | None = None) -> list[dict]:
+    """Simulate a whole batch; returns the per-game summaries (file names, rows, score)."""
+    out = []
+    for s in iter_batch(n_games, out_dir, seed=seed, workers=workers, writers=writers, n_cycles=n_cycles,
+                        servers=servers):
+        out.append(s)
+        if progress:
+            progress(s)
+    return out
