@@ -99,7 +99,7 @@ def _open_client(dask_address: str | None, workers: int | None):
     if dask_address:
         return Client(dask_address), None
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
 
 
@@ -194,6 +194,7 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "worker_cpu_s": worker_cpu, "orchestration_cpu_s": orchestration_cpu_s,
         "orchestration_share": orchestration_cpu_s / (orchestration_cpu_s + worker_cpu)
         if (orchestration_cpu_s + worker_cpu) else None,
+        "worker_processes": len({r["pid"] for r in results if r.get("pid")}),
         "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
