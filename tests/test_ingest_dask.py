@@ -1,0 +1,81 @@
+"""The same flow against an external Dask cluster: a scheduler and two workers started as
+``dask scheduler`` / ``dask worker`` subprocesses on loopback; only the address changes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.paths import REPO_ROOT
+from tests.test_ingest import manifest_rows, run_flow
+from tests.test_ingest_batches import make_mixed_batch
+
+pytestmark = pytest.mark.timeout(240)
+DASK = str(Path(sys.executable).with_name("dask"))
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture()
+def external_cluster(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    procs = []
+    log = open(tmp_path / "dask.log", "wb")
+    try:
+        procs.append(subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                       "--dashboard-address", ":0"], cwd=REPO_ROOT, stdout=log,
+                                      stderr=subprocess.STDOUT, start_new_session=True))
+        for i in range(2):
+            procs.append(subprocess.Popen([DASK, "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                           "--name", f"w{i}", "--host", "127.0.0.1", "--dashboard-address", ":0"],
+                                          cwd=REPO_ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                          start_new_session=True))
+        from distributed import Client
+
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                with Client(address, timeout=5) as c:
+                    c.wait_for_workers(2, timeout=max(1, deadline - time.monotonic()))
+                break
+            except (OSError, TimeoutError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        yield address
+    finally:
+        for p in reversed(procs):
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+def test_external_scheduler_two_workers(prefect_harness, external_cluster, tmp_path):
+    batch = tmp_path / "b4"
+    expect = make_mixed_batch(batch, 6, bad=False)
+    report = run_flow(batch, tmp_path / "wh", external_cluster)
+    assert report["counts"]["ingested"] == 6
+    assert report["worker_processes"] == 2
+    rows = manifest_rows(tmp_path / "wh")
+    for name, e in expect.items():
+        assert pq.read_metadata(rows[name]["parquet_path"]).num_rows == e["rows"]
