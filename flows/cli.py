@@ -16,6 +16,8 @@ COMMANDS = [
     "flows.commands.evaluate",
     "flows.commands.ingest",
     "flows.commands.server",
+    "flows.commands.sql",
+    "flows.commands.build_training",
 ]
 
 

@@ -177,6 +177,41 @@ def gen_int_observations() -> str:
                            ("final", final)])
 
 
+def gen_int_observation_cells() -> str:
+    header = ("-- int_observation_cells: the observations of int_observations counted per (batch, game, object,\n"
+              "-- noisy pos_count, 1 m observer distance bin): samples and error sums (metres), so that the\n"
+              "-- analyses over a 1000-game lake answer in seconds. Built per game, incrementally: refresh\n"
+              "-- adds the games new to the lake and drops those that left it.\n"
+              "-- materialized: incremental\n" + GENERATED_NOTE)
+    lst = lambda w, f: "[" + ", ".join(f"frames.{w}_{o}_{f}" for o in schema.OBJECTS) + "]"
+    observed = ("select\n    frames.batch_id,\n    frames.game_id,\n    games.observer_unum,\n"
+                f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
+                "    -- one row per object: unnest zips the lists; slot 0 ball, 1-11 teammates, 12-22 opponents\n"
+                f"    unnest(range({schema.N_OBJECTS})) as slot,\n"
+                f"    unnest({lst('n', 'x')}) as n_x,\n    unnest({lst('n', 'y')}) as n_y,\n"
+                f"    unnest({lst('n', 'pos_count')}) as n_pos_count,\n"
+                f"    unnest({lst('a', 'x')}) as a_x,\n    unnest({lst('a', 'y')}) as a_y\n"
+                "from frames\nleft join games using (batch_id, game_id)")
+    cells = ("select\n    batch_id,\n    game_id,\n    observer_unum,\n    slot,\n    n_x is null as is_unknown,\n"
+             "    n_pos_count,\n    floor(sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2))::smallint as distance_m,\n"
+             "    count(*) as samples,\n    sum(sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2)) as sum_error,\n"
+             "    sum((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as sum_error_sq\n"
+             "from observed\ngroup by all")
+    p = schema.N_PLAYERS
+    final = ("select\n    batch_id,\n    game_id,\n"
+             f"    case when slot = 0 then 'ball' when slot <= {p} then 'tm' else 'opp' end as object,\n"
+             f"    (case when slot = 0 then null when slot <= {p} then slot else slot - {p} end)::tinyint as unum,\n"
+             "    case when slot = 0 then 'ball' else 'player' end as object_class,\n"
+             f"    case when slot = 0 then null when slot <= {p} then 'teammate' else 'opponent' end as team,\n"
+             f"    coalesce(slot between 1 and {p} and slot = observer_unum, false) as is_observer,\n"
+             "    is_unknown,\n    n_pos_count::smallint as pos_count,\n"
+             "    -- accurate observer distance, whole metres (floor)\n    distance_m,\n"
+             "    samples::bigint as samples,\n    sum_error,\n    sum_error_sq\nfrom cells")
+    return _model(header, [("frames", "select * from stg_frames\nwhere {{ games_filter }}"),
+                           ("games", "select batch_id, game_id, observer_unum from stg_games"),
+                           ("observed", observed), ("cells", cells), ("final", final)])
+
+
 def window_columns_sql() -> list[tuple[str, str]]:
     """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows)."""
     cols = [("snapshot_id", "varchar"), ("game_id", "varchar"), ("batch_id", "varchar"),
@@ -234,6 +269,7 @@ GENERATED = {
     "staging/stg_frames.sql": gen_stg_frames,
     "staging/stg_observations.sql": gen_stg_observations,
     "intermediate/int_observations.sql": gen_int_observations,
+    "intermediate/int_observation_cells.sql": gen_int_observation_cells,
     "marts/fct_windows.sql": gen_fct_windows,
 }
 
@@ -293,6 +329,7 @@ def connect(warehouse: Warehouse | str | Path | None = None, *, read_only: bool 
     if not read_only:
         wh.root.mkdir(parents=True, exist_ok=True)
     con = duckdb.connect(str(wh.database), read_only=read_only)
+    con.execute("set enable_progress_bar = false")
     if memory_limit:
         con.execute(f"set memory_limit = '{memory_limit}'")
     if threads:
@@ -341,15 +378,52 @@ def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
     return row[0] if row else None
 
 
+def lake_games(wh: Warehouse) -> list[tuple[str, str]]:
+    """(batch_id, game_id) of every partition of the lake, from the directory names."""
+    out = []
+    if wh.frames.exists():
+        for p in sorted(wh.frames.glob("batch_id=*/game_id=*")):
+            if (p / "part-0.parquet").exists():
+                out.append((p.parent.name.split("=", 1)[1], p.name.split("=", 1)[1]))
+    return out
+
+
+def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str, text: str, params: dict) -> str:
+    """A table kept per game: drop the games that left the lake, add those new to it. A game's
+    partition never changes in place (a changed file is a new game id), so this is exact."""
+    if object_kind(con, name) != "table":
+        if object_kind(con, name) == "view":
+            con.execute(f"drop view {name}")
+        con.execute(f"create table {name} as\n" + render(text, **params, games_filter="false"))
+    have = set(con.execute(f"select distinct batch_id, game_id from {name}").fetchall())
+    lake = set(lake_games(wh))
+    gone, new = have - lake, sorted(lake - have)
+    for b, g in gone:
+        con.execute(f"delete from {name} where batch_id = ? and game_id = ?", [b, g])
+    for i in range(0, len(new), 250):
+        chunk = new[i:i + 250]
+        by_batch: dict[str, list[str]] = {}
+        for b, g in chunk:
+            by_batch.setdefault(b, []).append(g)
+        # constant filters on the hive keys: DuckDB opens only these partitions
+        cond = " or ".join(f"(batch_id = {quote_path(b)} and game_id in ({', '.join(quote_path(g) for g in gs)}))"
+                           for b, gs in by_batch.items())
+        con.execute(f"insert into {name} by name\n" + render(text, **params, games_filter=f"({cond})"))
+    return "incremental"
+
+
 @dataclass
 class RefreshResult:
     objects: dict  # name -> "view" | "table"
     seconds: float
 
 
-def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR) -> RefreshResult:
+def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR,
+            analysis: bool = True) -> RefreshResult:
     """(Re)create the manifest and snapshot tables if missing, every staging and intermediate
-    object in layer order, and the ``fct_windows`` view over the snapshots' window files."""
+    object in layer order, and the ``fct_windows`` view over the snapshots' window files.
+    ``analysis=False`` leaves the incremental tables the analyses read (``int_observation_cells``)
+    as they are (the snapshot builder does not need them)."""
     t0 = time.perf_counter()
     warehouse = as_warehouse(warehouse)
     con.execute(manifest.manifest_ddl())
@@ -360,8 +434,12 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
         for path in sql_files(layer, sql_dir):
             text = path.read_text()
             kind = materialization(text, layer)
-            query = render(text, **params)
             name = path.stem
+            if kind == "incremental":
+                if analysis:
+                    objects[name] = refresh_incremental(con, warehouse, name, text, params)
+                continue
+            query = render(text, **params)
             existing = object_kind(con, name)
             if kind not in ("view", "table"):
                 raise ValueError(f"{path}: unknown materialization {kind!r}")

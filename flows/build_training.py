@@ -1,0 +1,77 @@
+"""The ``build-training`` flow: a warehouse -> one training snapshot (features + window index +
+split manifest), see ``pipeline.snapshot_build``.
+
+Three coarse tasks on the default runner: ``check_warehouse`` (refresh the SQL layers, run the
+``sql/tests`` assertions: a snapshot is not built over a lake that breaks them), ``build``
+(the whole snapshot in this process: DuckDB for the window mart, numpy for the feature file) and
+``publish`` (a markdown artifact with the games and windows per split, the sizes and the times).
+"""
+
+from __future__ import annotations
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+
+from pipeline import warehouse as W
+from pipeline.snapshot_build import DEFAULT_LOOKBACKS, build_snapshot
+from pipeline.splits import SplitSpec
+
+
+@task(name="check-warehouse")
+def check_warehouse(warehouse_root: str | None) -> list[dict]:
+    wh = W.as_warehouse(warehouse_root)
+    con = W.connect(wh)
+    try:
+        W.refresh(con, wh, analysis=False)
+        results = W.run_sql_tests(con)
+    finally:
+        con.close()
+    failed = [r for r in results if not r.ok]
+    if failed:
+        raise ValueError("warehouse assertions failed: " + "; ".join(
+            f"{r.name}: {r.failures} rows, e.g. {r.sample[:2]}" for r in failed))
+    return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
+
+
+@task(name="build-snapshot")
+def build(warehouse_root: str | None, parameters: dict) -> dict:
+    res = build_snapshot(warehouse_root, **parameters)
+    m = res.manifest
+    games = {s: len(m.games_in(s)) for s in ("train", "validation", "test")}
+    return {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows, "games": games,
+            "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()}, "bytes": res.bytes}
+
+
+@task(name="publish")
+def publish(summary: dict) -> None:
+    lines = [f"# Training snapshot `{summary['snapshot_id']}`", "", f"`{summary['path']}`, {summary['n_rows']} rows", "",
+             "| split | games | " + " | ".join(f"windows L={L}" for L in summary["windows"]) + " |",
+             "|---|---|" + "---|" * len(summary["windows"])]
+    for s, n in summary["games"].items():
+        lines.append(f"| {s} | {n} | " + " | ".join(str(summary["windows"][L][s]) for L in summary["windows"]) + " |")
+    lines += ["", "| file | bytes |", "|---|---|"] + [f"| {k} | {v} |" for k, v in sorted(summary["bytes"].items())]
+    lines += ["", "seconds: " + ", ".join(f"{k} {v}" for k, v in summary["seconds"].items())]
+    create_markdown_artifact("\n".join(lines), key="training-snapshot", description="training snapshot")
+
+
+@flow(name="build-training", log_prints=True)
+def build_training(warehouse_root: str | None = None, lookbacks: list[int] = list(DEFAULT_LOOKBACKS),
+                   split_method: str = "hash", fractions: list[float] = [0.8, 0.1, 0.1], salt: str = "ss2d",
+                   validation_batches: list[str] = [], test_batches: list[str] = [],
+                   validation_games: list[str] = [], test_games: list[str] = [],
+                   unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,
+                   snapshot_id: str | None = None, row_targets: bool = False, check: bool = True) -> dict:
+    """Materialize a training snapshot of the warehouse; returns its summary."""
+    log = get_run_logger()
+    spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
+                     validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),
+                     validation_games=tuple(validation_games), test_games=tuple(test_games))
+    if check:
+        check_warehouse(warehouse_root)
+    summary = build(warehouse_root, {"lookbacks": tuple(lookbacks), "split": spec, "unknown": unknown,
+                                     "batches": batches, "games": games, "snapshot_id": snapshot_id,
+                                     "row_targets": row_targets})
+    publish(summary)
+    log.info("snapshot %s: %d rows, games %s, windows %s", summary["snapshot_id"], summary["n_rows"],
+             summary["games"], summary["windows"])
+    return summary

@@ -1,0 +1,77 @@
+"""``ss2d build-training``: materialize a training snapshot of the warehouse.
+
+Runs the ``build-training`` Prefect flow (``--no-flow``: the plain builder, no Prefect server).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+
+def _list(v: str | None) -> list[str]:
+    return [x for x in (v or "").split(",") if x]
+
+
+def run(args) -> int:
+    params = dict(lookbacks=[int(x) for x in _list(args.lookbacks)],
+                  fractions=[float(x) for x in _list(args.fractions)], salt=args.salt,
+                  validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
+                  validation_games=_list(args.validation_games), test_games=_list(args.test_games),
+                  unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
+                  snapshot_id=args.snapshot_id, row_targets=args.row_targets)
+    method = args.split or ("batch" if params["validation_batches"] or params["test_batches"] else
+                            "games" if params["validation_games"] or params["test_games"] else "hash")
+    if args.no_flow:
+        from pipeline.snapshot_build import build_snapshot
+        from pipeline.splits import SplitSpec
+
+        spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
+                         **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
+                                                              "validation_games", "test_games")})
+        res = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")), **params)
+        m = res.manifest
+        summary = {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows,
+                   "games": {s: len(m.games_in(s)) for s in ("train", "validation", "test")},
+                   "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
+                   "bytes": res.bytes}
+    else:
+        from flows.build_training import build_training
+
+        summary = build_training(warehouse_root=args.warehouse, split_method=method, check=not args.no_check,
+                                 **params)
+    if args.json:
+        json.dump(summary, sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print(f"snapshot {summary['snapshot_id']}  {summary['path']}")
+        print(f"  rows     {summary['n_rows']}")
+        print("  games    " + ", ".join(f"{k} {v}" for k, v in summary["games"].items()))
+        for L, c in summary["windows"].items():
+            print(f"  L={L:<3}    " + ", ".join(f"{k} {v}" for k, v in c.items()))
+        print("  seconds  " + ", ".join(f"{k} {v}" for k, v in summary["seconds"].items()))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("build-training", help="materialize a training snapshot (features, windows, split manifest)")
+    p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
+    p.add_argument("--lookbacks", default="5,10,15", help="window lengths, comma separated (default 5,10,15)")
+    p.add_argument("--split", choices=["hash", "batch", "games"], help="split method (default: hash, or batch/games "
+                   "when hold-out lists are given)")
+    p.add_argument("--fractions", default="0.8,0.1,0.1", help="train,validation,test fractions of the hash split")
+    p.add_argument("--salt", default="ss2d", help="salt of the hash split")
+    p.add_argument("--validation-batches", help="batches held out for validation (comma separated)")
+    p.add_argument("--test-batches", help="batches held out for test (comma separated)")
+    p.add_argument("--validation-games", help="game ids for validation (comma separated)")
+    p.add_argument("--test-games", help="game ids for test (comma separated)")
+    p.add_argument("--unknown", choices=["paper", "code"], default="paper",
+                   help="unknown positions: paper (-105, -68) or code (-105, -105)")
+    p.add_argument("--batches", help="only these batches (comma separated)")
+    p.add_argument("--games", help="only these game ids (comma separated)")
+    p.add_argument("--snapshot-id", help="default: a hash of the parameters and the games' sha256")
+    p.add_argument("--row-targets", action="store_true", help="also write the 22 targets per row into rows.parquet")
+    p.add_argument("--no-check", action="store_true", help="skip the sql/tests assertions before building")
+    p.add_argument("--no-flow", action="store_true", help="run the builder directly, without Prefect")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=run)

@@ -1,0 +1,197 @@
+"""``ss2d sql NAME``: run ``sql/analysis/NAME.sql`` (or ``--file F``) on the warehouse, print a table.
+
+The same files run in the plain DuckDB CLI (``duckdb warehouse/ss2d.duckdb < sql/analysis/NAME.sql``)
+where it is installed; this command needs none (the ``duckdb`` Python package has no CLI).
+
+``--plot out.png`` draws the figure the file's ``-- plot:`` line declares, e.g.
+``-- plot: heatmap x=distance_m y=pos_count value=mean_error where=team:opponent min_samples=100``
+(kinds: bar, line, heatmap; ``group`` splits lines, ``agg`` sum|mean folds the other columns,
+``where`` keeps rows with column:value, ``min_samples`` hides heatmap cells with fewer samples,
+``xmax`` caps a numeric x).
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+import time
+from pathlib import Path
+
+PLOT_PREFIX = "-- plot:"
+
+
+def parse_plot(text: str) -> dict | None:
+    for line in text.splitlines():
+        if line.strip().startswith(PLOT_PREFIX):
+            words = line.strip()[len(PLOT_PREFIX):].split()
+            spec = {"kind": words[0]}
+            for w in words[1:]:
+                k, _, v = w.partition("=")
+                spec[k] = v
+            return spec
+    return None
+
+
+def _num(v):
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def plot_table(table, spec: dict, out: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = table.to_pylist()
+    if "where" in spec:
+        k, _, v = spec["where"].partition(":")
+        rows = [r for r in rows if str(r.get(k)) == v]
+    x, kind = spec["x"], spec["kind"]
+    xmax = _num(spec.get("xmax"))
+    if xmax is not None:
+        rows = [r for r in rows if _num(r[x]) is None or _num(r[x]) <= xmax]
+
+    def order(vals):
+        vals = list(dict.fromkeys(vals))
+        return sorted(vals, key=lambda v: (_num(v) is None, _num(v) if _num(v) is not None else str(v)))
+
+    fig, ax = plt.subplots(figsize=(9, 5))
+    if kind == "heatmap":
+        y, value = spec["y"], spec["value"]
+        min_n = int(spec.get("min_samples", 0))
+        xs, ys = order(r[x] for r in rows), order(r[y] for r in rows)
+        grid = np.full((len(ys), len(xs)), np.nan)
+        acc: dict = {}
+        for r in rows:
+            if "samples" in r and r["samples"] is not None and r["samples"] < min_n:
+                continue
+            if r[value] is not None:
+                acc.setdefault((r[y], r[x]), []).append(float(r[value]))
+        for (yy, xx), vs in acc.items():
+            grid[ys.index(yy), xs.index(xx)] = float(np.mean(vs))
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+        ax.set_xticks(range(len(xs)), [str(v) for v in xs], rotation=90, fontsize=7)
+        ax.set_yticks(range(len(ys)), [str(v) for v in ys], fontsize=7)
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        fig.colorbar(im, ax=ax, label=value + (f" (cells with < {min_n} samples hidden)" if min_n else ""))
+    else:
+        yname, group, agg = spec["y"], spec.get("group"), spec.get("agg", "sum")
+        groups = order(r[group] for r in rows) if group else [None]
+        xs = order(r[x] for r in rows)
+        for i, g in enumerate(groups):
+            acc = {}
+            for r in rows:
+                if group and r[group] != g or r[yname] is None:
+                    continue
+                acc.setdefault(r[x], []).append(float(r[yname]))
+            vals = [(np.mean(acc[v]) if agg == "mean" else np.sum(acc[v])) if v in acc else np.nan for v in xs]
+            pos = np.arange(len(xs))
+            if kind == "bar":
+                w = 0.8 / len(groups)
+                ax.bar(pos + i * w, vals, width=w, label=str(g) if group else None)
+            else:
+                ax.plot(pos, vals, marker="o", ms=3, label=str(g) if group else None)
+        step = max(1, len(xs) // 40)
+        ax.set_xticks(range(0, len(xs), step), [str(v) for v in xs][::step], rotation=90, fontsize=7)
+        ax.set_xlabel(x)
+        ax.set_ylabel(yname)
+        if group:
+            ax.legend(title=group, fontsize=8)
+    ax.set_title(title + (f" ({spec['where'].replace(':', ' = ')})" if "where" in spec else ""))
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def format_table(table, limit: int | None) -> str:
+    names = table.column_names
+    rows = table.to_pylist()
+    shown = rows if limit is None else rows[:limit]
+
+    def cell(v):
+        if v is None:
+            return "NULL"
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return str(v)
+
+    body = [[cell(r[n]) for n in names] for r in shown]
+    widths = [max([len(n)] + [len(b[i]) for b in body]) for i, n in enumerate(names)]
+    lines = ["  ".join(n.ljust(w) for n, w in zip(names, widths)),
+             "  ".join("-" * w for w in widths)]
+    lines += ["  ".join(c.rjust(w) if _num(c) is not None else c.ljust(w) for c, w in zip(b, widths)) for b in body]
+    if limit is not None and len(rows) > limit:
+        lines.append(f"... {len(rows) - limit} more rows ({len(rows)} in all; --all shows them)")
+    else:
+        lines.append(f"({len(rows)} rows)")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from pipeline import warehouse as W
+
+    if args.list:
+        for n in W.analysis_names():
+            print(n)
+        return 0
+    if not args.name and not args.file and not args.tests:
+        print("ss2d sql: give an analysis NAME, --file, --tests or --list", file=sys.stderr)
+        return 2
+    wh = W.as_warehouse(args.warehouse)
+    if args.no_refresh:
+        con = W.connect(wh, read_only=True)
+    else:
+        con = W.connect(wh)
+        W.refresh(con, wh)
+    try:
+        if args.tests:
+            results = W.run_sql_tests(con)
+            for r in results:
+                print(f"{'ok  ' if r.ok else 'FAIL'} {r.name} ({r.failures} rows, {r.seconds:.2f} s)")
+                for s in r.sample:
+                    print(f"       {s}")
+            return 0 if all(r.ok for r in results) else 1
+        path = Path(args.file) if args.file else W.analysis_path(args.name)
+        text = path.read_text()
+        t0 = time.perf_counter()
+        table = W.run_query(con, text)
+        seconds = time.perf_counter() - t0
+    finally:
+        con.close()
+    if args.csv:
+        w = csv.writer(sys.stdout)
+        w.writerow(table.column_names)
+        for r in table.to_pylist():
+            w.writerow([r[n] for n in table.column_names])
+    else:
+        print(format_table(table, None if args.all else args.limit))
+        print(f"{path.stem}: {seconds:.2f} s", file=sys.stderr)
+    if args.plot:
+        spec = parse_plot(text)
+        if spec is None:
+            print(f"{path}: no '-- plot:' line, nothing to draw", file=sys.stderr)
+            return 1
+        plot_table(table, spec, args.plot, path.stem)
+        print(f"wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sql", help="run an analysis query (sql/analysis/NAME.sql) on the warehouse")
+    p.add_argument("name", nargs="?", help="analysis name (see --list)")
+    p.add_argument("--file", help="run this SQL file instead")
+    p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
+    p.add_argument("--plot", metavar="PNG", help="draw the file's figure into PNG")
+    p.add_argument("--limit", type=int, default=40, help="rows to print (default 40)")
+    p.add_argument("--all", action="store_true", help="print every row")
+    p.add_argument("--csv", action="store_true", help="CSV on stdout")
+    p.add_argument("--list", action="store_true", help="list the analyses")
+    p.add_argument("--tests", action="store_true", help="run the sql/tests assertions")
+    p.add_argument("--no-refresh", action="store_true",
+                   help="do not refresh the views and intermediate tables first (opens read-only)")
+    p.set_defaults(func=run)
