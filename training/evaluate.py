@@ -261,7 +261,7 @@ def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
     con = duckdb.connect(str(database), read_only=True)
     try:
         q = f"select * from {TABLE}" + (" where eval_id = ?" if eval_id else "")
-        return con.execute(q, [eval_id] if eval_id else []).fetch_arrow_table()
+        return con.execute(q, [eval_id] if eval_id else []).to_arrow_table()
     finally:
         con.close()
 

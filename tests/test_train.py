@@ -1,0 +1,110 @@
+"""Datasets over snapshot windows, the trainer (loss goes down, determinism, resume) and the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import torch
+
+from pipeline.snapshot import open_snapshot
+from tests.helpers_snapshot import golden_snapshot
+from training.data import EpochBatchSampler, WindowDataset, epoch_order, gather, load_windows, loader
+from training.registry import Registry
+from training.train import TrainConfig, train
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def snap(tmp_path_factory):
+    return open_snapshot(golden_snapshot(tmp_path_factory.mktemp("snap")))
+
+
+def test_windows_gather_the_right_rows_inside_one_sequence(snap):
+    w = load_windows(snap, "train", 5)
+    x = gather(snap.features, w.end_rows, 5)
+    assert x.shape == (len(w), 5, 184)
+    assert np.array_equal(x[7, -1], snap.features[w.end_rows[7]]) and np.array_equal(x[7, 0], snap.features[w.end_rows[7] - 4])
+    rows = pq.read_table(snap.path / "rows.parquet")
+    seq = [f"{g}:{s}" for g, s in zip(rows.column("game_id").to_pylist(), rows.column("sequence_id").to_pylist())]
+    for e in w.end_rows:
+        assert seq[e - 4] == seq[e]
+
+
+def test_dataset_shapes_and_loader(snap):
+    for shape, want in (("sequence", (5, 184)), ("flat", (5 * 184,)), ("row", (184,))):
+        ds = WindowDataset.from_snapshot(snap, "train", 5, shape=shape)
+        x, y = ds[3]
+        assert tuple(x.shape) == want and tuple(y.shape) == (22,)
+    ds = WindowDataset.from_snapshot(snap, "train", 5)
+    batches = list(loader(ds, 64, seed=1))
+    assert sum(len(b[0]) for b in batches) == len(ds) and batches[0][0].shape == (64, 5, 184)
+    order = epoch_order(len(ds), 1, 0)
+    assert torch.equal(batches[0][0], ds.batch(order[:64])[0])
+    # the features stay memory-mapped: the dataset holds the snapshot's memmap itself
+    assert isinstance(ds.features, np.memmap)
+
+
+def test_epoch_order_is_a_pure_function_of_seed_and_epoch():
+    assert np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 3, 2))
+    assert not np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 3, 3))
+    assert not np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 4, 2))
+    s = EpochBatchSampler(10, 4, seed=0)
+    s.set_epoch(5)
+    assert sum(list(s), []) == epoch_order(10, 0, 5).tolist() and len(s) == 3
+
+
+def _cfg(snap, tmp_path, **kw):
+    base = dict(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=4, patience=100, eval_batches=4,
+                warehouse=str(tmp_path / "wh"), progress=False, seed=0)
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+def test_tiny_training_lowers_the_loss_and_checkpoints_the_config(snap, tmp_path):
+    r = train(_cfg(snap, tmp_path, epochs=6))
+    h = r.history
+    assert h[-1]["train_loss"] < 0.7 * h[0]["train_loss"]
+    assert r.best_val_loss <= h[0]["val_loss"]
+    ck = torch.load(r.run_dir / "best.pt", weights_only=False)
+    assert ck["snapshot_id"] == snap.snapshot_id and ck["config"]["model"] == "dnn1" and ck["config"]["lookback"] == 5
+    reg = Registry(tmp_path / "wh")
+    assert [x["run_id"] for x in reg.runs()] == [r.run_id]
+    model, cfg = reg.load(r.run_id)
+    assert cfg["snapshot_id"] == snap.snapshot_id and model(torch.zeros(1, 5, 184)).shape == (1, 22)
+
+
+def test_deterministic_and_resumable(snap, tmp_path):
+    a = train(_cfg(snap, tmp_path, run_id="a", model="lstm8", epochs=3))
+    b = train(_cfg(snap, tmp_path, run_id="b", model="lstm8", epochs=3))
+    sa = torch.load(a.run_dir / "last.pt", weights_only=False)["model"]
+    sb = torch.load(b.run_dir / "last.pt", weights_only=False)["model"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=1))
+    c = train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=3), resume=True)
+    sc = torch.load(c.run_dir / "last.pt", weights_only=False)["model"]
+    assert all(torch.allclose(sa[k], sc[k], atol=1e-6) for k in sa)
+    assert [h["epoch"] for h in c.history] == [-1, 0, 1, 2]
+
+
+def test_early_stopping(snap, tmp_path):
+    r = train(_cfg(snap, tmp_path, epochs=50, patience=1, lr=0.05))
+    assert r.stopped == "early_stopping" and r.epochs_run < 50
+
+
+def test_cli_train_evaluate_models(snap, tmp_path, capsys):
+    from flows.cli import main
+
+    wh = str(tmp_path / "wh")
+    assert main(["train", "--snapshot", str(snap.path), "--model", "dnn1", "--epochs", "1", "--eval-batches", "2",
+                 "--quiet", "--promote", "--warehouse", wh]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["promoted"]
+    assert main(["evaluate", "--snapshot", str(snap.path), "--warehouse", wh]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert {h["method"] for h in ev["headline"]} >= {"last_seen", "kinematic"} and len(ev["headline"]) == 3
+    assert main(["models", "list", "--warehouse", wh]) == 0
+    assert out["run_id"] in capsys.readouterr().out
