@@ -1,0 +1,199 @@
+"""Benchmark: end-to-end ingest of a batch versus a plain ``polars.read_csv`` with an explicit
+schema over the same files, in the same run.
+
+    python bench/ingest.py BATCH_DIR [--workers 2] [--no-mcap] [--compression snappy]
+    python bench/ingest.py --make 30 --out /tmp/bench-batch     # a batch from the real files
+
+Three measurements:
+
+1. *plain*: ``polars.read_csv(schema=...)`` of every file, in this process (CPU seconds).
+2. *pipeline*: ``pipeline.ingest_worker.ingest_file`` of every file in this process, serially
+   (sha256, sniff, parse, validate, Parquet, MCAP) - the per-file CPU the goal is about,
+   split into its stages on the first file.
+3. *flow*: the ``ingest`` Prefect flow on a Dask LocalCluster (``--workers``), for wall time,
+   throughput, orchestration share and peak worker memory. Set ``PREFECT_API_URL`` to a running
+   server (``ss2d server start``) or Prefect starts a throw-away one (10-30 s, not counted).
+
+Goals (docs/perf-ingest.md): pipeline CPU <= 2x plain with MCAP, <= 1.3x without; peak RSS per
+worker < 1.5 GB and flat in the number of files; orchestration < 5 % of the CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+REAL = Path("/work/shared/data/real")
+
+
+def cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def make_batch(out: Path, n: int, seed: int = 0) -> Path:
+    """``n`` files: copies of the real Layout A files, each with a few rows dropped and one
+    value nudged, so that every sha256 differs (until ``ss2d simulate`` lands)."""
+    rng = random.Random(seed)
+    out.mkdir(parents=True, exist_ok=True)
+    sources = sorted(REAL.glob("*.csv"))
+    texts = [s.read_text().splitlines() for s in sources]
+    for i in range(n):
+        lines = list(texts[i % len(texts)])
+        lines = lines[: len(lines) - rng.randint(0, 50)]
+        r = rng.randrange(len(lines))
+        f = lines[r].split(",")
+        f[1] = f[1] if f[1] == "nan" else f"{float(f[1]) + 0.001 * (i + 1):g}"
+        lines[r] = ",".join(f)
+        (out / f"2026-12-12-{10 + i // 3600:02d}-{i // 60 % 60:02d}-{i % 60:02d}_9_E{6000 + i}.csv").write_text(
+            "\n".join(lines) + "\n")
+    return out
+
+
+def polars_schema():
+    import polars as pl
+
+    from pipeline.formats import LAYOUTS
+
+    m = {"int32": pl.Int32, "int16": pl.Int16, "float": pl.Float32}
+    return {c.name: m.get(str(c.type), pl.String) for c in LAYOUTS["A"].file_columns}
+
+
+def plain_parse(files: list[Path]) -> dict:
+    import polars as pl
+
+    sch = polars_schema()
+    c0, t0 = cpu(), time.perf_counter()
+    rows = 0
+    for f in files:
+        rows += pl.read_csv(f, has_header=False, schema=sch, null_values=["nan"]).height
+    return {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": rows}
+
+
+def stages(path: Path, *, mcap: bool, compression: str) -> dict:
+    """CPU of each stage on one file (best of 3)."""
+    import hashlib
+
+    from pipeline import archive, lake
+    from pipeline.gamefile import read_game_bytes
+    from pipeline.paths import Warehouse
+
+    data = path.read_bytes()
+    tmp = Path(tempfile.mkdtemp(prefix="bench-stage-"))
+    wh = Warehouse.at(tmp)
+    best: dict[str, float] = {}
+
+    def t(name, fn):
+        c = cpu()
+        r = fn()
+        best[name] = min(best.get(name, 1e9), cpu() - c)
+        return r
+
+    for _ in range(3):
+        t("sha256", lambda: hashlib.sha256(data).hexdigest())
+        gf = t("parse+validate", lambda: read_game_bytes(data, str(path)))
+        t("parquet", lambda: lake.write_frames(gf.table, wh, "b", gf.game_id, {"sha256": gf.sha256},
+                                               compression=compression))
+        if mcap:
+            t("mcap worlds", lambda: archive.write_archive(gf.table, tmp / "w.mcap", {}, scene=False))
+            t("mcap worlds+scene", lambda: archive.write_archive(gf.table, tmp / "s.mcap", {}, scene=True))
+    shutil.rmtree(tmp, ignore_errors=True)
+    return {k: round(v, 4) for k, v in best.items()}
+
+
+def pipeline_serial(files: list[Path], *, mcap: bool, compression: str) -> dict:
+    from pipeline.ingest_worker import ingest_file
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-serial-"))
+    c0, t0 = cpu(), time.perf_counter()
+    res = [ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression) for f in files]
+    out = {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": sum(r["rows"] or 0 for r in res),
+           "statuses": sorted({r["status"] for r in res}),
+           "parquet_bytes": sum(r["parquet_bytes"] or 0 for r in res),
+           "mcap_bytes": sum(r["mcap_bytes"] or 0 for r in res)}
+    shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict:
+    from flows.ingest import ingest
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench-flow-"))
+    try:
+        rep = ingest(batch_dir=str(batch), warehouse_root=str(tmp), workers=workers, mcap=mcap,
+                     compression=compression, progress=False)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    keys = ("files_seen", "counts", "rows", "bytes_in", "bytes_out", "parquet_bytes", "mcap_bytes", "wall_s",
+            "throughput_mb_s", "files_per_s", "worker_cpu_s", "orchestration_cpu_s", "orchestration_share",
+            "peak_worker_rss_mb", "worker_processes")
+    return {k: rep[k] for k in keys}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("batch_dir", nargs="?", help="batch directory (default: --make into --out)")
+    ap.add_argument("--make", type=int, default=0, help="generate a batch of N files from the real ones")
+    ap.add_argument("--out", default=None, help="where --make writes (default a temporary directory)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--no-mcap", action="store_true")
+    ap.add_argument("--compression", default=None, choices=["snappy", "zstd"])
+    ap.add_argument("--no-flow", action="store_true", help="skip the Prefect/Dask run")
+    ap.add_argument("--serial-files", type=int, default=12, help="files for the serial CPU comparison")
+    ap.add_argument("--json", help="also write the figures to this JSON file")
+    a = ap.parse_args(argv)
+
+    from pipeline import lake
+
+    compression = a.compression or lake.COMPRESSION
+    mcap = not a.no_mcap
+    made = None
+    if a.batch_dir:
+        batch = Path(a.batch_dir)
+    else:
+        made = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench-batch-"))
+        batch = make_batch(made, a.make or 12)
+    files = sorted(p for p in batch.iterdir() if p.is_file())
+    sample = files[: a.serial_files]
+    print(f"batch {batch}: {len(files)} files, {sum(f.stat().st_size for f in files) / 1e6:.0f} MB; "
+          f"mcap={mcap} compression={compression}", flush=True)
+
+    # warm up imports and caches on one file so that neither side pays them
+    plain_parse(sample[:1])
+    pipeline_serial(sample[:1], mcap=mcap, compression=compression)
+    plain = plain_parse(sample)
+    serial = pipeline_serial(sample, mcap=mcap, compression=compression)
+    stage = stages(sample[0], mcap=mcap, compression=compression)
+    out = {"files": len(files), "serial_files": len(sample), "mcap": mcap, "compression": compression,
+           "plain": plain, "pipeline": serial, "ratio_cpu": serial["cpu_s"] / plain["cpu_s"], "stages": stage}
+    mb = sum(f.stat().st_size for f in sample) / 1e6
+    print(f"plain polars.read_csv : {plain['cpu_s']:.2f} CPU-s for {len(sample)} files "
+          f"({mb / plain['cpu_s']:.0f} MB/CPU-s), {plain['rows']} rows")
+    print(f"pipeline ingest_file  : {serial['cpu_s']:.2f} CPU-s ({mb / serial['cpu_s']:.0f} MB/CPU-s), "
+          f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x (goal {'2.0' if mcap else '1.3'}x)")
+    print("stages on one file (CPU-s, best of 3): " + ", ".join(f"{k} {v}" for k, v in stage.items()))
+    print(f"output: Parquet {serial['parquet_bytes'] / 1e6:.1f} MB, MCAP {serial['mcap_bytes'] / 1e6:.1f} MB "
+          f"for {mb:.0f} MB of CSV")
+    if not a.no_flow:
+        fl = flow_run(batch, workers=a.workers, mcap=mcap, compression=compression)
+        out["flow"] = fl
+        print(f"flow ({a.workers} workers): {fl['files_seen']} files in {fl['wall_s']:.1f} s "
+              f"({fl['throughput_mb_s']:.1f} MB/s, {fl['files_per_s']:.2f} files/s); worker CPU "
+              f"{fl['worker_cpu_s']:.1f} s, orchestration CPU {fl['orchestration_cpu_s']:.1f} s "
+              f"({100 * fl['orchestration_share']:.1f} %), peak worker RSS {fl['peak_worker_rss_mb']:.0f} MB")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":  # the guard matters: the flow starts a Dask process pool
+    sys.exit(main())
