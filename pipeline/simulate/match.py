@@ -44,8 +44,10 @@ START_WAIT = (22, 32)  # first kick-off of each half
 KICKOFF_WAIT = ((2, 13), (35, 47), 0.55)  # after a goal: quick (p) or slow
 FOUL_PROB = 0.03
 HOLDER_WINS = 0.6  # a contested ball stays with the team that touched it last
-THROUGH_LEAD = 10.0  # metres ahead of a teammate a through pass is played  # per contested cycle
-CATCH_PROB = 0.9
+THROUGH_LEAD = 10.0
+T_PASS = 30
+DRIBBLE_ANGLES = np.arange(-75.0, 75.1, 25.0)  # cycles of a pass course the passer evaluates  # metres ahead of a teammate a through pass is played  # per contested cycle
+CATCH_PROB = 0.7
 
 
 @dataclass
@@ -87,8 +89,7 @@ class Match:
         self.team = np.array([0] * 11 + [1] * 11)
         self.base = np.concatenate([styles[0].base(), styles[1].base()])
         per = lambda f: np.array([f(styles[0])] * 11 + [f(styles[1])] * 11, dtype=np.float64)
-        self.shift = np.stack([per(lambda s: s.shift[0]), per(lambda s: s.shift[1])], 1)
-        self.stretch = np.stack([per(lambda s: s.stretch[0]), per(lambda s: s.stretch[1])], 1)
+        self.shift = np.concatenate([styles[0].shifts(), styles[1].shifts()])
         self.push = per(lambda s: s.attack_push)
         self.drop = per(lambda s: s.defend_drop)
         self.gain = per(lambda s: s.formation_gain)
@@ -117,7 +118,7 @@ class Match:
     # -- formation -------------------------------------------------------------------------
     def homes(self, ball: np.ndarray, poss_team: int | None) -> np.ndarray:
         b_own = ball[None, :] * self.sign
-        h = self.base * self.stretch + b_own * self.shift
+        h = self.base + b_own * self.shift
         if poss_team is not None:
             attacking = self.team == poss_team
             h[:, 0] += np.where(attacking, self.push, -self.drop)
@@ -138,7 +139,7 @@ class Match:
         return h * self.sign
 
     def kickoff_positions(self, kick_team: int) -> np.ndarray:
-        h = self.base * self.stretch * self.sign  # ball at the centre
+        h = self.base * self.sign  # ball at the centre
         own = h * self.sign
         own[:, 0] = np.minimum(own[:, 0], -1.0)
         r = np.hypot(own[:, 0], own[:, 1])
@@ -212,13 +213,18 @@ class Match:
         dist = np.hypot(vec[:, 0], vec[:, 1])
         o = own[opps]
         open_ = np.min(np.hypot(m[:, None, 0] - o[None, :, 0], m[:, None, 1] - o[None, :, 1]), axis=1)
-        # distance of each opponent from each pass lane
+        # who gets to each pass first: the interception model along the hypothetical ball path
+        speed = np.minimum(K.BALL_ACCEL_MAX, 0.06 * dist + 1.0)
         u = vec / np.maximum(dist, 1e-6)[:, None]
-        rel = o[None, :, :] - b[None, None, :]
-        along = np.clip(np.einsum("mok,mk->mo", rel, u), 0.0, dist[:, None])
-        lane = np.hypot(rel[..., 0] - along * u[:, None, 0], rel[..., 1] - along * u[:, None, 1]).min(axis=1)
-        blocked = lane < 1.0 + 0.06 * dist
-        score = (0.25 * (m[:, 0] - b[0]) + 0.35 * np.minimum(open_, 8.0) - 2.5 * blocked - 0.05 * dist
+        path = b[None, None, :] + (u * speed[:, None])[:, None, :] * _BALL_TRAVEL[None, :T_PASS, None]  # (M, T, 2)
+        rel = own[None, :, None, :] - path[:, None, :, :]  # (M, 22, T, 2)
+        reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.KICKABLE_AREA) / 0.95 + 1.0
+        ok = reach <= _K[None, None, :T_PASS]
+        first = np.where(ok.any(-1), np.argmax(ok, axis=-1), T_PASS + 5)  # (M, 22)
+        team_first = first[:, mates].min(1)
+        opp_first = first[:, opps].min(1)
+        margin = np.clip(opp_first - team_first, -3, 4)
+        score = (0.5 * (m[:, 0] - b[0]) + 0.25 * np.minimum(open_, 8.0) + 3.0 * margin - 0.04 * dist
                  + st.creativity * self.rng.gumbel(size=len(m)))
         bad = (dist < 4.0) | (dist > (45.0 if set_piece else 38.0))
         n = len(mates)
@@ -227,6 +233,9 @@ class Match:
         bad[n:][keeper[n:]] = True
         if not set_piece and b[0] > -30.0:
             bad[keeper] = True
+        score[bad] = -np.inf
+        if not set_piece:
+            bad |= margin < 1  # an outfield passer only plays passes a teammate reaches first
         score[bad] = -np.inf
         j = int(np.argmax(score))
         if not np.isfinite(score[j]):
@@ -263,7 +272,7 @@ class Match:
             self.kick(i, K.BALL_ACCEL_MAX * self._dir(ang if s > 0 else ang + 180.0))
             return
         if b[0] < 0.0 and pressure < 3.0 and rng.random() < st.clear_prob:
-            ang = rng.normal(math.copysign(25.0, b[1] * s), 40.0) + (0.0 if s > 0 else 180.0)
+            ang = rng.normal(math.copysign(25.0, b[1]), 40.0) + (0.0 if s > 0 else 180.0)
             self.kick(i, rng.uniform(2.2, 2.7) * self._dir(ang))
             return
         if pressure < 1.8 or (rng.random() < st.pass_prob and not (pressure > 5.0 and rng.random() < 0.5)):
@@ -271,12 +280,15 @@ class Match:
             if p is not None:
                 self.do_pass(i, p[1], p[0])
                 return
-        # dribble: forward, away from the nearest opponent and the touch line
-        side = -0.02 * b[1] * abs(b[1]) / HW
-        ang = rng.normal(side * 40.0, 25.0)
-        ang = float(np.clip(ang, -70.0, 70.0))
+        # dribble: forward into the direction with the most room, away from the touch line
+        ang = DRIBBLE_ANGLES + rng.normal(0.0, 8.0, len(DRIBBLE_ANGLES))
+        ahead = b[None, :] + 5.0 * np.stack([np.cos(np.radians(ang)), np.sin(np.radians(ang))], 1)
+        o = self.pos[self.team != k] * s
+        room = np.min(np.hypot(ahead[:, None, 0] - o[None, :, 0], ahead[:, None, 1] - o[None, :, 1]), axis=1)
+        room -= 3.0 * (np.abs(ahead[:, 1]) > HW - 3.0) + 0.05 * np.abs(ang)
+        a = float(ang[int(np.argmax(room))])
         speed = rng.uniform(*st.dribble_speed)
-        self.kick(i, speed * self._dir(ang if s > 0 else ang + 180.0))
+        self.kick(i, speed * self._dir(a if s > 0 else a + 180.0))
         self.cooldown[i] = 2
 
     # -- referee -----------------------------------------------------------------------------
