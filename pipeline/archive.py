@@ -155,15 +155,18 @@ def _sphere(obj: str, alpha: bool) -> str:
     cls = schema.object_class(obj)
     r, g, b = COLORS[cls]
     s = SIZES[cls]
-    return ('{"pose":{"position":{"x":%.2f,"y":%.2f,"z":0.3},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
+    # numbers are printed as integers in hundredths ("1234e-2" is JSON for 12.34): %d is
+    # 2.5x faster than %.2f, and the printf is most of the scene's cost
+    return ('{"pose":{"position":{"x":%de-2,"y":%de-2,"z":0.3},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
             f'"size":{{"x":{s},"y":{s},"z":{s}}},"color":{{"r":{r},"g":{g},"b":{b},"a":'
-            + ("%.2f" if alpha else "1") + "}}")
+            + ("%de-2" if alpha else "1") + "}}")
 
 
 def _scene_template() -> str:
     """printf template of one cycle's SceneUpdate: 23 noisy spheres (x, y, alpha), 23 accurate (x, y).
     The timestamp is filled in as two integers."""
     stamp = '{"sec":%d,"nsec":%d}'
+
     def ent(ident, spheres):
         return _entity(b"STAMP", ident, spheres.encode()).decode().replace("STAMP", stamp)
     noisy = ",".join(_sphere(o, True) for o in schema.OBJECTS)
@@ -172,7 +175,7 @@ def _scene_template() -> str:
 
 
 def scene_messages(cube_n: np.ndarray, cube_a: np.ndarray, times: list[int]) -> list[bytes]:
-    """One SceneUpdate per cycle, each one printf of a fixed template over a row of numbers
+    """One SceneUpdate per cycle, each one printf of a fixed template over a row of integers
     (per-object dicts were what made MCAP encoding slow). An unknown noisy object is drawn
     transparent at the centre spot, so that every message has the same shape."""
     rows = cube_n.shape[0]
@@ -182,17 +185,25 @@ def scene_messages(cube_n: np.ndarray, cube_a: np.ndarray, times: list[int]) -> 
     alpha[:, 0] = 1.0  # the ball's pos_count is not a staleness to fade with
     alpha[~known] = 0.0
     sec, nsec = np.divmod(np.asarray(times, dtype=np.int64), 1_000_000_000)
-    args = np.empty((rows, 4 + 3 * k + 2 * k), dtype=np.float64)
+    args = np.empty((rows, 4 + 3 * k + 2 * k), dtype=np.int64)
     args[:, 0], args[:, 1] = sec, nsec
-    args[:, 2:2 + 3 * k:3] = np.where(known, cube_n[:, :, 0], 0.0)
-    args[:, 3:3 + 3 * k:3] = -np.where(known, cube_n[:, :, 1], 0.0)  # y down, as rcssmonitor draws it
-    args[:, 4:4 + 3 * k:3] = alpha
+    cm = lambda v: np.rint(np.asarray(v, dtype=np.float64) * 100.0)  # noqa: E731
+    args[:, 2:2 + 3 * k:3] = cm(np.where(known, cube_n[:, :, 0], 0.0))
+    args[:, 3:3 + 3 * k:3] = cm(-np.where(known, cube_n[:, :, 1], 0.0))  # y down, as rcssmonitor draws it
+    args[:, 4:4 + 3 * k:3] = cm(alpha)
     o = 2 + 3 * k
     args[:, o], args[:, o + 1] = sec, nsec
-    args[:, o + 2::2] = cube_a[:, :, 0] + SCENE_OFFSET_X
-    args[:, o + 3::2] = -cube_a[:, :, 1]
-    tmpl = _scene_template()
-    return [(tmpl % tuple(r)).encode() for r in args.tolist()]
+    args[:, o + 2::2] = cm(cube_a[:, :, 0] + SCENE_OFFSET_X)
+    args[:, o + 3::2] = cm(-cube_a[:, :, 1])
+    tmpl = _scene_template().encode()
+    return [tmpl % tuple(r) for r in args.tolist()]
+
+
+def world_messages(cube: np.ndarray, cycles: list[int]) -> list[bytes]:
+    """One ``ss2d.World`` message per cycle (orjson prints float32 shortest, NaN as null).
+    One orjson call per row measured faster than one call for the whole cube cut at the rows."""
+    dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
+    return [dumps({"cycle": c, "objects": cube[r]}, option=opt) for r, c in enumerate(cycles)]
 
 
 def field_message(stamp: bytes) -> bytes:
@@ -271,13 +282,12 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
             scenes = scene_messages(cubes["n"], cubes["a"], times)
         else:
             scenes = None
-        dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
         cyc = cycles.tolist()
+        worlds = [(chans[wd], world_messages(cubes[wd], cyc)) for wd in schema.WORLDS]
         for r in range(rows):
             t = times[r]
-            for wd in schema.WORLDS:
-                w.add_message(chans[wd], log_time=t, publish_time=t, sequence=r,
-                              data=dumps({"cycle": cyc[r], "objects": cubes[wd][r]}, option=opt))
+            for ch, msgs in worlds:
+                w.add_message(ch, log_time=t, publish_time=t, sequence=r, data=msgs[r])
             if scenes is not None:
                 w.add_message(scene_ch, log_time=t, publish_time=t, sequence=r, data=scenes[r])
         w.add_metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})

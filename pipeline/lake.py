@@ -23,7 +23,10 @@ from pipeline.paths import Warehouse
 PROVENANCE_KEYS = ("source_name", "sha256", "layout", "pipeline_version", "flow_run_id", "game_id", "batch_id",
                    "observer_unum", "kickoff_time", "server_port")
 META_PREFIX = "ss2d."
-COMPRESSION = "zstd"
+#: Chosen by measurement (bench/ingest.py, docs/perf-ingest.md): on a real 10 MB file snappy
+#: writes in ~0.02 CPU-s and 3.4 MB, zstd level 1 in ~0.035 CPU-s and 2.7 MB. Ingest is
+#: CPU-bound and DuckDB decodes snappy faster, so snappy; ``compression="zstd"`` is one argument away.
+COMPRESSION = "snappy"
 COMPRESSION_LEVEL = 1
 ROW_GROUP_SIZE = 8192
 
