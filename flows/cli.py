@@ -18,6 +18,7 @@ COMMANDS = [
     "flows.commands.server",
     "flows.commands.sql",
     "flows.commands.build_training",
+    "flows.commands.simulate",
 ]
 
 

@@ -43,8 +43,9 @@ def iter_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int
         for j in jobs:
             yield _one(j)
         return
-    # fork is cheap and safe here (no threads yet); spawn elsewhere
-    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else mp.get_context("spawn")
+    # spawn: workers start clean (no inherited threads or state) and are recycled now and then,
+    # so that a worker's memory stays that of one game whatever the batch size
+    ctx = mp.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=50) as ex:
         yield from ex.map(_one, jobs, chunksize=1)
 
