@@ -201,7 +201,7 @@ def comparison_rows(sim: dict, real: dict | None) -> list[tuple[str, float, floa
 def comparison_markdown(sim: dict, real: dict | None) -> str:
     """A Markdown table of the simulated figures next to the real ones."""
     g_real = real["games"] if real else 0
-    lines = [f"| statistic | simulated ({sim["games"]} files) | real files ({g_real}) | real, 53 games (README) "
+    lines = [f"| statistic | simulated ({sim['games']} files) | real files ({g_real}) | real, 53 games (README) "
              "| sim / real | within 25 % |", "|---|---:|---:|---:|---:|:---:|"]
 
     def f(x):
