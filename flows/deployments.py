@@ -18,9 +18,25 @@ def ingest_deployment():
     )
 
 
+def retrain_deployment():
+    """``retrain/nightly``: snapshot the ingested batches, train a challenger, promote it only if it
+    beats the champion on the frozen test games (cron from ``SS2D_RETRAIN_CRON``, default nightly)."""
+    import os
+
+    from flows.retrain import DEFAULT_CRON, retrain
+
+    return retrain.to_deployment(
+        name="nightly",
+        description="Retrain: snapshot -> challenger -> compare with the champion -> promote or keep.",
+        tags=["ss2d", "retrain"],
+        cron=os.environ.get("SS2D_RETRAIN_CRON", DEFAULT_CRON),
+    )
+
+
 #: factories of the served deployments, in the order ``serve`` lists them
 DEPLOYMENTS = [
     ingest_deployment,
+    retrain_deployment,
 ]
 
 

@@ -1,0 +1,64 @@
+"""The retrain flow on a real (temporary) Prefect server: it promotes a better challenger and
+keeps the champion against a worse one, and records every decision."""
+
+from __future__ import annotations
+
+import duckdb
+import pytest
+import torch
+
+from tests.helpers_snapshot import golden_pieces, ingest_files
+from training.registry import Registry
+
+torch.set_num_threads(1)
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def ingested(tmp_path_factory):
+    root = tmp_path_factory.mktemp("wh")
+    rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("batch"), 4), root, "b1")
+    gids = [r["game_id"] for r in rows]
+    return root, {"method": "games", "validation_games": [gids[2]], "test_games": [gids[3]]}
+
+
+def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
+    from flows.retrain import DECISIONS_TABLE, decide_rule, retrain
+
+    root, split = ingested
+    fast = dict(model="dnn1", lookback=5, epochs=4, max_minutes=1.0, split=split)
+    untrained = {"lr": 0.0, "eval_batches": 2}
+
+    first = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, **fast)
+    assert first["promoted"] and first["reason"] == "no champion yet"
+    reg = Registry(root)
+    assert reg.champion()["run_id"] == first["challenger"]
+
+    better = retrain(warehouse_root=str(root), target="residual", train_overrides={"lr": 3e-3, "patience": 10}, **fast)
+    assert better["promoted"], better
+    assert better["challenger_mean_pc_ge3"] < better["champion_mean_pc_ge3"]
+    assert reg.champion()["run_id"] == better["challenger"]
+
+    worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, **fast)
+    assert not worse["promoted"], worse
+    assert worse["champion_after"] == better["challenger"] == reg.champion()["run_id"]
+
+    assert [d["promoted"] for d in reg.decisions()] == [True, True, False]
+    con = duckdb.connect(str(root / "ss2d.duckdb"), read_only=True)
+    try:
+        got = con.execute(f"select promoted from {DECISIONS_TABLE} order by decided_at").fetchall()
+        n_metrics = con.execute("select count(distinct eval_id) from eval_metrics").fetchone()[0]
+    finally:
+        con.close()
+    assert [g[0] for g in got] == [True, True, False] and n_metrics == 3
+    assert decide_rule(1.0, 1.0) == (False, "challenger 1.000 m does not beat champion 1.000 m")
+
+
+def test_retrain_deployment_is_listed():
+    from flows.deployments import DEPLOYMENTS, retrain_deployment
+    from flows.retrain import DEFAULT_CRON
+
+    assert retrain_deployment in DEPLOYMENTS
+    d = retrain_deployment()
+    assert d.name == "nightly" and d.schedules[0].schedule.cron == DEFAULT_CRON
