@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable, Iterator
@@ -19,7 +20,9 @@ from pipeline.simulate.game import simulate_game
 
 def _one(args: tuple) -> dict:
     seed, index, out_dir, writers, n_cycles, servers = args
+    c0 = time.process_time()
     s = simulate_game(seed, index, out_dir, writers=writers, n_cycles=n_cycles, servers=servers)
+    s["cpu_s"] = time.process_time() - c0
     try:
         import resource
         s["max_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
