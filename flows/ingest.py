@@ -39,7 +39,7 @@ from pipeline.paths import Warehouse
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
 FLUSH_EVERY = 100
-FLUSH_SECONDS = 2.0
+FLUSH_SECONDS = 5.0
 
 
 def safe_batch_id(name: str) -> str:
@@ -128,15 +128,14 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     client, cluster = _open_client(dask_address, workers)
     pending: list[dict] = []
     last_flush = time.monotonic()
+    # one connection for the run (opening one costs ~50 ms of CPU); the database's write lock
+    # is this process's while the batch runs
+    con = manifest.connect(wh.database)
 
     def flush() -> None:
         nonlocal last_flush
         if pending:
-            con = manifest.connect(wh.database)
-            try:
-                manifest.upsert(con, pending)
-            finally:
-                con.close()
+            manifest.upsert(con, pending)
             pending.clear()
         last_flush = time.monotonic()
 
@@ -166,6 +165,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         bar.close()
         flush()
     finally:
+        con.close()
         client.close()
         if cluster is not None:
             cluster.close()

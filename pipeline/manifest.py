@@ -123,16 +123,22 @@ def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> None:
         row["updated_at"] = now
         if isinstance(row.get("kickoff_time"), str):
             row["kickoff_time"] = dt.datetime.fromisoformat(row["kickoff_time"])
-        values.append([row[n] for n in MANIFEST_NAMES])
-    placeholders = ", ".join("?" for _ in MANIFEST_NAMES)
+        values.append(row)
+    # one set-based statement over an Arrow table: executemany costs ~5 ms of CPU per row
+    import pyarrow as pa
+
+    batch = pa.Table.from_pylist(values)
+    cols = ", ".join(MANIFEST_NAMES)
+    con.register("_manifest_upsert", batch)
     con.execute("begin")
     try:
-        con.executemany(f"insert or replace into {MANIFEST_TABLE} ({', '.join(MANIFEST_NAMES)}) "
-                        f"values ({placeholders})", values)
+        con.execute(f"insert or replace into {MANIFEST_TABLE} ({cols}) select {cols} from _manifest_upsert")
         con.execute("commit")
     except Exception:
         con.execute("rollback")
         raise
+    finally:
+        con.unregister("_manifest_upsert")
 
 
 def start_run(con, flow_run_id: str, batch_id: str, batch_dir: str) -> None:

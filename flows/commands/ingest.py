@@ -7,10 +7,13 @@ with it (see docs/operations.md) the run is recorded on that server.
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 
 def run(args) -> int:
+    # a throw-away server (no PREFECT_API_URL) must not phone home either
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     from flows.ingest import format_report, ingest
 
     from pipeline import lake
