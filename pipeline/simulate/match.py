@@ -42,11 +42,13 @@ SET_PIECE_WAIT = {KICKIN: (10, 40), CORNER: (20, 48), GOALKICK: (15, 45), FREEKI
                   OFFSIDE: (10, 35), CATCH: (12, 40)}
 START_WAIT = (22, 32)  # first kick-off of each half
 KICKOFF_WAIT = ((2, 13), (35, 47), 0.55)  # after a goal: quick (p) or slow
-FOUL_PROB = 0.03
+FOUL_PROB = 0.07  # per contested cycle (both teams can kick)
+FOUL_PRESSURE_PROB = 0.05  # per kick of a holder with an opponent within 2 m
+FOUL_SETTLE, FOUL_RAMP = 40, 120  # cycles of PlayOn without fouls, then the hazard's ramp
 HOLDER_WINS = 0.6  # a contested ball stays with the team that touched it last
-THROUGH_LEAD = 10.0
-T_PASS = 30
-DRIBBLE_ANGLES = np.arange(-75.0, 75.1, 25.0)  # cycles of a pass course the passer evaluates  # metres ahead of a teammate a through pass is played  # per contested cycle
+THROUGH_LEAD = 10.0  # metres ahead of a teammate a through pass is played
+T_PASS = 30  # cycles of a pass course the passer evaluates
+DRIBBLE_ANGLES = np.arange(-75.0, 75.1, 25.0)  # candidate dribble directions (own frame)
 CATCH_PROB = 0.7
 
 
@@ -114,6 +116,7 @@ class Match:
         self.offside_spot = np.zeros(2)
         self.offside_team = 0
         self.score = [0, 0]
+        self.playon_start = 0
 
     # -- formation -------------------------------------------------------------------------
     def homes(self, ball: np.ndarray, poss_team: int | None) -> np.ndarray:
@@ -226,7 +229,7 @@ class Match:
         margin = np.clip(opp_first - team_first, -3, 4)
         score = (0.5 * (m[:, 0] - b[0]) + 0.25 * np.minimum(open_, 8.0) + 3.0 * margin - 0.04 * dist
                  + st.creativity * self.rng.gumbel(size=len(m)))
-        bad = (dist < 4.0) | (dist > (45.0 if set_piece else 38.0))
+        bad = (dist < 4.0) | (dist > (45.0 if set_piece else 38.0)) | (np.abs(m[:, 1]) > HW - 3.0)
         n = len(mates)
         bad[n:] |= own[mates, 0] < b[0] + 2.0  # through balls only to players ahead of the ball
         keeper = who == GK[k]
@@ -242,13 +245,14 @@ class Match:
             return None
         return int(who[j]), m[j] * s
 
-    def do_pass(self, i: int, target: np.ndarray, j: int) -> None:
+    def do_pass(self, i: int, target: np.ndarray, j: int, *, set_piece: bool = False) -> None:
         k = int(self.team[i])
         st = self.styles[k]
+        err = st.pass_error_deg * (0.5 if set_piece else 1.0)
         vec = target - self.ball
         d = math.hypot(vec[0], vec[1])
         speed = min(K.BALL_ACCEL_MAX, 0.06 * d + 1.0 + self.rng.normal(0.0, 0.1))
-        ang = math.degrees(math.atan2(vec[1], vec[0])) + self.rng.normal(0.0, st.pass_error_deg * (0.5 + d / 25.0))
+        ang = math.degrees(math.atan2(vec[1], vec[0])) + self.rng.normal(0.0, err * (0.5 + d / 25.0))
         self.kick(i, speed * self._dir(ang))
         s = self.sign[i, 0]
         if (target[0] * s > 17.0 and (target[0] - self.ball[0]) * s > 3.0
@@ -473,14 +477,16 @@ class Match:
             i = self.taker
             if self.cycle - self.mode_start > K.DROP_BALL_CYCLES:
                 self.mode = PLAYON  # drop ball
+                self.playon_start = self.cycle
                 return
             if self.cycle >= self.wait_until and dball[i] < K.KICKABLE_AREA:
                 p = self.choose_pass(i, set_piece=True)
                 self.mode = PLAYON
+                self.playon_start = self.cycle
                 if p is None:
                     self.decide(i, 10.0)
                 else:
-                    self.do_pass(i, p[1], p[0])
+                    self.do_pass(i, p[1], p[0], set_piece=True)
                 self.cooldown[i] = 4
             return
         can = (dball < K.KICKABLE_AREA) & (self.cooldown == 0)
@@ -488,8 +494,11 @@ class Match:
             return
         cand = np.flatnonzero(can)
         teams = set(self.team[cand].tolist())
+        # fouls get likelier as a spell of play gets older (players tire and tackle late)
+        age = (self.cycle - self.playon_start - FOUL_SETTLE) / FOUL_RAMP
+        foul = min(max(age, 0.0), 2.0)
         if len(teams) == 2:  # contested: one kicks, the other tackles
-            if self.rng.random() < FOUL_PROB:
+            if self.rng.random() < FOUL_PROB * foul:
                 holder = int(cand[self.team[cand] == self.last_touch][0])
                 self.set_piece(FREEKICK, self.last_touch, self.ball.copy())
                 return
@@ -499,6 +508,9 @@ class Match:
             i = int(cand[np.argmin(dball[cand])])
         opp = self.team != self.team[i]
         pressure = float(np.min(dball[opp]))
+        if pressure < 2.0 and self.rng.random() < FOUL_PRESSURE_PROB * foul:  # a late tackle: foul
+            self.set_piece(FREEKICK, int(self.team[i]), self.ball.copy())
+            return
         self.decide(i, pressure)
 
     def run(self) -> Trajectory:
