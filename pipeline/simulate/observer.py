@@ -38,7 +38,7 @@ N_SECTORS = 36
 HEAR_PROB = 0.38  # chance per cycle that a teammate's say message about opponents is heard
 HEAR_BALL_PROB = 0.5
 BALL_LOOK_COUNT = 1  # the neck keeps the ball in view once it has not been seen for this long
-NORMAL_VIEW_BALL_DIST = 20.0  # closer: normal view; further: wide
+NORMAL_VIEW_BALL_DIST = 30.0  # closer: normal view; further: wide
 NARROW_VIEW_BALL_DIST = 2.0
 BALL_GHOST_DISTANCE = 12.0
 
