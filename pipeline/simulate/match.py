@@ -36,6 +36,10 @@ GK = (0, schema.N_PLAYERS)  # player index of each team's goalkeeper (unum 1)
 T_PRED = 40  # cycles of ball prediction for interception
 _K = np.arange(T_PRED, dtype=np.float64)
 _BALL_TRAVEL = (1.0 - schema.BALL_DECAY ** _K) / (1.0 - schema.BALL_DECAY)
+# bounds (x, y) of home positions, interception points and player positions
+_HOME_LO, _HOME_HI = np.array([-HL + 1.0, -HW + 1.0]), np.array([HL - 1.0, HW - 1.0])
+_PT_LO, _PT_HI = np.array([-HL - 2.0, -HW - 2.0]), np.array([HL + 2.0, HW + 2.0])
+_POS_LO, _POS_HI = np.array([-HL - 5.0, -HW - 5.0]), np.array([HL + 5.0, HW + 5.0])
 
 #: waiting time (cycles) of each set piece before the taker may kick: (low, high) of a uniform
 SET_PIECE_WAIT = {KICKIN: (10, 40), CORNER: (20, 48), GOALKICK: (15, 45), FREEKICK: (1, 20),
@@ -136,9 +140,8 @@ class Match:
             s = self.sign[g, 0]
             bx, by = b_own[g]
             gx = -HL + 1.5 + min(max((bx + HL) * 0.06, 0.0), 5.0)
-            h[g] = (gx, np.clip(by * 0.15, -4.0, 4.0))
-        h[:, 0] = np.clip(h[:, 0], -HL + 1.0, HL - 1.0)
-        h[:, 1] = np.clip(h[:, 1], -HW + 1.0, HW - 1.0)
+            h[g] = (gx, min(max(by * 0.15, -4.0), 4.0))
+        np.minimum(np.maximum(h, _HOME_LO), _HOME_HI, out=h)
         return h * self.sign
 
     def kickoff_positions(self, kick_team: int) -> np.ndarray:
@@ -169,8 +172,7 @@ class Match:
         t = np.where(none, T_PRED + reach[:, -1], first)
         idx = np.where(none, T_PRED - 1, first)
         pt = bp[idx]
-        pt[:, 0] = np.clip(pt[:, 0], -HL - 2.0, HL + 2.0)
-        pt[:, 1] = np.clip(pt[:, 1], -HW - 2.0, HW + 2.0)
+        np.minimum(np.maximum(pt, _PT_LO), _PT_HI, out=pt)
         return t, pt
 
     # -- kicks -------------------------------------------------------------------------------
@@ -435,7 +437,7 @@ class Match:
         # dash backwards towards a near target behind, like agents do when they step back
         back = (~arrived) & (np.abs(diff) > 135.0) & (d < 4.0)
         turn = (~back) & (np.abs(diff) > np.where(arrived, 30.0, np.where(d > 8.0, 12.0, 25.0)))
-        self.body = np.where(turn, _wrap_deg(self.body + np.clip(diff, -max_turn, max_turn)), self.body)
+        self.body = np.where(turn, _wrap_deg(self.body + np.minimum(np.maximum(diff, -max_turn), max_turn)), self.body)
         dash = (~turn) & (~arrived) & (power > 1.0)
         acc = np.where(dash, np.minimum(power, K.MAX_DASH_POWER) * K.DASH_POWER_RATE, 0.0)
         acc = np.where(back, -acc * 0.6, acc)
@@ -449,8 +451,7 @@ class Match:
             speed = np.minimum(speed, schema.PLAYER_SPEED_MAX)
         vel += noise * (K.PLAYER_RAND * speed)[:, None]
         pos += vel
-        pos[:, 0] = np.clip(pos[:, 0], -HL - 5.0, HL + 5.0)
-        pos[:, 1] = np.clip(pos[:, 1], -HW - 5.0, HW + 5.0)
+        np.minimum(np.maximum(pos, _POS_LO), _POS_HI, out=pos)
         vel *= schema.PLAYER_DECAY
 
     def ball_step(self, noise: np.ndarray) -> None:
