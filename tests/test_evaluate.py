@@ -3,6 +3,8 @@ figures, report and ONNX export on a tiny snapshot."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -109,3 +111,23 @@ def test_onnx_export_matches_torch(tmp_path):
         p = export_onnx(m, 3, tmp_path / f"{name}.onnx")
         c = check_onnx(m, p, 3)
         assert c["ok"], c
+
+
+def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
+    from flows.cli import main
+    from tests.helpers_snapshot import golden_pieces, golden_snapshot, ingest_files
+    from training.registry import Registry
+    from training.train import TrainConfig, train
+
+    wh = tmp_path / "wh"
+    ingest_files(golden_pieces(tmp_path / "b2", 2), wh, "b2")
+    snap = golden_snapshot(tmp_path / "snap")
+    r = train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, eval_batches=2, warehouse=str(wh),
+                          progress=False))
+    assert main(["evaluate", "--batch", "b2", "--model", r.run_id, "--warehouse", str(wh)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    methods = {h["method"] for h in out["headline"]}
+    assert {"last_seen", "kinematic"} <= methods and len(methods) == 3
+    t = read_metrics(wh / "ss2d.duckdb", out["eval_id"])
+    assert set(t.column("source_kind").to_pylist()) == {"batch"} and set(t.column("source_id").to_pylist()) == {"b2"}
+    assert Registry(wh).runs()[0]["metrics"]["evaluation"]["eval_id"] == out["eval_id"]

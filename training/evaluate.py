@@ -266,24 +266,14 @@ def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
         con.close()
 
 
-def batch_snapshot(warehouse: Warehouse, batch_id: str, out: str | Path, *, lookbacks=(5, 10, 15)) -> Path:
-    """An evaluation snapshot (all games ``test``) of one ingested batch, from the lake."""
-    from pipeline.gamefile import infer_observer
-    from pipeline.lake import read_frames, read_provenance
-    from training.adhoc_snapshot import GameInput, write_snapshot
+def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=(5, 10, 15)) -> Path:
+    """An evaluation snapshot of one ingested batch (every game of it in ``test``), built by the
+    warehouse's snapshot builder (so it is recorded like any other snapshot)."""
+    from pipeline.snapshot_build import build_snapshot
 
-    part = warehouse.frames / f"batch_id={batch_id}"
-    files = sorted(part.glob("game_id=*/part-0.parquet"))
-    if not files:
-        raise FileNotFoundError(f"batch {batch_id!r}: no frames under {part}")
-    games = []
-    for f in files:
-        prov = read_provenance(f)
-        t = read_frames(f)
-        obs = int(prov["observer_unum"]) if prov.get("observer_unum") else (infer_observer(t) or PAPER_OBSERVER)
-        gid = prov.get("game_id") or f.parent.name.split("=", 1)[1]
-        games.append(GameInput(gid, t, "test", obs, batch_id, prov.get("sha256", ""), prov.get("source_name", "")))
-    return write_snapshot(games, out, lookbacks=lookbacks)
+    res = build_snapshot(warehouse, batches=[batch_id], lookbacks=tuple(lookbacks),
+                         split={"method": "batch", "test_batches": [batch_id]})
+    return res.path
 
 
 def headline(result: EvalResult) -> list[dict]:

@@ -5,7 +5,6 @@ report to ``warehouse/reports/<eval_id>/``."""
 from __future__ import annotations
 
 import json
-import tempfile
 
 
 def run(args) -> int:
@@ -28,10 +27,8 @@ def run(args) -> int:
     if not methods:
         print("ss2d evaluate: nothing to score (no --model, no champion, --no-baselines)")
         return 2
-    tmp = None
     if args.batch:
-        tmp = tempfile.TemporaryDirectory(prefix="ss2d-eval-")
-        snap = open_snapshot(batch_snapshot(wh, args.batch, tmp.name))
+        snap = open_snapshot(batch_snapshot(wh, args.batch))
         res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="batch",
                                 source_id=args.batch)
     else:
@@ -48,8 +45,6 @@ def run(args) -> int:
                                                         "mean_pc_ge3": res.metric(m.name)}})
     print(json.dumps({"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
                       "headline": headline(res)}, indent=2, default=str))
-    if tmp:
-        tmp.cleanup()
     return 0
 
 
