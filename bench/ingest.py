@@ -151,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-mcap", action="store_true")
     ap.add_argument("--compression", default=None, choices=["snappy", "zstd"])
     ap.add_argument("--no-flow", action="store_true", help="skip the Prefect/Dask run")
+    ap.add_argument("--no-serial", action="store_true", help="only the Prefect/Dask run")
     ap.add_argument("--serial-files", type=int, default=12, help="files for the serial CPU comparison")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
@@ -170,22 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"batch {batch}: {len(files)} files, {sum(f.stat().st_size for f in files) / 1e6:.0f} MB; "
           f"mcap={mcap} compression={compression}", flush=True)
 
-    # warm up imports and caches on one file so that neither side pays them
-    plain_parse(sample[:1])
-    pipeline_serial(sample[:1], mcap=mcap, compression=compression)
-    plain = plain_parse(sample)
-    serial = pipeline_serial(sample, mcap=mcap, compression=compression)
-    stage = stages(sample[0], mcap=mcap, compression=compression)
-    out = {"files": len(files), "serial_files": len(sample), "mcap": mcap, "compression": compression,
-           "plain": plain, "pipeline": serial, "ratio_cpu": serial["cpu_s"] / plain["cpu_s"], "stages": stage}
-    mb = sum(f.stat().st_size for f in sample) / 1e6
-    print(f"plain polars.read_csv : {plain['cpu_s']:.2f} CPU-s for {len(sample)} files "
-          f"({mb / plain['cpu_s']:.0f} MB/CPU-s), {plain['rows']} rows")
-    print(f"pipeline ingest_file  : {serial['cpu_s']:.2f} CPU-s ({mb / serial['cpu_s']:.0f} MB/CPU-s), "
-          f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x (goal {'2.0' if mcap else '1.3'}x)")
-    print("stages on one file (CPU-s, best of 3): " + ", ".join(f"{k} {v}" for k, v in stage.items()))
-    print(f"output: Parquet {serial['parquet_bytes'] / 1e6:.1f} MB, MCAP {serial['mcap_bytes'] / 1e6:.1f} MB "
-          f"for {mb:.0f} MB of CSV")
+    out = {"files": len(files), "mcap": mcap, "compression": compression}
+    if not a.no_serial:
+        out.update(serial_comparison(sample, mcap=mcap, compression=compression))
     if not a.no_flow:
         fl = flow_run(batch, workers=a.workers, mcap=mcap, compression=compression)
         out["flow"] = fl
@@ -196,6 +184,26 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=str))
     return 0
+
+
+def serial_comparison(sample: list[Path], *, mcap: bool, compression: str) -> dict:
+    # warm up imports and caches on one file so that neither side pays them
+    plain_parse(sample[:1])
+    pipeline_serial(sample[:1], mcap=mcap, compression=compression)
+    plain = plain_parse(sample)
+    serial = pipeline_serial(sample, mcap=mcap, compression=compression)
+    stage = stages(sample[0], mcap=mcap, compression=compression)
+    out = {"serial_files": len(sample), "plain": plain, "pipeline": serial,
+           "ratio_cpu": serial["cpu_s"] / plain["cpu_s"], "stages": stage}
+    mb = sum(f.stat().st_size for f in sample) / 1e6
+    print(f"plain polars.read_csv : {plain['cpu_s']:.2f} CPU-s for {len(sample)} files "
+          f"({mb / plain['cpu_s']:.0f} MB/CPU-s), {plain['rows']} rows")
+    print(f"pipeline ingest_file  : {serial['cpu_s']:.2f} CPU-s ({mb / serial['cpu_s']:.0f} MB/CPU-s), "
+          f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x (goal {'2.0' if mcap else '1.3'}x)")
+    print("stages on one file (CPU-s, best of 3): " + ", ".join(f"{k} {v}" for k, v in stage.items()))
+    print(f"output: Parquet {serial['parquet_bytes'] / 1e6:.1f} MB, MCAP {serial['mcap_bytes'] / 1e6:.1f} MB "
+          f"for {mb:.0f} MB of CSV", flush=True)
+    return out
 
 
 if __name__ == "__main__":  # the guard matters: the flow starts a Dask process pool

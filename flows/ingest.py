@@ -40,6 +40,8 @@ from pipeline.paths import Warehouse
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
 FLUSH_EVERY = 100
 FLUSH_SECONDS = 5.0
+LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.admin.system-monitor.interval": "2s",
+                        "distributed.worker.profile.enabled": False}
 
 
 def safe_batch_id(name: str) -> str:
@@ -99,6 +101,11 @@ def _open_client(dask_address: str | None, workers: int | None):
     if dask_address:
         return Client(dask_address), None
     n = workers or os.cpu_count() or 1
+    import dask
+
+    # an idle LocalCluster costs ~3.5 % of a core in this process (event-loop ticks, system
+    # monitor); these settings bring it to ~2.5 %, and no sampling profiler runs in the workers
+    dask.config.set(LOCAL_CLUSTER_CONFIG)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
 
