@@ -34,7 +34,7 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from pipeline import lake, manifest
 from pipeline.atomic import remove_stale_temporaries
-from pipeline.ingest_worker import ingest_file
+from pipeline.ingest_worker import ingest_file, sweep_batch
 from pipeline.paths import Warehouse
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -171,6 +171,12 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                 flush()
         bar.close()
         flush()
+        # outputs no manifest row of the batch references: old versions, a killed run's leftovers
+        referenced = {v for r in manifest.read_batch(con, batch_id).values()
+                      for k, v in r.items() if k.endswith("_path") and v}
+        swept = sweep_batch(wh, batch_id, referenced)
+        if swept:
+            get_run_logger().info("removed %d unreferenced outputs of batch %s", len(swept), batch_id)
     finally:
         con.close()
         client.close()

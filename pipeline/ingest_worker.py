@@ -8,10 +8,10 @@ retried (``IO_RETRIES`` times with backoff) and, if they persist, reported as ``
 (the manifest then holds no sha256 for the file, so the next run tries again).
 
 Order of writes, so that a SIGKILL at any moment followed by a re-run ends in the state of
-one clean run: new outputs first (temporary name, fsync, rename), then the previous
-outputs of the same (batch, file name) are removed, then (in the flow process) the
-manifest row is upserted. A re-run after a crash sees the old manifest row, redoes the
-file, rewrites identical outputs and removes what is left of the old ones.
+one clean run: new outputs first (temporary name, fsync, rename), then (in the flow process)
+the manifest row is upserted, then (``sweep_batch``, in the flow) every output of the batch that no
+manifest row references is removed. A re-run after a crash sees the old manifest row, redoes
+the file, rewrites identical outputs, and its sweep removes what is left of the old ones.
 
 Examples
 --------
@@ -34,7 +34,7 @@ from pathlib import Path
 from pipeline import archive, lake, schema
 from pipeline.atomic import atomic_path, write_bytes_atomic
 from pipeline.gamefile import GameFile, read_game_bytes
-from pipeline.paths import Warehouse
+from pipeline.paths import FRAMES_FILE, Warehouse
 from pipeline.problems import Reason
 
 IO_RETRIES = 3
@@ -80,23 +80,35 @@ def _outputs_present(known: dict) -> bool:
     return all(p and Path(p).exists() for p in paths)
 
 
-def _remove_previous(known: dict | None, keep: set[str], warehouse: Warehouse) -> None:
-    """Remove outputs of the previous version of this file that the new version does not reuse."""
-    if not known:
-        return
-    for key in ("parquet_path", "mcap_path", "quarantine_path"):
-        p = known.get(key)
-        if not p or p in keep:
-            continue
-        p = Path(p)
-        if key == "parquet_path":
-            # the partition directory: batch_id=B/game_id=G
-            if p.parent.name.startswith("game_id=") and p.parent.parent.parent == warehouse.frames:
-                shutil.rmtree(p.parent, ignore_errors=True)
-        else:
-            p.unlink(missing_ok=True)
-            if key == "quarantine_path":
-                Path(str(p) + REASON_SUFFIX).unlink(missing_ok=True)
+def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> list[str]:
+    """Remove the outputs of batch ``batch_id`` that no manifest row references (the previous
+    version of a replaced file, what a killed run wrote for a file that changed since).
+    Run by the flow after its last manifest upsert; returns what was removed.
+
+    Doing this in one place after the manifest is written, rather than in each worker, keeps
+    two files with the same content (one partition) safe and makes a killed run's leftovers
+    go away on the next run."""
+    removed: list[str] = []
+    frames = warehouse.frames / f"batch_id={batch_id}"
+    if frames.is_dir():
+        for part in frames.iterdir():
+            if part.is_dir() and str(part / FRAMES_FILE) not in referenced:
+                shutil.rmtree(part, ignore_errors=True)
+                removed.append(str(part))
+    arch = warehouse.archive_file(batch_id, "x").parent
+    if arch.is_dir():
+        for f in arch.glob("*.mcap"):
+            if str(f) not in referenced:
+                f.unlink(missing_ok=True)
+                removed.append(str(f))
+    q = warehouse.quarantine_dir(batch_id)
+    if q.is_dir():
+        for f in q.iterdir():
+            base = str(f)[: -len(REASON_SUFFIX)] if f.name.endswith(REASON_SUFFIX) else str(f)
+            if f.is_file() and base not in referenced and not f.name.startswith(".tmp-"):
+                f.unlink(missing_ok=True)
+                removed.append(str(f))
+    return removed
 
 
 def _peak_rss_mb() -> float:
@@ -159,7 +171,6 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         else:
             out.update(_quarantine(data, gf, md, wh, batch_id, name, flow_run_id))
             out["game_id"] = md["game_id"] if md["sha256"] else None
-        _remove_previous(known, {v for k, v in out.items() if k.endswith("_path") and v}, wh)
     except OSError as exc:
         return done(status="failed", reason=Reason.IO_ERROR.value,
                     message=f"{p}: [io_error] cannot write outputs: {exc}", sha256=None)
