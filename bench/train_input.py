@@ -33,7 +33,12 @@ GOAL = 0.10
 
 
 def measure(snap, model_name: str, lookback: int, batch: int, steps: int, device: torch.device) -> dict:
-    ds = WindowDataset.from_snapshot(snap, "train", lookback)
+    return measure_ds(WindowDataset.from_snapshot(snap, "train", lookback), model_name, lookback, batch, steps, device)
+
+
+def measure_ds(ds: WindowDataset, model_name: str, lookback: int, batch: int, steps: int, device: torch.device, *,
+               prefetch: bool = True) -> dict:
+    """The trainer's loop (get_batch, read-ahead of the next batch, step), data and step timed apart."""
     model = make_denoiser(model_name, lookback).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     order = epoch_order(len(ds), 0, 0)
@@ -43,6 +48,9 @@ def measure(snap, model_name: str, lookback: int, batch: int, steps: int, device
         idx = order[(i % n_batches) * batch:(i % n_batches + 1) * batch]
         t0 = time.perf_counter()
         x, y = get_batch(ds, idx, device)
+        if prefetch:
+            j = (i + 1) % n_batches
+            ds.prefetch(order[j * batch:(j + 1) * batch])
         t1 = time.perf_counter()
         loss = torch.nn.functional.mse_loss(model.raw(x), model.encode(x, y))
         opt.zero_grad(set_to_none=True)
@@ -59,6 +67,50 @@ def measure(snap, model_name: str, lookback: int, batch: int, steps: int, device
             "data_share": t_data / (t_data + t_step), "samples_per_s": steps * batch / (t_data + t_step)}
 
 
+def _evict(path: Path) -> None:
+    import os
+
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)  # this file only
+    finally:
+        os.close(fd)
+
+
+def cold_training(n_rows: int, model_name: str, lookback: int, batch: int, steps: int, folder: Path,
+                  device: torch.device) -> list[dict]:
+    """Training steps over random windows of a feature file of ``n_rows`` rows that is NOT in the
+    page cache (evicted with posix_fadvise DONTNEED, this file only): the scale of a 1000-game
+    snapshot (4.8 M rows, 3.5 GB) read from disk, without and with the read-ahead hint."""
+    from training.data import Windows
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "cold-features.f32"
+    mm = np.memmap(path, dtype=np.float32, mode="w+", shape=(n_rows, 184))
+    chunk = 1 << 18
+    for i in range(0, n_rows, chunk):
+        mm[i:i + chunk] = np.float32(0.1)
+    mm.flush()
+    del mm
+    out = []
+    try:
+        n = 200_000
+        ends = np.random.default_rng(0).integers(lookback - 1, n_rows, size=n)
+        w = Windows(ends, lookback, np.zeros((n, 22), np.float32), np.zeros((n, 11), np.float32),
+                    np.zeros((n, 11), np.float32), np.array(["g"] * n, dtype=object), ends)
+        for use_prefetch in (False, True):
+            _evict(path)
+            feats = np.memmap(path, dtype=np.float32, mode="r", shape=(n_rows, 184))
+            ds = WindowDataset(feats, w)
+            r = measure_ds(ds, model_name, lookback, batch, steps, device, prefetch=use_prefetch)
+            r.update(cold_rows=n_rows, prefetch=use_prefetch, gb=n_rows * 184 * 4 / 1e9)
+            out.append(r)
+            del ds, feats
+    finally:
+        path.unlink(missing_ok=True)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--snapshot", default=None)
@@ -67,6 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--cold-rows", type=int, default=0,
+                    help="also time gathers from an uncached feature file of this many rows (4800000 = 1000 games)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     tmp = None
@@ -100,6 +154,14 @@ def main(argv=None) -> int:
         ok = goal[0]["data_share"] < GOAL
         print(f"\nLSTM 7, L=5, batch {args.batch}: data loading {100 * goal[0]['data_share']:.2f} % of the step "
               f"(goal < {100 * GOAL:.0f} %): {'met' if ok else 'NOT met'}")
+    if args.cold_rows:
+        print(f"\nLSTM 7, L=5, batch {args.batch}, random windows of a {args.cold_rows * 184 * 4 / 1e9:.1f} GB feature "
+              f"file evicted from the page cache ({args.cold_rows} rows):")
+        print("| read-ahead hint | data ms/batch | step ms | data share |")
+        print("|---|---|---|---|")
+        for r in cold_training(args.cold_rows, "lstm7", 5, args.batch, args.steps, REPO / "out", device):
+            print(f"| {'yes' if r['prefetch'] else 'no'} | {r['data_ms']:.2f} | {r['step_ms']:.1f} | "
+                  f"{100 * r['data_share']:.2f} % |", flush=True)
     if tmp:
         tmp.cleanup()
     return 0

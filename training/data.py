@@ -106,6 +106,31 @@ def gather(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> np.ndar
     return np.asarray(features[rows], dtype=np.float32)
 
 
+def prefetch(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> int:
+    """Ask the kernel to read the windows' rows ahead (``madvise(MADV_WILLNEED)``, asynchronous),
+    so that the next batch's gather does not wait on the disk when the snapshot is not in the page
+    cache. A no-op for arrays that are not memory-mapped files; returns the ranges advised."""
+    import mmap as _mmap
+
+    mm = getattr(features, "_mmap", None)
+    if mm is None or not hasattr(mm, "madvise") or not hasattr(_mmap, "MADV_WILLNEED"):
+        return 0
+    row_bytes = features.shape[1] * features.itemsize
+    page = _mmap.PAGESIZE
+    offset = getattr(features, "offset", 0) or 0
+    n = 0
+    for e in np.unique(np.asarray(end_rows, dtype=np.int64)):
+        lo = offset + (int(e) - lookback + 1) * row_bytes
+        hi = offset + (int(e) + 1) * row_bytes
+        start = lo - lo % page
+        try:
+            mm.madvise(_mmap.MADV_WILLNEED, start, hi - start)
+            n += 1
+        except (OSError, ValueError):
+            return n
+    return n
+
+
 def shape_inputs(x: np.ndarray, shape: str) -> np.ndarray:
     if shape == "sequence":
         return x
@@ -142,6 +167,10 @@ class WindowDataset(torch.utils.data.Dataset):
         idx = np.asarray(idx, dtype=np.int64)
         x = shape_inputs(gather(self.features, self.windows.end_rows[idx], self.windows.lookback), self.shape)
         return torch.from_numpy(x), torch.from_numpy(self.windows.targets[idx])
+
+    def prefetch(self, idx) -> int:
+        """Read-ahead hint for the windows ``idx`` (see ``prefetch``)."""
+        return prefetch(self.features, self.windows.end_rows[np.asarray(idx, dtype=np.int64)], self.windows.lookback)
 
     def __getitems__(self, idx):
         return self.batch(idx)

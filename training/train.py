@@ -202,6 +202,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         for step in bar:
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             x, y = get_batch(train_ds, idx, device)
+            train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
             loss = torch.nn.functional.mse_loss(model.raw(x), model.encode(x, y))
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
