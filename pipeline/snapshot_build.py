@@ -26,7 +26,9 @@ import os
 import shutil
 import time
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+import itertools
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +45,7 @@ from pipeline.splits import SplitSpec, assign_splits
 DEFAULT_LOOKBACKS = (5, 10, 15)
 BUILDER = "pipeline.snapshot_build"
 WINDOW_ROWS_PER_GROUP = 256 * 1024
+WINDOW_GAMES_PER_QUERY = 50
 FLOAT_WINDOW_COLUMNS = [n for n, t in wh_mod.window_columns_sql() if t == "float"]
 
 
@@ -161,72 +164,109 @@ def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tup
     return feats, pa.table(arrays, schema=rows_schema(row_targets))
 
 
+def _game_to_file(wh_root: str, g: dict, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
+    """Worker: one game's features written in place (at its row_start) into the feature file;
+    returns its ``rows`` table (small)."""
+    feats, rows = _game_arrays(Warehouse(Path(wh_root)), g, unknown, row_targets)
+    if feats.shape[0] != g["rows_in_snapshot"]:
+        raise ValueError(f"game {g['game_id']}: the lake partition changed while the snapshot was built "
+                         f"({feats.shape[0]} rows, expected {g['rows_in_snapshot']})")
+    data = np.ascontiguousarray(feats, dtype=np.float32).tobytes()
+    fd = os.open(feat_path, os.O_WRONLY)
+    try:
+        offset = g["row_start"] * len(schema.FEATURE_COLUMNS) * 4
+        done = 0
+        while done < len(data):
+            done += os.pwrite(fd, data[done:], offset + done)
+    finally:
+        os.close(fd)
+    return rows
+
+
 def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str, row_targets: bool,
                    workers: int = 2) -> dict:
-    """Stream every game's features into ``features.f32`` and its rows into ``rows.parquet``.
-    At most ``2 * workers`` games are in memory at once."""
+    """Every game's features into ``features.f32`` (pre-sized; each worker process writes its
+    games in place, so no array crosses a process and memory stays at a few games per worker)
+    and its rows into ``rows.parquet`` (in game order). ``workers=1`` runs in this process."""
     feat_path, rows_path = out / paths.SNAPSHOT_FEATURES, out / paths.SNAPSHOT_ROWS
-    n_rows = 0
-    with open(feat_path, "wb") as f, \
-            pq.ParquetWriter(rows_path, rows_schema(row_targets), compression="zstd",
-                             use_dictionary=["game_id", "batch_id"],
-                             use_byte_stream_split=["a_obs_x", "a_obs_y", *(schema.TARGET_COLUMNS if row_targets else ())]
-                             ) as writer, ThreadPoolExecutor(max_workers=workers) as pool:
-        pending: deque = deque()
-        it = iter(games)
+    n_rows = sum(g["rows_in_snapshot"] for g in games)
+    with open(feat_path, "wb") as f:
+        f.truncate(n_rows * len(schema.FEATURE_COLUMNS) * 4)
+    small = [{k: g[k] for k in ("game_id", "batch_id", "observer_unum", "row_start", "rows_in_snapshot")}
+             for g in games]
+    args = (str(wh.root), unknown, row_targets, str(feat_path))
+    with pq.ParquetWriter(rows_path, rows_schema(row_targets), compression="zstd",
+                          use_dictionary=["game_id", "batch_id"],
+                          use_byte_stream_split=["a_obs_x", "a_obs_y",
+                                                 *(schema.TARGET_COLUMNS if row_targets else ())]) as writer:
         batch: list[pa.Table] = []
         batch_rows = 0
 
-        def submit_next() -> bool:
-            g = next(it, None)
-            if g is None:
-                return False
-            pending.append((g, pool.submit(_game_arrays, wh, g, unknown, row_targets)))
-            return True
-
-        for _ in range(2 * workers):
-            submit_next()
-        while pending:
-            g, fut = pending.popleft()
-            feats, rows = fut.result()
-            submit_next()
-            if feats.shape[0] != g["rows_in_snapshot"]:
-                raise ValueError(f"game {g['game_id']}: the lake partition changed while the snapshot was built "
-                                 f"({feats.shape[0]} rows, expected {g['rows_in_snapshot']})")
-            f.write(np.ascontiguousarray(feats, dtype=np.float32).tobytes())
-            n_rows += feats.shape[0]
+        def take(rows: pa.Table) -> None:
+            nonlocal batch, batch_rows
             batch.append(rows)
             batch_rows += rows.num_rows
             if batch_rows >= WINDOW_ROWS_PER_GROUP:
                 writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
                 batch, batch_rows = [], 0
+
+        if workers <= 1 or len(games) < 4:
+            for g in small:
+                take(_game_to_file(args[0], g, *args[1:]))
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futs: deque = deque()
+                it = iter(small)
+                for g in itertools.islice(it, 4 * workers):
+                    futs.append(pool.submit(_game_to_file, args[0], g, *args[1:]))
+                while futs:
+                    rows = futs.popleft().result()
+                    g = next(it, None)
+                    if g is not None:
+                        futs.append(pool.submit(_game_to_file, args[0], g, *args[1:]))
+                    take(rows)
         if batch:
             writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
-        f.flush()
+    with open(feat_path, "rb+") as f:
         os.fsync(f.fileno())
     return {"n_rows": n_rows}
 
 
-def windows_query(snapshot_id: str, lookbacks: tuple[int, ...]) -> str:
+def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tuple[str, str]] | None = None) -> str:
+    """The window mart of one snapshot (optionally of some of its games), in file order."""
     text = (paths.SQL_DIR / "marts" / "fct_windows.sql").read_text()
-    q = wh_mod.render(text, snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks))
+    q = wh_mod.render(text, snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
+                      games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
     # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
     # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).
     return f"select * from (\n{q}\n) order by game_id, sequence_id, lookback, end_row"
 
 
-def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path) -> dict:
-    """Stream the window mart of one snapshot into ``windows.parquet``; counts per (L, split)."""
+def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path, games: list[dict], *,
+                  games_per_query: int = WINDOW_GAMES_PER_QUERY) -> dict:
+    """Stream the window mart of one snapshot into ``windows.parquet``, a few dozen games per
+    query (a sort of the whole mart would cost ~5x more); counts per (L, split)."""
     sch = window_schema()
     counts = {str(L): {s: 0 for s in SPLITS} for L in lookbacks}
-    reader = con.sql(windows_query(snapshot_id, lookbacks)).to_arrow_reader(WINDOW_ROWS_PER_GROUP)
     path = out / paths.SNAPSHOT_WINDOWS
+    keys = [(g["batch_id"], g["game_id"]) for g in games]
     with pq.ParquetWriter(path, sch, compression="zstd",
                           use_dictionary=["snapshot_id", "game_id", "batch_id", "split", "lookback"],
                           use_byte_stream_split=FLOAT_WINDOW_COLUMNS) as writer:
-        for b in reader:
-            t = pa.Table.from_batches([b]).cast(sch)
-            writer.write_table(t, row_group_size=WINDOW_ROWS_PER_GROUP)
+        pending: list[pa.Table] = []
+        pending_rows = 0
+        for i in range(0, len(keys), games_per_query):
+            reader = con.sql(windows_query(snapshot_id, lookbacks, keys[i:i + games_per_query])).to_arrow_reader(
+                WINDOW_ROWS_PER_GROUP)
+            for b in reader:
+                pending.append(pa.Table.from_batches([b]).cast(sch))
+                pending_rows += b.num_rows
+                if pending_rows >= WINDOW_ROWS_PER_GROUP:
+                    writer.write_table(pa.concat_tables(pending), row_group_size=WINDOW_ROWS_PER_GROUP)
+                    pending, pending_rows = [], 0
+        if pending:
+            writer.write_table(pa.concat_tables(pending), row_group_size=WINDOW_ROWS_PER_GROUP)
     summary = con.execute(f"select lookback, split, count(*) from read_parquet({wh_mod.quote_path(path)}) "
                           "group by all").fetchall()
     for L, s, n in summary:
@@ -274,7 +314,7 @@ def _source_row(g: dict) -> dict:
 def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                    lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
                    batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
-                   workers: int = 2, memory_limit: str | None = wh_mod.DEFAULT_MEMORY_LIMIT,
+                   workers: int = min(2, os.cpu_count() or 1), memory_limit: str | None = wh_mod.DEFAULT_MEMORY_LIMIT,
                    con=None) -> BuildResult:
     """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``.
 
@@ -297,7 +337,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
     t = {}
     try:
         t0 = time.perf_counter()
-        wh_mod.refresh(con, wh)
+        wh_mod.refresh(con, wh, analysis=False)
         t["refresh"] = time.perf_counter() - t0
         chosen = select_games(con, batches=batches, games=games)
         if not chosen:
@@ -324,7 +364,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
             t["features"] = time.perf_counter() - t1
             t2 = time.perf_counter()
             _register_games(con, sid, chosen)
-            counts = write_windows(con, sid, lbs, tmp)
+            counts = write_windows(con, sid, lbs, tmp, chosen)
             t["windows"] = time.perf_counter() - t2
             manifest = SnapshotManifest(
                 snapshot_id=sid, created_at=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),

@@ -238,22 +238,27 @@ def gen_fct_windows() -> str:
               " as game_row,\n"
               f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
               + ",\n".join(f"    {c}" for c in opp_t + opp_pc)
-              + "\nfrom stg_frames as frames\njoin snapshot_games using (batch_id, game_id)")
-    steps = ("select\n    frames.*,\n    sequences.sequence_id,\n    frames.cycle - sequences.start_cycle as step\n"
+              + "\nfrom stg_frames as frames\njoin snapshot_games using (batch_id, game_id)"
+              "\n-- the builder renders constant game filters here (DuckDB then opens only those partitions)"
+              "\nwhere {{ games_filter }}")
+    step = round(1 / DIST_STEP)
+    dx = lambda o: f"(frames.a_{o}_x - frames.obs_x)"
+    dy = lambda o: f"(frames.a_{o}_y - frames.obs_y)"
+    dists = [f"    (round(sqrt({dx(o)} * {dx(o)} + {dy(o)} * {dy(o)}) * {step}) / {step})::float as dist_{o}"
+             for o in schema.OPPONENTS]
+    steps = ("select\n    frames.*,\n    sequences.sequence_id,\n    frames.cycle - sequences.start_cycle as step,\n"
+             + ",\n".join(dists) + "\n"
              "from frames\njoin sequences\n    on frames.batch_id = sequences.batch_id\n"
              "    and frames.game_id = sequences.game_id\n"
              "    -- cycle - row is constant along a sequence (the gap grouping)\n"
              "    and frames.cycle - frames.game_row = sequences.start_cycle - sequences.start_row")
-    step = round(1 / DIST_STEP)
-    dists = [f"    (round(sqrt((steps.a_{o}_x - steps.obs_x) ** 2 + (steps.a_{o}_y - steps.obs_y) ** 2) * {step})"
-             f" / {step})::float as dist_{o}" for o in schema.OPPONENTS]
     windows = ("select\n    snapshot_games.snapshot_id,\n    steps.game_id,\n    steps.batch_id,\n"
                "    steps.sequence_id::integer as sequence_id,\n    lookbacks.lookback,\n"
                "    steps.cycle as end_cycle,\n    (snapshot_games.row_start + steps.game_row)::bigint as end_row,\n"
                "    snapshot_games.split,\n"
                + ",\n".join(f"    steps.{c}" for c in schema.TARGET_COLUMNS) + ",\n"
                + ",\n".join(f"    steps.n_{o}_pos_count" for o in schema.OPPONENTS) + ",\n"
-               + ",\n".join(dists)
+               + ",\n".join(f"    steps.dist_{o}" for o in schema.OPPONENTS)
                + "\nfrom steps\njoin snapshot_games using (batch_id, game_id)\ncross join lookbacks\n"
                "-- a window of L rows ends at step L - 1 of its sequence or later: none crosses a gap\n"
                "where steps.step >= lookbacks.lookback - 1")
@@ -388,6 +393,18 @@ def lake_games(wh: Warehouse) -> list[tuple[str, str]]:
     return out
 
 
+def games_filter(games: list[tuple[str, str]], prefix: str = "") -> str:
+    """A constant filter on the hive keys for (batch_id, game_id) pairs: DuckDB then opens only
+    these partitions (a join or a sub-query would not prune files)."""
+    if not games:
+        return "false"
+    by_batch: dict[str, list[str]] = {}
+    for b, g in games:
+        by_batch.setdefault(b, []).append(g)
+    return "(" + " or ".join(f"({prefix}batch_id = {quote_path(b)} and {prefix}game_id in "
+                             f"({', '.join(quote_path(g) for g in gs)}))" for b, gs in by_batch.items()) + ")"
+
+
 def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str, text: str, params: dict) -> str:
     """A table kept per game: drop the games that left the lake, add those new to it. A game's
     partition never changes in place (a changed file is a new game id), so this is exact."""
@@ -402,13 +419,7 @@ def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str
         con.execute(f"delete from {name} where batch_id = ? and game_id = ?", [b, g])
     for i in range(0, len(new), 250):
         chunk = new[i:i + 250]
-        by_batch: dict[str, list[str]] = {}
-        for b, g in chunk:
-            by_batch.setdefault(b, []).append(g)
-        # constant filters on the hive keys: DuckDB opens only these partitions
-        cond = " or ".join(f"(batch_id = {quote_path(b)} and game_id in ({', '.join(quote_path(g) for g in gs)}))"
-                           for b, gs in by_batch.items())
-        con.execute(f"insert into {name} by name\n" + render(text, **params, games_filter=f"({cond})"))
+        con.execute(f"insert into {name} by name\n" + render(text, **params, games_filter=games_filter(chunk)))
     return "incremental"
 
 
@@ -508,12 +519,12 @@ def analysis_names(sql_dir: Path = SQL_DIR) -> list[str]:
 def run_query(con: duckdb.DuckDBPyConnection, text: str) -> pa.Table:
     """Run a SQL text (several statements allowed; the last one's result is returned)."""
     statements = [s for s in split_statements(text) if s.strip()]
-    result = None
-    for s in statements:
-        result = con.execute(s)
-    if result is None or result.description is None:
+    if not statements:
         return pa.table({})
-    return result.to_arrow_table()
+    for s in statements[:-1]:
+        con.execute(s)
+    rel = con.sql(statements[-1])
+    return rel.to_arrow_table() if rel is not None else pa.table({})
 
 
 def split_statements(text: str) -> list[str]:

@@ -71,6 +71,8 @@ frames as (
         frames.n_opp11_pos_count
     from stg_frames as frames
     join snapshot_games using (batch_id, game_id)
+    -- the builder renders constant game filters here (DuckDB then opens only those partitions)
+    where {{ games_filter }}
 
 ),
 
@@ -79,7 +81,18 @@ steps as (
     select
         frames.*,
         sequences.sequence_id,
-        frames.cycle - sequences.start_cycle as step
+        frames.cycle - sequences.start_cycle as step,
+        (round(sqrt((frames.a_opp1_x - frames.obs_x) * (frames.a_opp1_x - frames.obs_x) + (frames.a_opp1_y - frames.obs_y) * (frames.a_opp1_y - frames.obs_y)) * 128) / 128)::float as dist_opp1,
+        (round(sqrt((frames.a_opp2_x - frames.obs_x) * (frames.a_opp2_x - frames.obs_x) + (frames.a_opp2_y - frames.obs_y) * (frames.a_opp2_y - frames.obs_y)) * 128) / 128)::float as dist_opp2,
+        (round(sqrt((frames.a_opp3_x - frames.obs_x) * (frames.a_opp3_x - frames.obs_x) + (frames.a_opp3_y - frames.obs_y) * (frames.a_opp3_y - frames.obs_y)) * 128) / 128)::float as dist_opp3,
+        (round(sqrt((frames.a_opp4_x - frames.obs_x) * (frames.a_opp4_x - frames.obs_x) + (frames.a_opp4_y - frames.obs_y) * (frames.a_opp4_y - frames.obs_y)) * 128) / 128)::float as dist_opp4,
+        (round(sqrt((frames.a_opp5_x - frames.obs_x) * (frames.a_opp5_x - frames.obs_x) + (frames.a_opp5_y - frames.obs_y) * (frames.a_opp5_y - frames.obs_y)) * 128) / 128)::float as dist_opp5,
+        (round(sqrt((frames.a_opp6_x - frames.obs_x) * (frames.a_opp6_x - frames.obs_x) + (frames.a_opp6_y - frames.obs_y) * (frames.a_opp6_y - frames.obs_y)) * 128) / 128)::float as dist_opp6,
+        (round(sqrt((frames.a_opp7_x - frames.obs_x) * (frames.a_opp7_x - frames.obs_x) + (frames.a_opp7_y - frames.obs_y) * (frames.a_opp7_y - frames.obs_y)) * 128) / 128)::float as dist_opp7,
+        (round(sqrt((frames.a_opp8_x - frames.obs_x) * (frames.a_opp8_x - frames.obs_x) + (frames.a_opp8_y - frames.obs_y) * (frames.a_opp8_y - frames.obs_y)) * 128) / 128)::float as dist_opp8,
+        (round(sqrt((frames.a_opp9_x - frames.obs_x) * (frames.a_opp9_x - frames.obs_x) + (frames.a_opp9_y - frames.obs_y) * (frames.a_opp9_y - frames.obs_y)) * 128) / 128)::float as dist_opp9,
+        (round(sqrt((frames.a_opp10_x - frames.obs_x) * (frames.a_opp10_x - frames.obs_x) + (frames.a_opp10_y - frames.obs_y) * (frames.a_opp10_y - frames.obs_y)) * 128) / 128)::float as dist_opp10,
+        (round(sqrt((frames.a_opp11_x - frames.obs_x) * (frames.a_opp11_x - frames.obs_x) + (frames.a_opp11_y - frames.obs_y) * (frames.a_opp11_y - frames.obs_y)) * 128) / 128)::float as dist_opp11
     from frames
     join sequences
         on frames.batch_id = sequences.batch_id
@@ -133,17 +146,17 @@ windows as (
         steps.n_opp9_pos_count,
         steps.n_opp10_pos_count,
         steps.n_opp11_pos_count,
-        (round(sqrt((steps.a_opp1_x - steps.obs_x) ** 2 + (steps.a_opp1_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp1,
-        (round(sqrt((steps.a_opp2_x - steps.obs_x) ** 2 + (steps.a_opp2_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp2,
-        (round(sqrt((steps.a_opp3_x - steps.obs_x) ** 2 + (steps.a_opp3_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp3,
-        (round(sqrt((steps.a_opp4_x - steps.obs_x) ** 2 + (steps.a_opp4_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp4,
-        (round(sqrt((steps.a_opp5_x - steps.obs_x) ** 2 + (steps.a_opp5_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp5,
-        (round(sqrt((steps.a_opp6_x - steps.obs_x) ** 2 + (steps.a_opp6_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp6,
-        (round(sqrt((steps.a_opp7_x - steps.obs_x) ** 2 + (steps.a_opp7_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp7,
-        (round(sqrt((steps.a_opp8_x - steps.obs_x) ** 2 + (steps.a_opp8_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp8,
-        (round(sqrt((steps.a_opp9_x - steps.obs_x) ** 2 + (steps.a_opp9_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp9,
-        (round(sqrt((steps.a_opp10_x - steps.obs_x) ** 2 + (steps.a_opp10_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp10,
-        (round(sqrt((steps.a_opp11_x - steps.obs_x) ** 2 + (steps.a_opp11_y - steps.obs_y) ** 2) * 128) / 128)::float as dist_opp11
+        steps.dist_opp1,
+        steps.dist_opp2,
+        steps.dist_opp3,
+        steps.dist_opp4,
+        steps.dist_opp5,
+        steps.dist_opp6,
+        steps.dist_opp7,
+        steps.dist_opp8,
+        steps.dist_opp9,
+        steps.dist_opp10,
+        steps.dist_opp11
     from steps
     join snapshot_games using (batch_id, game_id)
     cross join lookbacks
