@@ -48,7 +48,7 @@ NECK_MAX = 90.0
 # -- librcsc world model ----------------------------------------------------------------------
 VEL_EXTRAPOLATE_COUNT = 5  # a player is moved by its velocity while vel_count < 5
 SELF_POS_SIGMA = 0.032  # per axis: mean self-localisation error about 0.04 m
-FACE_SIGMA_DEG = 0.15
+FACE_SIGMA_DEG = 0.6  # the face angle librcsc estimates from the lines it sees
 GHOST_DISTANCE = 30.0  # a remembered player inside the view cone this near, not seen: removed
 GHOST_ANGLE_MARGIN = 8.0
 MATCH_GATE_BASE = 2.5  # an unnamed seen player matches a remembered one within this + speed * count

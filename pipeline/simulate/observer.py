@@ -35,7 +35,8 @@ NP = 2 * schema.N_PLAYERS
 #: candidate neck angles relative to the body, and the sectors used to remember where it looked
 NECK_CANDIDATES = np.arange(-90.0, 90.1, 22.5)
 N_SECTORS = 36
-HEAR_PROB = 0.38  # chance per cycle that a teammate's say message about opponents is heard
+SECTOR_AGE_WEIGHT = 0.3  # scan bonus per cycle since a 10-degree sector was last in view
+HEAR_PROB = 0.45  # chance per cycle that a teammate's say message about opponents is heard
 HEAR_BALL_PROB = 0.5
 BALL_LOOK_COUNT = 1  # the neck keeps the ball in view once it has not been seen for this long
 NORMAL_VIEW_BALL_DIST = 30.0  # closer: normal view; further: wide
@@ -167,7 +168,7 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
             mang = np.degrees(np.arctan2(mpos[:, 1] - self_est[c, 1], mpos[:, 0] - self_est[c, 0]))
             inc = np.abs(_wrap(mang[None, :] - faces[:, None])) <= half - 5.0
             w = np.where(known & others, np.minimum(pc, 10.0) + 1.0, 0.0)
-            score = inc @ w + 0.08 * (np.abs(_wrap(sector_ang[None, :] - faces[:, None])) <= half) @ sector_age
+            score = inc @ w + SECTOR_AGE_WEIGHT * (np.abs(_wrap(sector_ang[None, :] - faces[:, None])) <= half) @ sector_age
             if ball_known and bpc >= BALL_LOOK_COUNT:
                 ba = math.degrees(math.atan2(bpos[1] - self_est[c, 1], bpos[0] - self_est[c, 0]))
                 ball_in = np.abs(_wrap(ba - faces)) <= half - 5.0
