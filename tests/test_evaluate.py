@@ -131,3 +131,12 @@ def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
     t = read_metrics(wh / "ss2d.duckdb", out["eval_id"])
     assert set(t.column("source_kind").to_pylist()) == {"batch"} and set(t.column("source_id").to_pylist()) == {"b2"}
     assert Registry(wh).runs()[0]["metrics"]["evaluation"]["eval_id"] == out["eval_id"]
+
+
+def test_paper_case_is_opponent_5_seen_by_player_9():
+    w = hand_windows()
+    e = np.ones((4, 11))
+    e[:, 4] = [1.0, 2.0, 4.0, 9.0]
+    rows = summarize({"A": e}, w, scopes=("opp5",), observer=np.array([9, 9, 7, 9]))
+    r = next(r for r in rows if r["slice"] == "pos_count_ge3")
+    assert (r["n"], r["mean"]) == (1, 2.0)  # the window seen by player 7 is left out

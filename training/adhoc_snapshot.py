@@ -135,7 +135,10 @@ def write_snapshot(games: list[GameInput], out: str | Path, *, lookbacks=(5, 10,
     manifest = SnapshotManifest(snapshot_id, dt.datetime.now(dt.timezone.utc).isoformat(), int(arr.shape[0]),
                                 len(schema.FEATURE_COLUMNS), list(schema.FEATURE_COLUMNS), list(lookbacks),
                                 {"lookbacks": list(lookbacks), "unknown": unknown, "row_targets": False,
-                                 "builder": "training.adhoc_snapshot"}, metas, wcount)
+                                 "builder": "training.adhoc_snapshot"}, metas, wcount,
+                                sources=[{"game_id": g.game_id, "batch_id": g.batch_id, "sha256": g.sha256,
+                                          "source_name": g.source_name, "observer_unum": g.observer_unum,
+                                          "rows": g.table.num_rows} for g in games])
     (out / paths.SNAPSHOT_MANIFEST).write_text(manifest.to_json())
     return out
 

@@ -107,14 +107,19 @@ def _stats(e: np.ndarray) -> tuple[int, float | None, float | None, float | None
     return len(e), float(e.mean()), float(np.median(e)), float(np.percentile(e, 90))
 
 
-def slice_masks(windows: Windows, scope: str) -> list[tuple[str, str | None, str | None, np.ndarray]]:
-    """(slice, pos_count bin, distance bin, mask over (n, 11)) for one scope (``all`` or ``opp5``)."""
+def slice_masks(windows: Windows, scope: str, observer: np.ndarray | None = None
+                ) -> list[tuple[str, str | None, str | None, np.ndarray]]:
+    """(slice, pos_count bin, distance bin, mask over (n, 11)) for one scope: ``all`` opponents,
+    or ``opp5``: opponent 5 in the windows whose observer is player 9 (``observer``: the observer
+    unum per window, 0 where unknown: such windows count as the paper's observer)."""
     pc = windows.pos_count
     known = ~np.isnan(pc)
     scope_mask = np.ones_like(known)
     if scope == "opp5":
         scope_mask = np.zeros_like(known)
         scope_mask[:, PAPER_OPPONENT - 1] = True
+        if observer is not None:
+            scope_mask &= ((observer == PAPER_OBSERVER) | (observer == 0))[:, None]
     elif scope != "all":
         raise ValueError(f"scope must be 'all' or 'opp5', got {scope!r}")
     pcv = np.where(known, pc, -1)
@@ -129,11 +134,12 @@ def slice_masks(windows: Windows, scope: str) -> list[tuple[str, str | None, str
     return out
 
 
-def summarize(errors: dict[str, np.ndarray], windows: Windows, *, scopes=("all", "opp5")) -> list[dict]:
+def summarize(errors: dict[str, np.ndarray], windows: Windows, *, scopes=("all", "opp5"),
+              observer: np.ndarray | None = None) -> list[dict]:
     """One metrics row per (method, scope, slice) from per-slot errors (NaN = no answer)."""
     rows = []
     for scope in scopes:
-        for sl, pcb, db, mask in slice_masks(windows, scope):
+        for sl, pcb, db, mask in slice_masks(windows, scope, observer):
             total = int(mask.sum())
             for method, e in errors.items():
                 n, mean, med, p90 = _stats(e[mask])
@@ -221,8 +227,21 @@ def evaluate_snapshot(snapshot: Snapshot, methods: list[Method], *, split: str =
     if len(windows) == 0:
         raise ValueError(f"snapshot {snapshot.snapshot_id}: no {split} windows of lookback {lookback}")
     errors = evaluate_windows(snapshot.features, windows, methods, device=device)
+    observer = window_observers(snapshot, windows)
     return EvalResult("e" + uuid.uuid4().hex[:12], source_kind, source_id or snapshot.snapshot_id, snapshot.snapshot_id,
-                      split, lookback, windows, errors, summarize(errors, windows), methods, time.perf_counter() - t0)
+                      split, lookback, windows, errors, summarize(errors, windows, observer=observer), methods,
+                      time.perf_counter() - t0)
+
+
+def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
+    """The observer unum of every window's game, from the manifest's sources (0 = unknown)."""
+    obs = {}
+    for s in snapshot.manifest.sources or []:
+        try:
+            obs[s.get("game_id")] = int(s.get("observer_unum") or 0)
+        except (TypeError, ValueError):
+            obs[s.get("game_id")] = 0
+    return np.array([obs.get(g, 0) for g in windows.game_id], dtype=np.int64)
 
 
 # ---------------------------------------------------------------------------------------------
