@@ -1,0 +1,235 @@
+"""The DuckDB warehouse: generated SQL in sync with the schema, staging views over a real Parquet
+lake, PlayOn sequences against numpy, the sql/tests assertions (and that they catch what they
+promise to), incremental observation cells, a moved warehouse.
+
+``make_lake`` (also used by the window and SQL tests) writes golden-derived games - the real
+Layout A fixture, copies with a per-game position shift and dropped rows, so gaps differ -
+through ``pipeline.lake.write_frames`` with their manifest rows.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import hashlib
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import manifest, schema
+from pipeline import warehouse as W
+from pipeline.gamefile import read_game
+from pipeline.lake import write_frames
+from pipeline.paths import SQL_DIR, Warehouse
+
+GOLDEN = Path(__file__).parent / "data" / "golden" / "2026-12-12-10-30-15_9_E6000.csv"
+
+INSERT = ("insert or replace into manifest (batch_id, source_name, game_id, sha256, bytes, layout, rows, cycle_min, "
+          "cycle_max, observer_unum, status, parquet_path, parquet_bytes, first_seen_at, updated_at) "
+          "values (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)")
+
+
+def variant(table: pa.Table, i: int) -> pa.Table:
+    """Game ``i`` derived from a real one: positions shifted, a few rows dropped (0: unchanged)."""
+    if i == 0:
+        return table
+    rng = np.random.default_rng(i)
+    d = {"x": float(rng.uniform(-1, 1)), "y": float(rng.uniform(-1, 1))}
+    cols = []
+    for name in table.column_names:
+        c = schema.COLUMN_BY_NAME[name]
+        col = table.column(name)
+        if c.field in d:
+            col = pc.add(col, pa.scalar(d[c.field], pa.float32())).cast(pa.float32())
+        cols.append(col)
+    t = pa.Table.from_arrays(cols, schema=schema.FRAME_SCHEMA)
+    keep = np.ones(t.num_rows, bool)
+    keep[rng.choice(t.num_rows, size=3 + i, replace=False)] = False
+    return t.filter(pa.array(keep))
+
+
+def add_game(con, wh: Warehouse, table: pa.Table, batch_id: str, name: str, *, observer: int = 9,
+             rows: int | None = None) -> str:
+    sha = hashlib.sha256(f"{batch_id}/{name}/{table.num_rows}".encode()).hexdigest()
+    gid = "g" + sha[:16]
+    r = write_frames(table, wh, batch_id, gid, {"source_name": name, "sha256": sha, "layout": "A"})
+    cyc = table.column("cycle")
+    now = dt.datetime(2026, 12, 12, 12, 0, 0)
+    con.execute(INSERT, [batch_id, name, gid, sha, 1000, "A", table.num_rows if rows is None else rows,
+                         pc.min(cyc).as_py(), pc.max(cyc).as_py(), observer, "ingested", r["path"], r["bytes"],
+                         now, now])
+    return gid
+
+
+def make_lake(root: Path, n_games: int = 6, batches: tuple[str, ...] = ("b1", "b2")) -> Warehouse:
+    wh = Warehouse(Path(root))
+    base = read_game(GOLDEN).table
+    con = W.connect(wh)
+    con.execute(manifest.manifest_ddl())
+    for i in range(n_games):
+        add_game(con, wh, variant(base, i), batches[i % len(batches)], f"game-{i:02d}.csv")
+    con.close()
+    return wh
+
+
+@pytest.fixture(scope="module")
+def lake(tmp_path_factory) -> Warehouse:
+    return make_lake(tmp_path_factory.mktemp("wh") / "warehouse")
+
+
+def lake_tables(wh: Warehouse) -> dict[tuple[str, str], pa.Table]:
+    out = {}
+    for b, g in W.lake_games(wh):
+        out[(b, g)] = pq.read_table(wh.frames_file(b, g)).sort_by("cycle")
+    return out
+
+
+def test_generated_sql_is_in_sync_with_the_schema():
+    assert W.generate(check=True) == [], "run: python -m pipeline.warehouse generate"
+
+
+def test_sql_files_follow_the_conventions():
+    for path in sorted(SQL_DIR.rglob("*.sql")):
+        text = path.read_text()
+        body = "\n".join(l for l in text.splitlines() if not l.strip().startswith("--"))
+        assert body.rstrip().rstrip(";").rstrip().endswith("select * from final"), path
+        assert "with\n" in body and "final as (" in body, path
+        for kw in ("SELECT ", "FROM ", "WHERE ", "GROUP BY", "WITH\n", " JOIN "):
+            assert kw not in body, f"{path}: upper-case keyword {kw.strip()!r}"
+
+
+def test_staging_views_rename_and_cast_to_the_schema(lake):
+    con = W.open_warehouse(lake)
+    desc = con.execute("describe stg_frames").fetchall()
+    con.close()
+    assert [r[0] for r in desc] == [n for n, _ in W.frame_columns_sql()]
+    types = {r[0]: r[1].lower() for r in desc}
+    for c in schema.COLUMNS:
+        assert types[c.name] == W.sql_type(c.type), c.name
+
+
+def test_long_observations_view(lake):
+    con = W.open_warehouse(lake)
+    n_frames = con.sql("select count(*) from stg_frames").fetchall()[0][0]
+    rows = con.sql("select world, object, count(*), count(distinct unum) from stg_observations "
+                   "group by all order by all").fetchall()
+    # a frame in noisy / accurate world of an opponent 5 equals the wide column
+    same = con.sql("""
+        select count(*) from stg_observations o join stg_frames f using (batch_id, game_id, cycle)
+        where o.world = 'noisy' and o.object = 'opp' and o.unum = 5
+          and o.x is not distinct from f.n_opp5_x and o.pos_count is not distinct from f.n_opp5_pos_count
+    """).fetchall()[0][0]
+    con.close()
+    assert {(w, o): (n, u) for w, o, n, u in rows} == {
+        ("accurate", "ball"): (n_frames, 0), ("accurate", "opp"): (11 * n_frames, 11),
+        ("accurate", "tm"): (11 * n_frames, 11), ("noisy", "ball"): (n_frames, 0),
+        ("noisy", "opp"): (11 * n_frames, 11), ("noisy", "tm"): (11 * n_frames, 11)}
+    assert same == n_frames
+
+
+def numpy_sequences(cycles: np.ndarray) -> list[tuple[int, int, int, int | None]]:
+    breaks = np.flatnonzero(np.diff(cycles) != 1)
+    starts = np.r_[0, breaks + 1]
+    ends = np.r_[breaks, len(cycles) - 1]
+    out = []
+    for k, (s, e) in enumerate(zip(starts, ends)):
+        gap = int(cycles[e + 1] - cycles[e] - 1) if e + 1 < len(cycles) else None
+        out.append((int(cycles[s]), int(cycles[e]), int(e - s + 1), gap))
+    return out
+
+
+def test_playon_sequences_equal_numpy(lake):
+    con = W.open_warehouse(lake)
+    got = {}
+    for b, g, sid, s, e, n, r, gap, ended in con.sql(
+            "select batch_id, game_id, sequence_id, start_cycle, end_cycle, length, start_row, gap_after, ended_by "
+            "from int_playon_sequences order by all").fetchall():
+        got.setdefault((b, g), []).append((s, e, n, gap))
+        assert ended == ("end of game" if gap is None else "gap")
+    con.close()
+    tables = lake_tables(lake)
+    assert set(got) == set(tables)
+    for key, t in tables.items():
+        assert got[key] == numpy_sequences(t.column("cycle").to_numpy()), key
+    assert sum(len(v) for v in got.values()) > len(got)  # the variants have gaps
+
+
+def test_sql_assertions_pass_on_a_clean_lake(lake):
+    con = W.open_warehouse(lake)
+    results = W.run_sql_tests(con)
+    con.close()
+    assert {r.name for r in results} >= {"unique_game_cycle", "manifest_rows_equal_lake_rows",
+                                         "windows_inside_one_sequence", "window_counts_match_sequences"}
+    assert all(r.ok for r in results), [(r.name, r.sample) for r in results if not r.ok]
+
+
+def test_assertions_catch_duplicates_and_manifest_drift(tmp_path):
+    wh = make_lake(tmp_path / "w", n_games=2)
+    con = W.connect(wh)
+    base = read_game(GOLDEN).table
+    # the same game (same content -> same game id) written into a second batch
+    (b, g), = [k for k in W.lake_games(wh) if k[1] == W.lake_games(wh)[0][1]][:1]
+    shutil.copytree(wh.frames_partition(b, g), wh.frames_partition("b9", g))
+    # a manifest row whose row count disagrees with its partition
+    add_game(con, wh, base.slice(0, 50), "b3", "short.csv", rows=49)
+    # a manifest row without a partition
+    con.execute(INSERT, ["b3", "lost.csv", "gdeadbeef", "00", 1, "A", 10, 1, 10, 9, "ingested", None, None, None, None])
+    W.refresh(con, wh)
+    res = {r.name: r for r in W.run_sql_tests(con)}
+    con.close()
+    assert res["unique_game_cycle"].failures == base.num_rows
+    problems = {row[-1] for row in res["manifest_rows_equal_lake_rows"].sample}
+    assert problems == {"row counts differ", "manifest row without a lake partition",
+                        "lake partition without a manifest row"}
+
+
+def test_empty_warehouse_has_every_object(tmp_path):
+    con = W.open_warehouse(tmp_path / "empty")
+    for name in ("stg_frames", "stg_games", "stg_observations", "int_playon_sequences", "int_observations",
+                 "int_observation_cells", "fct_windows"):
+        assert con.sql(f"select count(*) from {name}").fetchall() == [(0,)], name
+    assert all(r.ok for r in W.run_sql_tests(con))
+    con.close()
+
+
+def test_a_moved_warehouse_is_right_after_a_refresh(lake, tmp_path):
+    moved = tmp_path / "elsewhere"
+    shutil.copytree(lake.root, moved)
+    con = W.connect(moved)
+    W.refresh(con, Warehouse(moved))
+    n = con.sql("select count(*) from stg_frames").fetchall()[0][0]
+    views = con.sql("select sql from duckdb_views() where view_name = 'stg_frames'").fetchall()[0][0]
+    con.close()
+    assert n == sum(t.num_rows for t in lake_tables(lake).values())
+    assert str(moved) in views and str(lake.root) + "/" not in views
+
+
+def test_observation_cells_follow_the_lake(tmp_path):
+    wh = make_lake(tmp_path / "w", n_games=3)
+    con = W.open_warehouse(wh)
+    total = lambda: con.sql("select sum(samples) from int_observation_cells").fetchall()[0][0]
+    n_frames = con.sql("select count(*) from stg_frames").fetchall()[0][0]
+    assert total() == 23 * n_frames
+    # the cells equal the long per-row view they summarize
+    a = con.sql("select object, unum, pos_count, count(*) from (select object, unum, "
+                "case when is_unknown then null else n_pos_count end as pos_count from int_observations) "
+                "group by all order by all").fetchall()
+    b = con.sql("select object, unum, case when is_unknown then null else pos_count end as p, sum(samples) "
+                "from int_observation_cells group by all order by all").fetchall()
+    assert a == b
+    b0, g0 = W.lake_games(wh)[0]
+    shutil.rmtree(wh.frames_partition(b0, g0))
+    con.execute("delete from manifest where game_id = ?", [g0])
+    W.refresh(con, wh)
+    n_after = con.sql("select count(*) from stg_frames").fetchall()[0][0]
+    assert total() == 23 * n_after < 23 * n_frames
+    assert con.sql("select count(*) from int_observation_cells where game_id = ?", params=[g0]).fetchall() == [(0,)]
+    con.close()
+
+
+def test_split_statements_keeps_quoted_semicolons():
+    assert W.split_statements("select ';' as a; -- x;\nselect 2;") == ["select ';' as a", " -- x;\nselect 2"]
