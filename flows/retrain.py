@@ -76,8 +76,8 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
     out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
     for role in names:
-        reg.write_metrics(challenger if role == "challenger" else champion, {"evaluation": {"eval_id": res.eval_id, "snapshot_id": res.snapshot_id,
-                                                                                     **out[role]}})
+        run_id = challenger if role == "challenger" else champion
+        reg.write_metrics(run_id, {"evaluation": {"eval_id": res.eval_id, "snapshot_id": res.snapshot_id, **out[role]}})
     return out
 
 

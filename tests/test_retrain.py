@@ -35,12 +35,14 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     reg = Registry(root)
     assert reg.champion()["run_id"] == first["challenger"]
 
-    better = retrain(warehouse_root=str(root), target="residual", train_overrides={"lr": 3e-3, "patience": 10}, **fast)
+    snap = str(root / "snapshots" / first["snapshot_id"])  # built by the first run; reused to keep the test short
+    better = retrain(warehouse_root=str(root), target="residual", train_overrides={"lr": 3e-3, "patience": 10},
+                     snapshot=snap, **fast)
     assert better["promoted"], better
     assert better["challenger_mean_pc_ge3"] < better["champion_mean_pc_ge3"]
     assert reg.champion()["run_id"] == better["challenger"]
 
-    worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, **fast)
+    worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, snapshot=snap, **fast)
     assert not worse["promoted"], worse
     assert worse["champion_after"] == better["challenger"] == reg.champion()["run_id"]
 
