@@ -102,3 +102,92 @@ def ensure_lake(root: Path, n_games: int, batches: int) -> tuple[Warehouse, floa
     wh = synthesize_lake(root, n_games, batches=batches)
     marker.write_text(json.dumps(want))
     return wh, time.perf_counter() - t0
+
+
+def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
+    """One snapshot build of the whole lake, with its CPU time and peak memory (parent process
+    and the largest worker process; workers run two at a time)."""
+    from pipeline.snapshot_build import build_snapshot
+
+    for d in (root / "snapshots").glob("*"):
+        shutil.rmtree(d, ignore_errors=True)
+    r0s, r0c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = build_snapshot(root, lookbacks=lookbacks)
+    wall = time.perf_counter() - t0
+    r1s, r1c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1s.ru_utime + r1s.ru_stime - r0s.ru_utime - r0s.ru_stime) + \
+        (r1c.ru_utime + r1c.ru_stime - r0c.ru_utime - r0c.ru_stime)
+    return {"result": res, "wall": wall, "cpu": cpu, "rss_parent_mb": r1s.ru_maxrss / 1024,
+            "rss_worker_mb": r1c.ru_maxrss / 1024}
+
+
+def wide_alternative(res, n_games: int = 10, lookback: int = 15) -> dict:
+    """The wide table (L x 184 floats copied per window) for a few games, and its extrapolation."""
+    from pipeline.snapshot import open_snapshot
+
+    snap = open_snapshot(res.path)
+    games = {g.game_id for g in snap.manifest.games[:n_games]}
+    w = snap.windows
+    mask = pc.and_(pc.equal(w.column("lookback"), lookback), pc.is_in(w.column("game_id"), pa.array(sorted(games))))
+    ends = w.filter(mask).column("end_row").to_numpy()
+    t0 = time.perf_counter()
+    rows = ends[:, None] + np.arange(-lookback + 1, 1)[None, :]
+    wide = np.asarray(snap.features[rows]).reshape(len(ends), lookback * snap.features.shape[1])
+    out = res.path.parent / f".wide-sample-{lookback}.npy"
+    np.save(out, wide)
+    sec = time.perf_counter() - t0
+    nbytes = out.stat().st_size
+    out.unlink()
+    all_windows = {int(L): sum(v.values()) for L, v in snap.manifest.windows.items()}
+    full = sum(n * int(L) * snap.features.shape[1] * 4 for L, n in all_windows.items())
+    return {"games": n_games, "lookback": lookback, "windows": len(ends), "seconds": sec, "bytes": nbytes,
+            "bytes_per_window": nbytes / max(1, len(ends)), "full_bytes_all_L": full,
+            "full_seconds_all_L": sec * full / max(1, nbytes)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--games", type=int, default=1000)
+    ap.add_argument("--batches", type=int, default=4)
+    ap.add_argument("--lake", type=Path, help="lake root to (re)use (default /tmp/ss2d-bench-<games>)")
+    ap.add_argument("--no-analysis", action="store_true", help="skip the analysis query timings")
+    args = ap.parse_args(argv)
+    root = args.lake or Path(f"/tmp/ss2d-bench-{args.games}")
+    wh, synth = ensure_lake(root, args.games, args.batches)
+    lake_bytes = sum(p.stat().st_size for p in wh.frames.rglob("*.parquet"))
+    print(f"lake: {args.games} games in {args.batches} batches, {lake_bytes / 1e9:.2f} GB Parquet "
+          f"({'synthesized in %.0f s' % synth if synth else 'reused'}) at {root}")
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+
+    b = build_once(root)
+    res = b["result"]
+    m = res.manifest
+    feat = res.bytes["features.f32"]
+    total = sum(res.bytes.values())
+    print(f"\nsnapshot {m.snapshot_id}: {m.n_rows} rows, "
+          + ", ".join(f"L={L}: {sum(c.values())} windows" for L, c in m.windows.items()))
+    print(f"  wall {b['wall']:.1f} s (goal < 120 s), CPU {b['cpu']:.1f} s (parent + workers)")
+    print("  phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items()))
+    print(f"  peak RSS: parent {b['rss_parent_mb']:.0f} MB, largest worker {b['rss_worker_mb']:.0f} MB "
+          f"(2 workers): ~{(b['rss_parent_mb'] + 2 * b['rss_worker_mb']) / 1024:.2f} GB together (goal < 4 GB)")
+    print("  files: " + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in sorted(res.bytes.items())))
+    print(f"  output / feature array: {total / feat:.3f} (goal < 1.2)")
+
+    w = wide_alternative(res)
+    print(f"\nwide-table alternative (L x 184 float32 copied per window), sample of {w['games']} games, "
+          f"L={w['lookback']}: {w['windows']} windows, {w['bytes'] / 1e6:.0f} MB in {w['seconds']:.2f} s "
+          f"({w['bytes_per_window'] / 1e3:.1f} KB per window)")
+    print(f"  extrapolated to this lake, L = 5, 10, 15: {w['full_bytes_all_L'] / 1e9:.1f} GB "
+          f"(~{w['full_seconds_all_L']:.0f} s at the sample's rate) vs {total / 1e9:.2f} GB for the snapshot")
+
+    if not args.no_analysis:
+        from analysis import time_analyses  # bench/analysis.py
+
+        print()
+        time_analyses(root)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
