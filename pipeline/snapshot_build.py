@@ -386,7 +386,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         _record(con, manifest, dest, chosen)
-        con.execute(f"create or replace view fct_windows as select * from {wh_mod.windows_source(wh)}")
+        con.execute(f"create or replace view fct_windows as select * from {wh_mod.windows_source(wh, con)}")
         t["total"] = time.perf_counter() - t0
         sizes = {p.name: p.stat().st_size for p in dest.iterdir()}
         return BuildResult(dest, manifest, t, sizes)

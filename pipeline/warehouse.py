@@ -367,12 +367,18 @@ def frames_source(wh: Warehouse) -> str:
             "hive_types = {'batch_id': varchar, 'game_id': varchar})")
 
 
-def windows_source(wh: Warehouse) -> str:
-    snaps = wh.snapshots
-    if not snaps.exists() or next(snaps.glob(f"*/{SNAPSHOT_WINDOWS}"), None) is None:
+def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) -> str:
+    """The window files of the snapshots this warehouse built (``dim_snapshots``) that are on disk,
+    found under this root (a moved warehouse still finds them). Other directories under
+    ``snapshots/`` (e.g. ad-hoc snapshots of the trainer) are not part of ``fct_windows``."""
+    ids = []
+    if con is not None and object_kind(con, "dim_snapshots") == "table":
+        ids = [r[0] for r in con.execute("select snapshot_id from dim_snapshots order by snapshot_id").fetchall()]
+    files = [wh.snapshot_dir(i) / SNAPSHOT_WINDOWS for i in ids]
+    files = [str(f.absolute()) for f in files if f.exists()]
+    if not files:
         return empty_relation(window_columns_sql())
-    glob = str((snaps / "*" / SNAPSHOT_WINDOWS).absolute())
-    return f"read_parquet({quote_path(glob)}, union_by_name = true)"
+    return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"
 
 
 def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
@@ -461,7 +467,7 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
             else:
                 con.execute(f"create or replace table {name} as\n{query}")
             objects[name] = kind
-    con.execute(f"create or replace view fct_windows as select * from {windows_source(warehouse)}")
+    con.execute(f"create or replace view fct_windows as select * from {windows_source(warehouse, con)}")
     objects["fct_windows"] = "view"
     return RefreshResult(objects, time.perf_counter() - t0)
 

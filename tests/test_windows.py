@@ -142,23 +142,35 @@ def test_window_files_stay_small(built):
 
 
 def test_a_window_that_crosses_a_sequence_is_caught(lake, built, tmp_path):
-    bad = lake.snapshot_dir("zz-tampered")
-    bad.mkdir(parents=True)
-    w = pq.read_table(built.path / "windows.parquet")
-    w = w.filter(pc.equal(w.column("lookback"), 15)).slice(0, 1)
-    w = w.set_column(w.schema.get_field_index("end_cycle"), "end_cycle",
-                     pc.subtract(w.column("end_cycle"), 5).cast(pa.int32()))
-    w = w.set_column(0, "snapshot_id", pa.array([built.snapshot_id]))
-    pq.write_table(w, bad / "windows.parquet")
+    import shutil
+
+    good = built.path / "windows.parquet"
+    keep = tmp_path / "windows.parquet"
+    shutil.copy(good, keep)
+    w = pq.read_table(good)
+    i = int(pc.index(w.column("lookback"), 15).as_py())
+    end = w.column("end_cycle").to_numpy().copy()
+    end[i] -= 5  # now starts 5 cycles before its sequence (or lands in another one)
+    w = w.set_column(w.schema.get_field_index("end_cycle"), "end_cycle", pa.array(end, pa.int32()))
+    pq.write_table(w, good)
     try:
         con = W.open_warehouse(lake)
         res = {r.name: r for r in W.run_sql_tests(con)}
         con.close()
         assert not res["windows_inside_one_sequence"].ok
-        assert not res["window_counts_match_sequences"].ok
     finally:
-        import shutil
-        shutil.rmtree(bad)
+        shutil.copy(keep, good)
+
+
+def test_other_directories_under_snapshots_are_not_windows(lake, built):
+    other = lake.snapshots / "adhoc-by-the-trainer"
+    other.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.table({"sequence_id": ["x:1"], "lookback": pa.array([5], pa.int32())}),
+                   other / "windows.parquet")
+    con = W.open_warehouse(lake)
+    ids = {r[0] for r in con.sql("select distinct snapshot_id from fct_windows").fetchall()}
+    con.close()
+    assert built.snapshot_id in ids and None not in ids
 
 
 def test_bad_options_fail_before_any_io(tmp_path):
