@@ -165,7 +165,9 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             fut.release()
             res = _adopt(res, known.get(name), interrupted)
             results.append(res)
-            pending.append(res)
+            if res["status"] != "failed" or not known.get(name):
+                # a file that could not be read this time keeps its previous row and outputs
+                pending.append(res)
             bar.update(1)
             if len(pending) >= FLUSH_EVERY or time.monotonic() - last_flush > FLUSH_SECONDS:
                 flush()
