@@ -51,7 +51,11 @@ SELF_POS_SIGMA = 0.032  # per axis: mean self-localisation error about 0.04 m
 FACE_SIGMA_DEG = 0.6  # the face angle librcsc estimates from the lines it sees
 GHOST_DISTANCE = 30.0  # a remembered player inside the view cone this near, not seen: removed
 GHOST_ANGLE_MARGIN = 8.0
+GHOST_SEES = 2  # see messages in a row that must miss a remembered player before it is removed
 MATCH_GATE_BASE = 2.5  # an unnamed seen player matches a remembered one within this + speed * count
+#: an unnamed player this deep in a goal area (and this central) is taken for the goalkeeper
+GOALIE_AREA_DEPTH = 16.5
+GOALIE_AREA_HALF_WIDTH = 12.0
 HEAR_NOISE = 0.15  # m, say-message position resolution
 
 # -- AutoTest -----------------------------------------------------------------------------

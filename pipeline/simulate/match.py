@@ -46,14 +46,15 @@ SET_PIECE_WAIT = {KICKIN: (10, 40), CORNER: (20, 48), GOALKICK: (15, 45), FREEKI
                   OFFSIDE: (10, 35), CATCH: (12, 40)}
 START_WAIT = (22, 32)  # first kick-off of each half
 KICKOFF_WAIT = ((2, 13), (35, 47), 0.55)  # after a goal: quick (p) or slow
-FOUL_PROB = 0.07  # per contested cycle (both teams can kick)
-FOUL_PRESSURE_PROB = 0.05  # per kick of a holder with an opponent within 2 m
+FOUL_PROB = 0.1  # per contested cycle (both teams can kick)
+FOUL_PRESSURE_PROB = 0.08  # per kick of a holder with an opponent within 2 m
 FOUL_SETTLE, FOUL_RAMP = 40, 120  # cycles of PlayOn without fouls, then the hazard's ramp
 HOLDER_WINS = 0.6  # a contested ball stays with the team that touched it last
 THROUGH_LEAD = 10.0  # metres ahead of a teammate a through pass is played
 T_PASS = 30  # cycles of a pass course the passer evaluates
+SHOT_TARGETS = np.array([-6.2, -4.5, -2.5, 2.5, 4.5, 6.2])  # goal-line y a shooter aims at (own frame)
 DRIBBLE_ANGLES = np.arange(-75.0, 75.1, 25.0)  # candidate dribble directions (own frame)
-CATCH_PROB = 0.7
+CATCH_PROB = 0.45
 
 
 @dataclass
@@ -271,12 +272,26 @@ class Match:
         b = self.ball * s
         rng = self.rng
         dgoal = math.hypot(HL - b[0], b[1])
-        if dgoal < st.shoot_distance and rng.random() < 0.75 - dgoal / (2.0 * st.shoot_distance):
-            gk = self.pos[GK[1 - k]] * s
-            y = rng.uniform(2.5, 6.5) * (-1.0 if gk[1] > 0 else 1.0)
-            ang = math.degrees(math.atan2(y - b[1], HL - b[0])) + rng.normal(0.0, st.shot_error_deg)
-            self.kick(i, K.BALL_ACCEL_MAX * self._dir(ang if s > 0 else ang + 180.0))
-            return
+        if dgoal < st.shoot_distance:
+            # shoot courses: how long the ball needs to the goal line against how soon an
+            # opponent (the goalkeeper first) reaches the path
+            ys = SHOT_TARGETS
+            vec = np.stack([np.full(len(ys), HL - b[0]), ys - b[1]], 1)
+            dist = np.hypot(vec[:, 0], vec[:, 1])
+            path = b[None, None, :] + (vec / dist[:, None] * K.BALL_ACCEL_MAX)[:, None, :] * _BALL_TRAVEL[None, :T_PASS, None]
+            own = self.pos[self.team != k] * s
+            rel = own[None, :, None, :] - path[:, None, :, :]
+            reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.CATCHABLE_AREA) / 0.95 + 1.0
+            ok = reach <= _K[None, None, :T_PASS]
+            first = np.where(ok.any(-1), np.argmax(ok, axis=-1), T_PASS + 5).min(1)
+            arrive = np.argmax(path[:, :, 0] >= HL, axis=1)
+            arrive = np.where(path[:, -1, 0] >= HL, arrive, T_PASS + 5)
+            gain = first - arrive
+            j = int(np.argmax(gain + rng.normal(0.0, 0.5, len(ys))))
+            if gain[j] > 0 or rng.random() < 0.5 - dgoal / (2.0 * st.shoot_distance):
+                ang = math.degrees(math.atan2(ys[j] - b[1], HL - b[0])) + rng.normal(0.0, st.shot_error_deg)
+                self.kick(i, K.BALL_ACCEL_MAX * self._dir(ang if s > 0 else ang + 180.0))
+                return
         if b[0] < 0.0 and pressure < 3.0 and rng.random() < st.clear_prob:
             ang = rng.normal(math.copysign(25.0, b[1]), 40.0) + (0.0 if s > 0 else 180.0)
             self.kick(i, rng.uniform(2.2, 2.7) * self._dir(ang))

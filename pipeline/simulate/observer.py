@@ -12,7 +12,7 @@ A librcsc-like model over a :class:`~pipeline.simulate.match.Trajectory`:
   neck scans towards the least recently seen objects while keeping a stale ball in view.
 - **memory**: counts +1 every cycle; a player with vel_count < 5 is moved by its velocity; a
   player is forgotten when its pos_count reaches 30, or when the place it should be is in view
-  and it is not there; an unnamed seen player is matched to the nearest remembered one.
+  and it is not there twice running; an unnamed seen player is matched to the nearest remembered one.
 - **hearing**: teammates' say messages reset the pos_count of the players (and ball) they
   describe to 1.
 - **self-localisation**: the observer's own position has a small error.
@@ -38,6 +38,9 @@ N_SECTORS = 36
 SECTOR_AGE_WEIGHT = 0.3  # scan bonus per cycle since a 10-degree sector was last in view
 HEAR_PROB = 0.45  # chance per cycle that a teammate's say message about opponents is heard
 HEAR_BALL_PROB = 0.5
+GOALIE_GUESS_PROB = 0.3  # chance a see takes an unnamed player in a goal area for the goalkeeper
+HEAR_SELF_PROB = 0.5  # a say message also carries the speaker's own position
+SAY_PLAYERS = (1, 3)  # opponents one say message describes (the nearest to the speaker)
 BALL_LOOK_COUNT = 1  # the neck keeps the ball in view once it has not been seen for this long
 NORMAL_VIEW_BALL_DIST = 30.0  # closer: normal view; further: wide
 NARROW_VIEW_BALL_DIST = 2.0
@@ -113,10 +116,12 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
     # hearing: who speaks, about whom (the opponents nearest to the speaker)
     hear = rng.random(C) < HEAR_PROB
     hear_ball = rng.random(C) < HEAR_BALL_PROB
+    hear_self = rng.random(C) < HEAR_SELF_PROB
+    goalie_guess = rng.random(C) < GOALIE_GUESS_PROB
     speakers = rng.integers(0, schema.N_PLAYERS - 1, C)
     speakers = speakers + (speakers >= me)
-    n_said = rng.integers(1, 4, C)
-    hear_noise = rng.normal(0.0, K.HEAR_NOISE, (C, 4, 2))
+    n_said = rng.integers(SAY_PLAYERS[0], SAY_PLAYERS[1] + 1, C)
+    hear_noise = rng.normal(0.0, K.HEAR_NOISE, (C, SAY_PLAYERS[1] + 1, 2))
     ghost_ok = rng.random(C) < 0.5
 
     # -- memory ---------------------------------------------------------------------------------
@@ -132,6 +137,7 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
     bvel = np.zeros(2)
     bpc = float(schema.NEVER_KNOWN)
     bvc = float(schema.NEVER_KNOWN)
+    ghost_n = np.zeros(NP, dtype=np.int64)
     sector_age = np.zeros(N_SECTORS)
     sector_ang = np.arange(N_SECTORS) * (360.0 / N_SECTORS) - 180.0 + 5.0
     width_name = "normal"
@@ -199,13 +205,28 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
                     else:
                         cand = known & ~updated
                     cand &= others
-                    if not cand.any():
-                        continue
-                    ci = np.flatnonzero(cand)
-                    dd = np.hypot(mpos[ci, 0] - seen_pos[c, j, 0], mpos[ci, 1] - seen_pos[c, j, 1])
-                    k = int(np.argmin(dd))
-                    if dd[k] <= K.MATCH_GATE_BASE + schema.PLAYER_SPEED_MAX * pc[ci[k]]:
-                        s = ci[k]
+                    s = -1
+                    if cand.any():
+                        ci = np.flatnonzero(cand)
+                        dd = np.hypot(mpos[ci, 0] - seen_pos[c, j, 0], mpos[ci, 1] - seen_pos[c, j, 1])
+                        k = int(np.argmin(dd))
+                        if dd[k] <= K.MATCH_GATE_BASE + schema.PLAYER_SPEED_MAX * pc[ci[k]]:
+                            s = ci[k]
+                    if s < 0 and has_team[c, j]:
+                        # librcsc takes an unnamed player standing in a goal area for that goalkeeper
+                        g = 0 if j < schema.N_PLAYERS else schema.N_PLAYERS
+                        gx = -1.0 if g == 0 else 1.0
+                        sx, sy = seen_pos[c, j]
+                        if (goalie_guess[c] and not updated[g] and g != me and sx * gx > schema.PITCH_HALF_LENGTH - K.GOALIE_AREA_DEPTH
+                                and abs(sy) < K.GOALIE_AREA_HALF_WIDTH):
+                            s = g
+                            if not known[g]:
+                                known[g] = True
+                                vc[g] = never
+                                bc[g] = never
+                                mvel[g] = 0.0
+                                body[g] = 0.0
+                    if s >= 0:
                         mpos[s] = seen_pos[c, j]
                         pc[s] = 0.0
                         updated[s] = True
@@ -213,7 +234,10 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
             gang = np.abs(_wrap(mang - face))
             gdist = np.hypot(mpos[:, 0] - self_est[c, 0], mpos[:, 1] - self_est[c, 1])
             ghost = known & ~updated & others & (gang <= half - K.GHOST_ANGLE_MARGIN) & (gdist < K.GHOST_DISTANCE)
-            known &= ~ghost
+            ghost_n = np.where(ghost, ghost_n + 1, np.where(updated, 0, ghost_n))
+            gone = ghost_n >= K.GHOST_SEES
+            known &= ~gone
+            ghost_n[gone] = 0
             # the ball
             b_in = abs(_wrap(bang[c] - face)) <= half or bdist[c] <= K.VISIBLE_DISTANCE
             if b_in:
@@ -255,9 +279,18 @@ def observe(tr: Trajectory, observer: int, rng: np.random.Generator) -> np.ndarr
                 mpos[fresh] = tr.ppos[c - 1, fresh] + noise
                 pc[fresh] = 1.0
                 known[fresh] = True
+            if hear_self[c] and (not known[spk] or pc[spk] > 1.0):  # the speaker's own position
+                if not known[spk]:
+                    vc[spk] = never
+                    bc[spk] = never
+                    mvel[spk] = 0.0
+                    body[spk] = 0.0
+                mpos[spk] = tr.ppos[c - 1, spk] + hear_noise[c, 0] * 0.5
+                pc[spk] = 1.0
+                known[spk] = True
             if hear_ball[c] and (not ball_known or bpc > 1.0):
                 ball_known = True
-                bpos = tr.bpos[c - 1] + hear_noise[c, 3] + tr.bvel[c - 1]
+                bpos = tr.bpos[c - 1] + hear_noise[c, -1] + tr.bvel[c - 1]
                 bvel = tr.bvel[c - 1] * decay
                 bpc = 1.0
                 bvc = 1.0

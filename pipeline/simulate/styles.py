@@ -46,7 +46,7 @@ PASSING_433 = TeamStyle(
                (-1.9, -10.2, 0.63, 0.35), (-1.5, 10.4, 0.59, 0.33), (11.0, -21.1, 0.62, 0.22),
                (10.6, 21.3, 0.61, 0.22), (9.0, 0.0, 0.64, 0.43)),
     attack_push=8.0, defend_drop=8.0,
-    dash_max=100.0, formation_gain=18.0, pass_prob=0.62, shoot_distance=27.0,
+    dash_max=100.0, formation_gain=18.0, pass_prob=0.62, shoot_distance=32.0,
     pass_error_deg=6.0, shot_error_deg=5.0, dribble_speed=(0.6, 0.95), clear_prob=0.35,
     pressers=1, creativity=0.8, offside_prob=0.02,
 )
@@ -59,7 +59,7 @@ DIRECT_442 = TeamStyle(
                (8.0, -5.0, 0.63, 0.40), (-6.0, 6.0, 0.60, 0.40), (-1.0, -22.0, 0.62, 0.22),
                (-1.0, 22.0, 0.62, 0.22), (9.0, 5.0, 0.64, 0.40)),
     attack_push=8.0, defend_drop=9.0,
-    dash_max=100.0, formation_gain=17.0, pass_prob=0.45, shoot_distance=30.0,
+    dash_max=100.0, formation_gain=17.0, pass_prob=0.45, shoot_distance=34.0,
     pass_error_deg=6.5, shot_error_deg=6.0, dribble_speed=(0.7, 1.05), clear_prob=0.5,
     pressers=2, creativity=0.9, offside_prob=0.035,
 )
