@@ -28,7 +28,7 @@ import time
 from collections import deque
 import itertools
 import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -315,7 +315,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                    lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
                    batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
                    workers: int = min(2, os.cpu_count() or 1), memory_limit: str | None = wh_mod.DEFAULT_MEMORY_LIMIT,
-                   con=None) -> BuildResult:
+                   overlap: bool = True, con=None) -> BuildResult:
     """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``.
 
     Parameters
@@ -327,6 +327,8 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
     batches, games : restrict to these batch ids / game ids (default: every game).
     snapshot_id : default a content hash of the parameters and the games' sha256.
     row_targets : also write the 22 targets per row into ``rows.parquet``.
+    workers : processes that compute and write the features (1: in this process).
+    overlap : build the window index while the features are written (timings then overlap).
 
     Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
     """
@@ -358,14 +360,23 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         try:
-            t1 = time.perf_counter()
-            n_rows = write_features(wh, chosen, tmp, unknown=unknown, row_targets=row_targets,
-                                    workers=workers)["n_rows"]
-            t["features"] = time.perf_counter() - t1
-            t2 = time.perf_counter()
             _register_games(con, sid, chosen)
-            counts = write_windows(con, sid, lbs, tmp, chosen)
-            t["windows"] = time.perf_counter() - t2
+            t1 = time.perf_counter()
+
+            def windows_job() -> tuple[dict, float]:
+                counts = write_windows(con, sid, lbs, tmp, chosen)
+                return counts, time.perf_counter() - t1
+
+            # The window mart (DuckDB threads) runs beside the feature workers: each phase waits on
+            # disk part of the time, so together they take less than one after the other.
+            with ThreadPoolExecutor(max_workers=1) as side:
+                wfut = side.submit(windows_job) if overlap else None
+                n_rows = write_features(wh, chosen, tmp, unknown=unknown, row_targets=row_targets,
+                                        workers=workers)["n_rows"]
+                t["features"] = time.perf_counter() - t1
+                counts, t["windows"] = wfut.result() if overlap else windows_job()
+            if not overlap:
+                t["windows"] -= t["features"]
             manifest = SnapshotManifest(
                 snapshot_id=sid, created_at=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
                 n_rows=n_rows, n_features=len(schema.FEATURE_COLUMNS), feature_columns=list(schema.FEATURE_COLUMNS),
