@@ -118,6 +118,12 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
     finally:
         con.close()
     assert fin[0] is not None and fin[1] == 3
+    # the report is a Prefect artifact (markdown) beside a table artifact
+    from prefect.artifacts import Artifact
+
+    md = Artifact.get("ingest-b1")
+    assert md is not None and "# Ingest report: batch `b1`" in md.data and "not_text" in md.data
+    assert Artifact.get("ingest-b1-table") is not None
 
     # a rerun changes nothing
     before = {p: p.stat().st_mtime_ns for p in root.rglob("*") if p.is_file() and "duckdb" not in p.name}
