@@ -9,7 +9,8 @@ and writes the table to ``docs/results.md`` (and the full evaluation report to t
 
 ``--real`` builds a snapshot from the CSV files with each half of a match as its own pseudo-game:
 test = both halves of the last file (a held-out match), validation = the second half of the
-second file, train = the rest. Model specs are ``name[:target]`` (target residual or absolute).
+second file, train = the rest. Model specs are ``name[:target[:residual_scale]]`` (target residual
+or absolute; residual scale in metres, ``none`` = the position scale).
 """
 
 from __future__ import annotations
@@ -63,6 +64,9 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=200)
     ap.add_argument("--patience", type=int, default=8)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--residual-scale", type=float, default=None,
+                    help="metres per unit of the residual output (default: the position scale)")
+    ap.add_argument("--weight-decay", type=float, default=0.0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--warehouse", default=str(REPO / "out" / "bench-results"))
@@ -83,16 +87,18 @@ def main(argv=None) -> int:
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     runs = []
     for spec in args.models.split(","):
-        name, _, target = spec.partition(":")
-        target = target or "residual"
+        parts = spec.split(":")
+        name, target = parts[0], (parts[1] if len(parts) > 1 and parts[1] else "residual")
+        rscale = (None if parts[2] in ("none", "0") else float(parts[2])) if len(parts) > 2 else args.residual_scale
         cfg = TrainConfig(snapshot=str(snap_path), model=name, lookback=args.lookback, target=target, epochs=args.epochs,
                           patience=args.patience, lr=args.lr, max_minutes=args.minutes, seed=args.seed,
+                          residual_scale=rscale, weight_decay=args.weight_decay,
                           warehouse=str(wh), progress=False)
         t0 = time.perf_counter()
         r = train(cfg, registry=reg)
         secs = time.perf_counter() - t0
         model, mcfg = reg.load(r.run_id)
-        label_m = f"{name} ({target})"
+        label_m = f"{name} ({target}{'' if target == 'absolute' or rscale is None else f', {rscale:g} m'})"
         methods.append(Method(label_m, "model", model, args.lookback, r.run_id))
         runs.append({"method": label_m, "run_id": r.run_id, "epochs": r.epochs_run, "best_epoch": r.best_epoch,
                      "stopped": r.stopped, "train_s": round(secs, 1), "best_val_loss": r.best_val_loss})

@@ -80,3 +80,13 @@ def test_residual_is_the_correction_where_held():
 def test_unknown_model_name():
     with pytest.raises(ValueError, match="unknown model"):
         build_model("dnn7", 5)
+
+
+def test_residual_scale_in_metres():
+    d = Denoiser(build_model("dnn1", 2), target="residual", residual_scale=1.0)
+    x = _window()
+    y = torch.zeros(1, 22)
+    y[0, 0], y[0, 1] = 21.0, 6.7
+    t = d.encode(x, y)
+    assert t[0, 0].item() == pytest.approx(1.0, abs=1e-4) and t[0, 1].item() == pytest.approx(1.7, abs=1e-4)
+    assert torch.allclose(d.decode(x, t), y, atol=1e-4)

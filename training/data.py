@@ -101,9 +101,13 @@ def load_windows(snapshot: Snapshot, split: str | None, lookback: int, *, index_
 
 
 def gather(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> np.ndarray:
-    """(n, L, 184) float32 inputs of the windows ending at ``end_rows`` (one fancy-index read)."""
-    rows = np.asarray(end_rows, dtype=np.int64)[:, None] + np.arange(-lookback + 1, 1, dtype=np.int64)[None, :]
-    return np.asarray(features[rows], dtype=np.float32)
+    """(n, L, 184) float32 inputs of the windows ending at ``end_rows``: one fancy-index read of
+    a sliding-window view (each window a contiguous block of rows, copied whole)."""
+    ends = np.asarray(end_rows, dtype=np.int64)
+    if len(ends) and (ends.min() < lookback - 1 or ends.max() >= len(features)):
+        raise IndexError(f"window end rows must lie in [{lookback - 1}, {len(features) - 1}]")
+    view = np.lib.stride_tricks.sliding_window_view(np.asarray(features), (lookback, features.shape[1]))[:, 0]
+    return np.ascontiguousarray(view[ends - lookback + 1], dtype=np.float32)
 
 
 def prefetch(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> int:

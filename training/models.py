@@ -123,42 +123,56 @@ def model_kind(name: str) -> str:
 
 
 class Denoiser(nn.Module):
-    """A network plus the target coding: ``forward`` gives positions in metres (B, 22)."""
+    """A network plus the target coding: ``forward`` gives positions in metres (B, 22).
 
-    def __init__(self, net: nn.Module, *, target: str = "residual"):
+    ``target="absolute"``: the network predicts x / 52.5, y / 34. ``target="residual"``: where
+    the observer holds the opponent at the last step, it predicts the correction
+    (accurate - noisy) / ``residual_scale`` (metres; None: the position scale), elsewhere the
+    absolute position. A residual scale of about a metre puts the corrections on the scale of
+    the absolute targets, so the loss is not dominated by the forgotten opponents."""
+
+    def __init__(self, net: nn.Module, *, target: str = "residual", residual_scale: float | None = None):
         super().__init__()
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
-        self.net, self.target = net, target
+        if residual_scale is not None and residual_scale <= 0:
+            raise ValueError(f"residual_scale must be positive, got {residual_scale}")
+        self.net, self.target, self.residual_scale = net, target, residual_scale
         self.register_buffer("xy_index", torch.tensor(OPP_XY_INDEX, dtype=torch.long), persistent=False)
         self.register_buffer("scale", torch.tensor(TARGET_SCALE, dtype=torch.float32), persistent=False)
+        rs = self.scale if residual_scale is None else torch.full((N_OUT,), float(residual_scale))
+        self.register_buffer("rscale", rs.clone(), persistent=False)
 
-    def _base(self, x: torch.Tensor) -> torch.Tensor:
-        """Scaled noisy x, y of the opponents at the last step where held, else 0 (B, 22)."""
+    def _known(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(noisy x, y of the opponents at the last step in metres, 1.0 where held else 0.0), (B, 22) each."""
         last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
         noisy = last.index_select(1, self.xy_index)
-        known = (noisy[:, 0::2] > UNKNOWN_X_SCALED + 1e-3).to(noisy.dtype)
-        return noisy * known.repeat_interleave(2, dim=1)
+        known = (noisy[:, 0::2] > UNKNOWN_X_SCALED + 1e-3).to(noisy.dtype).repeat_interleave(2, dim=1)
+        return noisy * self.scale * known, known
 
     def encode(self, x: torch.Tensor, y_metres: torch.Tensor) -> torch.Tensor:
         """The training target of ``y_metres`` (B, 22) for inputs ``x``."""
-        y = y_metres / self.scale
-        return y - self._base(x) if self.target == "residual" else y
+        if self.target == "absolute":
+            return y_metres / self.scale
+        noisy, known = self._known(x)
+        return known * (y_metres - noisy) / self.rscale + (1.0 - known) * y_metres / self.scale
 
     def raw(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
     def decode(self, x: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-        if self.target == "residual":
-            out = out + self._base(x)
-        return out * self.scale
+        if self.target == "absolute":
+            return out * self.scale
+        noisy, known = self._known(x)
+        return known * (noisy + out * self.rscale) + (1.0 - known) * out * self.scale
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.decode(x, self.net(x))
 
 
-def make_denoiser(name: str, lookback: int, *, target: str = "residual", dnn_window: str = "flat") -> Denoiser:
-    return Denoiser(build_network(name, lookback, dnn_window=dnn_window), target=target)
+def make_denoiser(name: str, lookback: int, *, target: str = "residual", dnn_window: str = "flat",
+                  residual_scale: float | None = None) -> Denoiser:
+    return Denoiser(build_network(name, lookback, dnn_window=dnn_window), target=target, residual_scale=residual_scale)
 
 
 def n_parameters(m: nn.Module) -> int:

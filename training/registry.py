@@ -112,7 +112,8 @@ class Registry:
         run_id = self.resolve(ref)
         ck = torch.load(self.checkpoint(run_id), map_location=map_location, weights_only=False)
         cfg = ck["config"]
-        model = make_denoiser(cfg["model"], cfg["lookback"], target=cfg["target"], dnn_window=cfg.get("dnn_window", "flat"))
+        model = make_denoiser(cfg["model"], cfg["lookback"], target=cfg["target"], dnn_window=cfg.get("dnn_window", "flat"),
+                              residual_scale=cfg.get("residual_scale"))
         model.net.load_state_dict(ck["model"])
         model.eval()
         return model, {**cfg, "run_id": run_id, "snapshot_id": ck.get("snapshot_id"), "epoch": ck.get("epoch")}

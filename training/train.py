@@ -41,6 +41,7 @@ class TrainConfig:
     model: str = "lstm7"
     lookback: int = 5
     target: str = "residual"  # "residual": accurate - noisy where held, else absolute
+    residual_scale: float | None = None  # metres per unit of the residual output (None: the position scale)
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 64
     lr: float = 1e-3
@@ -169,7 +170,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         raise ValueError(f"snapshot {snap.snapshot_id}: no training windows of lookback {cfg.lookback}")
     if len(val_ds) == 0:
         val_ds = train_ds  # tiny snapshots: early stopping on the training estimate (stated in the history)
-    model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window).to(device)
+    model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window,
+                          residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
     val_eval = eval_indices(len(val_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)

@@ -27,6 +27,7 @@ def run_train(args) -> int:
     else:
         cfg = TrainConfig(snapshot=args.snapshot, model=args.model, lookback=args.lookback, target=args.target,
                           dnn_window=args.dnn_window, batch_size=args.batch_size, lr=args.lr,
+                          residual_scale=args.residual_scale or None, weight_decay=args.weight_decay,
                           epochs=30 if args.epochs is None else args.epochs, patience=args.patience,
                           eval_batches=args.eval_batches, max_minutes=args.max_minutes, seed=args.seed,
                           device=args.device, warehouse=args.warehouse, run_id=args.run_id,
@@ -84,6 +85,10 @@ def register(sub) -> None:
     p.add_argument("--lookback", type=int, default=5)
     p.add_argument("--target", default="residual", choices=list(TARGETS),
                    help="residual: predict accurate - noisy where held (default); absolute: the position")
+    p.add_argument("--residual-scale", type=float, default=0.0,
+                   help="metres per unit of the residual output (default 0: the position scale, 52.5 / 34 m; "
+                        "1: corrections weigh more in the loss, forgotten opponents less)")
+    p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3)
