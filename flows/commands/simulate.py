@@ -34,7 +34,7 @@ def generate(args) -> dict:
 
     writers = _writers(args.writers)
     t0, c0 = time.perf_counter(), time.process_time()
-    n_files = n_bytes = 0
+    n_files = n_bytes = goals = 0
     rss = 0.0
     step = max(1, args.games // 10)
     for k, s in enumerate(iter_batch(args.games, args.out, seed=args.seed, workers=args.workers, writers=writers,
@@ -42,13 +42,15 @@ def generate(args) -> dict:
         n_files += len(s["files"])
         n_bytes += sum(f["bytes"] for f in s["files"])
         rss = max(rss, s.get("max_rss_mb", 0.0))
+        goals += sum(s["score"])
         if not args.quiet and (k % step == 0 or k == args.games):
             print(f"  {k}/{args.games} games, {n_files} files, {n_bytes / 1e6:.0f} MB, "
                   f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
     return {"out": str(args.out), "games": args.games, "files": n_files, "bytes": n_bytes, "wall_s": round(wall, 2),
             "seed": args.seed, "workers": args.workers, "writers": list(writers), "cycles": args.cycles,
-            "parent_cpu_s": round(time.process_time() - c0, 2), "max_worker_rss_mb": round(rss, 1)}
+            "parent_cpu_s": round(time.process_time() - c0, 2), "max_worker_rss_mb": round(rss, 1),
+            "goals_per_game": round(goals / max(args.games, 1), 2)}
 
 
 def profile(batch: Path, real: Path | None, markdown: Path | None, as_json: bool) -> int:
@@ -88,7 +90,8 @@ def run(args) -> int:
         print()
     elif not args.quiet:
         print(f"wrote {info['files']} files ({info['bytes'] / 1e6:.0f} MB) to {info['out']} in {info['wall_s']} s "
-              f"with {info['workers']} workers; peak worker RSS {info['max_worker_rss_mb']} MB")
+              f"with {info['workers']} workers; peak worker RSS {info['max_worker_rss_mb']} MB; "
+              f"{info['goals_per_game']} goals per game")
     if args.profile:
         target = Path(args.out) if args.profile is True else Path(args.profile)
         return profile(target, real, markdown, args.json)
