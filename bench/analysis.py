@@ -28,9 +28,14 @@ def time_analyses(root: Path, *, cold: bool = True) -> dict:
     out = {}
     if cold:
         con.execute("drop table if exists int_observation_cells")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from windows import TreeMemory
+
     t0 = time.perf_counter()
-    W.refresh(con, wh)
+    with TreeMemory() as mem:
+        W.refresh(con, wh)
     out["refresh (cold cells)" if cold else "refresh"] = time.perf_counter() - t0
+    peak = mem.peak / 2 ** 30
     t0 = time.perf_counter()
     W.refresh(con, wh)
     out["refresh (nothing new)"] = time.perf_counter() - t0
@@ -45,7 +50,8 @@ def time_analyses(root: Path, *, cold: bool = True) -> dict:
     con.sql(LONG_VIEW_QUESTION).fetchall()
     out["long view (int_observations), opponent 5"] = time.perf_counter() - t0
     con.close()
-    print(f"analysis queries on {n_games} games ({n_cells} observation cells):")
+    print(f"analysis queries on {n_games} games ({n_cells} observation cells); first refresh peak memory "
+          f"{peak:.2f} GB:")
     for k, v in out.items():
         if not k.endswith(" rows"):
             rows = out.get(k + " rows")

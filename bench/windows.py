@@ -104,6 +104,44 @@ def ensure_lake(root: Path, n_games: int, batches: int) -> tuple[Warehouse, floa
     return wh, time.perf_counter() - t0
 
 
+class TreeMemory:
+    """Peak resident memory of this process and its children together, sampled every 50 ms."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import psutil
+
+        self.proc = psutil.Process()
+        self.peak = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        import psutil
+
+        while not self._stop.is_set():
+            total = 0
+            try:
+                for p in [self.proc, *self.proc.children(recursive=True)]:
+                    try:
+                        total += p.memory_info().rss
+                    except psutil.Error:
+                        pass
+            except psutil.Error:
+                pass
+            self.peak = max(self.peak, total)
+            self._stop.wait(0.05)
+
+    def __enter__(self) -> "TreeMemory":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
     """One snapshot build of the whole lake, with its CPU time and peak memory (parent process
     and the largest worker process; workers run two at a time)."""
@@ -113,13 +151,14 @@ def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
         shutil.rmtree(d, ignore_errors=True)
     r0s, r0c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    res = build_snapshot(root, lookbacks=lookbacks)
+    with TreeMemory() as mem:
+        res = build_snapshot(root, lookbacks=lookbacks)
     wall = time.perf_counter() - t0
     r1s, r1c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (r1s.ru_utime + r1s.ru_stime - r0s.ru_utime - r0s.ru_stime) + \
         (r1c.ru_utime + r1c.ru_stime - r0c.ru_utime - r0c.ru_stime)
-    return {"result": res, "wall": wall, "cpu": cpu, "rss_parent_mb": r1s.ru_maxrss / 1024,
-            "rss_worker_mb": r1c.ru_maxrss / 1024}
+    return {"result": res, "wall": wall, "cpu": cpu, "rss_tree_mb": mem.peak / 2 ** 20,
+            "load": os.getloadavg()[0]}
 
 
 def wide_alternative(res, n_games: int = 10, lookback: int = 15) -> dict:
@@ -169,8 +208,9 @@ def main(argv=None) -> int:
           + ", ".join(f"L={L}: {sum(c.values())} windows" for L, c in m.windows.items()))
     print(f"  wall {b['wall']:.1f} s (goal < 120 s), CPU {b['cpu']:.1f} s (parent + workers)")
     print("  phases: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items()))
-    print(f"  peak RSS: parent {b['rss_parent_mb']:.0f} MB, largest worker {b['rss_worker_mb']:.0f} MB "
-          f"(2 workers): ~{(b['rss_parent_mb'] + 2 * b['rss_worker_mb']) / 1024:.2f} GB together (goal < 4 GB)")
+    print(f"  peak resident memory, builder and its worker processes together: {b['rss_tree_mb'] / 1024:.2f} GB "
+          f"(goal < 4 GB; sampled every 50 ms; includes page-cache pages of the memory-mapped output it touched)")
+    print(f"  load average at the end: {b['load']:.1f} (other work shares these {os.cpu_count()} CPUs)")
     print("  files: " + ", ".join(f"{k} {v / 1e6:.1f} MB" for k, v in sorted(res.bytes.items())))
     print(f"  output / feature array: {total / feat:.3f} (goal < 1.2)")
 

@@ -13,7 +13,11 @@ over the Parquet lake, the intermediate tables, the snapshot dimension tables an
 
 A view over the lake names the lake's glob as an absolute path (DuckDB resolves relative paths
 against the process's working directory, not the database file). ``refresh`` re-creates every
-view, so a moved warehouse is right again after one ``ss2d sql --refresh`` (or any builder run).
+view, so a moved warehouse is right again after one refresh (``ss2d sql`` refreshes by default,
+so does every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only that).
+
+``int_observation_cells`` (what the analyses read) is kept per game: a refresh adds the games new
+to the lake and drops those gone (the first one over a 1000-game lake takes about a minute).
 
 Files with ``{{ name }}`` placeholders are templates; ``render`` fills them. Files that would
 list the 369 columns (staging, the long observations view, the window mart) are generated from
@@ -54,6 +58,8 @@ DEFAULT_MEMORY_LIMIT = "2GB"
 DISTANCE_BANDS = (0.0, 3.0, 20.0, 40.0)
 #: Window strata: distances are rounded to this step (metres) so that the column compresses.
 DIST_STEP = 1.0 / 128
+#: Games per statement when ``int_observation_cells`` catches up with the lake (bounds memory).
+CELLS_GAMES_PER_QUERY = 100
 
 
 def sql_type(t: pa.DataType) -> str:
@@ -423,8 +429,8 @@ def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str
     gone, new = have - lake, sorted(lake - have)
     for b, g in gone:
         con.execute(f"delete from {name} where batch_id = ? and game_id = ?", [b, g])
-    for i in range(0, len(new), 250):
-        chunk = new[i:i + 250]
+    for i in range(0, len(new), CELLS_GAMES_PER_QUERY):
+        chunk = new[i:i + CELLS_GAMES_PER_QUERY]
         con.execute(f"insert into {name} by name\n" + render(text, **params, games_filter=games_filter(chunk)))
     return "incremental"
 

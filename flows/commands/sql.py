@@ -133,6 +133,8 @@ def format_table(table, limit: int | None) -> str:
 
 
 def run(args) -> int:
+    import duckdb
+
     from pipeline import warehouse as W
 
     if args.list:
@@ -146,8 +148,14 @@ def run(args) -> int:
     if args.no_refresh:
         con = W.connect(wh, read_only=True)
     else:
-        con = W.connect(wh)
-        W.refresh(con, wh)
+        try:
+            con = W.connect(wh)
+        except duckdb.IOException as exc:  # another process (an ingest) holds the write lock
+            print(f"ss2d sql: {wh.database} is in use ({exc}); querying it read-only, not refreshed",
+                  file=sys.stderr)
+            con = W.connect(wh, read_only=True)
+        else:
+            W.refresh(con, wh)
     try:
         if args.tests:
             results = W.run_sql_tests(con)
