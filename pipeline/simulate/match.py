@@ -101,6 +101,9 @@ class Match:
         self.drop = per(lambda s: s.defend_drop)
         self.gain = per(lambda s: s.formation_gain)
         self.dash_max = per(lambda s: s.dash_max)
+        # steady running speed of a chaser: accel / (1 - decay) per cycle, capped
+        self.run_speed = np.minimum(self.dash_max * K.DASH_POWER_RATE / (1.0 - schema.PLAYER_DECAY),
+                                    schema.PLAYER_SPEED_MAX) * 0.95
         # player state
         self.pos = np.zeros((N, 2))
         self.vel = np.zeros((N, 2))
@@ -166,7 +169,7 @@ class Match:
         """Cycles each player needs to reach the ball's path, and where."""
         bp = self.ball[None, :] + self.bvel[None, :] * _BALL_TRAVEL[:, None]  # (T, 2)
         d = np.hypot(bp[None, :, 0] - self.pos[:, None, 0], bp[None, :, 1] - self.pos[:, None, 1])
-        reach = (d - K.KICKABLE_AREA) / 0.95 + 1.0
+        reach = (d - K.KICKABLE_AREA) / self.run_speed[:, None] + 1.0
         ok = reach <= _K[None, :]
         first = np.argmax(ok, axis=1)
         none = ~ok[np.arange(N), first]
@@ -224,7 +227,7 @@ class Match:
         u = vec / np.maximum(dist, 1e-6)[:, None]
         path = b[None, None, :] + (u * speed[:, None])[:, None, :] * _BALL_TRAVEL[None, :T_PASS, None]  # (M, T, 2)
         rel = own[None, :, None, :] - path[:, None, :, :]  # (M, 22, T, 2)
-        reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.KICKABLE_AREA) / 0.95 + 1.0
+        reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.KICKABLE_AREA) / self.run_speed[None, :, None] + 1.0
         ok = reach <= _K[None, None, :T_PASS]
         first = np.where(ok.any(-1), np.argmax(ok, axis=-1), T_PASS + 5)  # (M, 22)
         team_first = first[:, mates].min(1)
@@ -281,7 +284,7 @@ class Match:
             path = b[None, None, :] + (vec / dist[:, None] * K.BALL_ACCEL_MAX)[:, None, :] * _BALL_TRAVEL[None, :T_PASS, None]
             own = self.pos[self.team != k] * s
             rel = own[None, :, None, :] - path[:, None, :, :]
-            reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.CATCHABLE_AREA) / 0.95 + 1.0
+            reach = (np.hypot(rel[..., 0], rel[..., 1]) - K.CATCHABLE_AREA) / self.run_speed[self.team != k][None, :, None] + 1.0
             ok = reach <= _K[None, None, :T_PASS]
             first = np.where(ok.any(-1), np.argmax(ok, axis=-1), T_PASS + 5).min(1)
             arrive = np.argmax(path[:, :, 0] >= HL, axis=1)
