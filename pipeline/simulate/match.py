@@ -49,6 +49,7 @@ KICKOFF_WAIT = ((2, 13), (35, 47), 0.55)  # after a goal: quick (p) or slow
 FOUL_PROB = 0.1  # per contested cycle (both teams can kick)
 FOUL_PRESSURE_PROB = 0.08  # per kick of a holder with an opponent within 2 m
 FOUL_SETTLE, FOUL_RAMP = 40, 120  # cycles of PlayOn without fouls, then the hazard's ramp
+FORMATION_DASH_MAX = (80.0, 60.0)  # dash power of players who keep their formation place (stamina): with, without the ball
 HOLDER_WINS = 0.6  # a contested ball stays with the team that touched it last
 THROUGH_LEAD = 10.0  # metres ahead of a teammate a through pass is played
 T_PASS = 30  # cycles of a pass course the passer evaluates
@@ -401,7 +402,7 @@ class Match:
             poss = 0 if tt[c0] < tt[c1] else 1 if tt[c1] < tt[c0] else self.last_touch
             home = self.homes(self.ball, poss)
             d = np.hypot(home[:, 0] - pos[:, 0], home[:, 1] - pos[:, 1])
-            power = np.minimum(d * self.gain, 100.0)
+            power = np.minimum(d * self.gain, np.where(self.team == poss, FORMATION_DASH_MAX[0], FORMATION_DASH_MAX[1]))
             target = home
             for c in (c0, c1):
                 target[c] = pt[c]
