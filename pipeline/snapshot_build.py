@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -131,25 +132,22 @@ def select_games(con, *, batches=None, games=None) -> list[dict]:
 
 
 def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tuple[np.ndarray, pa.Table]:
-    """Features and ``rows`` columns of one game, rows in cycle order."""
+    """Features and ``rows`` columns of one game, rows in cycle order. (polars reads the 185
+    columns of a partition in ~40 % of the CPU pyarrow takes, NULL coming back as NaN.)"""
     obs = g["observer_unum"]
     obs_cols = [f"a_tm{obs}_x", f"a_tm{obs}_y"] if obs else []
-    cols = ["cycle", *schema.FEATURE_COLUMNS, *(schema.TARGET_COLUMNS if row_targets else ()), *obs_cols]
-    t = pq.read_table(wh.frames_file(g["batch_id"], g["game_id"]), columns=list(dict.fromkeys(cols)))
-    cycles = t.column("cycle").to_numpy()
+    extra = [*(schema.TARGET_COLUMNS if row_targets else ()), *obs_cols]
+    cols = list(dict.fromkeys(["cycle", *schema.FEATURE_COLUMNS, *extra]))
+    df = pl.read_parquet(wh.frames_file(g["batch_id"], g["game_id"]), columns=cols)
+    cycles = df.get_column("cycle").to_numpy()
     if len(cycles) > 1 and not np.all(np.diff(cycles) > 0):
-        order = np.argsort(cycles, kind="stable")
-        t = t.take(pa.array(order))
-        cycles = cycles[order]
+        df = df.sort("cycle")
+        cycles = df.get_column("cycle").to_numpy()
         if np.any(np.diff(cycles) == 0):
             dup = int(cycles[np.flatnonzero(np.diff(cycles) == 0)[0]])
             raise ValueError(f"game {g['game_id']} (batch {g['batch_id']}): cycle {dup} appears twice in the lake")
-    n = t.num_rows
-    noisy = np.empty((n, len(schema.FEATURE_COLUMNS)), dtype=np.float32)
-    for j, c in enumerate(schema.FEATURE_COLUMNS):
-        col = t.column(c)
-        noisy[:, j] = col.to_numpy() if col.null_count == 0 else \
-            col.cast(pa.float32()).fill_null(np.nan).to_numpy()
+    n = df.height
+    noisy = df.select(pl.col(list(schema.FEATURE_COLUMNS)).cast(pl.Float32)).to_numpy()
     feats = make_features_matrix(noisy, unknown=unknown)
     seq = np.concatenate([[0], np.cumsum(np.diff(cycles) != 1)]) if n else np.zeros(0)
     arrays = {"row": pa.array(np.arange(g["row_start"], g["row_start"] + n, dtype=np.int64)),
@@ -158,9 +156,9 @@ def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tup
               "cycle": pa.array(cycles.astype(np.int32)), "sequence_id": pa.array(seq.astype(np.int32))}
     if row_targets:
         for c in schema.TARGET_COLUMNS:
-            arrays[c] = t.column(c).cast(pa.float32())
+            arrays[c] = df.get_column(c).to_arrow().cast(pa.float32())
     for k, c in zip(("a_obs_x", "a_obs_y"), obs_cols or (None, None)):
-        arrays[k] = t.column(c).cast(pa.float32()) if c else pa.nulls(n, pa.float32())
+        arrays[k] = df.get_column(c).to_arrow().cast(pa.float32()) if c else pa.nulls(n, pa.float32())
     return feats, pa.table(arrays, schema=rows_schema(row_targets))
 
 
