@@ -28,19 +28,18 @@ Examples
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
 import json
 import math
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
-import mcap.writer
 import orjson
 import zstandard
 import pyarrow as pa
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, IndexType, Writer
 
 from pipeline import schema
 from pipeline.atomic import atomic_path
@@ -55,8 +54,8 @@ FIELD_TOPIC = "/field"
 FRAME_ID = "pitch"
 SCENE_OFFSET_X = 2 * schema.PITCH_HALF_LENGTH + 15.0  # accurate pitch to the right of the noisy one
 PROVENANCE_RECORD = "ss2d.provenance"
-#: zstd level of the chunks. mcap's writer calls ``zstandard.compress`` (level 3); level 1 costs
-#: about half the CPU for 5 % more bytes on these files (measured in bench/ingest.py).
+#: zstd level of the chunks: level 1 costs about half the CPU of level 3 for 5 % more bytes
+#: on these files (measured in bench/ingest.py).
 ZSTD_LEVEL = 1
 
 COLORS = {"ball": (1.0, 1.0, 1.0), "teammate": (0.15, 0.35, 1.0), "opponent": (1.0, 0.15, 0.15)}
@@ -238,24 +237,137 @@ def time_base_ns(kickoff_time: str | dt.datetime | None, first_cycle: int) -> in
     return max(0, ns - first_cycle * CYCLE_NS)
 
 
-class _Zstd:
-    """Stands in for the ``zstandard`` module inside ``mcap.writer`` to choose the level."""
+# ----------------------------------------------------------------------------------------
+# A lean MCAP writer: the same records as the ``mcap`` library writes (indexed, chunked,
+# summary with statistics, chunk and metadata indexes, summary offsets), built in bulk.
+# The library's writer costs ~5 us of Python per message; this one ~1 us.
 
-    def __init__(self, level: int):
-        self._c = zstandard.ZstdCompressor(level=level)
+_MAGIC = b"\x89MCAP0\r\n"
+_OP = {"header": 0x01, "footer": 0x02, "schema": 0x03, "channel": 0x04, "message": 0x05, "chunk": 0x06,
+       "message_index": 0x07, "chunk_index": 0x08, "statistics": 0x0B, "metadata": 0x0C,
+       "metadata_index": 0x0D, "summary_offset": 0x0E, "data_end": 0x0F}
+_MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log time, publish time
 
-    def compress(self, data: bytes) -> bytes:
-        return self._c.compress(data)
+
+def _s(b: str | bytes) -> bytes:
+    b = b.encode() if isinstance(b, str) else b
+    return struct.pack("<I", len(b)) + b
 
 
-@contextlib.contextmanager
-def _zstd_level(level: int):
-    saved = mcap.writer.zstandard
-    mcap.writer.zstandard = _Zstd(level)
-    try:
-        yield
-    finally:
-        mcap.writer.zstandard = saved
+def _rec(op: str, body: bytes) -> bytes:
+    return struct.pack("<BQ", _OP[op], len(body)) + body
+
+
+def _string_map(d: dict[str, str]) -> bytes:
+    body = b"".join(_s(k) + _s(v) for k, v in d.items())
+    return struct.pack("<I", len(body)) + body
+
+
+class LeanMcapWriter:
+    """Write schemas, channels, time-ordered messages and metadata records as an indexed,
+    zstd-chunked MCAP file. ``add_messages`` takes whole lists at once."""
+
+    def __init__(self, f, *, chunk_size: int = CHUNK_SIZE, level: int = 1, library: str = ""):
+        self.f = f
+        self.chunk_size = chunk_size
+        self.zstd = zstandard.ZstdCompressor(level=level)
+        self.pos = 0
+        self.schemas: list[bytes] = []
+        self.channels: list[bytes] = []
+        self.chunk_indexes: list[bytes] = []
+        self.metadata_indexes: list[bytes] = []
+        self.counts: dict[int, int] = {}
+        self.start = self.end = None
+        self._write(_MAGIC + _rec("header", _s("") + _s(library)))
+
+    def _write(self, b: bytes) -> None:
+        self.f.write(b)
+        self.pos += len(b)
+
+    def schema(self, sid: int, name: str, encoding: str, data: bytes) -> int:
+        r = _rec("schema", struct.pack("<H", sid) + _s(name) + _s(encoding) + _s(data))
+        self.schemas.append(r)
+        self._write(r)
+        return sid
+
+    def channel(self, cid: int, schema_id: int, topic: str, encoding: str, metadata: dict | None = None) -> int:
+        r = _rec("channel", struct.pack("<HH", cid, schema_id) + _s(topic) + _s(encoding)
+                 + _string_map(metadata or {}))
+        self.channels.append(r)
+        self._write(r)
+        self.counts[cid] = 0
+        return cid
+
+    def add_messages(self, channel_ids: list[int], sequences: list[int], times: list[int], datas: list[bytes]) -> None:
+        """Messages in log-time order (parallel lists)."""
+        pack = _MSG_HEAD.pack
+        parts: list[bytes] = []
+        index: dict[int, list[int]] = {}
+        size = 0
+        t0 = None
+        for ch, seq, t, d in zip(channel_ids, sequences, times, datas):
+            if t0 is None:
+                t0 = t
+            idx = index.get(ch)
+            if idx is None:
+                idx = index[ch] = []
+            idx += (t, size)
+            head = pack(0x05, 22 + len(d), ch, seq, t, t)
+            parts.append(head)
+            parts.append(d)
+            size += 31 + len(d)
+            t1 = t
+            if size >= self.chunk_size:
+                self._chunk(parts, index, t0, t1, size)
+                parts, index, size, t0 = [], {}, 0, None
+        if parts:
+            self._chunk(parts, index, t0, t1, size)
+
+    def _chunk(self, parts: list[bytes], index: dict[int, list[int]], t0: int, t1: int, size: int) -> None:
+        raw = b"".join(parts)
+        comp = self.zstd.compress(raw)
+        body = struct.pack("<QQQI", t0, t1, size, zlib.crc32(raw)) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
+        chunk_start = self.pos
+        self._write(_rec("chunk", body))
+        chunk_len = self.pos - chunk_start
+        offsets = []
+        mi_start = self.pos
+        for ch, entries in index.items():
+            arr = np.asarray(entries, dtype="<u8").tobytes()
+            offsets.append(struct.pack("<HQ", ch, self.pos))
+            self._write(_rec("message_index", struct.pack("<HI", ch, len(arr)) + arr))
+            self.counts[ch] += len(entries) // 2
+        off_map = b"".join(offsets)
+        self.chunk_indexes.append(_rec("chunk_index", struct.pack("<QQQQ", t0, t1, chunk_start, chunk_len)
+                                       + struct.pack("<I", len(off_map)) + off_map
+                                       + struct.pack("<Q", self.pos - mi_start) + _s("zstd")
+                                       + struct.pack("<QQ", len(comp), size)))
+        self.start = t0 if self.start is None else min(self.start, t0)
+        self.end = t1 if self.end is None else max(self.end, t1)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        r = _rec("metadata", _s(name) + _string_map(data))
+        self.metadata_indexes.append(_rec("metadata_index", struct.pack("<QQ", self.pos, len(r)) + _s(name)))
+        self._write(r)
+
+    def finish(self) -> None:
+        self._write(_rec("data_end", struct.pack("<I", 0)))
+        summary_start = self.pos
+        groups = []
+        counts = b"".join(struct.pack("<HQ", c, n) for c, n in self.counts.items())
+        stats = _rec("statistics", struct.pack("<QHIIIIQQ", sum(self.counts.values()), len(self.schemas),
+                                               len(self.channels), 0, len(self.metadata_indexes),
+                                               len(self.chunk_indexes), self.start or 0, self.end or 0)
+                     + struct.pack("<I", len(counts)) + counts)
+        for op, recs in (("schema", self.schemas), ("channel", self.channels), ("statistics", [stats]),
+                         ("chunk_index", self.chunk_indexes), ("metadata_index", self.metadata_indexes)):
+            if recs:
+                start = self.pos
+                self._write(b"".join(recs))
+                groups.append((op, start, self.pos - start))
+        offset_start = self.pos
+        self._write(b"".join(_rec("summary_offset", struct.pack("<BQQ", _OP[op], s, n)) for op, s, n in groups))
+        self._write(_rec("footer", struct.pack("<QQI", summary_start, offset_start, 0)) + _MAGIC)
 
 
 def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickoff_time=None,
@@ -268,29 +380,36 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     base = time_base_ns(kickoff_time, int(cycles[0]) if rows else 0)
     times = (base + cycles * CYCLE_NS).tolist()
     cubes = {w: world_cube(table, w) for w in schema.WORLDS}
-    with atomic_path(path) as tmp, open(tmp, "wb") as f, _zstd_level(ZSTD_LEVEL):
-        w = Writer(f, chunk_size=CHUNK_SIZE, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
-        w.start(profile="", library=f"ss2d-denoise {schema.PIPELINE_VERSION}")
-        sid = w.register_schema(WORLD_SCHEMA_NAME, "jsonschema", json.dumps(world_json_schema()).encode())
-        chans = {wd: w.register_channel(TOPICS[wd], "json", sid, metadata={"world": schema.WORLD_LABELS[wd]})
-                 for wd in schema.WORLDS}
-        if scene and rows:
-            ssid = w.register_schema(SCENE_SCHEMA_NAME, "jsonschema", json.dumps(scene_json_schema()).encode())
-            field_ch = w.register_channel(FIELD_TOPIC, "json", ssid)
-            scene_ch = w.register_channel(SCENE_TOPIC, "json", ssid)
-            w.add_message(field_ch, log_time=times[0], publish_time=times[0], data=field_message(_stamp(times[0])))
-            scenes = scene_messages(cubes["n"], cubes["a"], times)
-        else:
-            scenes = None
-        cyc = cycles.tolist()
-        worlds = [(chans[wd], world_messages(cubes[wd], cyc)) for wd in schema.WORLDS]
-        for r in range(rows):
-            t = times[r]
-            for ch, msgs in worlds:
-                w.add_message(ch, log_time=t, publish_time=t, sequence=r, data=msgs[r])
-            if scenes is not None:
-                w.add_message(scene_ch, log_time=t, publish_time=t, sequence=r, data=scenes[r])
-        w.add_metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
+    cyc = cycles.tolist()
+    worlds = [world_messages(cubes[wd], cyc) for wd in schema.WORLDS]
+    with_scene = scene and rows > 0
+    # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field; messages interleaved by cycle
+    per_row = [1, 2] + ([3] if with_scene else [])
+    streams = worlds + ([scene_messages(cubes["n"], cubes["a"], times)] if with_scene else [])
+    k = len(per_row)
+    datas: list[bytes] = [b""] * (rows * k)
+    for j, msgs in enumerate(streams):
+        datas[j::k] = msgs
+    chans = per_row * rows
+    seqs = [r for r in range(rows) for _ in range(k)]
+    tms = [t for t in times for _ in range(k)]
+    if with_scene:  # the pitch once, at the first cycle
+        datas.insert(0, field_message(_stamp(times[0])))
+        chans.insert(0, 4)
+        seqs.insert(0, 0)
+        tms.insert(0, times[0])
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        w = LeanMcapWriter(f, chunk_size=CHUNK_SIZE, level=ZSTD_LEVEL,
+                           library=f"ss2d-denoise {schema.PIPELINE_VERSION}")
+        w.schema(1, WORLD_SCHEMA_NAME, "jsonschema", json.dumps(world_json_schema()).encode())
+        for cid, wd in ((1, "n"), (2, "a")):
+            w.channel(cid, 1, TOPICS[wd], "json", {"world": schema.WORLD_LABELS[wd]})
+        if with_scene:
+            w.schema(2, SCENE_SCHEMA_NAME, "jsonschema", json.dumps(scene_json_schema()).encode())
+            w.channel(3, 2, SCENE_TOPIC, "json")
+            w.channel(4, 2, FIELD_TOPIC, "json")
+        w.add_messages(chans, seqs, tms, datas)
+        w.metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
         w.finish()
     return {"path": str(path), "bytes": path.stat().st_size, "messages": rows}
 

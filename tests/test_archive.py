@@ -77,3 +77,29 @@ def test_scene_messages_are_scene_updates(tmp_path, golden_path):
 def test_without_scene(tmp_path, golden_path):
     gf, path, _ = _write(tmp_path, golden_path, scene=False)
     assert set(archive.archive_summary(path)["messages"]) == {"/noisy", "/accurate"}
+
+
+def test_file_structure_is_valid_mcap(tmp_path, golden_path):
+    """Every record parses with CRC checks, linearly (no index) and through the summary."""
+    import io
+    from collections import Counter
+
+    from mcap.reader import NonSeekingReader, SeekingReader
+    from mcap.stream_reader import StreamReader
+
+    gf, path, _ = _write(tmp_path, golden_path)
+    data = path.read_bytes()
+    kinds = Counter(type(r).__name__ for r in StreamReader(io.BytesIO(data), validate_crcs=True).records)
+    assert kinds["Header"] == kinds["Footer"] == kinds["DataEnd"] == kinds["Statistics"] == 1
+    assert kinds["ChunkIndex"] >= 1 and kinds["MessageIndex"] >= kinds["ChunkIndex"]
+    assert kinds["Message"] == 3 * gf.table.num_rows + 1
+    assert kinds["Metadata"] == kinds["MetadataIndex"] == 1 and kinds["SummaryOffset"] == 5
+    n = gf.table.num_rows
+    assert sum(1 for _ in NonSeekingReader(io.BytesIO(data), validate_crcs=True).iter_messages()) == 3 * n + 1
+    stats = SeekingReader(io.BytesIO(data), validate_crcs=True).get_summary().statistics
+    assert stats.message_count == 3 * n + 1 and stats.chunk_count == kinds["ChunkIndex"]
+    # time-ranged reads use the chunk indexes
+    t_mid = archive.read_world(path, "n")[1][n // 2]
+    got = sum(1 for _ in SeekingReader(io.BytesIO(data)).iter_messages(topics=["/noisy"], log_time_order=True,
+                                                                          start_time=int(t_mid)))
+    assert got == n - n // 2
