@@ -145,8 +145,10 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
                     message=f"{p}: [io_error] cannot read after {IO_RETRIES} tries: {exc}", sha256=None,
                     bytes=None, rows=None)
     out["io_tries"] = tries
-    sha = hashlib.sha256(data).hexdigest()
-    if known and known.get("sha256") == sha and _outputs_present(known):
+    # the hash decides "unchanged" only when the manifest knows the file; otherwise the
+    # parse computes it anyway (hashing 10 MB costs ~10 ms)
+    sha = hashlib.sha256(data).hexdigest() if known and known.get("sha256") else None
+    if sha is not None and known.get("sha256") == sha and _outputs_present(known):
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
         keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
                                           "kickoff_time", "server_port", "reason", "message", "parquet_path",
@@ -162,6 +164,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         out[k] = md[k]
     if md["message"] is None:
         out["message"] = None
+    sha = gf.sha256
     status = plan_status(known, sha, ok=gf.ok)
     try:
         if gf.ok:
