@@ -392,6 +392,10 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, dest)
+        except BaseException:
+            if not wh.snapshot_dir(sid).exists():  # a failed first build leaves no dimension rows
+                con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
+            raise
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         _record(con, manifest, dest, chosen)

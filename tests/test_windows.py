@@ -205,3 +205,19 @@ def test_build_training_flow(lake, prefect_harness):
     assert snap.snapshot_id == "flow-snap"
     assert summary["n_rows"] == snap.features.shape[0]
     assert set(summary["windows"]) == {"5", "10"}
+
+
+def test_a_failed_build_leaves_nothing_behind(lake, monkeypatch):
+    import pipeline.snapshot_build as B
+
+    def broken(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(B, "write_features", broken)
+    with pytest.raises(OSError, match="disk full"):
+        B.build_snapshot(lake, lookbacks=(5,), snapshot_id="never")
+    assert not lake.snapshot_dir("never").exists()
+    assert not list((lake.root / ".tmp").glob("snapshot-never-*"))
+    con = W.connect(lake)
+    assert con.sql("select count(*) from dim_snapshot_games where snapshot_id = 'never'").fetchall() == [(0,)]
+    con.close()
