@@ -28,7 +28,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from pipeline import schema  # noqa: E402
 from pipeline.atomic import write_bytes_atomic  # noqa: E402
 from pipeline.formats import LayoutA, from_columns  # noqa: E402
 from pipeline.simulate.batch import iter_batch  # noqa: E402

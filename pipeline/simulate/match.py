@@ -519,7 +519,6 @@ class Match:
         foul = min(max(age, 0.0), 2.0)
         if len(teams) == 2:  # contested: one kicks, the other tackles
             if self.rng.random() < FOUL_PROB * foul:
-                holder = int(cand[self.team[cand] == self.last_touch][0])
                 self.set_piece(FREEKICK, self.last_touch, self.ball.copy())
                 return
             keep = cand[self.team[cand] == self.last_touch]
@@ -554,8 +553,6 @@ class Match:
                 lo, hi, p = KICKOFF_WAIT
                 w = rng.integers(*lo) if rng.random() < p else rng.integers(*hi)
                 self.kick_off(self.mode_team, int(w))
-            if self.mode != PLAYON and cyc == self.half:
-                pass
             np.maximum(self.cooldown - 1, 0, out=self.cooldown)
             self.play()
             target, power = self.targets()

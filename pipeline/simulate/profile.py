@@ -104,11 +104,8 @@ def table_stats(table: pa.Table, observer_unum: int | None = None) -> dict:
 
 
 def merge(a: dict, b: dict) -> dict:
-    out = {}
-    for key, v in a.items():
-        w = b[key]
-        out[key] = v + w if not isinstance(v, list) else v + w
-    return out
+    """Sum of two profiles (counts and sums add, lists concatenate)."""
+    return {key: v + b[key] for key, v in a.items()}
 
 
 def profile_paths(paths, *, on_error=None) -> dict:
