@@ -109,6 +109,13 @@ def test_layout_a_bytes():
     assert nan_block
 
 
+def test_too_short_a_match_is_refused():
+    with pytest.raises(ValueError, match="at least"):
+        simulate_game(1, 0, None, n_cycles=K.MIN_CYCLES - 1)
+    s = simulate_game(1, 0, None, n_cycles=K.MIN_CYCLES)
+    assert s["rows"] > 0
+
+
 def test_only_playon_rows_with_gaps():
     tr = simulate_match(np.random.default_rng(0), n_cycles=1500)
     cycles = tr.cycles[tr.playon]

@@ -84,7 +84,7 @@ def run(args) -> int:
     if args.games is None or args.out is None:
         print("ss2d simulate: --games and --out are needed (or --profile DIR)", file=sys.stderr)
         return 2
-    for name, value, lo in (("--games", args.games, 0), ("--workers", args.workers, 1), ("--cycles", args.cycles, 2),
+    for name, value, lo in (("--games", args.games, 0), ("--workers", args.workers, 1), ("--cycles", args.cycles, K.MIN_CYCLES),
                             ("--servers", args.servers, 1)):
         if value < lo:
             print(f"ss2d simulate: {name} must be >= {lo}, got {value}", file=sys.stderr)

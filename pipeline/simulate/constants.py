@@ -31,6 +31,8 @@ GOAL_AREA_HALF_WIDTH = 9.16
 KICK_OFF_CLEAR = 9.15
 AFTER_GOAL_CYCLES = 50
 DROP_BALL_CYCLES = 200
+#: shortest match the simulator plays: both halves must get past their kick-off to PlayOn
+MIN_CYCLES = 100
 
 # -- visual sensor (classic model) -----------------------------------------------------------
 QUANTIZE_STEP = 0.1  # quantize_step for players and ball

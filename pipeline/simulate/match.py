@@ -87,8 +87,9 @@ class Match:
 
     def __init__(self, rng: np.random.Generator, n_cycles: int = schema.CYCLES_PER_MATCH,
                  styles: tuple[TeamStyle, TeamStyle] = (PASSING_433, DIRECT_442)):
-        if n_cycles < 2:
-            raise ValueError("a match needs at least 2 cycles")
+        if n_cycles < K.MIN_CYCLES:
+            raise ValueError(f"a match needs at least {K.MIN_CYCLES} cycles (two kick-offs and some PlayOn), "
+                             f"got {n_cycles}")
         self.rng = rng
         self.n_cycles = n_cycles
         self.half = max(1, round(n_cycles * schema.CYCLES_PER_HALF / schema.CYCLES_PER_MATCH))
