@@ -146,41 +146,44 @@ def _band_case(expr: str) -> str:
     return "case " + " ".join(whens) + f" when {expr} >= {b[-1]:g} then '{b[-1]:g}+ m' end"
 
 
+def _observed_unnest(cycle: bool) -> str:
+    """One row per (frame, object) from the wide frames: ``unnest`` zips the 23-element lists
+    (twice as fast as ``unpivot`` here, and it needs no slot-name parsing)."""
+    lst = lambda w, f: "[" + ", ".join(f"frames.{w}_{o}_{f}" for o in schema.OBJECTS) + "]"
+    return ("select\n    frames.batch_id,\n    frames.game_id,\n" + ("    frames.cycle,\n" if cycle else "")
+            + "    games.observer_unum,\n"
+            f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
+            "    -- one row per object: unnest zips the lists; slot 0 ball, 1-11 teammates, 12-22 opponents\n"
+            f"    unnest(range({schema.N_OBJECTS})) as slot,\n"
+            f"    unnest({lst('n', 'x')}) as n_x,\n    unnest({lst('n', 'y')}) as n_y,\n"
+            f"    unnest({lst('n', 'pos_count')}) as n_pos_count,\n"
+            f"    unnest({lst('a', 'x')}) as a_x,\n    unnest({lst('a', 'y')}) as a_y\n"
+            "from frames\nleft join games using (batch_id, game_id)")
+
+
+def _slot_columns() -> str:
+    p = schema.N_PLAYERS
+    return (f"    case when slot = 0 then 'ball' when slot <= {p} then 'tm' else 'opp' end as object,\n"
+            f"    (case when slot = 0 then null when slot <= {p} then slot else slot - {p} end)::tinyint as unum,\n"
+            "    case when slot = 0 then 'ball' else 'player' end as object_class,\n"
+            f"    case when slot = 0 then null when slot <= {p} then 'teammate' else 'opponent' end as team,\n"
+            f"    coalesce(slot between 1 and {p} and slot = observer_unum, false) as is_observer,\n")
+
+
 def gen_int_observations() -> str:
     header = ("-- int_observations: one row per (batch, game, cycle, object): the noisy estimate beside the\n"
               "-- accurate position, the accurate distance to the observer (metres, band) and the noisy error.\n"
               + GENERATED_NOTE)
-    keep = []
-    slots = []
-    for o in schema.OBJECTS:
-        cols = [f"n_{o}_x", f"n_{o}_y", f"n_{o}_pos_count", f"a_{o}_x", f"a_{o}_y"]
-        keep += cols
-        kind, unum = ("ball", 0) if o == "ball" else (("tm", o[2:]) if o.startswith("tm") else ("opp", o[3:]))
-        slots.append(f'        ({", ".join(cols)}) as "{kind}.{unum}"')
-    observed = ("select\n    frames.batch_id,\n    frames.game_id,\n    frames.cycle,\n    games.observer_unum,\n"
-                f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
-                + ",\n".join(f"    frames.{c}" for c in keep)
-                + "\nfrom frames\nleft join games using (batch_id, game_id)")
-    unpivot = ("from observed unpivot include nulls (\n    (n_x, n_y, n_pos_count, a_x, a_y) for slot in (\n"
-               + ",\n".join(slots) + "\n    )\n)")
-    measured = ("select\n    batch_id,\n    game_id,\n    cycle,\n    observer_unum,\n"
-                "    split_part(slot, '.', 1) as object,\n"
-                "    nullif(split_part(slot, '.', 2)::tinyint, 0) as unum,\n"
-                "    n_x,\n    n_y,\n    n_pos_count,\n    a_x,\n    a_y,\n"
-                "    sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2) as distance,\n"
-                "    sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as error\nfrom unpivoted")
-    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n    object,\n    unum,\n"
-             "    case object when 'ball' then 'ball' else 'player' end as object_class,\n"
-             "    case object when 'tm' then 'teammate' when 'opp' then 'opponent' end as team,\n"
-             "    coalesce(object = 'tm' and unum = observer_unum, false) as is_observer,\n"
-             "    n_x is null as is_unknown,\n"
+    measured = ("select\n    *,\n    sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2) as distance,\n"
+                "    sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as error\nfrom observed")
+    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n" + _slot_columns()
+             + "    n_x is null as is_unknown,\n"
              "    n_x,\n    n_y,\n    n_pos_count,\n    a_x,\n    a_y,\n    distance,\n"
              f"    {_band_case('distance')} as distance_band,\n"
              "    error\nfrom measured")
     return _model(header, [("frames", "select * from stg_frames"),
                            ("games", "select batch_id, game_id, observer_unum from stg_games"),
-                           ("observed", observed), ("unpivoted", unpivot), ("measured", measured),
-                           ("final", final)])
+                           ("observed", _observed_unnest(True)), ("measured", measured), ("final", final)])
 
 
 def gen_int_observation_cells() -> str:
@@ -189,28 +192,14 @@ def gen_int_observation_cells() -> str:
               "-- analyses over a 1000-game lake answer in seconds. Built per game, incrementally: refresh\n"
               "-- adds the games new to the lake and drops those that left it.\n"
               "-- materialized: incremental\n" + GENERATED_NOTE)
-    lst = lambda w, f: "[" + ", ".join(f"frames.{w}_{o}_{f}" for o in schema.OBJECTS) + "]"
-    observed = ("select\n    frames.batch_id,\n    frames.game_id,\n    games.observer_unum,\n"
-                f"    {_observer_case('x')} as obs_x,\n    {_observer_case('y')} as obs_y,\n"
-                "    -- one row per object: unnest zips the lists; slot 0 ball, 1-11 teammates, 12-22 opponents\n"
-                f"    unnest(range({schema.N_OBJECTS})) as slot,\n"
-                f"    unnest({lst('n', 'x')}) as n_x,\n    unnest({lst('n', 'y')}) as n_y,\n"
-                f"    unnest({lst('n', 'pos_count')}) as n_pos_count,\n"
-                f"    unnest({lst('a', 'x')}) as a_x,\n    unnest({lst('a', 'y')}) as a_y\n"
-                "from frames\nleft join games using (batch_id, game_id)")
+    observed = _observed_unnest(False)
     cells = ("select\n    batch_id,\n    game_id,\n    observer_unum,\n    slot,\n    n_x is null as is_unknown,\n"
              "    n_pos_count,\n    floor(sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2))::smallint as distance_m,\n"
              "    count(*) as samples,\n    sum(sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2)) as sum_error,\n"
              "    sum((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as sum_error_sq\n"
              "from observed\ngroup by all")
-    p = schema.N_PLAYERS
-    final = ("select\n    batch_id,\n    game_id,\n"
-             f"    case when slot = 0 then 'ball' when slot <= {p} then 'tm' else 'opp' end as object,\n"
-             f"    (case when slot = 0 then null when slot <= {p} then slot else slot - {p} end)::tinyint as unum,\n"
-             "    case when slot = 0 then 'ball' else 'player' end as object_class,\n"
-             f"    case when slot = 0 then null when slot <= {p} then 'teammate' else 'opponent' end as team,\n"
-             f"    coalesce(slot between 1 and {p} and slot = observer_unum, false) as is_observer,\n"
-             "    is_unknown,\n    n_pos_count::smallint as pos_count,\n"
+    final = ("select\n    batch_id,\n    game_id,\n" + _slot_columns()
+             + "    is_unknown,\n    n_pos_count::smallint as pos_count,\n"
              "    -- accurate observer distance, whole metres (floor)\n    distance_m,\n"
              "    samples::bigint as samples,\n    sum_error,\n    sum_error_sq\nfrom cells")
     return _model(header, [("frames", "select * from stg_frames\nwhere {{ games_filter }}"),
