@@ -11,7 +11,43 @@ import os
 import sys
 
 
+def show_last(args) -> int:
+    """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
+    that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
+    import duckdb
+
+    from flows.ingest import format_report
+    from pipeline.manifest import RUNS_TABLE
+    from pipeline.paths import Warehouse
+
+    wh = Warehouse.at(args.warehouse)
+    if not wh.database.exists():
+        print(f"no warehouse database at {wh.database}", file=sys.stderr)
+        return 1
+    con = duckdb.connect(str(wh.database), read_only=True)
+    where = "finished_at is not null" + (" and batch_id = ?" if args.batch_id else "")
+    row = con.execute(f"select report_json from {RUNS_TABLE} where {where} order by finished_at desc limit 1",
+                      [args.batch_id] if args.batch_id else []).fetchone()
+    con.close()
+    if row is None:
+        print("no finished ingest run recorded" + (f" for batch {args.batch_id}" if args.batch_id else ""),
+              file=sys.stderr)
+        return 1
+    report = json.loads(row[0])
+    if args.json:
+        json.dump(report, sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print(format_report(report))
+    return 0
+
+
 def run(args) -> int:
+    if args.show_last:
+        return show_last(args)
+    if args.batch_dir is None:
+        print("ss2d ingest: a batch directory is required (or --show-last)", file=sys.stderr)
+        return 2
     # a throw-away server (no PREFECT_API_URL) must not phone home either
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     from flows.ingest import format_report, ingest
@@ -31,7 +67,9 @@ def run(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("ingest", help="ingest a batch directory into the warehouse (Prefect flow on Dask)")
-    p.add_argument("batch_dir", help="directory of match CSV files")
+    p.add_argument("batch_dir", nargs="?", help="directory of match CSV files")
+    p.add_argument("--show-last", action="store_true",
+                   help="print the report of the last finished run (e.g. a deployment's) and exit")
     p.add_argument("--batch-id", help="partition value (default: the directory name)")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
     p.add_argument("--dask-address", help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
