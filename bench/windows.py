@@ -222,10 +222,10 @@ def main(argv=None) -> int:
           f"(~{w['full_seconds_all_L']:.0f} s at the sample's rate) vs {total / 1e9:.2f} GB for the snapshot")
 
     if not args.no_analysis:
-        from analysis import time_analyses  # bench/analysis.py
-
-        print()
-        time_analyses(root)
+        # in a fresh process: this one holds the snapshot's window table (~2 GB of Arrow) by now
+        print(flush=True)
+        subprocess.run([sys.executable, "-W", "ignore", str(Path(__file__).with_name("analysis.py")),
+                        "--lake", str(root)], check=True)
     return 0
 
 
