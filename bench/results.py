@@ -9,8 +9,9 @@ and writes the table to ``docs/results.md`` (and the full evaluation report to t
 
 ``--real`` builds a snapshot from the CSV files with each half of a match as its own pseudo-game:
 test = both halves of the last file (a held-out match), validation = the second half of the
-second file, train = the rest. Model specs are ``name[:target[:residual_scale]]`` (target residual
-or absolute; residual scale in metres, ``none`` = the position scale).
+second file, train = the rest. Model specs are ``name[:target[:residual_scale[:unknown_weight]]]``
+(target residual or absolute; residual scale in metres, ``none`` = the position scale; loss weight
+of the forgotten opponents' slots).
 """
 
 from __future__ import annotations
@@ -90,15 +91,17 @@ def main(argv=None) -> int:
         parts = spec.split(":")
         name, target = parts[0], (parts[1] if len(parts) > 1 and parts[1] else "residual")
         rscale = (None if parts[2] in ("none", "0") else float(parts[2])) if len(parts) > 2 else args.residual_scale
+        uw = float(parts[3]) if len(parts) > 3 else 1.0
         cfg = TrainConfig(snapshot=str(snap_path), model=name, lookback=args.lookback, target=target, epochs=args.epochs,
                           patience=args.patience, lr=args.lr, max_minutes=args.minutes, seed=args.seed,
-                          residual_scale=rscale, weight_decay=args.weight_decay,
+                          residual_scale=rscale, weight_decay=args.weight_decay, unknown_weight=uw,
                           warehouse=str(wh), progress=False)
         t0 = time.perf_counter()
         r = train(cfg, registry=reg)
         secs = time.perf_counter() - t0
         model, mcfg = reg.load(r.run_id)
-        label_m = f"{name} ({target}{'' if target == 'absolute' or rscale is None else f', {rscale:g} m'})"
+        label_m = (f"{name} ({target}{'' if target == 'absolute' or rscale is None else f', {rscale:g} m'}"
+                   f"{'' if uw == 1.0 else f', forgotten x{uw:g}'})")
         methods.append(Method(label_m, "model", model, args.lookback, r.run_id))
         runs.append({"method": label_m, "run_id": r.run_id, "epochs": r.epochs_run, "best_epoch": r.best_epoch,
                      "stopped": r.stopped, "train_s": round(secs, 1), "best_val_loss": r.best_val_loss})

@@ -42,6 +42,7 @@ class TrainConfig:
     lookback: int = 5
     target: str = "residual"  # "residual": accurate - noisy where held, else absolute
     residual_scale: float | None = None  # metres per unit of the residual output (None: the position scale)
+    unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 64
     lr: float = 1e-3
@@ -118,15 +119,25 @@ def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.
     return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
 
 
+def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weight: float = 1.0,
+                 reduction: str = "mean") -> torch.Tensor:
+    """MSE in the scaled target space; the forgotten opponents' slots weighted by ``unknown_weight``."""
+    err = (model.raw(x) - model.encode(x, y)) ** 2
+    if unknown_weight != 1.0:
+        known = model._known(x)[1]
+        err = err * (known + (1.0 - known) * unknown_weight)
+    return err.sum() if reduction == "sum" else err.mean()
+
+
 @torch.no_grad()
-def estimate_loss(model: Denoiser, ds: WindowDataset, batches: list[np.ndarray], device: torch.device) -> float:
-    """Mean MSE (scaled target space) over fixed batches."""
+def estimate_loss(model: Denoiser, ds: WindowDataset, batches: list[np.ndarray], device: torch.device,
+                  unknown_weight: float = 1.0) -> float:
+    """Mean (weighted) MSE in the scaled target space over fixed batches."""
     model.eval()
     total, n = 0.0, 0
     for idx in batches:
         x, y = get_batch(ds, idx, device)
-        loss = torch.nn.functional.mse_loss(model.raw(x), model.encode(x, y), reduction="sum")
-        total += float(loss)
+        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum"))
         n += y.numel()
     model.train()
     return total / max(n, 1)
@@ -186,8 +197,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         np.random.set_state(ck["rng"]["numpy"])
         random.setstate(ck["rng"]["python"])
     if state["epoch"] < 0 and not resume:
-        v0 = estimate_loss(model, val_ds, val_eval, device)
-        state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device),
+        v0 = estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight)
+        state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight),
                                  "val_loss": v0, "samples_per_s": None})
 
     t_start = time.perf_counter() - state["elapsed_s"]
@@ -205,7 +216,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             x, y = get_batch(train_ds, idx, device)
             train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
-            loss = torch.nn.functional.mse_loss(model.raw(x), model.encode(x, y))
+            loss = compute_loss(model, x, y, cfg.unknown_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -219,8 +230,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
                 break
         bar.close()
         rate = seen / max(time.perf_counter() - t0, 1e-9)
-        tl = estimate_loss(model, train_ds, train_eval, device)
-        vl = estimate_loss(model, val_ds, val_eval, device)
+        tl = estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight)
+        vl = estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight)
         state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl, "samples_per_s": rate,
                                  "steps": step + 1})
         if cfg.progress:

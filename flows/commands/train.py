@@ -28,6 +28,7 @@ def run_train(args) -> int:
         cfg = TrainConfig(snapshot=args.snapshot, model=args.model, lookback=args.lookback, target=args.target,
                           dnn_window=args.dnn_window, batch_size=args.batch_size, lr=args.lr,
                           residual_scale=args.residual_scale or None, weight_decay=args.weight_decay,
+                          unknown_weight=args.unknown_weight,
                           epochs=30 if args.epochs is None else args.epochs, patience=args.patience,
                           eval_batches=args.eval_batches, max_minutes=args.max_minutes, seed=args.seed,
                           device=args.device, warehouse=args.warehouse, run_id=args.run_id,
@@ -88,6 +89,8 @@ def register(sub) -> None:
     p.add_argument("--residual-scale", type=float, default=0.0,
                    help="metres per unit of the residual output (default 0: the position scale, 52.5 / 34 m; "
                         "1: corrections weigh more in the loss, forgotten opponents less)")
+    p.add_argument("--unknown-weight", type=float, default=1.0,
+                   help="loss weight of forgotten opponents' slots (e.g. 30 with --residual-scale 1)")
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
     p.add_argument("--batch-size", type=int, default=64)
