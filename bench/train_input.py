@@ -33,7 +33,9 @@ GOAL = 0.10
 
 
 def measure(snap, model_name: str, lookback: int, batch: int, steps: int, device: torch.device) -> dict:
-    return measure_ds(WindowDataset.from_snapshot(snap, "train", lookback), model_name, lookback, batch, steps, device)
+    """Warm page cache: the trainer sends no read-ahead hints then (``use_prefetch``, after epoch 0)."""
+    return measure_ds(WindowDataset.from_snapshot(snap, "train", lookback), model_name, lookback, batch, steps, device,
+                      prefetch=False)
 
 
 def measure_ds(ds: WindowDataset, model_name: str, lookback: int, batch: int, steps: int, device: torch.device, *,

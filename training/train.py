@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import random
 import time
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ class TrainConfig:
     target: str = "residual"  # "residual": accurate - noisy where held, else absolute
     residual_scale: float | None = None  # metres per unit of the residual output (None: the position scale)
     unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
+    prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 64
     lr: float = 1e-3
@@ -103,6 +105,20 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
+
+
+def use_prefetch(mode: str, epoch: int, features: np.ndarray) -> bool:
+    """Whether to send read-ahead hints this epoch: they cost ~5 us a window, worth it only when the
+    rows may not be in the page cache (the first epoch, or a snapshot larger than half the RAM)."""
+    if mode in ("always", "never"):
+        return mode == "always"
+    if epoch == 0:
+        return True
+    try:
+        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return False
+    return features.nbytes > ram // 2
 
 
 def get_batch(ds: WindowDataset, idx: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -211,11 +227,13 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         order = epoch_order(len(train_ds), cfg.seed, epoch)
         bar = tqdm(range(steps_per_epoch), desc=f"{cfg.model} epoch {epoch}", disable=not cfg.progress, leave=False)
         t0, seen, running = time.perf_counter(), 0, None
+        hint = use_prefetch(cfg.prefetch, epoch, train_ds.features)
         out_of_time = False
         for step in bar:
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             x, y = get_batch(train_ds, idx, device)
-            train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
+            if hint:
+                train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
             loss = compute_loss(model, x, y, cfg.unknown_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
