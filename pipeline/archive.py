@@ -1,13 +1,15 @@
 """The MCAP archive of one game: replayable in Foxglove, readable back into frames.
 
 One file per game (``warehouse/archive/batch_id=B/<game_id>.mcap``), indexed, with
-zstd-compressed chunks and these channels (JSON messages, JSON schemas derived from
-``pipeline.schema``):
+zstd-compressed chunks and these channels (protobuf messages; the schema records are
+``FileDescriptorSet``s built at run time, ``ss2d.World`` from ``pipeline.schema``):
 
 ``/noisy``, ``/accurate``
-    one ``ss2d.World`` message per cycle: ``{"cycle": c, "objects": [[x, y, pos_count, vx,
-    vy, vel_count, body, body_count] x 23]}`` in ``schema.OBJECTS`` order, ``null`` for an
-    unknown value. This is the compact, lossless copy (float32 values print exactly).
+    one ``ss2d.World`` message per cycle: ``fixed32 cycle = 1`` then one packed ``repeated
+    float`` per field (``x = 2, y = 3, pos_count = 4, vx = 5, vy = 6, vel_count = 7,
+    body = 8, body_count = 9``), each holding the 23 objects in ``schema.OBJECTS`` order, NaN
+    for an unknown value. The compact, lossless copy (the frames are float32 and the counts
+    small integers). 757 bytes a message.
 ``/scene``
     one ``foxglove.SceneUpdate`` per cycle: the noisy world on the left pitch, the accurate
     world on the right one (offset ``SCENE_OFFSET_X`` metres), teammates blue, opponents red,
@@ -16,27 +18,31 @@ zstd-compressed chunks and these channels (JSON messages, JSON schemas derived f
     one ``foxglove.SceneUpdate`` at the first cycle: both pitches' lines and labels (lifetime
     0, so it stays while the player seeks).
 
+The per-cycle messages are encoded for all cycles at once with numpy (a fixed-size record
+per cycle); JSON (the first version) cost 3-4x the CPU and 2x the bytes before compression.
+
 Log time is the cycle: ``log_time = base + cycle * 100 ms`` where ``base`` is the file
 name's kick-off time minus the first cycle (0 when the name carries no time). A metadata
 record ``ss2d.provenance`` carries the same provenance as the Parquet partition.
 
 Examples
 --------
->>> sorted(world_json_schema()["properties"])
-['cycle', 'objects']
+>>> [f.name for f in message_class(WORLD_SCHEMA_NAME).DESCRIPTOR.fields][:4]
+['cycle', 'x', 'y', 'pos_count']
+>>> len(world_messages(np.zeros((1, schema.N_OBJECTS, len(schema.FIELDS)), np.float32), [7])[0])
+757
 """
 
 from __future__ import annotations
 
 import datetime as dt
-import json
 import math
 import struct
 import zlib
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import orjson
 import zstandard
 import pyarrow as pa
 from mcap.reader import make_reader
@@ -63,66 +69,138 @@ SIZES = {"ball": 0.5, "teammate": 1.2, "opponent": 1.2}
 
 
 # ----------------------------------------------------------------------------------------
-# schemas
+# schemas: protobuf FileDescriptorSets built at run time (the schema records of the file)
+
+_T = {"double": 1, "float": 2, "int64": 3, "uint64": 4, "int32": 5, "fixed32": 7, "bool": 8, "string": 9,
+      "message": 11, "bytes": 12, "enum": 14}
+
+#: Foxglove's SceneUpdate and what it uses (foxglove/schemas, package ``foxglove``), field for
+#: field: (name, number, type, repeated). Types starting with "." are messages or enums.
+_FOXGLOVE: dict[str, list[tuple[str, int, str, bool]]] = {
+    "Vector3": [("x", 1, "double", False), ("y", 2, "double", False), ("z", 3, "double", False)],
+    "Point3": [("x", 1, "double", False), ("y", 2, "double", False), ("z", 3, "double", False)],
+    "Quaternion": [("x", 1, "double", False), ("y", 2, "double", False), ("z", 3, "double", False),
+                   ("w", 4, "double", False)],
+    "Color": [("r", 1, "double", False), ("g", 2, "double", False), ("b", 3, "double", False),
+              ("a", 4, "double", False)],
+    "Pose": [("position", 1, ".foxglove.Vector3", False), ("orientation", 2, ".foxglove.Quaternion", False)],
+    "KeyValuePair": [("key", 1, "string", False), ("value", 2, "string", False)],
+    "ArrowPrimitive": [("pose", 1, ".foxglove.Pose", False), ("shaft_length", 2, "double", False),
+                       ("shaft_diameter", 3, "double", False), ("head_length", 4, "double", False),
+                       ("head_diameter", 5, "double", False), ("color", 6, ".foxglove.Color", False)],
+    "CubePrimitive": [("pose", 1, ".foxglove.Pose", False), ("size", 2, ".foxglove.Vector3", False),
+                      ("color", 3, ".foxglove.Color", False)],
+    "SpherePrimitive": [("pose", 1, ".foxglove.Pose", False), ("size", 2, ".foxglove.Vector3", False),
+                        ("color", 3, ".foxglove.Color", False)],
+    "CylinderPrimitive": [("pose", 1, ".foxglove.Pose", False), ("size", 2, ".foxglove.Vector3", False),
+                          ("bottom_scale", 3, "double", False), ("top_scale", 4, "double", False),
+                          ("color", 5, ".foxglove.Color", False)],
+    "LinePrimitive": [("type", 1, ".foxglove.LinePrimitive.Type", False), ("pose", 2, ".foxglove.Pose", False),
+                      ("thickness", 3, "double", False), ("scale_invariant", 4, "bool", False),
+                      ("points", 5, ".foxglove.Point3", True), ("color", 6, ".foxglove.Color", False),
+                      ("colors", 7, ".foxglove.Color", True), ("indices", 8, "fixed32", True)],
+    "TriangleListPrimitive": [("pose", 1, ".foxglove.Pose", False), ("points", 2, ".foxglove.Point3", True),
+                              ("color", 3, ".foxglove.Color", False), ("colors", 4, ".foxglove.Color", True),
+                              ("indices", 5, "fixed32", True)],
+    "TextPrimitive": [("pose", 1, ".foxglove.Pose", False), ("billboard", 2, "bool", False),
+                      ("font_size", 3, "double", False), ("scale_invariant", 4, "bool", False),
+                      ("color", 5, ".foxglove.Color", False), ("text", 6, "string", False)],
+    "ModelPrimitive": [("pose", 1, ".foxglove.Pose", False), ("scale", 2, ".foxglove.Vector3", False),
+                       ("color", 3, ".foxglove.Color", False), ("override_color", 4, "bool", False),
+                       ("url", 5, "string", False), ("media_type", 6, "string", False),
+                       ("data", 7, "bytes", False)],
+    "SceneEntityDeletion": [("timestamp", 1, ".google.protobuf.Timestamp", False),
+                            ("type", 2, ".foxglove.SceneEntityDeletion.Type", False), ("id", 3, "string", False)],
+    "SceneEntity": [("timestamp", 1, ".google.protobuf.Timestamp", False), ("frame_id", 2, "string", False),
+                    ("id", 3, "string", False), ("lifetime", 4, ".google.protobuf.Duration", False),
+                    ("frame_locked", 5, "bool", False), ("metadata", 6, ".foxglove.KeyValuePair", True),
+                    ("arrows", 7, ".foxglove.ArrowPrimitive", True), ("cubes", 8, ".foxglove.CubePrimitive", True),
+                    ("spheres", 9, ".foxglove.SpherePrimitive", True),
+                    ("cylinders", 10, ".foxglove.CylinderPrimitive", True),
+                    ("lines", 11, ".foxglove.LinePrimitive", True),
+                    ("triangles", 12, ".foxglove.TriangleListPrimitive", True),
+                    ("texts", 13, ".foxglove.TextPrimitive", True), ("models", 14, ".foxglove.ModelPrimitive", True)],
+    "SceneUpdate": [("deletions", 1, ".foxglove.SceneEntityDeletion", True),
+                    ("entities", 2, ".foxglove.SceneEntity", True)],
+}
+_FOXGLOVE_ENUMS = {"LinePrimitive": ("Type", ["LINE_STRIP", "LINE_LOOP", "LINE_LIST"]),
+                   "SceneEntityDeletion": ("Type", ["MATCHING_ID", "ALL"])}
+_ENUM_NAMES = {".foxglove.LinePrimitive.Type", ".foxglove.SceneEntityDeletion.Type"}
 
 
-def world_json_schema() -> dict:
-    """JSON schema of a ``/noisy`` or ``/accurate`` message, derived from ``pipeline.schema``."""
-    number = {"type": ["number", "null"]}
-    obj_items = []
-    for o in schema.OBJECTS:
-        fields = [{"title": f, **number, **({"type": ["integer", "null"]} if f in schema.COUNT_FIELDS else {})}
-                  for f in schema.FIELDS]
-        obj_items.append({"title": o, "type": "array", "prefixItems": fields, "minItems": len(schema.FIELDS),
-                          "maxItems": len(schema.FIELDS)})
-    return {
-        "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "title": WORLD_SCHEMA_NAME,
-        "description": "One cycle of one world: objects in order " + ", ".join(schema.OBJECTS)
-                       + "; fields in order " + ", ".join(schema.FIELDS)
-                       + "; metres, metres per cycle, degrees, cycles; null = unknown. "
-                       + f"pipeline {schema.PIPELINE_VERSION}",
-        "type": "object",
-        "properties": {
-            "cycle": {"type": "integer"},
-            "objects": {"type": "array", "prefixItems": obj_items, "minItems": schema.N_OBJECTS,
-                        "maxItems": schema.N_OBJECTS},
-        },
-        "required": ["cycle", "objects"],
-    }
+def _add_message(fd, name: str, fields: list[tuple[str, int, str, bool]]):
+    from google.protobuf import descriptor_pb2 as pb
+
+    m = fd.message_type.add(name=name)
+    for fname, num, ftype, repeated in fields:
+        f = m.field.add(name=fname, number=num, json_name=fname,
+                        label=pb.FieldDescriptorProto.LABEL_REPEATED if repeated
+                        else pb.FieldDescriptorProto.LABEL_OPTIONAL)
+        if ftype.startswith("."):
+            f.type = _T["enum"] if ftype in _ENUM_NAMES else _T["message"]
+            f.type_name = ftype
+        else:
+            f.type = _T[ftype]
+            if repeated:
+                f.options.packed = True
+    return m
 
 
-def _vec(*names: str) -> dict:
-    return {"type": "object", "properties": {n: {"type": "number"} for n in names}}
+@lru_cache(maxsize=None)
+def world_descriptor() -> bytes:
+    """Serialized ``FileDescriptorSet`` of ``ss2d.World``, derived from ``pipeline.schema``:
+    ``fixed32 cycle = 1`` then one packed ``repeated float`` per field of ``schema.FIELDS``
+    (numbers 2..9), each holding the 23 objects in ``schema.OBJECTS`` order; NaN = unknown."""
+    from google.protobuf import descriptor_pb2 as pb
+
+    fs = pb.FileDescriptorSet()
+    fd = fs.file.add(name="ss2d/World.proto", package="ss2d", syntax="proto3")
+    m = _add_message(fd, "World", [("cycle", 1, "fixed32", False)]
+                     + [(f, j + 2, "float", True) for j, f in enumerate(schema.FIELDS)])
+    m.options.SetInParent()
+    fd.options.SetInParent()
+    return fs.SerializeToString()
 
 
-def scene_json_schema() -> dict:
-    """The parts of Foxglove's ``foxglove.SceneUpdate`` JSON schema this archive uses."""
-    time = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
-    pose = {"type": "object", "properties": {"position": _vec("x", "y", "z"), "orientation": _vec("x", "y", "z", "w")}}
-    color = _vec("r", "g", "b", "a")
-    prim = {"type": "object", "properties": {"pose": pose, "size": _vec("x", "y", "z"), "color": color}}
-    line = {"type": "object", "properties": {
-        "type": {"type": "integer"}, "pose": pose, "thickness": {"type": "number"},
-        "scale_invariant": {"type": "boolean"}, "points": {"type": "array", "items": _vec("x", "y", "z")},
-        "color": color, "colors": {"type": "array", "items": color},
-        "indices": {"type": "array", "items": {"type": "integer"}}}}
-    text = {"type": "object", "properties": {"pose": pose, "billboard": {"type": "boolean"},
-                                             "font_size": {"type": "number"}, "scale_invariant": {"type": "boolean"},
-                                             "color": color, "text": {"type": "string"}}}
-    arr = lambda items: {"type": "array", "items": items}  # noqa: E731
-    entity = {"type": "object", "properties": {
-        "timestamp": time, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": time,
-        "frame_locked": {"type": "boolean"},
-        "metadata": arr({"type": "object", "properties": {"key": {"type": "string"}, "value": {"type": "string"}}}),
-        "arrows": arr(prim), "cubes": arr(prim), "spheres": arr(prim), "cylinders": arr(prim), "lines": arr(line),
-        "triangles": arr({"type": "object"}), "texts": arr(text), "models": arr({"type": "object"})}}
-    return {"title": SCENE_SCHEMA_NAME, "type": "object", "properties": {
-        "deletions": arr({"type": "object"}), "entities": arr(entity)}}
+@lru_cache(maxsize=None)
+def scene_descriptor() -> bytes:
+    """Serialized ``FileDescriptorSet`` of ``foxglove.SceneUpdate`` (with the well-known
+    Timestamp and Duration it imports)."""
+    from google.protobuf import descriptor_pb2 as pb
+    from google.protobuf import duration_pb2, timestamp_pb2
+
+    fs = pb.FileDescriptorSet()
+    for mod in (timestamp_pb2, duration_pb2):
+        mod.DESCRIPTOR.CopyToProto(fs.file.add())
+    fd = fs.file.add(name="foxglove/SceneUpdate.proto", package="foxglove", syntax="proto3",
+                     dependency=["google/protobuf/timestamp.proto", "google/protobuf/duration.proto"])
+    for name, fields in _FOXGLOVE.items():
+        m = _add_message(fd, name, fields)
+        if name in _FOXGLOVE_ENUMS:
+            ename, values = _FOXGLOVE_ENUMS[name]
+            e = m.enum_type.add(name=ename)
+            for i, v in enumerate(values):
+                e.value.add(name=v, number=i)
+    return fs.SerializeToString()
+
+
+@lru_cache(maxsize=None)
+def message_class(name: str):
+    """A google.protobuf message class for ``ss2d.World`` or ``foxglove.SceneUpdate``, from the
+    descriptors above (what a reader of the file would build from its schema record)."""
+    from google.protobuf import descriptor_pb2 as pb
+    from google.protobuf import descriptor_pool, message_factory
+
+    fs = pb.FileDescriptorSet.FromString(world_descriptor() if name == WORLD_SCHEMA_NAME else scene_descriptor())
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fs.file:
+        pool.Add(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
 # ----------------------------------------------------------------------------------------
-# encoding
+# encoding: fixed-size protobuf records for all cycles at once, built column-wise with numpy.
+# A record is a list of parts: constant ``bytes`` or a ``(rows, k)`` uint8 array.
 
 
 def world_cube(table: pa.Table, world: str) -> np.ndarray:
@@ -137,75 +215,224 @@ def world_cube(table: pa.Table, world: str) -> np.ndarray:
     return out
 
 
-def _stamp(ns: int) -> bytes:
-    return b'{"sec":%d,"nsec":%d}' % divmod(ns, 1_000_000_000)
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b, n = n & 0x7F, n >> 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
 
 
-_EMPTY = b'"arrows":[],"cubes":[],"cylinders":[],"triangles":[],"models":[],"metadata":[]'
+def _varint_len(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=np.uint64)
+    n = np.ones(v.shape, dtype=np.int64)
+    for k in range(1, 10):
+        n += v >= np.uint64(1 << (7 * k))
+    return n
 
 
-def _entity(stamp: bytes, ident: str, spheres: bytes = b"", lines: bytes = b"", texts: bytes = b"") -> bytes:
-    return (b'{"timestamp":' + stamp + b',"frame_id":"' + FRAME_ID.encode() + b'","id":"' + ident.encode()
-            + b'","lifetime":{"sec":0,"nsec":0},"frame_locked":false,' + _EMPTY + b',"spheres":[' + spheres
-            + b'],"lines":[' + lines + b'],"texts":[' + texts + b"]}")
+def _varint_cols(v: np.ndarray, length: int) -> np.ndarray:
+    """``(rows, length)`` varint bytes of values that all take ``length`` bytes."""
+    v = np.asarray(v, dtype=np.uint64)
+    out = np.empty((len(v), length), dtype=np.uint8)
+    for k in range(length):
+        out[:, k] = ((v >> np.uint64(7 * k)) & np.uint64(0x7F)).astype(np.uint8) | (0x80 if k < length - 1 else 0)
+    return out
 
 
-def _sphere(obj: str, alpha: bool) -> str:
+def _key(field: int, wire: int) -> bytes:
+    return _varint(field << 3 | wire)
+
+
+class _Block:
+    """``n`` items of one fixed-size record (``template``, ``n`` x stride bytes) whose double
+    fields at ``fills`` (offset within an item -> ``(rows, n)`` values) vary by row: one
+    strided assignment per field instead of one per item."""
+
+    def __init__(self, template: bytes, n: int, fills: dict[int, np.ndarray]):
+        self.template, self.n, self.fills = template, n, fills
+
+    def __len__(self) -> int:
+        return len(self.template)
+
+
+def _plen(p) -> int:
+    return p.shape[1] if isinstance(p, np.ndarray) else len(p)
+
+
+def _size(parts: list) -> int:
+    return sum(_plen(p) for p in parts)
+
+
+def _sub(field: int, parts: list) -> list:
+    """A length-delimited field around ``parts``."""
+    return [_key(field, 2) + _varint(_size(parts))] + parts
+
+
+def _f64(field: int, value) -> list:
+    """A double field: a constant or a column."""
+    if np.isscalar(value):
+        return [_key(field, 1) + struct.pack("<d", value)]
+    return [_key(field, 1), np.ascontiguousarray(value, dtype="<f8").view(np.uint8).reshape(-1, 8)]
+
+
+def _pack(parts: list, rows: int) -> np.ndarray:
+    """``(rows, size)`` uint8 array of the record: the constant bytes as one template row,
+    then the columns and the blocks' fields copied in."""
+    size = _size(parts)
+    template = np.zeros(size, dtype=np.uint8)
+    o = 0
+    for p in parts:
+        if not isinstance(p, np.ndarray):
+            template[o:o + len(p)] = np.frombuffer(p if isinstance(p, bytes) else p.template, dtype=np.uint8)
+        o += _plen(p)
+    out = np.empty((rows, size), dtype=np.uint8)
+    out[:] = template
+    o = 0
+    for p in parts:
+        if isinstance(p, np.ndarray):
+            out[:, o:o + p.shape[1]] = p
+        elif isinstance(p, _Block):
+            items = out[:, o:o + len(p)].reshape(rows, p.n, len(p) // p.n)
+            for at, values in p.fills.items():
+                items[:, :, at:at + 8] = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(
+                    rows, p.n, 8)
+        o += _plen(p)
+    return out
+
+
+def world_parts(cube: np.ndarray, cycles: np.ndarray) -> list:
+    """Parts of one ``ss2d.World`` message per row: 5 + 8 x (2 + 4 x 23) = 757 bytes each."""
+    parts = [_key(1, 5), np.ascontiguousarray(cycles, dtype="<u4").view(np.uint8).reshape(-1, 4)]
+    for j in range(len(schema.FIELDS)):
+        col = np.ascontiguousarray(cube[:, :, j], dtype="<f4").view(np.uint8)
+        parts += [_key(j + 2, 2) + _varint(col.shape[1]), col]
+    return parts
+
+
+def world_messages(cube: np.ndarray, cycles) -> list[bytes]:
+    """One serialized ``ss2d.World`` per cycle."""
+    rec = _pack(world_parts(cube, np.asarray(cycles)), cube.shape[0])
+    return [bytes(r) for r in rec]
+
+
+def decode_worlds(datas: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """``(cycles, cube)`` from serialized ``ss2d.World`` messages: numpy over the fixed layout
+    this module writes, the protobuf runtime for any other encoding of the same message."""
+    n = len(datas)
+    cube = np.full((n, schema.N_OBJECTS, len(schema.FIELDS)), np.nan, dtype=np.float32)
+    cycles = np.zeros(n, dtype=np.int64)
+    ref = _pack(world_parts(cube[:1], np.zeros(1)), 1)[0]
+    size = len(ref)
+    const = np.ones(size, dtype=bool)
+    const[1:5] = False
+    for j in range(len(schema.FIELDS)):
+        const[5 + j * 94 + 2:5 + (j + 1) * 94] = False
+    fixed = [i for i, d in enumerate(datas) if len(d) == size]
+    if fixed:
+        arr = np.frombuffer(b"".join(datas[i] for i in fixed), dtype=np.uint8).reshape(-1, size)
+        ok = np.all(arr[:, const] == ref[const], axis=1)
+        idx = np.asarray(fixed)[ok]
+        good = arr[ok]
+        cycles[idx] = good[:, 1:5].copy().view("<u4")[:, 0]
+        for j in range(len(schema.FIELDS)):
+            cube[idx, :, j] = good[:, 5 + j * 94 + 2:5 + (j + 1) * 94].copy().view("<f4")
+        done = set(idx.tolist())
+    else:
+        done = set()
+    cls = message_class(WORLD_SCHEMA_NAME)
+    for i in (i for i in range(n) if i not in done):
+        m = cls.FromString(datas[i])
+        cycles[i] = m.cycle
+        for j, f in enumerate(schema.FIELDS):
+            vals = list(getattr(m, f))
+            cube[i, :len(vals), j] = vals
+    return cycles, cube
+
+
+def _sphere(obj: str, x: float, y: float, alpha: float) -> bytes:
+    """One ``SpherePrimitive`` as the ``spheres`` field of a SceneEntity; every double is
+    written, so that every sphere has the same size."""
     cls = schema.object_class(obj)
     r, g, b = COLORS[cls]
     s = SIZES[cls]
-    # numbers are printed as integers in hundredths ("1234e-2" is JSON for 12.34): %d is
-    # 2.5x faster than %.2f, and the printf is most of the scene's cost
-    return ('{"pose":{"position":{"x":%de-2,"y":%de-2,"z":0.3},"orientation":{"x":0,"y":0,"z":0,"w":1}},'
-            f'"size":{{"x":{s},"y":{s},"z":{s}}},"color":{{"r":{r},"g":{g},"b":{b},"a":'
-            + ("%de-2" if alpha else "1") + "}}")
+    position = _f64(1, x) + _f64(2, y) + _f64(3, 0.3)
+    pose = _sub(1, position) + _sub(2, _f64(4, 1.0))  # orientation: identity (x = y = z = 0 omitted)
+    color = _f64(1, r) + _f64(2, g) + _f64(3, b) + _f64(4, alpha)
+    return b"".join(_sub(9, _sub(1, pose) + _sub(2, _f64(1, s) + _f64(2, s) + _f64(3, s)) + _sub(3, color)))
 
 
-def _scene_template() -> str:
-    """printf template of one cycle's SceneUpdate: 23 noisy spheres (x, y, alpha), 23 accurate (x, y).
-    The timestamp is filled in as two integers."""
-    stamp = '{"sec":%d,"nsec":%d}'
-
-    def ent(ident, spheres):
-        return _entity(b"STAMP", ident, spheres.encode()).decode().replace("STAMP", stamp)
-    noisy = ",".join(_sphere(o, True) for o in schema.OBJECTS)
-    accurate = ",".join(_sphere(o, False) for o in schema.OBJECTS)
-    return '{"deletions":[],"entities":[' + ent("noisy", noisy) + "," + ent("accurate", accurate) + "]}"
+_MARK = {"x": 1.0e300, "y": -1.0e300, "a": 3.0e-300}
 
 
-def scene_messages(cube_n: np.ndarray, cube_a: np.ndarray, times: list[int]) -> list[bytes]:
-    """One SceneUpdate per cycle, each one printf of a fixed template over a row of integers
-    (per-object dicts were what made MCAP encoding slow). An unknown noisy object is drawn
-    transparent at the centre spot, so that every message has the same shape."""
-    rows = cube_n.shape[0]
-    k = schema.N_OBJECTS
+@lru_cache(maxsize=None)
+def _sphere_layout() -> tuple[int, dict[str, int]]:
+    """Size of one sphere record and where its x, y and alpha doubles lie in it."""
+    rec = _sphere(schema.OBJECTS[0], _MARK["x"], _MARK["y"], _MARK["a"])
+    offs = {k: rec.find(struct.pack("<d", v)) for k, v in _MARK.items()}
+    assert all(o > 0 for o in offs.values()) and {len(_sphere(o, 0, 0, 1)) for o in schema.OBJECTS} == {len(rec)}
+    return len(rec), offs
+
+
+def _spheres(x: np.ndarray, y: np.ndarray, alpha) -> _Block:
+    """The 23 spheres of one world, ``(rows, 23)`` positions and alpha (a column or 1)."""
+    _, offs = _sphere_layout()
+    template = b"".join(_sphere(o, 0.0, 0.0, 1.0) for o in schema.OBJECTS)
+    fills = {offs["x"]: x, offs["y"]: y}
+    if not np.isscalar(alpha):
+        fills[offs["a"]] = alpha
+    return _Block(template, schema.N_OBJECTS, fills)
+
+
+def _entity_head(ident: str, sec, nsec, ls: int, ln: int) -> list:
+    """Timestamp, frame id, id and a zero lifetime of a SceneEntity."""
+    stamp = [_key(1, 0), _varint_cols(sec, ls), _key(2, 0), _varint_cols(nsec, ln)]
+    return (_sub(1, stamp) + [_key(2, 2) + _varint(len(FRAME_ID)) + FRAME_ID.encode(),
+                              _key(3, 2) + _varint(len(ident)) + ident.encode(), _key(4, 2) + b"\x00"])
+
+
+def scene_parts(cube_n: np.ndarray, cube_a: np.ndarray, sec, nsec, ls: int, ln: int) -> list:
+    """Parts of one ``foxglove.SceneUpdate`` per row (rows whose timestamps' varints take
+    ``ls`` and ``ln`` bytes): the noisy world's 23 spheres, the accurate world's 23 spheres
+    to the right. An unknown noisy object is drawn transparent at the centre spot, so that
+    every message has the same shape; a noisy player fades with its pos_count."""
     known = ~np.isnan(cube_n[:, :, 0])
     alpha = np.clip(1.0 - np.nan_to_num(cube_n[:, :, 2], nan=0.0) / schema.FORGET_COUNT, 0.25, 1.0)
     alpha[:, 0] = 1.0  # the ball's pos_count is not a staleness to fade with
     alpha[~known] = 0.0
+    nx = np.where(known, cube_n[:, :, 0], 0.0).astype(np.float64)
+    ny = -np.where(known, cube_n[:, :, 1], 0.0).astype(np.float64)  # y down, as rcssmonitor draws it
+    ax = cube_a[:, :, 0].astype(np.float64) + SCENE_OFFSET_X
+    ay = -cube_a[:, :, 1].astype(np.float64)
+    noisy = _entity_head("noisy", sec, nsec, ls, ln) + [_spheres(nx, ny, alpha)]
+    accurate = _entity_head("accurate", sec, nsec, ls, ln) + [_spheres(ax, ay, 1.0)]
+    return _sub(2, noisy) + _sub(2, accurate)
+
+
+def stamp_groups(times: np.ndarray) -> list[tuple[np.ndarray, int, int]]:
+    """Rows grouped by the varint lengths of their timestamp's seconds and nanoseconds:
+    ``[(rows, ls, ln)]`` (two or three groups; within one the scene record has one size)."""
     sec, nsec = np.divmod(np.asarray(times, dtype=np.int64), 1_000_000_000)
-    args = np.empty((rows, 4 + 3 * k + 2 * k), dtype=np.int64)
-    args[:, 0], args[:, 1] = sec, nsec
-    cm = lambda v: np.rint(np.asarray(v, dtype=np.float64) * 100.0)  # noqa: E731
-    args[:, 2:2 + 3 * k:3] = cm(np.where(known, cube_n[:, :, 0], 0.0))
-    args[:, 3:3 + 3 * k:3] = cm(-np.where(known, cube_n[:, :, 1], 0.0))  # y down, as rcssmonitor draws it
-    args[:, 4:4 + 3 * k:3] = cm(alpha)
-    o = 2 + 3 * k
-    args[:, o], args[:, o + 1] = sec, nsec
-    args[:, o + 2::2] = cm(cube_a[:, :, 0] + SCENE_OFFSET_X)
-    args[:, o + 3::2] = cm(-cube_a[:, :, 1])
-    tmpl = _scene_template().encode()
-    return [tmpl % tuple(r) for r in args.tolist()]
+    key = _varint_len(sec) * 16 + _varint_len(nsec)
+    return [(np.flatnonzero(key == k), int(k) // 16, int(k) % 16) for k in np.unique(key)]
 
 
-def world_messages(cube: np.ndarray, cycles: list[int]) -> list[bytes]:
-    """One ``ss2d.World`` message per cycle (orjson prints float32 shortest, NaN as null).
-    One orjson call per row measured faster than one call for the whole cube cut at the rows."""
-    dumps, opt = orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
-    return [dumps({"cycle": c, "objects": cube[r]}, option=opt) for r, c in enumerate(cycles)]
+def scene_messages(cube_n: np.ndarray, cube_a: np.ndarray, times) -> list[bytes]:
+    """One serialized ``foxglove.SceneUpdate`` per cycle."""
+    times = np.asarray(times, dtype=np.int64)
+    out: list[bytes] = [b""] * len(times)
+    for idx, ls, ln in stamp_groups(times):
+        sec, nsec = np.divmod(times[idx], 1_000_000_000)
+        rec = _pack(scene_parts(cube_n[idx], cube_a[idx], sec, nsec, ls, ln), len(idx))
+        for i, r in zip(idx.tolist(), rec):
+            out[i] = bytes(r)
+    return out
 
 
-def field_message(stamp: bytes) -> bytes:
+def field_message(time_ns: int) -> bytes:
     """Both pitches: touch lines, half-way line, centre circle, goals, a label above each."""
     L, W = schema.PITCH_HALF_LENGTH, schema.PITCH_HALF_WIDTH
     white = {"r": 1, "g": 1, "b": 1, "a": 1}
@@ -220,12 +447,40 @@ def field_message(stamp: bytes) -> bytes:
                   [p(L, -7.01), p(L + 2, -7.01), p(L + 2, 7.01), p(L, 7.01)]]
         for pts in strips:
             lines.append({"type": 0, "pose": ident, "thickness": 0.2, "scale_invariant": False, "points": pts,
-                          "color": white, "colors": [], "indices": []})
+                          "color": white})
         texts.append({"pose": {"position": p(0, -W - 4), "orientation": ident["orientation"]}, "billboard": True,
                       "font_size": 3.0, "scale_invariant": False, "color": white, "text": label})
-    lb = b",".join(orjson.dumps(x) for x in lines)
-    tb = b",".join(orjson.dumps(x) for x in texts)
-    return b'{"deletions":[],"entities":[' + _entity(stamp, "field", lines=lb, texts=tb) + b"]}"
+    sec, nsec = divmod(int(time_ns), 1_000_000_000)
+    m = message_class(SCENE_SCHEMA_NAME)()
+    e = m.entities.add(frame_id=FRAME_ID, id="field", frame_locked=False)
+    e.timestamp.seconds, e.timestamp.nanos = sec, nsec
+    e.lifetime.SetInParent()
+    for ln in lines:
+        _add_kw(e.lines, ln)
+    for t in texts:
+        _add_kw(e.texts, t)
+    return m.SerializeToString()
+
+
+def _add_kw(repeated, d: dict) -> None:
+    msg = repeated.add()
+    for k, v in d.items():
+        if isinstance(v, dict):
+            _set_sub(getattr(msg, k), v)
+        elif isinstance(v, list):
+            for item in v:
+                _set_sub(getattr(msg, k).add(), item)
+        else:
+            setattr(msg, k, v)
+
+
+def _set_sub(msg, d: dict) -> None:
+    for k, v in d.items():
+        if isinstance(v, dict):
+            _set_sub(getattr(msg, k), v)
+        else:
+            setattr(msg, k, v)
+    msg.SetInParent()
 
 
 def time_base_ns(kickoff_time: str | dt.datetime | None, first_cycle: int) -> int:
@@ -318,13 +573,29 @@ class LeanMcapWriter:
             size += 31 + len(d)
             t1 = t
             if size >= self.chunk_size:
-                self._chunk(parts, index, t0, t1, size)
+                self._chunk(b"".join(parts), index, t0, t1)
                 parts, index, size, t0 = [], {}, 0, None
         if parts:
-            self._chunk(parts, index, t0, t1, size)
+            self._chunk(b"".join(parts), index, t0, t1)
 
-    def _chunk(self, parts: list[bytes], index: dict[int, list[int]], t0: int, t1: int, size: int) -> None:
-        raw = b"".join(parts)
+    def add_rows(self, blob, offsets: np.ndarray, times: np.ndarray, slots: list[tuple[int, int]]) -> None:
+        """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` and
+        holds one message record (header included) of each channel of ``slots`` at the given
+        offset within the row, all at log time ``times[r]``. Chunks are cut between rows."""
+        mv = memoryview(blob).cast("B")
+        offsets = np.asarray(offsets, dtype=np.int64)
+        times = np.asarray(times, dtype=np.int64)
+        rows, s = len(times), 0
+        while s < rows:
+            e = int(np.searchsorted(offsets, offsets[s] + self.chunk_size, side="left"))
+            e = min(max(e, s + 1), rows)
+            start = offsets[s:e] - offsets[s]
+            index = {ch: np.stack([times[s:e], start + off], axis=1) for ch, off in slots}
+            self._chunk(mv[offsets[s]:offsets[e]], index, int(times[s]), int(times[e - 1]))
+            s = e
+
+    def _chunk(self, raw, index: dict, t0: int, t1: int) -> None:
+        size = len(raw)
         comp = self.zstd.compress(raw)
         body = struct.pack("<QQQI", t0, t1, size, zlib.crc32(raw)) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
         chunk_start = self.pos
@@ -336,7 +607,7 @@ class LeanMcapWriter:
             arr = np.asarray(entries, dtype="<u8").tobytes()
             offsets.append(struct.pack("<HQ", ch, self.pos))
             self._write(_rec("message_index", struct.pack("<HI", ch, len(arr)) + arr))
-            self.counts[ch] += len(entries) // 2
+            self.counts[ch] += len(arr) // 16
         off_map = b"".join(offsets)
         self.chunk_indexes.append(_rec("chunk_index", struct.pack("<QQQQ", t0, t1, chunk_start, chunk_len)
                                        + struct.pack("<I", len(off_map)) + off_map
@@ -370,45 +641,71 @@ class LeanMcapWriter:
         self._write(_rec("footer", struct.pack("<QQI", summary_start, offset_start, 0)) + _MAGIC)
 
 
+def _header_parts(channel: int, size: int, seq: np.ndarray, times: np.ndarray) -> list:
+    """An MCAP message record's header per row (opcode, length, channel, sequence, log and
+    publish time) for a message of ``size`` bytes."""
+    t = np.ascontiguousarray(times, dtype="<u8").view(np.uint8).reshape(-1, 8)
+    return [struct.pack("<BQH", 0x05, 22 + size, channel),
+            np.ascontiguousarray(seq, dtype="<u4").view(np.uint8).reshape(-1, 4), t, t]
+
+
 def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickoff_time=None,
                   scene: bool = True) -> dict:
     """Write one game's archive atomically. Returns ``{"path", "bytes", "messages"}`` where
-    ``messages`` counts the per-cycle messages of each world topic."""
+    ``messages`` counts the per-cycle messages of each world topic.
+
+    Every cycle's messages (``/noisy``, ``/accurate``, ``/scene``), MCAP record headers
+    included, are built for all cycles at once as one fixed-size row per cycle (a few row
+    sizes for the scene, whose timestamps' varints differ in length); the writer cuts chunks
+    between rows."""
     path = Path(path)
     cycles = table.column("cycle").to_numpy().astype(np.int64)
     rows = len(cycles)
     base = time_base_ns(kickoff_time, int(cycles[0]) if rows else 0)
-    times = (base + cycles * CYCLE_NS).tolist()
+    times = base + cycles * CYCLE_NS
     cubes = {w: world_cube(table, w) for w in schema.WORLDS}
-    cyc = cycles.tolist()
-    worlds = [world_messages(cubes[wd], cyc) for wd in schema.WORLDS]
+    worlds = {w: _pack(world_parts(cubes[w], cycles), rows) for w in schema.WORLDS}
+    wsize = worlds["n"].shape[1]
     with_scene = scene and rows > 0
-    # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field; messages interleaved by cycle
-    per_row = [1, 2] + ([3] if with_scene else [])
-    streams = worlds + ([scene_messages(cubes["n"], cubes["a"], times)] if with_scene else [])
-    k = len(per_row)
-    datas: list[bytes] = [b""] * (rows * k)
-    for j, msgs in enumerate(streams):
-        datas[j::k] = msgs
-    chans = per_row * rows
-    seqs = [r for r in range(rows) for _ in range(k)]
-    tms = [t for t in times for _ in range(k)]
-    if with_scene:  # the pitch once, at the first cycle
-        datas.insert(0, field_message(_stamp(times[0])))
-        chans.insert(0, 4)
-        seqs.insert(0, 0)
-        tms.insert(0, times[0])
+    seq = np.arange(rows, dtype=np.int64)
+    # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field
+    groups = stamp_groups(times) if with_scene else [(seq, 0, 0)]
+    packed = []
+    for idx, ls, ln in groups:
+        parts = (_header_parts(1, wsize, seq[idx], times[idx]) + [worlds["n"][idx]]
+                 + _header_parts(2, wsize, seq[idx], times[idx]) + [worlds["a"][idx]])
+        if with_scene:
+            sec, nsec = np.divmod(times[idx], 1_000_000_000)
+            sp = scene_parts(cubes["n"][idx], cubes["a"][idx], sec, nsec, ls, ln)
+            parts += _header_parts(3, _size(sp), seq[idx], times[idx]) + sp
+        packed.append((idx, _pack(parts, len(idx))))
+    if len(packed) == 1:
+        blob = packed[0][1].reshape(-1)
+        offsets = np.arange(rows + 1, dtype=np.int64) * packed[0][1].shape[1]
+    else:
+        sizes = np.empty(rows, dtype=np.int64)
+        ordered: list = [None] * rows
+        for idx, arr in packed:
+            sizes[idx] = arr.shape[1]
+            for i, r in zip(idx.tolist(), arr):
+                ordered[i] = r
+        blob = b"".join(ordered)
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+    slots = [(1, 0), (2, 31 + wsize)] + ([(3, 2 * (31 + wsize))] if with_scene else [])
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         w = LeanMcapWriter(f, chunk_size=CHUNK_SIZE, level=ZSTD_LEVEL,
                            library=f"ss2d-denoise {schema.PIPELINE_VERSION}")
-        w.schema(1, WORLD_SCHEMA_NAME, "jsonschema", json.dumps(world_json_schema()).encode())
+        w.schema(1, WORLD_SCHEMA_NAME, "protobuf", world_descriptor())
         for cid, wd in ((1, "n"), (2, "a")):
-            w.channel(cid, 1, TOPICS[wd], "json", {"world": schema.WORLD_LABELS[wd]})
+            w.channel(cid, 1, TOPICS[wd], "protobuf", {"world": schema.WORLD_LABELS[wd]})
         if with_scene:
-            w.schema(2, SCENE_SCHEMA_NAME, "jsonschema", json.dumps(scene_json_schema()).encode())
-            w.channel(3, 2, SCENE_TOPIC, "json")
-            w.channel(4, 2, FIELD_TOPIC, "json")
-        w.add_messages(chans, seqs, tms, datas)
+            w.schema(2, SCENE_SCHEMA_NAME, "protobuf", scene_descriptor())
+            w.channel(3, 2, SCENE_TOPIC, "protobuf")
+            w.channel(4, 2, FIELD_TOPIC, "protobuf")
+            # the pitch once, at the first cycle, in a chunk of its own
+            w.add_messages([4], [0], [int(times[0])], [field_message(int(times[0]))])
+        if rows:
+            w.add_rows(blob, offsets, times, slots)
         w.metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
         w.finish()
     return {"path": str(path), "bytes": path.stat().st_size, "messages": rows}
@@ -433,14 +730,11 @@ def archive_summary(path: str | Path) -> dict:
 
 def read_world(path: str | Path, world: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a world topic back by iterating its messages: ``(cycles, log_times, cube)``,
-    cube ``(rows, 23, 8)`` float32 with NaN for null."""
-    cycles, times, objs = [], [], []
+    cube ``(rows, 23, 8)`` float32 with NaN for unknown."""
+    times, datas = [], []
     with open(path, "rb") as f:
         for _schema, _channel, message in make_reader(f).iter_messages(topics=[TOPICS[world]]):
-            d = orjson.loads(message.data)
-            cycles.append(d["cycle"])
             times.append(message.log_time)
-            objs.append(d["objects"])
-    cube = np.array([[[np.nan if v is None else v for v in o] for o in row] for row in objs], dtype=np.float32)
-    return np.array(cycles, dtype=np.int64), np.array(times, dtype=np.int64), cube.reshape(
-        len(objs), schema.N_OBJECTS, len(schema.FIELDS))
+            datas.append(message.data)
+    cycles, cube = decode_worlds(datas)
+    return cycles, np.array(times, dtype=np.int64), cube

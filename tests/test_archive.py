@@ -3,10 +3,7 @@ world, read back equal to the frames; a Foxglove SceneUpdate topic."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
-import orjson
 from mcap.reader import make_reader
 
 from pipeline import archive, schema
@@ -37,41 +34,88 @@ def test_round_trip_equals_frames(tmp_path, golden_path):
         assert np.array_equal(c, cycles)
         ref = archive.world_cube(gf.table, w)
         assert np.array_equal(np.isnan(cube), np.isnan(ref))
-        assert np.array_equal(np.nan_to_num(cube), np.nan_to_num(ref))  # float32 printed exactly
+        assert np.array_equal(np.nan_to_num(cube), np.nan_to_num(ref))  # float32 stored exactly
         # log time from the cycle: 100 ms per cycle
         assert np.all(np.diff(t) == np.diff(c) * archive.CYCLE_NS)
 
 
-def test_schemas_derive_from_pipeline_schema(tmp_path, golden_path):
-    _, path, _ = _write(tmp_path, golden_path)
+def _classes_from_file(path):
+    """Message classes built from the file's own schema records (as Foxglove does)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
-    by_name = {s.name: s for s in summary.schemas.values()}
-    world = json.loads(by_name[archive.WORLD_SCHEMA_NAME].data)
-    objs = world["properties"]["objects"]["prefixItems"]
-    assert [o["title"] for o in objs] == list(schema.OBJECTS)
-    assert [f["title"] for f in objs[0]["prefixItems"]] == list(schema.FIELDS)
-    assert by_name[archive.SCENE_SCHEMA_NAME].encoding == "jsonschema"
-    assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+    out = {}
+    for s in summary.schemas.values():
+        assert s.encoding == "protobuf"
+        pool = descriptor_pool.DescriptorPool()
+        for fd in descriptor_pb2.FileDescriptorSet.FromString(s.data).file:
+            pool.Add(fd)
+        out[s.name] = message_factory.GetMessageClass(pool.FindMessageTypeByName(s.name))
+    return summary, out
+
+
+def test_schemas_derive_from_pipeline_schema(tmp_path, golden_path):
+    gf, path, _ = _write(tmp_path, golden_path)
+    summary, classes = _classes_from_file(path)
+    world = classes[archive.WORLD_SCHEMA_NAME]
+    assert [f.name for f in world.DESCRIPTOR.fields] == ["cycle"] + list(schema.FIELDS)
+    assert {c.message_encoding for c in summary.channels.values()} == {"protobuf"}
+    # the numpy encoding is the message the protobuf runtime decodes: same values, object order
+    with open(path, "rb") as f:
+        _s, _c, m = next(iter(make_reader(f).iter_messages(topics=["/accurate"])))
+    msg = world.FromString(m.data)
+    assert msg.cycle == gf.table.column("cycle")[0].as_py()
+    assert len(msg.x) == schema.N_OBJECTS
+    for i, o in enumerate(schema.OBJECTS):
+        for f in schema.FIELDS:
+            want = gf.table.column(f"a_{o}_{f}")[0].as_py()
+            assert getattr(msg, f)[i] == np.float32(want), (o, f)
+    # and the runtime's own encoding of it decodes to the same cube (the general decoder path)
+    c, cube = archive.decode_worlds([msg.SerializeToString(deterministic=True), m.data])
+    assert np.array_equal(cube[0], cube[1]) and c[0] == c[1] == msg.cycle
 
 
 def test_scene_messages_are_scene_updates(tmp_path, golden_path):
     gf, path, _ = _write(tmp_path, golden_path)
+    _summary, classes = _classes_from_file(path)
+    scene = classes[archive.SCENE_SCHEMA_NAME]
     with open(path, "rb") as f:
-        for _s, _c, m in make_reader(f).iter_messages(topics=[archive.SCENE_TOPIC]):
-            d = orjson.loads(m.data)
-            break
-    noisy, accurate = d["entities"]
-    assert (noisy["id"], accurate["id"]) == ("noisy", "accurate")
-    assert len(noisy["spheres"]) == len(accurate["spheres"]) == schema.N_OBJECTS
-    sec, nsec = noisy["timestamp"]["sec"], noisy["timestamp"]["nsec"]
-    assert sec * 10**9 + nsec == m.log_time
-    # the accurate pitch is drawn to the right of the noisy one
-    ax = accurate["spheres"][0]["pose"]["position"]["x"]
-    assert abs(ax - (gf.table.column("a_ball_x")[0].as_py() + archive.SCENE_OFFSET_X)) < 0.01
+        msgs = [(m.log_time, scene.FromString(m.data)) for _s, _c, m in
+                make_reader(f).iter_messages(topics=[archive.SCENE_TOPIC, archive.FIELD_TOPIC])]
+    field = [d for _t, d in msgs if d.entities[0].id == "field"]
+    assert len(field) == 1 and len(field[0].entities[0].lines) == 10 and len(field[0].entities[0].texts) == 2
+    cube_n = archive.world_cube(gf.table, "n")
+    frames = [(t, d) for t, d in msgs if d.entities[0].id != "field"]
+    assert len(frames) == gf.table.num_rows
+    for r in (0, 1, 2, 3, 7, len(frames) // 2, len(frames) - 1):  # rows of each timestamp varint length
+        log_time, d = frames[r]
+        noisy, accurate = d.entities
+        assert (noisy.id, accurate.id) == ("noisy", "accurate")
+        assert noisy.frame_id == accurate.frame_id == archive.FRAME_ID
+        assert len(noisy.spheres) == len(accurate.spheres) == schema.N_OBJECTS
+        for e in (noisy, accurate):
+            assert e.timestamp.seconds * 10**9 + e.timestamp.nanos == log_time
+            assert e.HasField("lifetime") and e.lifetime.seconds == e.lifetime.nanos == 0
+        # the accurate pitch is drawn to the right of the noisy one, y down
+        for i, o in enumerate(schema.OBJECTS):
+            pos = accurate.spheres[i].pose.position
+            assert pos.x == np.float64(np.float32(gf.table.column(f"a_{o}_x")[r].as_py())) + archive.SCENE_OFFSET_X
+            assert pos.y == -np.float64(np.float32(gf.table.column(f"a_{o}_y")[r].as_py()))
+            assert accurate.spheres[i].pose.orientation.w == 1.0 and accurate.spheres[i].color.a == 1.0
+            sp = noisy.spheres[i]
+            if np.isnan(cube_n[r, i, 0]):
+                assert sp.color.a == 0.0
+            else:
+                assert sp.pose.position.x == np.float64(cube_n[r, i, 0]) and sp.color.a >= 0.25
     # teammates blue, opponents red
-    assert accurate["spheres"][1]["color"]["b"] > accurate["spheres"][1]["color"]["r"]
-    assert accurate["spheres"][12]["color"]["r"] > accurate["spheres"][12]["color"]["b"]
+    accurate = frames[0][1].entities[1]
+    assert accurate.spheres[1].color.b > accurate.spheres[1].color.r
+    assert accurate.spheres[12].color.r > accurate.spheres[12].color.b
+    # the module's own scene_messages gives the same bytes as the archive's rows
+    times = [t for t, _d in frames[:5]]
+    own = archive.scene_messages(cube_n[:5], archive.world_cube(gf.table, "a")[:5], times)
+    assert [scene.FromString(b) for b in own] == [d for _t, d in frames[:5]]
 
 
 def test_without_scene(tmp_path, golden_path):
