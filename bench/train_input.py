@@ -46,6 +46,7 @@ def measure_ds(ds: WindowDataset, model_name: str, lookback: int, batch: int, st
     order = epoch_order(len(ds), 0, 0)
     n_batches = max(1, len(ds) // batch)
     t_data = t_step = 0.0
+    d_all, s_all = [], []
     for i in range(steps + 5):
         idx = order[(i % n_batches) * batch:(i % n_batches + 1) * batch]
         t0 = time.perf_counter()
@@ -64,7 +65,10 @@ def measure_ds(ds: WindowDataset, model_name: str, lookback: int, batch: int, st
         if i >= 5:  # warm-up steps left out
             t_data += t1 - t0
             t_step += t2 - t1
+            d_all.append(t1 - t0)
+            s_all.append(t2 - t1)
     return {"model": model_name, "lookback": lookback, "batch": batch, "steps": steps,
+            "data_ms_median": 1000 * float(np.median(d_all)), "step_ms_median": 1000 * float(np.median(s_all)),
             "data_ms": 1000 * t_data / steps, "step_ms": 1000 * t_step / steps,
             "data_share": t_data / (t_data + t_step), "samples_per_s": steps * batch / (t_data + t_step)}
 
@@ -138,7 +142,7 @@ def main(argv=None) -> int:
     device = torch.device(args.device)
     print(f"snapshot {snap.snapshot_id}: {snap.manifest.n_rows} rows, lookbacks {lbs}; device {device}, "
           f"{args.threads} threads, batch {args.batch}, {args.steps} timed steps")
-    print("| model | L | data ms/batch | step ms | data share | samples/s |")
+    print("| model | L | data ms/batch (median) | step ms (median) | data share (of total time) | samples/s |")
     print("|---|---|---|---|---|---|")
     results = []
     for case in args.cases.split(","):
@@ -149,7 +153,8 @@ def main(argv=None) -> int:
             continue
         r = measure(snap, name, L, args.batch, args.steps, device)
         results.append(r)
-        print(f"| {name} | {L} | {r['data_ms']:.3f} | {r['step_ms']:.1f} | {100 * r['data_share']:.2f} % | "
+        print(f"| {name} | {L} | {r['data_ms']:.3f} ({r['data_ms_median']:.3f}) | {r['step_ms']:.1f} "
+              f"({r['step_ms_median']:.1f}) | {100 * r['data_share']:.2f} % | "
               f"{r['samples_per_s']:.0f} |", flush=True)
     goal = [r for r in results if r["model"] == "lstm7" and r["lookback"] == 5]
     if goal:
