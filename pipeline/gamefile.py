@@ -112,12 +112,20 @@ def infer_observer(table: pa.Table) -> int | None:
     return best
 
 
+def _blank(data: bytes) -> bool:
+    """Whether ``data`` holds only whitespace, without copying a 10 MB file (``data.strip()``
+    did): the first 64 KB decide for any file with content."""
+    if data[:1 << 16].strip():
+        return False
+    return not data.strip()
+
+
 def check_bytes(data: bytes, source: str) -> tuple[bytes, Layout | None, Report]:
     """File-level checks before parsing: empty, not text, unknown layout."""
     report = Report(source)
     if data.startswith(BOM):
         data = data[len(BOM):]
-    if not data.strip():
+    if _blank(data):
         report.add(make_problem(Reason.EMPTY_FILE, source, f"file holds no rows ({len(data)} bytes)"))
         return data, None, report
     for magic, kind in MAGIC.items():

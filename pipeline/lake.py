@@ -29,6 +29,11 @@ META_PREFIX = "ss2d."
 COMPRESSION = "snappy"
 COMPRESSION_LEVEL = 1
 ROW_GROUP_SIZE = 8192
+#: Column statistics (min/max) only for ``cycle``: a game is one row group (4-7k rows), so the
+#: 368 value columns' min/max would prune nothing (every game spans the pitch), and writing
+#: them costs ~15 % of the Parquet stage (bench/ingest.py, docs/perf-ingest.md). Dictionary
+#: encoding off: float32 noise does not repeat.
+STATISTICS_COLUMNS = ["cycle"]
 
 
 def provenance_metadata(provenance: dict) -> dict[bytes, bytes]:
@@ -50,7 +55,8 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
     Returns ``{"path", "rows", "bytes"}``."""
     if table.schema.names != list(schema.FRAME_COLUMNS):
         raise ValueError("write_frames takes a canonical frame table (pipeline.schema.FRAME_SCHEMA)")
-    table = table.cast(schema.FRAME_SCHEMA)
+    if not table.schema.equals(schema.FRAME_SCHEMA, check_metadata=False):
+        table = table.cast(schema.FRAME_SCHEMA)
     md = dict(schema.FRAME_SCHEMA.metadata or {})
     md.update(provenance_metadata({**provenance, "game_id": game_id, "batch_id": batch_id,
                                    "pipeline_version": schema.PIPELINE_VERSION}))
@@ -59,7 +65,8 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
     with atomic_path(dest) as tmp:
         pq.write_table(table, tmp, compression=compression,
                        compression_level=COMPRESSION_LEVEL if compression == "zstd" else None,
-                       row_group_size=ROW_GROUP_SIZE, use_dictionary=False, write_statistics=True)
+                       row_group_size=ROW_GROUP_SIZE, use_dictionary=False,
+                       write_statistics=STATISTICS_COLUMNS)
     return {"path": str(dest), "rows": table.num_rows, "bytes": dest.stat().st_size}
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
@@ -21,6 +22,28 @@ def _fmt(v: object) -> str:
 
 def _first(mask: pa.Array) -> int:
     return pc.index(mask, True).as_py()
+
+
+def _raw_ranges(table: pa.Table) -> dict[str, tuple]:
+    """``name -> (min, max)`` of each numeric column's value buffer, NULL slots included, with
+    one numpy pass per column (``pc.min_max`` per column cost ~25 us each, 369 of them).
+
+    Only a fast pre-check: a NULL slot holds some value, which can only widen the range (so a
+    column inside its domain here is inside it for sure; NaN or anything outside sends the
+    column to the exact check)."""
+    out: dict[str, tuple] = {}
+    if table.num_rows == 0:
+        return out
+    for name, col in zip(table.column_names, table.combine_chunks().columns):
+        if col.num_chunks != 1 or not (pa.types.is_floating(col.type) or pa.types.is_integer(col.type)):
+            continue
+        arr = col.chunk(0)
+        buf = arr.buffers()[1]
+        if buf is None:
+            continue
+        v = np.frombuffer(buf, dtype=arr.type.to_pandas_dtype(), count=len(arr) + arr.offset)[arr.offset:]
+        out[name] = (v.min(), v.max())
+    return out
 
 
 def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | None = None,
@@ -57,11 +80,16 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
                                          value="nan"))
             if col.name == "cycle":
                 return problems
+    raw = _raw_ranges(table)
     for col in schema.COLUMNS:
         if col.name == "cycle":
             continue
-        arr = table.column(col.name)
         d = col.domain
+        if col.name in raw:
+            lo, hi = raw[col.name]
+            if lo >= d.lo and hi <= d.hi:  # False for NaN: such a column gets the exact check
+                continue
+        arr = table.column(col.name)
         # one min/max per column; infinities and out-of-domain values both show here,
         # and only a failing column is looked at row by row
         mn, mx = (v.as_py() for v in pc.min_max(arr).values())
