@@ -353,6 +353,7 @@ def decode_worlds(datas: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     return cycles, cube
 
 
+@lru_cache(maxsize=None)
 def _sphere(obj: str, x: float, y: float, alpha: float) -> bytes:
     """One ``SpherePrimitive`` as the ``spheres`` field of a SceneEntity; every double is
     written, so that every sphere has the same size."""
@@ -377,10 +378,15 @@ def _sphere_layout() -> tuple[int, dict[str, int]]:
     return len(rec), offs
 
 
+@lru_cache(maxsize=None)
+def _spheres_template() -> bytes:
+    return b"".join(_sphere(o, 0.0, 0.0, 1.0) for o in schema.OBJECTS)
+
+
 def _spheres(x: np.ndarray, y: np.ndarray, alpha) -> _Block:
     """The 23 spheres of one world, ``(rows, 23)`` positions and alpha (a column or 1)."""
     _, offs = _sphere_layout()
-    template = b"".join(_sphere(o, 0.0, 0.0, 1.0) for o in schema.OBJECTS)
+    template = _spheres_template()
     fills = {offs["x"]: x, offs["y"]: y}
     if not np.isscalar(alpha):
         fills[offs["a"]] = alpha
@@ -579,10 +585,12 @@ class LeanMcapWriter:
             self._chunk(b"".join(parts), index, t0, t1)
 
     def add_rows(self, blob, offsets: np.ndarray, times: np.ndarray, slots: list[tuple[int, int]]) -> None:
-        """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` and
-        holds one message record (header included) of each channel of ``slots`` at the given
-        offset within the row, all at log time ``times[r]``. Chunks are cut between rows."""
-        mv = memoryview(blob).cast("B")
+        """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` (or
+        ``blob[r]`` when ``blob`` is a list of rows, joined one chunk at a time) and holds one
+        message record (header included) of each channel of ``slots`` at the given offset
+        within the row, all at log time ``times[r]``. Chunks are cut between rows."""
+        listed = isinstance(blob, list)
+        mv = blob if listed else memoryview(blob).cast("B")
         offsets = np.asarray(offsets, dtype=np.int64)
         times = np.asarray(times, dtype=np.int64)
         rows, s = len(times), 0
@@ -591,7 +599,8 @@ class LeanMcapWriter:
             e = min(max(e, s + 1), rows)
             start = offsets[s:e] - offsets[s]
             index = {ch: np.stack([times[s:e], start + off], axis=1) for ch, off in slots}
-            self._chunk(mv[offsets[s]:offsets[e]], index, int(times[s]), int(times[e - 1]))
+            raw = b"".join(mv[s:e]) if listed else mv[offsets[s]:offsets[e]]
+            self._chunk(raw, index, int(times[s]), int(times[e - 1]))
             s = e
 
     def _chunk(self, raw, index: dict, t0: int, t1: int) -> None:
@@ -689,7 +698,7 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
             sizes[idx] = arr.shape[1]
             for i, r in zip(idx.tolist(), arr):
                 ordered[i] = r
-        blob = b"".join(ordered)
+        blob = ordered  # joined one chunk at a time: the chunk is still in cache for zstd and CRC
         offsets = np.concatenate([[0], np.cumsum(sizes)])
     slots = [(1, 0), (2, 31 + wsize)] + ([(3, 2 * (31 + wsize))] if with_scene else [])
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
