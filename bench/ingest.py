@@ -1,7 +1,8 @@
 """Benchmark: end-to-end ingest of a batch versus a plain ``polars.read_csv`` with an explicit
 schema over the same files, in the same run.
 
-    python bench/ingest.py BATCH_DIR [--workers 2] [--no-mcap] [--compression snappy]
+    python bench/ingest.py BATCH_DIR [--workers 2] [--no-mcap] [--compression snappy] [--repeat 3]
+    python bench/ingest.py BATCH_DIR --no-flow --parquet-variants   # Parquet write options compared
     python bench/ingest.py --make 30 --out /tmp/bench-batch     # a batch from the real files
 
 Three measurements:
@@ -113,6 +114,49 @@ def stages(path: Path, *, mcap: bool, compression: str) -> dict:
     return {k: round(v, 4) for k, v in best.items()}
 
 
+def parquet_variants(path: Path) -> dict:
+    """CPU-s and bytes of Parquet write options on one file's table (best of 5): why
+    ``pipeline.lake`` writes what it writes."""
+    import pyarrow.parquet as pq
+    import polars as pl
+
+    from pipeline.gamefile import read_game
+
+    t = read_game(path).table
+    tmp = Path(tempfile.mkdtemp(prefix="bench-pq-")) / "t.parquet"
+    base = {"row_group_size": 8192, "use_dictionary": False}
+    variants = {
+        "snappy, stats all columns (before)": lambda: pq.write_table(t, tmp, compression="snappy", **base,
+                                                                     write_statistics=True),
+        "snappy, stats cycle only (current)": lambda: pq.write_table(t, tmp, compression="snappy", **base,
+                                                                     write_statistics=["cycle"]),
+        "snappy, no stats": lambda: pq.write_table(t, tmp, compression="snappy", **base, write_statistics=False),
+        "snappy, dictionary on": lambda: pq.write_table(t, tmp, compression="snappy", row_group_size=8192,
+                                                        write_statistics=["cycle"]),
+        "snappy, one row group of 1M rows": lambda: pq.write_table(t, tmp, compression="snappy",
+                                                                   row_group_size=1 << 20, use_dictionary=False,
+                                                                   write_statistics=["cycle"]),
+        "lz4": lambda: pq.write_table(t, tmp, compression="lz4", **base, write_statistics=["cycle"]),
+        "none": lambda: pq.write_table(t, tmp, compression="none", **base, write_statistics=["cycle"]),
+        "zstd 1": lambda: pq.write_table(t, tmp, compression="zstd", compression_level=1, **base,
+                                         write_statistics=["cycle"]),
+        "polars write_parquet snappy (incl. from_arrow)": lambda: pl.from_arrow(t).write_parquet(
+            tmp, compression="snappy", statistics=False),
+        "polars write_parquet lz4 (incl. from_arrow)": lambda: pl.from_arrow(t).write_parquet(
+            tmp, compression="lz4", statistics=False),
+    }
+    out = {}
+    for name, fn in variants.items():
+        best = 1e9
+        for _ in range(5):
+            c = cpu()
+            fn()
+            best = min(best, cpu() - c)
+        out[name] = {"cpu_s": round(best, 4), "mb": round(tmp.stat().st_size / 1e6, 2)}
+    shutil.rmtree(tmp.parent, ignore_errors=True)
+    return out
+
+
 def pipeline_serial(files: list[Path], *, mcap: bool, compression: str) -> dict:
     from pipeline.ingest_worker import ingest_file
 
@@ -153,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-flow", action="store_true", help="skip the Prefect/Dask run")
     ap.add_argument("--no-serial", action="store_true", help="only the Prefect/Dask run")
     ap.add_argument("--serial-files", type=int, default=12, help="files for the serial CPU comparison")
+    ap.add_argument("--repeat", type=int, default=1, help="repeat the serial comparison (noisy machine)")
+    ap.add_argument("--parquet-variants", action="store_true", help="also compare Parquet write options")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
 
@@ -173,7 +219,16 @@ def main(argv: list[str] | None = None) -> int:
 
     out = {"files": len(files), "mcap": mcap, "compression": compression}
     if not a.no_serial:
-        out.update(serial_comparison(sample, mcap=mcap, compression=compression))
+        runs = [serial_comparison(sample, mcap=mcap, compression=compression) for _ in range(a.repeat)]
+        out.update(runs[-1])
+        if a.repeat > 1:
+            ratios = sorted(r["ratio_cpu"] for r in runs)
+            out["ratios"] = ratios
+            print(f"ratio over {a.repeat} runs: {ratios[0]:.2f}-{ratios[-1]:.2f}x (median {ratios[len(ratios) // 2]:.2f}x)")
+    if a.parquet_variants:
+        out["parquet_variants"] = parquet_variants(sample[0])
+        for k, v in out["parquet_variants"].items():
+            print(f"parquet {k:48s} {v['cpu_s']:.4f} CPU-s {v['mb']:.2f} MB")
     if not a.no_flow:
         fl = flow_run(batch, workers=a.workers, mcap=mcap, compression=compression)
         out["flow"] = fl
