@@ -133,7 +133,7 @@ def _add_message(fd, name: str, fields: list[tuple[str, int, str, bool]]):
 
     m = fd.message_type.add(name=name)
     for fname, num, ftype, repeated in fields:
-        f = m.field.add(name=fname, number=num, json_name=fname,
+        f = m.field.add(name=fname, number=num,
                         label=pb.FieldDescriptorProto.LABEL_REPEATED if repeated
                         else pb.FieldDescriptorProto.LABEL_OPTIONAL)
         if ftype.startswith("."):
@@ -740,10 +740,19 @@ def archive_summary(path: str | Path) -> dict:
 def read_world(path: str | Path, world: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a world topic back by iterating its messages: ``(cycles, log_times, cube)``,
     cube ``(rows, 23, 8)`` float32 with NaN for unknown."""
-    times, datas = [], []
+    times, datas, encoding = [], [], "protobuf"
     with open(path, "rb") as f:
-        for _schema, _channel, message in make_reader(f).iter_messages(topics=[TOPICS[world]]):
+        for _schema, channel, message in make_reader(f).iter_messages(topics=[TOPICS[world]]):
             times.append(message.log_time)
             datas.append(message.data)
-    cycles, cube = decode_worlds(datas)
+            encoding = channel.message_encoding
+    if encoding == "json":  # archives written before the protobuf encoding
+        import json
+
+        objs = [json.loads(d) for d in datas]
+        cycles = np.array([d["cycle"] for d in objs], dtype=np.int64)
+        cube = np.array([[[np.nan if v is None else v for v in o] for o in d["objects"]] for d in objs],
+                        dtype=np.float32).reshape(len(objs), schema.N_OBJECTS, len(schema.FIELDS))
+    else:
+        cycles, cube = decode_worlds(datas)
     return cycles, np.array(times, dtype=np.int64), cube
