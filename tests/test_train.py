@@ -59,7 +59,7 @@ def test_epoch_order_is_a_pure_function_of_seed_and_epoch():
 
 def _cfg(snap, tmp_path, **kw):
     base = dict(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=4, patience=100, eval_batches=4,
-                warehouse=str(tmp_path / "wh"), progress=False, seed=0)
+                warehouse=str(tmp_path / "wh"), progress=False, seed=0, residual_scale=None, unknown_weight=1.0)
     base.update(kw)
     return TrainConfig(**base)
 
@@ -75,6 +75,11 @@ def test_tiny_training_lowers_the_loss_and_checkpoints_the_config(snap, tmp_path
     assert [x["run_id"] for x in reg.runs()] == [r.run_id]
     model, cfg = reg.load(r.run_id)
     assert cfg["snapshot_id"] == snap.snapshot_id and model(torch.zeros(1, 5, 184)).shape == (1, 22)
+
+
+def test_default_objective_lowers_the_training_loss(snap, tmp_path):
+    r = train(_cfg(snap, tmp_path, epochs=6, residual_scale=1.0, unknown_weight=30.0))
+    assert r.history[-1]["train_loss"] < 0.85 * r.history[0]["train_loss"]
 
 
 def test_deterministic_and_resumable(snap, tmp_path):

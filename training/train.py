@@ -42,8 +42,8 @@ class TrainConfig:
     model: str = "lstm7"
     lookback: int = 5
     target: str = "residual"  # "residual": accurate - noisy where held, else absolute
-    residual_scale: float | None = None  # metres per unit of the residual output (None: the position scale)
-    unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
+    residual_scale: float | None = 1.0  # metres per unit of the residual output (None: the position scale)
+    unknown_weight: float = 30.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 64

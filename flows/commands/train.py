@@ -86,11 +86,10 @@ def register(sub) -> None:
     p.add_argument("--lookback", type=int, default=5)
     p.add_argument("--target", default="residual", choices=list(TARGETS),
                    help="residual: predict accurate - noisy where held (default); absolute: the position")
-    p.add_argument("--residual-scale", type=float, default=0.0,
-                   help="metres per unit of the residual output (default 0: the position scale, 52.5 / 34 m; "
-                        "1: corrections weigh more in the loss, forgotten opponents less)")
-    p.add_argument("--unknown-weight", type=float, default=1.0,
-                   help="loss weight of forgotten opponents' slots (e.g. 30 with --residual-scale 1)")
+    p.add_argument("--residual-scale", type=float, default=1.0,
+                   help="metres per unit of the residual output (default 1; 0: the position scale, 52.5 / 34 m)")
+    p.add_argument("--unknown-weight", type=float, default=30.0,
+                   help="loss weight of forgotten opponents' slots (default 30, for --residual-scale 1; 1: plain MSE)")
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
     p.add_argument("--batch-size", type=int, default=64)
