@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from training import figures
@@ -35,7 +36,7 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
         pairs.append((models[0], models[1]))
     for a, b in pairs:
         for scope in ("all", "opp5"):
-            p = folder / f"heatmap_{a}_minus_{b}_{scope}.png".replace(" ", "_").replace("(", "").replace(")", "")
+            p = folder / (re.sub(r"[^A-Za-z0-9_.-]+", "_", f"heatmap_{a}_minus_{b}_{scope}").strip("_") + ".png")
             heat.append((a, b, scope, figures.heatmap_difference(result, a, b, p, scope=scope)))
     ref = result.metric(reference, "pos_count_ge3")
     L = [f"# {title or 'Evaluation ' + result.eval_id}", "",
