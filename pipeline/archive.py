@@ -325,7 +325,7 @@ def decode_worlds(datas: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     n = len(datas)
     cube = np.full((n, schema.N_OBJECTS, len(schema.FIELDS)), np.nan, dtype=np.float32)
     cycles = np.zeros(n, dtype=np.int64)
-    ref = _pack(world_parts(cube[:1], np.zeros(1)), 1)[0]
+    ref = _pack(world_parts(np.zeros((1,) + cube.shape[1:], dtype=np.float32), np.zeros(1)), 1)[0]
     size = len(ref)
     const = np.ones(size, dtype=bool)
     const[1:5] = False

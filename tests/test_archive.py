@@ -147,3 +147,27 @@ def test_file_structure_is_valid_mcap(tmp_path, golden_path):
     got = sum(1 for _ in SeekingReader(io.BytesIO(data)).iter_messages(topics=["/noisy"], log_time_order=True,
                                                                           start_time=int(t_mid)))
     assert got == n - n // 2
+
+
+def test_every_row_size_decodes(tmp_path, golden_path):
+    """Without a kick-off time the seconds' varints take 1 or 2 bytes too: every row size
+    of the scene decodes, with its timestamp; an empty and a one-row table write valid files."""
+    gf = read_game(golden_path)
+    path = tmp_path / "t0.mcap"
+    archive.write_archive(gf.table, path, {}, kickoff_time=None)
+    _summary, classes = _classes_from_file(path)
+    scene = classes[archive.SCENE_SCHEMA_NAME]
+    sizes = set()
+    with open(path, "rb") as f:
+        for _s, _c, m in make_reader(f).iter_messages(topics=[archive.SCENE_TOPIC]):
+            sizes.add(len(m.data))
+            e = scene.FromString(m.data).entities[0]
+            assert e.timestamp.seconds * 10**9 + e.timestamp.nanos == m.log_time
+    assert len(sizes) >= 2
+    c, t, cube = archive.read_world(path, "a")
+    assert np.array_equal(cube, archive.world_cube(gf.table, "a"))
+    for rows in (0, 1):
+        p = tmp_path / f"r{rows}.mcap"
+        archive.write_archive(gf.table.slice(0, rows), p, {}, kickoff_time=None)
+        assert archive.archive_summary(p)["messages"].get("/noisy", 0) == rows
+        assert len(archive.read_world(p, "n")[0]) == rows
