@@ -260,7 +260,9 @@ class _Block:
 
 
 def _plen(p) -> int:
-    return p.shape[1] if isinstance(p, np.ndarray) else len(p)
+    """Bytes per row of a part; a column part is a ``(rows, k)`` array of any fixed-width
+    little-endian dtype (copied in as that dtype: 8-byte elements, not 8 single bytes)."""
+    return p.shape[1] * p.itemsize if isinstance(p, np.ndarray) else len(p)
 
 
 def _size(parts: list) -> int:
@@ -276,7 +278,7 @@ def _f64(field: int, value) -> list:
     """A double field: a constant or a column."""
     if np.isscalar(value):
         return [_key(field, 1) + struct.pack("<d", value)]
-    return [_key(field, 1), np.ascontiguousarray(value, dtype="<f8").view(np.uint8).reshape(-1, 8)]
+    return [_key(field, 1), np.asarray(value, dtype="<f8").reshape(-1, 1)]
 
 
 def _pack(parts: list, rows: int) -> np.ndarray:
@@ -291,25 +293,28 @@ def _pack(parts: list, rows: int) -> np.ndarray:
         o += _plen(p)
     out = np.empty((rows, size), dtype=np.uint8)
     out[:] = template
+
+    def at(offset: int, dtype, k: int, stride: int) -> np.ndarray:  # a typed, strided view into out
+        return np.ndarray((rows, k), dtype=dtype, buffer=out, offset=offset, strides=(size, stride))
+
     o = 0
     for p in parts:
         if isinstance(p, np.ndarray):
-            out[:, o:o + p.shape[1]] = p
-        elif isinstance(p, _Block):
-            items = out[:, o:o + len(p)].reshape(rows, p.n, len(p) // p.n)
-            for at, values in p.fills.items():
-                items[:, :, at:at + 8] = np.ascontiguousarray(values, dtype="<f8").view(np.uint8).reshape(
-                    rows, p.n, 8)
+            if rows:
+                at(o, p.dtype, p.shape[1], p.itemsize)[...] = p
+        elif isinstance(p, _Block) and rows:
+            for off, values in p.fills.items():
+                at(o + off, "<f8", p.n, len(p) // p.n)[...] = values
         o += _plen(p)
     return out
 
 
 def world_parts(cube: np.ndarray, cycles: np.ndarray) -> list:
     """Parts of one ``ss2d.World`` message per row: 5 + 8 x (2 + 4 x 23) = 757 bytes each."""
-    parts = [_key(1, 5), np.ascontiguousarray(cycles, dtype="<u4").view(np.uint8).reshape(-1, 4)]
+    parts = [_key(1, 5), np.asarray(cycles).astype("<u4").reshape(-1, 1)]
     for j in range(len(schema.FIELDS)):
-        col = np.ascontiguousarray(cube[:, :, j], dtype="<f4").view(np.uint8)
-        parts += [_key(j + 2, 2) + _varint(col.shape[1]), col]
+        col = cube[:, :, j].astype("<f4", copy=False)
+        parts += [_key(j + 2, 2) + _varint(4 * col.shape[1]), col]
     return parts
 
 
@@ -653,9 +658,8 @@ class LeanMcapWriter:
 def _header_parts(channel: int, size: int, seq: np.ndarray, times: np.ndarray) -> list:
     """An MCAP message record's header per row (opcode, length, channel, sequence, log and
     publish time) for a message of ``size`` bytes."""
-    t = np.ascontiguousarray(times, dtype="<u8").view(np.uint8).reshape(-1, 8)
-    return [struct.pack("<BQH", 0x05, 22 + size, channel),
-            np.ascontiguousarray(seq, dtype="<u4").view(np.uint8).reshape(-1, 4), t, t]
+    t = np.asarray(times).astype("<u8").reshape(-1, 1)
+    return [struct.pack("<BQH", 0x05, 22 + size, channel), np.asarray(seq).astype("<u4").reshape(-1, 1), t, t]
 
 
 def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickoff_time=None,
