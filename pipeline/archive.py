@@ -200,7 +200,8 @@ def message_class(name: str):
 
 # ----------------------------------------------------------------------------------------
 # encoding: fixed-size protobuf records for all cycles at once, built column-wise with numpy.
-# A record is a list of parts: constant ``bytes`` or a ``(rows, k)`` uint8 array.
+# A record is a list of parts: constant ``bytes``, a ``(rows, k)`` column array (little-endian,
+# any fixed-width dtype) or a ``_Block`` of equal items with a few varying doubles.
 
 
 def world_cube(table: pa.Table, world: str) -> np.ndarray:
