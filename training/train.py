@@ -19,6 +19,7 @@ import json
 import math
 import os
 import random
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -253,7 +254,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl, "samples_per_s": rate,
                                  "steps": step + 1})
         if cfg.progress:
-            tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.5f} val {vl:.5f} ({rate:.0f} samples/s)")
+            tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.5f} val {vl:.5f} ({rate:.0f} samples/s)", file=sys.stderr)
         if vl < state["best_val"] - cfg.min_delta:
             state.update(best_val=vl, best_epoch=epoch, bad_epochs=0)
             save_checkpoint(run_dir / "best.pt", model, cfg, epoch=epoch, val_loss=vl)
