@@ -119,7 +119,7 @@ def _record_decision_table(database: Path, decision: dict) -> None:
 
 @task(name="decide")
 def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | None, scores: dict,
-           min_improvement: float, flow_run_id: str | None) -> dict:
+           min_improvement: float, flow_run_id: str | None, export_onnx: bool = True) -> dict:
     from pipeline.snapshot import open_snapshot
     from training.registry import Registry
 
@@ -127,15 +127,23 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
     ch = scores.get("challenger", {}).get("mean_pc_ge3")
     cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
     promote, why = decide_rule(ch, cp, min_improvement)
+    onnx = None
     if promote:
         reg.promote(challenger, reason=f"retrain: {why}")
+        if export_onnx:
+            from training.export import export_registered
+
+            try:
+                onnx = export_registered(reg, challenger)
+            except Exception as exc:  # the promotion stands; the failed export is recorded
+                onnx = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
     decision = {"flow_run_id": flow_run_id, "snapshot_id": open_snapshot(snapshot).snapshot_id,
                 "challenger": challenger, "champion_before": champion,
                 "champion_after": challenger if promote else champion, "promoted": promote, "reason": why,
                 "rule": RULE, "min_improvement": min_improvement, "challenger_mean_pc_ge3": ch,
                 "champion_mean_pc_ge3": cp, "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
                 "kinematic_mean_pc_ge3": scores["kinematic"]["mean_pc_ge3"], "eval_id": scores["eval_id"],
-                "report": scores["report"]}
+                "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
     _record_decision_table(Warehouse.at(warehouse_root).database, decision)
     return decision
@@ -155,7 +163,7 @@ def _markdown(d: dict) -> str:
 def retrain(warehouse_root: str | None = None, batches: list[str] | None = None, model: str = "lstm7",
             lookback: int = 5, target: str = "residual", epochs: int = 30, max_minutes: float | None = 30.0,
             seed: int = 0, split: dict | None = None, min_improvement: float = 0.0,
-            train_overrides: dict | None = None, snapshot: str | None = None) -> dict:
+            train_overrides: dict | None = None, snapshot: str | None = None, export_onnx: bool = True) -> dict:
     """Retrain and maybe promote.
 
     Parameters
@@ -167,6 +175,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
     min_improvement : the share by which the challenger must beat the champion.
     snapshot : an existing snapshot directory instead of building one.
+    export_onnx : export a promoted challenger to ONNX (checked against torch) beside its checkpoint.
 
     Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``).
     """
@@ -187,7 +196,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     logger.info("challenger %s trained; champion %s", challenger, champ)
     scores = score(snap, root, challenger, champ)
     decision = decide(root, snap, challenger, champ, scores, min_improvement,
-                      str(runtime_flow_run.id) if runtime_flow_run.id else None)
+                      str(runtime_flow_run.id) if runtime_flow_run.id else None, export_onnx)
     create_markdown_artifact(_markdown(decision), key="retrain-decision",
                              description="retrain: challenger vs champion")
     logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])

@@ -41,6 +41,7 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     assert better["promoted"], better
     assert better["challenger_mean_pc_ge3"] < better["champion_mean_pc_ge3"]
     assert reg.champion()["run_id"] == better["challenger"]
+    assert better["onnx"]["ok"] and (reg.run_dir(better["challenger"]) / "model.onnx").exists()
 
     worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, snapshot=snap, **fast)
     assert not worse["promoted"], worse
