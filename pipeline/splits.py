@@ -112,4 +112,26 @@ def assign_splits(games: Iterable[tuple[str, str]], spec: SplitSpec = SplitSpec(
         if out.setdefault(game_id, s) != s:
             raise ValueError(f"game {game_id} is in batches assigned to different splits "
                              f"({out[game_id]} and {s}); a game must have one split")
+    if spec.method == "hash":
+        _fill_empty_splits(out, spec)
     return out
+
+
+def _fill_empty_splits(out: dict[str, str], spec: SplitSpec) -> None:
+    """Small sets: a split with a non-zero fraction that the hash left empty takes the game whose
+    hash lies nearest to its interval, from the largest split, so that a handful of games still
+    gets validation and test games. Deterministic; with enough games it never applies."""
+    train, validation, _ = spec.fractions
+    bounds = {"train": (0.0, train), "validation": (train, train + validation), "test": (train + validation, 1.0)}
+    for split, frac in zip(SPLITS, spec.fractions):
+        if frac <= 0 or split in out.values():
+            continue
+        counts = {s: list(out.values()).count(s) for s in SPLITS}
+        donor = max(counts, key=counts.get)
+        if counts[donor] < 2:
+            continue
+        lo, hi = bounds[split]
+        candidates = [g for g, s in out.items() if s == donor]
+        nearest = min(candidates, key=lambda g: (min(abs(unit_hash(g, spec.salt) - lo),
+                                                     abs(unit_hash(g, spec.salt) - hi)), g))
+        out[nearest] = split

@@ -63,3 +63,20 @@ def test_a_game_in_two_batches_with_different_splits_is_an_error():
 def test_spec_round_trips_through_json_dict():
     spec = SplitSpec(method="batch", test_batches=("b9",), fractions=(0.7, 0.2, 0.1))
     assert SplitSpec.from_dict(spec.to_dict()) == spec
+
+
+def test_small_hash_split_fills_empty_splits():
+    """16 games the 80/10/10 hash puts all in train still get a validation and a test game."""
+    from pipeline.splits import SplitSpec, assign_splits, hash_split, unit_hash
+
+    games = [f"g{i:04d}" for i in range(400)]
+    # 16 games whose hashes all fall in the train interval
+    train_only = [g for g in games if hash_split(g) == "train"][:16]
+    out = assign_splits([(g, "b") for g in train_only], SplitSpec())
+    assert sorted(out.values()).count("validation") == 1 and sorted(out.values()).count("test") == 1
+    # the moved games are those whose hashes lie nearest the validation and test intervals
+    top2 = sorted(train_only, key=unit_hash)[-2:]
+    assert {g for g, s in out.items() if s != "train"} == set(top2)
+    # enough games: the plain hash decides every game
+    many = assign_splits([(g, "b") for g in games], SplitSpec())
+    assert all(many[g] == hash_split(g) for g in games)

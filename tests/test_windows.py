@@ -17,7 +17,7 @@ from pipeline import warehouse as W
 from pipeline.features import make_features
 from pipeline.snapshot import open_snapshot
 from pipeline.snapshot_build import build_snapshot
-from pipeline.splits import SplitSpec, split_of
+from pipeline.splits import SplitSpec, assign_splits
 from tests.test_warehouse import lake_tables, make_lake
 
 LOOKBACKS = (5, 10, 15)
@@ -101,8 +101,9 @@ def test_gathered_inputs_equal_the_lake_rows(lake, built):
 def test_splits_are_by_game_and_frozen_in_the_manifest(lake, built):
     m = built.manifest
     spec = SplitSpec.from_dict(m.parameters["split"])
+    frozen = assign_splits([(g.game_id, g.batch_id) for g in m.games], spec)
     for g in m.games:
-        assert g.split == split_of(g.game_id, g.batch_id, spec)
+        assert g.split == frozen[g.game_id]
     assert sum(len(m.games_in(s)) for s in ("train", "validation", "test")) == 6
     assert [g.game_id for g in m.games] == sorted(g.game_id for g in m.games)
     # lineage: every game's ingest manifest row with the CSV's checksum
