@@ -65,9 +65,11 @@ def rows_schema(row_targets: bool) -> pa.Schema:
     return pa.schema(fields)
 
 
-def default_snapshot_id(parameters: dict, sha256s: list[str]) -> str:
-    """Content id: the same parameters over the same files give the same snapshot id."""
-    h = hashlib.sha256(json.dumps([parameters, sorted(sha256s)], sort_keys=True, default=str).encode())
+def default_snapshot_id(parameters: dict, sha256s: list[str], splits: dict[str, str] | None = None) -> str:
+    """Content id: the same parameters over the same files, split the same way, give the same
+    snapshot id (a changed split rule can never rebuild a snapshot in place under its old id)."""
+    key = [parameters, sorted(sha256s)] + ([sorted(splits.items())] if splits else [])
+    h = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode())
     return "s" + h.hexdigest()[:12]
 
 
@@ -353,7 +355,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                       "batches": sorted(batches) if batches is not None else None,
                       "games": sorted(games) if games is not None else None, "row_targets": row_targets,
                       "builder": BUILDER, "pipeline_version": schema.PIPELINE_VERSION}
-        sid = snapshot_id or default_snapshot_id(parameters, [g["sha256"] or g["game_id"] for g in chosen])
+        sid = snapshot_id or default_snapshot_id(parameters, [g["sha256"] or g["game_id"] for g in chosen], split_of)
         tmp = wh.root / ".tmp" / f"snapshot-{sid}-{os.getpid()}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
