@@ -124,7 +124,7 @@ def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
     snap = golden_snapshot(tmp_path / "snap")
     r = train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, eval_batches=2, warehouse=str(wh),
                           progress=False))
-    assert main(["evaluate", "--batch", "b2", "--model", r.run_id, "--warehouse", str(wh)]) == 0
+    assert main(["evaluate", "--batch", "b2", "--model", r.run_id, "--warehouse", str(wh), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     methods = {h["method"] for h in out["headline"]}
     assert {"last_seen", "kinematic"} <= methods and len(methods) == 3

@@ -108,8 +108,19 @@ def test_cli_train_evaluate_models(snap, tmp_path, capsys):
                  "--quiet", "--promote", "--warehouse", wh]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["promoted"]
-    assert main(["evaluate", "--snapshot", str(snap.path), "--warehouse", wh]) == 0
+    assert main(["evaluate", "--snapshot", str(snap.path), "--warehouse", wh, "--json"]) == 0
     ev = json.loads(capsys.readouterr().out)
     assert {h["method"] for h in ev["headline"]} >= {"last_seen", "kinematic"} and len(ev["headline"]) == 3
     assert main(["models", "list", "--warehouse", wh]) == 0
     assert out["run_id"] in capsys.readouterr().out
+
+
+def test_evaluate_prints_a_table_by_default(snap, tmp_path, capsys):
+    from flows.cli import main
+
+    wh = str(tmp_path / "wh")
+    assert main(["evaluate", "--snapshot", str(snap.path), "--warehouse", wh]) == 0
+    text = capsys.readouterr().out
+    lines = [line for line in text.splitlines() if line.startswith(("last_seen", "kinematic"))]
+    assert len(lines) == 2 and "mean pc>=3" in text and "report" in text
+    assert lines[0].split()[1] != "-"  # last-seen has a figure at pos_count >= 3

@@ -43,9 +43,32 @@ def run(args) -> int:
         if m.kind == "model":
             reg.write_metrics(m.run_id, {"evaluation": {"eval_id": res.eval_id, "source": res.source_id,
                                                         "mean_pc_ge3": res.metric(m.name)}})
-    print(json.dumps({"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
-                      "headline": headline(res)}, indent=2, default=str))
+    out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
+           "headline": headline(res)}
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        print(format_headline(out))
     return 0
+
+
+def _m(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
+def format_headline(out: dict) -> str:
+    """The headline metrics as a table (metres; pc = the observer's pos_count of the opponent)."""
+    rows = out["headline"]
+    base = next((r["mean_pc_ge3"] for r in rows if r["method"] == "last_seen"), None)
+    lines = [f"evaluation {out['eval_id']}: metrics in {out['database']} (eval_metrics), report {out['report']}", "",
+             f"{'method':<24} {'mean pc>=3':>10} {'vs last-seen':>12} {'median':>7} {'p90':>6} {'known':>6} "
+             f"{'forgotten':>9} {'opp5 pc>=3':>10}"]
+    for r in rows:
+        gain = "" if base in (None, 0) or r["mean_pc_ge3"] is None else f"{100 * (r['mean_pc_ge3'] / base - 1):+.0f} %"
+        lines.append(f"{r['method']:<24} {_m(r['mean_pc_ge3']):>10} {gain:>12} {_m(r['median_pc_ge3']):>7} "
+                     f"{_m(r['p90_pc_ge3']):>6} {_m(r['mean_known']):>6} {_m(r['mean_unknown']):>9} "
+                     f"{_m(r['opp5_mean_pc_ge3']):>10}")
+    return "\n".join(lines)
 
 
 def register(sub) -> None:
@@ -59,4 +82,5 @@ def register(sub) -> None:
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--report", default=None, help="report folder (default warehouse/reports/<eval_id>)")
     p.add_argument("--warehouse", default=None)
+    p.add_argument("--json", action="store_true", help="print the headline as JSON")
     p.set_defaults(func=run)
