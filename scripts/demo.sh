@@ -1,8 +1,51 @@
 #!/usr/bin/env bash
-# The main job end to end on the embedded default.
+# The main job end to end on the embedded default warehouse (./warehouse):
+# simulate a small AutoTest batch -> local Prefect server + served deployments ->
+# `prefect deployment run 'ingest/batch'` -> batch report -> training snapshot ->
+# a small LSTM and DNN -> evaluation against last-seen and kinematic -> report.
+# Knobs: SS2D_DEMO_GAMES (default 16), SS2D_DEMO_MINUTES (per model, default 1.5),
+#        SS2D_PREFECT_PORT (default 4200).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . .venv/bin/activate
 export PREFECT_SERVER_ANALYTICS_ENABLED=false DO_NOT_TRACK=1
-echo "== inspect the shipped real fixture"
-ss2d inspect tests/data/golden/*.csv
+GAMES=${SS2D_DEMO_GAMES:-16}
+MINUTES=${SS2D_DEMO_MINUTES:-1.5}
+BATCH_DIR="$PWD/warehouse/batches/demo-$GAMES"
+BATCH_ID="demo-$GAMES"
+t0=$(date +%s)
+step() { echo; echo "== [$(( $(date +%s) - t0 )) s] $*"; }
+
+step "simulate $GAMES matches into $BATCH_DIR"
+ss2d simulate --games "$GAMES" --out "$BATCH_DIR" --seed 1 --workers 2 --quiet
+ss2d inspect "$(ls "$BATCH_DIR"/*.csv | head -n 1)"
+
+step "start the local Prefect server and serve the deployments"
+ss2d server start
+eval "$(ss2d server env)"
+trap 'echo; echo "== stopping the Prefect server"; ss2d server stop || true' EXIT
+ss2d server serve --detach
+
+step "prefect deployment run 'ingest/batch' (watched until it finishes)"
+prefect deployment run 'ingest/batch' --param batch_dir="$BATCH_DIR" --param batch_id="$BATCH_ID" --watch
+ss2d ingest --show-last --batch-id "$BATCH_ID"
+
+step "warehouse: PlayOn sequences and the pos-count distribution"
+ss2d sql sequence_lengths --limit 10
+ss2d sql samples_per_pos_count --limit 12
+
+step "build a training snapshot (L = 5, 10, 15; split by game hash)"
+SNAP=$(ss2d build-training --batches "$BATCH_ID" --json | python -c "import json,sys; print(json.load(sys.stdin)['snapshot_id'])")
+echo "snapshot $SNAP"
+
+step "train a small LSTM (lstm8) and a DNN (dnn1), $MINUTES min each"
+LSTM=$(ss2d train --snapshot "$SNAP" --model lstm8 --lookback 5 --max-minutes "$MINUTES" --threads 1 --quiet --promote \
+       | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
+DNN=$(ss2d train --snapshot "$SNAP" --model dnn1 --lookback 5 --max-minutes "$MINUTES" --threads 1 --quiet \
+      | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
+echo "lstm $LSTM, dnn $DNN"
+
+step "evaluate both against the last-seen and kinematic baselines on the test games"
+ss2d evaluate --snapshot "$SNAP" --model "$LSTM" --model "$DNN"
+
+step "done in $(( $(date +%s) - t0 )) s"

@@ -107,3 +107,19 @@ def test_data_dictionary_is_in_sync():
     for name in ("stg_frames", "int_playon_sequences", "fct_windows", "int_observation_cells", "windows.parquet",
                  "n_opp11_body_count", "dist_opp5"):
         assert name in text
+
+
+def test_duckdb_cli_answers_each_analysis_file(lake, answers):
+    """`duckdb warehouse/ss2d.duckdb < sql/analysis/<name>.sql`, as users type it, gives the
+    same rows as the library (the CLI is pinned with the library in pyproject.toml)."""
+    import shutil
+
+    cli = shutil.which("duckdb", path=str(Path(sys.executable).parent))
+    assert cli, "the duckdb command-line tool is a project dependency (duckdb-cli)"
+    for name in sorted(REQUIRED):
+        sql = W.analysis_path(name).read_text()
+        r = subprocess.run([cli, "-readonly", "-csv", str(lake.database)], input=sql, capture_output=True,
+                           text=True, timeout=120, cwd=REPO_ROOT)
+        assert r.returncode == 0 and not r.stderr.strip(), (name, r.stderr)
+        lines = [line for line in r.stdout.splitlines() if line]
+        assert len(lines) - 1 == len(answers[name]), name  # header + one line per row
