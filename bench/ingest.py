@@ -15,7 +15,7 @@ Three measurements:
    throughput, orchestration share and peak worker memory. Set ``PREFECT_API_URL`` to a running
    server (``ss2d server start``) or Prefect starts a throw-away one (10-30 s, not counted).
 
-Goals (docs/perf-ingest.md): pipeline CPU <= 2x plain with MCAP, <= 1.3x without; peak RSS per
+Goals (docs/performance.md, "Ingest"): pipeline CPU <= 2x plain with MCAP, <= 1.3x without; peak RSS per
 worker < 1.5 GB and flat in the number of files; orchestration < 5 % of the CPU.
 """
 

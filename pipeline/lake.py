@@ -23,7 +23,7 @@ from pipeline.paths import Warehouse
 PROVENANCE_KEYS = ("source_name", "sha256", "layout", "pipeline_version", "flow_run_id", "game_id", "batch_id",
                    "observer_unum", "kickoff_time", "server_port")
 META_PREFIX = "ss2d."
-#: Chosen by measurement (bench/ingest.py, docs/perf-ingest.md): on a real 10 MB file snappy
+#: Chosen by measurement (bench/ingest.py, docs/performance.md, "Ingest"): on a real 10 MB file snappy
 #: writes in ~0.02 CPU-s and 3.4 MB, zstd level 1 in ~0.035 CPU-s and 2.7 MB. Ingest is
 #: CPU-bound and DuckDB decodes snappy faster, so snappy; ``compression="zstd"`` is one argument away.
 COMPRESSION = "snappy"
@@ -31,7 +31,7 @@ COMPRESSION_LEVEL = 1
 ROW_GROUP_SIZE = 8192
 #: Column statistics (min/max) only for ``cycle``: a game is one row group (4-7k rows), so the
 #: 368 value columns' min/max would prune nothing (every game spans the pitch), and writing
-#: them costs ~15 % of the Parquet stage (bench/ingest.py, docs/perf-ingest.md). Dictionary
+#: them costs ~15 % of the Parquet stage (bench/ingest.py, docs/performance.md, "Ingest"). Dictionary
 #: encoding off: float32 noise does not repeat.
 STATISTICS_COLUMNS = ["cycle"]
 
