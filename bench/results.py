@@ -36,16 +36,44 @@ GOAL = 0.40  # the best LSTM should beat last-seen by at least 40 % at pos_count
 
 
 def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
-    from training.adhoc_snapshot import snapshot_from_files
+    """The three real matches, each half (cycle <= 3000, > 3000) written as its own CSV file,
+    ingested by the real worker and built by the warehouse's snapshot builder with an explicit
+    game split: test = both halves of the last match, validation = the second half of the one
+    before, train = the other three halves."""
+    import datetime as dt
+
+    from pipeline import manifest, schema
+    from pipeline.gamefile import format_name, parse_name
+    from pipeline.ingest_worker import ingest_file
+    from pipeline.snapshot_build import build_snapshot
+    from pipeline.splits import SplitSpec
 
     files = sorted(real_dir.glob("*.csv"))
     if len(files) < 3:
         raise SystemExit(f"{real_dir}: need 3 real CSV files, found {len(files)}")
-    names = [f.name for f in files]
-    splits = {f"{n}#h{h}": "train" for n in names for h in (1, 2)}
-    splits[f"{names[-1]}#h1"] = splits[f"{names[-1]}#h2"] = "test"
-    splits[f"{names[-2]}#h2"] = "validation"
-    return snapshot_from_files(files, out, splits=splits, lookbacks=lookbacks, halves=True)
+    csv_dir, wh = out / "csv", out / "warehouse"
+    csv_dir.mkdir(parents=True, exist_ok=True)
+    halves = []  # (match index, half, path)
+    for i, f in enumerate(files):
+        info = parse_name(f.name)
+        lines = f.read_bytes().splitlines(keepends=True)
+        first = [ln for ln in lines if int(ln.split(b",", 1)[0]) <= schema.CYCLES_PER_HALF]
+        second = [ln for ln in lines if int(ln.split(b",", 1)[0]) > schema.CYCLES_PER_HALF]
+        for h, part in ((1, first), (2, second)):
+            name = format_name(info.kickoff_time + dt.timedelta(seconds=h - 1), info.observer_unum, info.server_port)
+            (csv_dir / name).write_bytes(b"".join(part))
+            halves.append((i, h, csv_dir / name))
+    rows = [ingest_file(str(p), "real3", str(wh), mcap=False) for _, _, p in halves]
+    con = manifest.connect(wh / "ss2d.duckdb")
+    try:
+        manifest.upsert(con, rows)
+    finally:
+        con.close()
+    gid = {(i, h): r["game_id"] for (i, h, _), r in zip(halves, rows)}
+    last = len(files) - 1
+    spec = SplitSpec(method="games", test_games=(gid[(last, 1)], gid[(last, 2)]),
+                     validation_games=(gid[(last - 1, 2)],))
+    return build_snapshot(wh, split=spec, lookbacks=tuple(lookbacks)).path
 
 
 def fmt(v, pct=False):

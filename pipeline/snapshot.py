@@ -20,8 +20,8 @@ A snapshot directory (``paths.SNAPSHOT_DIR``) holds:
 - ``manifest.json``: ``SnapshotManifest`` (``sources``: the ingest manifest row of every game,
   with the CSV's sha256, so that a model traces back to its files).
 
-Writers: ``pipeline.snapshot_build.build_snapshot`` (from a warehouse) and
-``training.adhoc_snapshot`` (from a few canonical tables).
+The one writer: ``pipeline.snapshot_build.build_snapshot`` (from a warehouse); tests and
+benchmarks ingest their files into a temporary warehouse and build through it too.
 """
 
 from __future__ import annotations

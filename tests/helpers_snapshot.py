@@ -1,35 +1,33 @@
 """Test snapshots that follow pipeline/snapshot.py's contract, made from the golden fixture.
 
-The golden file (400 rows of one real match) is cut into pseudo-games of consecutive rows, so
-that a test has train, validation and test games without any shared data.
+The golden file (400 rows of one real match) is cut into files of consecutive rows (distinct
+games), ingested and built into a snapshot by the real pipeline, so that a test has train,
+validation and test games without any shared data.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.gamefile import read_game
-from training.adhoc_snapshot import GameInput, write_snapshot
 
 GOLDEN = Path(__file__).parent / "data" / "golden" / "2026-12-12-10-30-15_9_E6000.csv"
 DEFAULT_SPLITS = ("train", "train", "validation", "test")
 
 
-def golden_games(splits=DEFAULT_SPLITS) -> list[GameInput]:
-    gf = read_game(GOLDEN)
-    t = gf.table
-    n = t.num_rows
-    k = len(splits)
-    out = []
-    for i, split in enumerate(splits):
-        lo, hi = i * n // k, (i + 1) * n // k
-        out.append(GameInput(f"{gf.game_id}-p{i}", t.slice(lo, hi - lo), split, int(gf.observer_unum), "golden",
-                             gf.sha256, f"{GOLDEN.name}#p{i}"))
-    return out
-
-
 def golden_snapshot(out: str | Path, *, splits=DEFAULT_SPLITS, lookbacks=(1, 5, 10)) -> Path:
-    return write_snapshot(golden_games(splits), out, lookbacks=lookbacks)
+    """A snapshot built the way users build one: the golden file cut into ``len(splits)`` CSV
+    files, ingested by the real worker into a warehouse under ``out``, then the warehouse's
+    snapshot builder with an explicit game split. Returns the snapshot directory."""
+    from pipeline.snapshot_build import build_snapshot
+    from pipeline.splits import SplitSpec
+
+    out = Path(out)
+    rows = ingest_files(golden_pieces(out / "csv", len(splits)), out / "warehouse", "golden")
+    ids = [r["game_id"] for r in rows]
+    spec = SplitSpec(method="games",
+                     validation_games=tuple(g for g, s in zip(ids, splits) if s == "validation"),
+                     test_games=tuple(g for g, s in zip(ids, splits) if s == "test"))
+    return build_snapshot(out / "warehouse", split=spec, lookbacks=tuple(lookbacks), workers=1, overlap=False).path
 
 
 def golden_pieces(folder: str | Path, n: int = 4) -> list[Path]:

@@ -91,8 +91,8 @@ def table_stats(table: pa.Table, observer_unum: int | None = None) -> dict:
     seen = bpc == 0
     p["ball_err_sum"] = float(np.nansum(berr[seen]))
     p["ball_err_n"] = int(np.count_nonzero(seen & ~np.isnan(berr)))
-    p["ball_pc"] = np.array([np.sum(bpc == 0), np.sum(bpc == 1), np.sum((bpc >= 2) & (bpc < 1000)),
-                             np.sum(bpc >= 1000)], dtype=np.int64)
+    p["ball_pc"] = np.array([np.sum(bpc == 0), np.sum(bpc == 1), np.sum((bpc >= 2) & (bpc < schema.NEVER_KNOWN)),
+                             np.sum(bpc >= schema.NEVER_KNOWN)], dtype=np.int64)
     players = np.stack([_col(table, f"n_{o}_x") for o in schema.TEAMMATES + opp], 1)
     p["ghost_rows"] = int(np.all(np.isnan(players), axis=1).sum())
     if observer_unum:
