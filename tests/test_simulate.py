@@ -57,6 +57,23 @@ def test_batch_in_worker_processes_equals_serial(tmp_path):
         assert (tmp_path / "a" / n).read_bytes() == (tmp_path / "b" / n).read_bytes()
 
 
+def test_batch_outlasting_worker_recycling_completes(tmp_path):
+    """Regression: workers retired after ``recycle_after`` games must be replaced (a batch of
+    more games than workers x recycle_after used to hang on Python 3.11)."""
+    import threading
+
+    from pipeline.simulate.batch import iter_batch
+
+    out: list[dict] = []
+    t = threading.Thread(target=lambda: out.extend(iter_batch(8, tmp_path, seed=6, workers=2, n_cycles=200,
+                                                              recycle_after=3)), daemon=True)
+    t.start()
+    t.join(timeout=240)
+    assert not t.is_alive(), "batch hung after the workers were recycled"
+    assert [s["index"] for s in out] == list(range(8))
+    assert len(list(tmp_path.glob("*.csv"))) == 8
+
+
 def test_files_pass_validation_as_layout_a(tmp_path):
     s = simulate_game(2, 0, tmp_path, writers=(9, 5), n_cycles=SHORT)
     for f in s["files"]:

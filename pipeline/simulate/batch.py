@@ -9,7 +9,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -32,13 +31,17 @@ def _one(args: tuple) -> dict:
     return s
 
 
+#: games a worker process plays before it is replaced (bounds its memory whatever the batch)
+RECYCLE_AFTER = 50
+
+
 def iter_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int = 1, writers: tuple[int, ...] = (9,),
                n_cycles: int = schema.CYCLES_PER_MATCH, servers: int = K.DEFAULT_SERVERS,
-               start: int = 0) -> Iterator[dict]:
+               start: int = 0, recycle_after: int = RECYCLE_AFTER) -> Iterator[dict]:
     """Simulate games ``start .. start + n_games - 1`` of batch ``seed``; yields each game's
-    summary in game order as it completes."""
-    if n_games < 0 or workers < 1:
-        raise ValueError("n_games must be >= 0 and workers >= 1")
+    summary in game order as it completes. A worker is replaced after ``recycle_after`` games."""
+    if n_games < 0 or workers < 1 or recycle_after < 1:
+        raise ValueError("n_games must be >= 0, workers >= 1 and recycle_after >= 1")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     jobs = [(seed, i, str(out_dir), tuple(writers), n_cycles, servers) for i in range(start, start + n_games)]
@@ -48,9 +51,11 @@ def iter_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int
         return
     # spawn: workers start clean (no inherited threads or state) and are recycled now and then,
     # so that a worker's memory stays that of one game whatever the batch size
+    # (multiprocessing.Pool, not ProcessPoolExecutor: the latter's max_tasks_per_child does not
+    # replace a retired worker on Python 3.11 and the batch hangs - python/cpython#115634)
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=50) as ex:
-        yield from ex.map(_one, jobs, chunksize=1)
+    with ctx.Pool(processes=workers, maxtasksperchild=recycle_after) as pool:
+        yield from pool.imap(_one, jobs, chunksize=1)
 
 
 def simulate_batch(n_games: int, out_dir: str | Path, *, seed: int = 0, workers: int = 1,
