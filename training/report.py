@@ -51,18 +51,10 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
                  f"{_pct(gain)} | {_f(h['mean_known'])} | {_f(h['mean_unknown'])} ({_pct(h['coverage_unknown'])}) | "
                  f"{_f(h['opp5_mean_pc_ge3'])} | {_f(h['opp5_mean_known'])} |")
     for scope in ("all", "opp5"):
-        L += ["", f"## Mean error by pos_count ({scope}; n = samples)", "",
-              "| pos_count | n | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
-        for lab in PC_LABELS:
-            n = result.metric(methods[0], "pos_count", scope=scope, stat="n", pos_count_bin=lab)
-            L.append(f"| {lab} | {n} | " + " | ".join(_f(result.metric(m, "pos_count", scope=scope, pos_count_bin=lab))
-                                                    for m in methods) + " |")
-        L += ["", f"## Mean error by observer distance ({scope}, held opponents)", "",
-              "| distance (m) | n | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
-        for lab in DIST_LABELS:
-            n = result.metric(methods[0], "distance", scope=scope, stat="n", distance_bin=lab)
-            L.append(f"| {lab} | {n} | " + " | ".join(_f(result.metric(m, "distance", scope=scope, distance_bin=lab))
-                                                    for m in methods) + " |")
+        L += _breakdown(result, methods, scope, "pos_count", "pos_count_bin", PC_LABELS,
+                        f"## Mean error by pos_count ({scope}; n = samples)", "pos_count")
+        L += _breakdown(result, methods, scope, "distance", "distance_bin", DIST_LABELS,
+                        f"## Mean error by observer distance ({scope}, held opponents)", "distance (m)")
     L += ["", "## Figures", "", f"![samples per pos_count]({figs['samples'].name})", "",
           f"![error against distance]({figs['distance'].name})", "", f"![error against pos_count]({figs['pos_count'].name})", ""]
     for a, b, scope, p in heat:
@@ -71,4 +63,14 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
     out = folder / "report.md"
     out.write_text("\n".join(L))
     (folder / "metrics.json").write_text(json.dumps(result.metrics, default=str))
+    return out
+
+
+def _breakdown(result, methods, scope: str, by: str, bin_key: str, labels, title: str, head: str) -> list[str]:
+    """One markdown table: mean error per bin of ``by`` for every method, with the sample count."""
+    out = ["", title, "", f"| {head} | n | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+    for lab in labels:
+        n = result.metric(methods[0], by, scope=scope, stat="n", **{bin_key: lab})
+        out.append(f"| {lab} | {n} | " + " | ".join(_f(result.metric(m, by, scope=scope, **{bin_key: lab}))
+                                                 for m in methods) + " |")
     return out
