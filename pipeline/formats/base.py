@@ -10,6 +10,7 @@ and ``normalize`` (the canonical table reduced to what the layout can carry, whi
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -18,6 +19,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from pipeline import schema
+from pipeline.formats import fastcsv
 from pipeline.problems import Problem, Reason, make_problem
 
 #: Name of a file field that is not a canonical column (second cycle, trailing empty field).
@@ -60,6 +62,19 @@ class Layout:
 
     # -- reading ----------------------------------------------------------------------------
     def parse(self, data: bytes, source: str, *, use_threads: bool = False, skip_rows: int = 0) -> pa.Table:
+        """Typed parse of the whole file: the compiled fast path (``fastcsv``) for well-formed
+        bytes, else pyarrow, whose failure is located and raised."""
+        fast = fastcsv.parse(_skip_lines(data, skip_rows), *self._fast_fields())
+        if fast is not None:
+            return fast
+        return self.parse_general(data, source, use_threads=use_threads, skip_rows=skip_rows)
+
+    @functools.cache
+    def _fast_fields(self) -> tuple[tuple, tuple]:
+        return (tuple(None if c.name == TRAILING else c.name for c in self.file_columns),
+                tuple(None if c.name == TRAILING else c.type for c in self.file_columns))
+
+    def parse_general(self, data: bytes, source: str, *, use_threads: bool = False, skip_rows: int = 0) -> pa.Table:
         """Typed parse of the whole file with pyarrow; a failure is located and raised."""
         names = [c.name for c in self.file_columns]
         read_opts = pacsv.ReadOptions(column_names=names, use_threads=use_threads, block_size=BLOCK_SIZE,
@@ -114,6 +129,16 @@ class Layout:
 
     def write(self, table: pa.Table) -> bytes:
         raise NotImplementedError
+
+
+def _skip_lines(data: bytes, n: int) -> bytes:
+    """``data`` after its first ``n`` lines."""
+    pos = 0
+    for _ in range(n):
+        pos = data.find(b"\n", pos) + 1
+        if pos == 0:
+            return b""
+    return data[pos:] if pos else data
 
 
 _NUM = re.compile(r"^\s*[-+]?(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|inf|infinity|nan)\s*$", re.I)
