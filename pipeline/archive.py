@@ -35,15 +35,16 @@ Examples
 
 from __future__ import annotations
 
+import bisect
 import datetime as dt
 import math
 import struct
-import zlib
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32  # zlib's CRC-32, 10x faster (CLMUL): 1 ms instead of 14 per game
 import pyarrow as pa
 from mcap.reader import make_reader
 
@@ -205,15 +206,21 @@ def message_class(name: str):
 
 
 def world_cube(table: pa.Table, world: str) -> np.ndarray:
-    """``(rows, 23, 8)`` float32 array of one world, NaN for NULL."""
-    out = np.empty((table.num_rows, schema.N_OBJECTS, len(schema.FIELDS)), dtype=np.float32)
-    for i, o in enumerate(schema.OBJECTS):
-        for j, f in enumerate(schema.FIELDS):
-            col = table.column(f"{world}_{o}_{f}")
-            if col.null_count:
-                col = col.cast(pa.float32()).fill_null(np.nan)
-            out[:, i, j] = col.to_numpy()
-    return out
+    """``(rows, 23, 8)`` float32 array of one world, NaN for NULL (read from the Arrow value
+    buffers and validity bitmaps: one contiguous row per column, transposed once)."""
+    n = table.num_rows
+    names = [f"{world}_{o}_{f}" for o in schema.OBJECTS for f in schema.FIELDS]
+    out = np.empty((len(names), n), dtype=np.float32)
+    for k, name in enumerate(names):
+        col = table.column(name)
+        a = col.chunk(0) if col.num_chunks == 1 else col.combine_chunks()
+        validity, values = a.buffers()[:2]
+        out[k] = np.frombuffer(values, dtype=a.type.to_pandas_dtype(), count=len(a) + a.offset)[a.offset:]
+        if a.null_count:
+            bits = np.unpackbits(np.frombuffer(validity, dtype=np.uint8), count=len(a) + a.offset,
+                                 bitorder="little")[a.offset:]
+            out[k][bits == 0] = np.nan
+    return np.ascontiguousarray(out.T).reshape(n, schema.N_OBJECTS, len(schema.FIELDS))
 
 
 def _varint(n: int) -> bytes:
@@ -225,14 +232,6 @@ def _varint(n: int) -> bytes:
         else:
             out.append(b)
             return bytes(out)
-
-
-def _varint_len(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.uint64)
-    n = np.ones(v.shape, dtype=np.int64)
-    for k in range(1, 10):
-        n += v >= np.uint64(1 << (7 * k))
-    return n
 
 
 def _varint_cols(v: np.ndarray, length: int) -> np.ndarray:
@@ -424,24 +423,23 @@ def scene_parts(cube_n: np.ndarray, cube_a: np.ndarray, sec, nsec, ls: int, ln: 
     return _sub(2, noisy) + _sub(2, accurate)
 
 
-def stamp_groups(times: np.ndarray) -> list[tuple[np.ndarray, int, int]]:
-    """Rows grouped by the varint lengths of their timestamp's seconds and nanoseconds:
-    ``[(rows, ls, ln)]`` (two or three groups; within one the scene record has one size)."""
+def stamp_widths(times: np.ndarray) -> tuple[int, int]:
+    """Bytes of the timestamp varints (seconds, nanoseconds) of a game's scene messages: the
+    widest value's, every smaller value padded to it (a varint may carry continuation bytes
+    of zeros: protobuf decoders read them as the same number), so that every scene message of
+    the game has one size and all cycles are one array."""
+    if len(times) == 0:
+        return 1, 1
     sec, nsec = np.divmod(np.asarray(times, dtype=np.int64), 1_000_000_000)
-    key = _varint_len(sec) * 16 + _varint_len(nsec)
-    return [(np.flatnonzero(key == k), int(k) // 16, int(k) % 16) for k in np.unique(key)]
+    return len(_varint(int(sec.max()))), len(_varint(int(nsec.max())))
 
 
 def scene_messages(cube_n: np.ndarray, cube_a: np.ndarray, times) -> list[bytes]:
     """One serialized ``foxglove.SceneUpdate`` per cycle."""
     times = np.asarray(times, dtype=np.int64)
-    out: list[bytes] = [b""] * len(times)
-    for idx, ls, ln in stamp_groups(times):
-        sec, nsec = np.divmod(times[idx], 1_000_000_000)
-        rec = _pack(scene_parts(cube_n[idx], cube_a[idx], sec, nsec, ls, ln), len(idx))
-        for i, r in zip(idx.tolist(), rec):
-            out[i] = bytes(r)
-    return out
+    ls, ln = stamp_widths(times)
+    sec, nsec = np.divmod(times, 1_000_000_000)
+    return [bytes(r) for r in _pack(scene_parts(cube_n, cube_a, sec, nsec, ls, ln), len(times))]
 
 
 def field_message(time_ns: int) -> bytes:
@@ -591,28 +589,27 @@ class LeanMcapWriter:
             self._chunk(b"".join(parts), index, t0, t1)
 
     def add_rows(self, blob, offsets: np.ndarray, times: np.ndarray, slots: list[tuple[int, int]]) -> None:
-        """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` (or
-        ``blob[r]`` when ``blob`` is a list of rows, joined one chunk at a time) and holds one
-        message record (header included) of each channel of ``slots`` at the given offset
-        within the row, all at log time ``times[r]``. Chunks are cut between rows."""
-        listed = isinstance(blob, list)
-        mv = blob if listed else memoryview(blob).cast("B")
+        """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` and
+        holds one message record (header included) of each channel of ``slots`` at the given
+        offset within the row, all at log time ``times[r]``. Chunks are cut between rows."""
+        mv = memoryview(blob).cast("B")
         offsets = np.asarray(offsets, dtype=np.int64)
         times = np.asarray(times, dtype=np.int64)
         rows, s = len(times), 0
+        cut = offsets.tolist()  # bisect on a list: np.searchsorted cost ~0.2 ms a call here
         while s < rows:
-            e = int(np.searchsorted(offsets, offsets[s] + self.chunk_size, side="left"))
+            e = bisect.bisect_left(cut, cut[s] + self.chunk_size, lo=s)
             e = min(max(e, s + 1), rows)
             start = offsets[s:e] - offsets[s]
             index = {ch: np.stack([times[s:e], start + off], axis=1) for ch, off in slots}
-            raw = b"".join(mv[s:e]) if listed else mv[offsets[s]:offsets[e]]
+            raw = mv[offsets[s]:offsets[e]]
             self._chunk(raw, index, int(times[s]), int(times[e - 1]))
             s = e
 
     def _chunk(self, raw, index: dict, t0: int, t1: int) -> None:
         size = len(raw)
         comp = self.zstd.compress(raw)
-        body = struct.pack("<QQQI", t0, t1, size, zlib.crc32(raw)) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
+        body = struct.pack("<QQQI", t0, t1, size, crc32(raw)) + _s("zstd") + struct.pack("<Q", len(comp)) + comp
         chunk_start = self.pos
         self._write(_rec("chunk", body))
         chunk_len = self.pos - chunk_start
@@ -669,9 +666,8 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     ``messages`` counts the per-cycle messages of each world topic.
 
     Every cycle's messages (``/noisy``, ``/accurate``, ``/scene``), MCAP record headers
-    included, are built for all cycles at once as one fixed-size row per cycle (a few row
-    sizes for the scene, whose timestamps' varints differ in length); the writer cuts chunks
-    between rows."""
+    included, are built for all cycles at once as one fixed-size row per cycle; the writer
+    cuts chunks between rows."""
     path = Path(path)
     cycles = table.column("cycle").to_numpy().astype(np.int64)
     rows = len(cycles)
@@ -683,28 +679,15 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     with_scene = scene and rows > 0
     seq = np.arange(rows, dtype=np.int64)
     # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field
-    groups = stamp_groups(times) if with_scene else [(seq, 0, 0)]
-    packed = []
-    for idx, ls, ln in groups:
-        parts = (_header_parts(1, wsize, seq[idx], times[idx]) + [worlds["n"][idx]]
-                 + _header_parts(2, wsize, seq[idx], times[idx]) + [worlds["a"][idx]])
-        if with_scene:
-            sec, nsec = np.divmod(times[idx], 1_000_000_000)
-            sp = scene_parts(cubes["n"][idx], cubes["a"][idx], sec, nsec, ls, ln)
-            parts += _header_parts(3, _size(sp), seq[idx], times[idx]) + sp
-        packed.append((idx, _pack(parts, len(idx))))
-    if len(packed) == 1:
-        blob = packed[0][1].reshape(-1)
-        offsets = np.arange(rows + 1, dtype=np.int64) * packed[0][1].shape[1]
-    else:
-        sizes = np.empty(rows, dtype=np.int64)
-        ordered: list = [None] * rows
-        for idx, arr in packed:
-            sizes[idx] = arr.shape[1]
-            for i, r in zip(idx.tolist(), arr):
-                ordered[i] = r
-        blob = ordered  # joined one chunk at a time: the chunk is still in cache for zstd and CRC
-        offsets = np.concatenate([[0], np.cumsum(sizes)])
+    parts = (_header_parts(1, wsize, seq, times) + [worlds["n"]]
+             + _header_parts(2, wsize, seq, times) + [worlds["a"]])
+    if with_scene:
+        sec, nsec = np.divmod(times, 1_000_000_000)
+        sp = scene_parts(cubes["n"], cubes["a"], sec, nsec, *stamp_widths(times))
+        parts += _header_parts(3, _size(sp), seq, times) + sp
+    packed = _pack(parts, rows)
+    blob = packed.reshape(-1)
+    offsets = np.arange(rows + 1, dtype=np.int64) * packed.shape[1]
     slots = [(1, 0), (2, 31 + wsize)] + ([(3, 2 * (31 + wsize))] if with_scene else [])
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         w = LeanMcapWriter(f, chunk_size=CHUNK_SIZE, level=ZSTD_LEVEL,

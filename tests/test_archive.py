@@ -150,20 +150,22 @@ def test_file_structure_is_valid_mcap(tmp_path, golden_path):
 
 
 def test_every_row_size_decodes(tmp_path, golden_path):
-    """Without a kick-off time the seconds' varints take 1 or 2 bytes too: every row size
-    of the scene decodes, with its timestamp; an empty and a one-row table write valid files."""
+    """Timestamp varints are padded to the game's widest (nanoseconds 0 take 5 bytes, like
+    900 000 000): every scene message has one size and still decodes to its own timestamp,
+    with and without a kick-off time; an empty and a one-row table write valid files."""
     gf = read_game(golden_path)
     path = tmp_path / "t0.mcap"
     archive.write_archive(gf.table, path, {}, kickoff_time=None)
     _summary, classes = _classes_from_file(path)
     scene = classes[archive.SCENE_SCHEMA_NAME]
-    sizes = set()
+    sizes, nanos = set(), set()
     with open(path, "rb") as f:
         for _s, _c, m in make_reader(f).iter_messages(topics=[archive.SCENE_TOPIC]):
             sizes.add(len(m.data))
             e = scene.FromString(m.data).entities[0]
             assert e.timestamp.seconds * 10**9 + e.timestamp.nanos == m.log_time
-    assert len(sizes) >= 2
+            nanos.add(e.timestamp.nanos)
+    assert len(sizes) == 1 and 0 in nanos and max(nanos) >= 2**28  # 1-byte values padded to 5
     c, t, cube = archive.read_world(path, "a")
     assert np.array_equal(cube, archive.world_cube(gf.table, "a"))
     for rows in (0, 1):
