@@ -7,7 +7,9 @@ schema over the same files, in the same run.
 
 Three measurements:
 
-1. *plain*: ``polars.read_csv(schema=...)`` of every file, in this process (CPU seconds).
+1. *plain*: ``polars.read_csv(schema=...)`` of every file, in this process (CPU seconds), and
+   the same in a child process with ``POLARS_MAX_THREADS=1`` (the stricter floor: polars'
+   own threads cost CPU too, and an ingest worker parses on one thread).
 2. *pipeline*: ``pipeline.ingest_worker.ingest_file`` of every file in this process, serially
    (sha256, sniff, parse, validate, Parquet, MCAP) - the per-file CPU the goal is about,
    split into its stages on the first file.
@@ -81,6 +83,17 @@ def plain_parse(files: list[Path]) -> dict:
     for f in files:
         rows += pl.read_csv(f, has_header=False, schema=sch, null_values=["nan"]).height
     return {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": rows}
+
+
+def plain_parse_one_thread(files: list[Path]) -> dict:
+    """``plain_parse`` with polars' thread pool at one thread (it is sized at import, so in a
+    child process): the stricter floor, since an ingest worker parses on one thread."""
+    import subprocess
+
+    env = {**os.environ, "POLARS_MAX_THREADS": "1"}
+    out = subprocess.run([sys.executable, __file__, "--plain-only", *map(str, files)], env=env, check=True,
+                         capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def stages(path: Path, *, mcap: bool, compression: str) -> dict:
@@ -187,6 +200,12 @@ def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--plain-only"]:  # the child of plain_parse_one_thread
+        files = [Path(f) for f in argv[1:]]
+        plain_parse(files[:1])
+        print(json.dumps(plain_parse(files)))
+        return 0
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("batch_dir", nargs="?", help="batch directory (default: --make into --out)")
     ap.add_argument("--make", type=int, default=0, help="generate a batch of N files from the real ones")
@@ -222,9 +241,11 @@ def main(argv: list[str] | None = None) -> int:
         runs = [serial_comparison(sample, mcap=mcap, compression=compression) for _ in range(a.repeat)]
         out.update(runs[-1])
         if a.repeat > 1:
-            ratios = sorted(r["ratio_cpu"] for r in runs)
-            out["ratios"] = ratios
-            print(f"ratio over {a.repeat} runs: {ratios[0]:.2f}-{ratios[-1]:.2f}x (median {ratios[len(ratios) // 2]:.2f}x)")
+            for key, label in (("ratio_cpu", "plain"), ("ratio_cpu_1thread", "one-thread plain")):
+                ratios = sorted(r[key] for r in runs)
+                out[key + "_runs"] = ratios
+                print(f"ratio to {label} over {a.repeat} runs: {ratios[0]:.2f}-{ratios[-1]:.2f}x "
+                      f"(median {ratios[len(ratios) // 2]:.2f}x)")
     if a.parquet_variants:
         out["parquet_variants"] = parquet_variants(sample[0])
         for k, v in out["parquet_variants"].items():
@@ -246,15 +267,19 @@ def serial_comparison(sample: list[Path], *, mcap: bool, compression: str) -> di
     plain_parse(sample[:1])
     pipeline_serial(sample[:1], mcap=mcap, compression=compression)
     plain = plain_parse(sample)
+    plain1 = plain_parse_one_thread(sample)
     serial = pipeline_serial(sample, mcap=mcap, compression=compression)
     stage = stages(sample[0], mcap=mcap, compression=compression)
-    out = {"serial_files": len(sample), "plain": plain, "pipeline": serial,
-           "ratio_cpu": serial["cpu_s"] / plain["cpu_s"], "stages": stage}
+    out = {"serial_files": len(sample), "plain": plain, "plain_1thread": plain1, "pipeline": serial,
+           "ratio_cpu": serial["cpu_s"] / plain["cpu_s"], "ratio_cpu_1thread": serial["cpu_s"] / plain1["cpu_s"],
+           "stages": stage}
     mb = sum(f.stat().st_size for f in sample) / 1e6
-    print(f"plain polars.read_csv : {plain['cpu_s']:.2f} CPU-s for {len(sample)} files "
-          f"({mb / plain['cpu_s']:.0f} MB/CPU-s), {plain['rows']} rows")
+    for label, p in (("plain polars.read_csv", plain), ("same, 1 polars thread", plain1)):
+        print(f"{label:22s}: {p['cpu_s']:.2f} CPU-s for {len(sample)} files "
+              f"({mb / p['cpu_s']:.0f} MB/CPU-s, {1000 * p['cpu_s'] / mb:.1f} CPU-s/GB), {p['rows']} rows")
     print(f"pipeline ingest_file  : {serial['cpu_s']:.2f} CPU-s ({mb / serial['cpu_s']:.0f} MB/CPU-s), "
-          f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x (goal {'2.0' if mcap else '1.3'}x)")
+          f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x, {out['ratio_cpu_1thread']:.2f}x to one "
+          f"thread (goal {'2.0' if mcap else '1.3'}x)")
     print("stages on one file (CPU-s, best of 3): " + ", ".join(f"{k} {v}" for k, v in stage.items()))
     print(f"output: Parquet {serial['parquet_bytes'] / 1e6:.1f} MB, MCAP {serial['mcap_bytes'] / 1e6:.1f} MB "
           f"for {mb:.0f} MB of CSV", flush=True)

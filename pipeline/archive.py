@@ -63,7 +63,7 @@ SCENE_OFFSET_X = 2 * schema.PITCH_HALF_LENGTH + 15.0  # accurate pitch to the ri
 PROVENANCE_RECORD = "ss2d.provenance"
 #: zstd level of the chunks: level 1 costs about half the CPU of level 3 for 5 % more bytes
 #: on these files (measured in bench/ingest.py).
-ZSTD_LEVEL = 1
+ZSTD_LEVEL = -3
 
 COLORS = {"ball": (1.0, 1.0, 1.0), "teammate": (0.15, 0.35, 1.0), "opponent": (1.0, 0.15, 0.15)}
 SIZES = {"ball": 0.5, "teammate": 1.2, "opponent": 1.2}
@@ -207,7 +207,7 @@ def message_class(name: str):
 
 def world_cube(table: pa.Table, world: str) -> np.ndarray:
     """``(rows, 23, 8)`` float32 array of one world, NaN for NULL (read from the Arrow value
-    buffers and validity bitmaps: one contiguous row per column, transposed once)."""
+    buffers and validity bitmaps into one contiguous row per column)."""
     n = table.num_rows
     names = [f"{world}_{o}_{f}" for o in schema.OBJECTS for f in schema.FIELDS]
     out = np.empty((len(names), n), dtype=np.float32)
@@ -220,7 +220,8 @@ def world_cube(table: pa.Table, world: str) -> np.ndarray:
             bits = np.unpackbits(np.frombuffer(validity, dtype=np.uint8), count=len(a) + a.offset,
                                  bitorder="little")[a.offset:]
             out[k][bits == 0] = np.nan
-    return np.ascontiguousarray(out.T).reshape(n, schema.N_OBJECTS, len(schema.FIELDS))
+    # a view: the records are gathered a chunk at a time, which is where the transposing happens
+    return out.T.reshape(n, schema.N_OBJECTS, len(schema.FIELDS))
 
 
 def _varint(n: int) -> bytes:
@@ -281,32 +282,40 @@ def _f64(field: int, value) -> list:
     return [_key(field, 1), np.asarray(value, dtype="<f8").reshape(-1, 1)]
 
 
+class _Packer:
+    """The records of ``parts`` for any range of rows: the constant bytes laid out once as a
+    template row, then per call the columns and the blocks' fields copied in."""
+
+    def __init__(self, parts: list):
+        self.size = _size(parts)
+        self.template = np.zeros(self.size, dtype=np.uint8)
+        self.fills: list[tuple[int, np.ndarray, int]] = []  # (offset, (rows, k) values, stride)
+        o = 0
+        for p in parts:
+            if isinstance(p, np.ndarray):
+                self.fills.append((o, p, p.itemsize))
+            else:
+                self.template[o:o + len(p)] = np.frombuffer(p if isinstance(p, bytes) else p.template, dtype=np.uint8)
+                if isinstance(p, _Block):
+                    self.fills += [(o + off, v, len(p) // p.n) for off, v in p.fills.items()]
+            o += _plen(p)
+
+    def rows(self, lo: int, hi: int) -> np.ndarray:
+        """``(hi - lo, size)`` uint8 array of rows ``lo..hi``."""
+        n = hi - lo
+        out = np.empty((n, self.size), dtype=np.uint8)
+        out[:] = self.template
+        if n:
+            for offset, values, stride in self.fills:
+                view = np.ndarray((n, values.shape[1]), dtype=values.dtype, buffer=out, offset=offset,
+                                  strides=(self.size, stride))
+                view[...] = values[lo:hi]
+        return out
+
+
 def _pack(parts: list, rows: int) -> np.ndarray:
-    """``(rows, size)`` uint8 array of the record: the constant bytes as one template row,
-    then the columns and the blocks' fields copied in."""
-    size = _size(parts)
-    template = np.zeros(size, dtype=np.uint8)
-    o = 0
-    for p in parts:
-        if not isinstance(p, np.ndarray):
-            template[o:o + len(p)] = np.frombuffer(p if isinstance(p, bytes) else p.template, dtype=np.uint8)
-        o += _plen(p)
-    out = np.empty((rows, size), dtype=np.uint8)
-    out[:] = template
-
-    def at(offset: int, dtype, k: int, stride: int) -> np.ndarray:  # a typed, strided view into out
-        return np.ndarray((rows, k), dtype=dtype, buffer=out, offset=offset, strides=(size, stride))
-
-    o = 0
-    for p in parts:
-        if isinstance(p, np.ndarray):
-            if rows:
-                at(o, p.dtype, p.shape[1], p.itemsize)[...] = p
-        elif isinstance(p, _Block) and rows:
-            for off, values in p.fills.items():
-                at(o + off, "<f8", p.n, len(p) // p.n)[...] = values
-        o += _plen(p)
-    return out
+    """``(rows, size)`` uint8 array of the record for all rows of the parts."""
+    return _Packer(parts).rows(0, rows)
 
 
 def world_parts(cube: np.ndarray, cycles: np.ndarray) -> list:
@@ -666,28 +675,25 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     ``messages`` counts the per-cycle messages of each world topic.
 
     Every cycle's messages (``/noisy``, ``/accurate``, ``/scene``), MCAP record headers
-    included, are built for all cycles at once as one fixed-size row per cycle; the writer
-    cuts chunks between rows."""
+    included, are one fixed-size row per cycle, built with numpy for one chunk's rows at a
+    time."""
     path = Path(path)
     cycles = table.column("cycle").to_numpy().astype(np.int64)
     rows = len(cycles)
     base = time_base_ns(kickoff_time, int(cycles[0]) if rows else 0)
     times = base + cycles * CYCLE_NS
     cubes = {w: world_cube(table, w) for w in schema.WORLDS}
-    worlds = {w: _pack(world_parts(cubes[w], cycles), rows) for w in schema.WORLDS}
-    wsize = worlds["n"].shape[1]
+    worlds = {w: world_parts(cubes[w], cycles) for w in schema.WORLDS}
+    wsize = _size(worlds["n"])
     with_scene = scene and rows > 0
     seq = np.arange(rows, dtype=np.int64)
     # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field
-    parts = (_header_parts(1, wsize, seq, times) + [worlds["n"]]
-             + _header_parts(2, wsize, seq, times) + [worlds["a"]])
+    parts = (_header_parts(1, wsize, seq, times) + worlds["n"]
+             + _header_parts(2, wsize, seq, times) + worlds["a"])
     if with_scene:
         sec, nsec = np.divmod(times, 1_000_000_000)
         sp = scene_parts(cubes["n"], cubes["a"], sec, nsec, *stamp_widths(times))
         parts += _header_parts(3, _size(sp), seq, times) + sp
-    packed = _pack(parts, rows)
-    blob = packed.reshape(-1)
-    offsets = np.arange(rows + 1, dtype=np.int64) * packed.shape[1]
     slots = [(1, 0), (2, 31 + wsize)] + ([(3, 2 * (31 + wsize))] if with_scene else [])
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         w = LeanMcapWriter(f, chunk_size=CHUNK_SIZE, level=ZSTD_LEVEL,
@@ -701,8 +707,14 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
             w.channel(4, 2, FIELD_TOPIC, "protobuf")
             # the pitch once, at the first cycle, in a chunk of its own
             w.add_messages([4], [0], [int(times[0])], [field_message(int(times[0]))])
-        if rows:
-            w.add_rows(blob, offsets, times, slots)
+        # one chunk's rows at a time: each ~1 MB block is built, compressed and checksummed
+        # while it is in cache, and no array of the whole game's records is ever made
+        packer = _Packer(parts)
+        per_chunk = max(1, CHUNK_SIZE // packer.size)
+        for lo in range(0, rows, per_chunk):
+            block = packer.rows(lo, min(lo + per_chunk, rows))
+            w.add_rows(block.reshape(-1), np.arange(len(block) + 1) * block.shape[1], times[lo:lo + len(block)],
+                       slots)
         w.metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
         w.finish()
     return {"path": str(path), "bytes": path.stat().st_size, "messages": rows}

@@ -31,7 +31,10 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow as pa
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+from numba.cpython.unsafe.numbers import trailing_zeros
 
 #: Field kinds of the compiled scanner.
 SKIP, INT32, INT16, FLOAT32 = 0, 1, 2, 3
@@ -49,11 +52,101 @@ _P10 = np.array([float(f"1e{k}") for k in range(-300, 300)], dtype=np.float64)
 MARGIN = 8
 
 
+_U = np.uint64
+# SWAR constants: eight ASCII bytes in one uint64, the first byte the lowest
+_ASCII0 = _U(0x3030303030303030)
+_HI = _U(0xF0F0F0F0F0F0F0F0)
+_LO = _U(0x0F0F0F0F0F0F0F0F)
+_SIX = _U(0x0606060606060606)
+_BIT4 = _U(0x1010101010101010)
+_INT10 = np.array([10 ** k for k in range(19)], dtype=np.int64)
+
+
+@intrinsic
+def _load8(typingctx, arr, idx):  # pragma: no cover - compiled
+    """Bytes ``idx..idx+7`` of a uint8 array as one little-endian uint64: a single unaligned
+    load (the caller keeps ``idx + 8 <= size``)."""
+    sig = types.uint64(arr, types.intp)
+
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.gep(ary.data, [args[1]])
+        return builder.load(builder.bitcast(ptr, ir.IntType(64).as_pointer()), align=1)
+
+    return sig, codegen
+
+
+@njit(inline="always")
+def _leading_digits(w):  # pragma: no cover - compiled
+    """How many of the eight bytes of ``w``, from the first, are ASCII digits (no branch per
+    digit: a byte is a digit iff its high nibble is 3 and its low nibble plus 6 stays below 16)."""
+    y = w ^ _ASCII0
+    t = (y & _HI) | (((y & _LO) + _SIX) & _BIT4)
+    if t == _U(0):
+        return 8
+    return np.int64(trailing_zeros(t)) >> 3
+
+
+@njit(inline="always")
+def _digits_value(w, k):  # pragma: no cover - compiled
+    """The number the first ``k`` (1..7) bytes of ``w`` spell: shifted so that they are the last
+    ``k`` of eight digits, then the usual three multiply-and-shift steps."""
+    v = (w << _U(8 * (8 - k))) & _LO
+    v = (v * _U(2561)) >> _U(8)
+    v = ((v & _U(0x00FF00FF00FF00FF)) * _U(6553601)) >> _U(16)
+    return np.int64(((v & _U(0x0000FFFF0000FFFF)) * _U(42949672960001)) >> _U(32))
+
+
+@njit(inline="always", boundscheck=False)
+def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
+    """Mantissa digits of a token at ``pos`` (after the sign), byte by byte: the path for
+    long tokens and the end of the buffer. Returns ``(status, pos, m, e10, too_long)``."""
+    m = 0
+    nd = 0
+    e10 = 0
+    digits = 0
+    too_long = False
+    while pos < n:
+        c = buf[pos]
+        if c < 48 or c > 57:
+            break
+        digits += 1
+        if m != 0 or c != 48:
+            if nd < 18:
+                m = m * 10 + (c - 48)
+                nd += 1
+            else:
+                too_long = True
+        pos += 1
+    if pos < n and buf[pos] == 46:
+        if not is_float:
+            return BAD_INT, pos, m, e10, too_long
+        pos += 1
+        while pos < n:
+            c = buf[pos]
+            if c < 48 or c > 57:
+                break
+            digits += 1
+            if m != 0 or c != 48:
+                if nd < 18:
+                    m = m * 10 + (c - 48)
+                    nd += 1
+                    e10 -= 1
+                else:
+                    too_long = True
+            else:
+                e10 -= 1
+            pos += 1
+    if digits == 0:
+        return BAD_BYTE, pos, m, e10, too_long
+    return OK, pos, m, e10, too_long
+
+
 @njit(cache=True, nogil=True, boundscheck=False)
 def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma: no cover - compiled
-    """Parse ``nrows`` rows of ``buf`` (uint8). ``kinds[j]``/``slots[j]``: kind of field ``j`` and
-    its row in the output matrix of that kind (``valid`` is indexed by output column, which is
-    the slot order of non-SKIP fields). Returns ``(status, n_slow, row)``."""
+    """Parse the rows of ``buf`` (uint8), at most ``nrows``. ``kinds[j]``/``slots[j]``: kind of
+    field ``j`` and its row in the output matrix of that kind (``valid`` is indexed by output
+    column, which is the slot order of non-SKIP fields). Returns ``(status, n_slow, rows)``."""
     n = buf.size
     nf = kinds.size
     pos = 0
@@ -61,100 +154,87 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
     tmp = np.empty(1, dtype=np.float64)
     bits = tmp.view(np.uint64)
     for r in range(nrows):
-        if pos < n and (buf[pos] == 10 or buf[pos] == 13):
+        if pos >= n:
+            return OK, nslow, r
+        if buf[pos] == 10 or buf[pos] == 13:
             return EMPTY_LINE, nslow, r
         out = 0
         for j in range(nf):
             k = kinds[j]
             start = pos
-            neg = False
-            if pos < n and buf[pos] == 45:
-                neg = True
-                pos += 1
-            is_null = False
-            m = 0
-            nd = 0
-            e10 = 0
-            digits = 0
-            too_long = False
-            # the null tokens are exactly ``nan``, ``-nan`` and ``NaN`` (Layout.parse's null_values)
-            if pos + 2 < n and ((buf[pos] == 110 and buf[pos + 1] == 97 and buf[pos + 2] == 110)
-                                or (not neg and buf[pos] == 78 and buf[pos + 1] == 97 and buf[pos + 2] == 78)):
-                is_null = True
-                pos += 3
+            if k == SKIP:
+                end = pos
             else:
-                while pos < n:
-                    c = buf[pos]
-                    if c < 48 or c > 57:
-                        break
-                    digits += 1
-                    if m != 0 or c != 48:
-                        if nd < 18:
-                            m = m * 10 + (c - 48)
-                            nd += 1
-                        else:
-                            too_long = True
-                    pos += 1
-                if pos < n and buf[pos] == 46:
-                    if k != FLOAT32:
-                        return BAD_INT, nslow, r
-                    pos += 1
-                    while pos < n:
-                        c = buf[pos]
-                        if c < 48 or c > 57:
-                            break
-                        digits += 1
-                        if m != 0 or c != 48:
-                            if nd < 18:
-                                m = m * 10 + (c - 48)
-                                nd += 1
-                                e10 -= 1
-                            else:
-                                too_long = True
-                        else:
-                            e10 -= 1
+                neg = pos < n and buf[pos] == 45
+                pos += 1 if neg else 0
+                is_float = k == FLOAT32
+                is_null = False
+                m = 0
+                e10 = 0
+                too_long = False
+                # the null tokens are exactly ``nan``, ``-nan`` and ``NaN`` (Layout.parse's null_values)
+                if pos + 2 < n and ((buf[pos] == 110 and buf[pos + 1] == 97 and buf[pos + 2] == 110)
+                                    or (not neg and buf[pos] == 78 and buf[pos + 1] == 97 and buf[pos + 2] == 78)):
+                    is_null = True
+                    pos += 3
+                else:
+                    st = OK
+                    done = False
+                    if pos + 17 <= n:
+                        # up to 7 integer and 7 fraction digits, eight bytes at a time
+                        ki = _leading_digits(_load8(buf, pos))
+                        if ki < 8:
+                            m = _digits_value(_load8(buf, pos), ki) if ki else 0
+                            q = pos + ki
+                            if buf[q] != 46:
+                                if ki:
+                                    pos = q
+                                    done = True
+                            elif is_float:
+                                w = _load8(buf, q + 1)
+                                kf = _leading_digits(w)
+                                if kf < 8 and ki + kf > 0:
+                                    if kf:
+                                        m = m * _INT10[kf] + _digits_value(w, kf)
+                                    e10 = -kf
+                                    pos = q + 1 + kf
+                                    done = True
+                    if not done:
+                        st, pos, m, e10, too_long = _number_bytewise(buf, pos, n, is_float)
+                        if st != OK:
+                            return st, nslow, r
+                    if pos < n and (buf[pos] == 101 or buf[pos] == 69):
+                        if not is_float:
+                            return BAD_INT, nslow, r
                         pos += 1
-                if digits == 0:
-                    if k == SKIP and pos == start:
-                        pass  # the empty trailing field
-                    else:
-                        return BAD_BYTE, nslow, r
-                elif pos < n and (buf[pos] == 101 or buf[pos] == 69):
-                    if k != FLOAT32:
-                        return BAD_INT, nslow, r
-                    pos += 1
-                    eneg = False
-                    if pos < n and (buf[pos] == 45 or buf[pos] == 43):
-                        eneg = buf[pos] == 45
-                        pos += 1
-                    ed = 0
-                    ev = 0
-                    while pos < n and 48 <= buf[pos] <= 57:
-                        if ed < 5:
-                            ev = ev * 10 + (buf[pos] - 48)
-                        ed += 1
-                        pos += 1
-                    if ed == 0 or ed > 4:
-                        return BAD_BYTE, nslow, r
-                    e10 += -ev if eneg else ev
+                        eneg = False
+                        if pos < n and (buf[pos] == 45 or buf[pos] == 43):
+                            eneg = buf[pos] == 45
+                            pos += 1
+                        ed = 0
+                        ev = 0
+                        while pos < n and 48 <= buf[pos] <= 57:
+                            if ed < 5:
+                                ev = ev * 10 + (buf[pos] - 48)
+                            ed += 1
+                            pos += 1
+                        if ed == 0 or ed > 4:
+                            return BAD_BYTE, nslow, r
+                        e10 += -ev if eneg else ev
+                end = pos
             # the delimiter
             if j < nf - 1:
                 if pos >= n or buf[pos] != 44:
                     return BAD_FIELDS if pos >= n or buf[pos] == 10 or buf[pos] == 13 else BAD_BYTE, nslow, r
-                end = pos
                 pos += 1
-            else:
-                end = pos
-                if pos < n:
-                    if buf[pos] == 13 and pos + 1 < n and buf[pos + 1] == 10:
-                        pos += 2
-                    elif buf[pos] == 10:
-                        pos += 1
-                    else:
-                        return BAD_FIELDS if buf[pos] == 44 else BAD_BYTE, nslow, r
+            elif pos < n:
+                if buf[pos] == 13 and pos + 1 < n and buf[pos + 1] == 10:
+                    pos += 2
+                elif buf[pos] == 10:
+                    pos += 1
+                else:
+                    return BAD_FIELDS if buf[pos] == 44 else BAD_BYTE, nslow, r
             if k == SKIP:
-                if end != start:
-                    return BAD_BYTE, nslow, r
                 continue
             s = slots[j]
             if is_null:
@@ -168,12 +248,10 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 out += 1
                 continue
             valid[out, r] = 1
-            if k != FLOAT32:
-                if too_long or e10 != 0 or nd > 10:
+            if not is_float:
+                if too_long or m > 2147483648:
                     return BAD_INT, nslow, r
-                v = m
-                if neg:
-                    v = -v
+                v = -m if neg else m
                 if k == INT16:
                     if v < -32768 or v > 32767:
                         return BAD_INT, nslow, r
@@ -195,13 +273,11 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 b = bits[0]
                 ex = (b >> np.uint64(52)) & np.uint64(0x7FF)
                 # |d - exact| is under 2 units of d's last place (the power of ten and the
-                # product each rounded once at most; m is exact): d rounds to the right float32 unless it
-                # lies within a few units of a float32 midpoint (low 29 bits 0x10000000), or
-                # outside the float32 normal range
-                # outside the float32 normal range (it overflows).
-                # Below it (float32 subnormals, common in real files: decaying
-                # velocities) the float32s are the multiples of 2**-149, and the same holds
-                # for the midpoints between them: d * 2**149 must not end near .5
+                # product each rounded once at most; m is exact): d rounds to the right float32
+                # unless it lies within a few units of a float32 midpoint (low 29 bits
+                # 0x10000000) or overflows float32. Below the float32 normal range (float32
+                # subnormals, common in real files: decaying velocities) the float32s are the
+                # multiples of 2**-149, and so are the midpoints: d * 2**149 must not end near .5
                 if ex < np.uint64(1023 - 126):
                     t = abs(d) * 7.1362384635297994e44  # 2.0 ** 149, exact scaling
                     if abs(t - np.floor(t) - 0.5) <= 1e-6:
@@ -229,23 +305,7 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
     return OK, nslow, nrows
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
-def _newlines(buf):  # pragma: no cover - compiled
-    c = 0
-    for i in range(buf.size):
-        if buf[i] == 10:
-            c += 1
-    return c
-
-
-def count_rows(data: bytes) -> int:
-    """Rows of a file: its newlines, plus one for a last row without a final newline (a
-    compiled loop: ``bytes.count`` takes 5x longer)."""
-    n = _newlines(np.frombuffer(data, dtype=np.uint8)) if data else 0
-    return n + (1 if data and not data.endswith(b"\n") else 0)
-
-
-def parse(data: bytes, names: tuple, types: tuple, *, rows: int | None = None) -> pa.Table | None:
+def parse(data: bytes, names: tuple, types: tuple) -> pa.Table | None:
     """Parse ``data`` (no header, the fields ``names``/``types``; a ``None`` name is an empty
     field that is dropped) into a one-chunk Arrow table, or ``None`` when the bytes are not of
     the narrow dialect this handles (see the module docstring)."""
@@ -258,19 +318,23 @@ def parse(data: bytes, names: tuple, types: tuple, *, rows: int | None = None) -
         if k != SKIP:
             slots[j] = counters[int(k)]
             counters[int(k)] += 1
-    nrows = count_rows(data) if rows is None else rows
-    if nrows == 0:
-        return None
-    buf = np.frombuffer(data, dtype=np.uint8)
-    i32 = np.empty((counters[INT32], nrows), dtype=np.int32)
-    i16 = np.empty((counters[INT16], nrows), dtype=np.int16)
-    f32 = np.empty((counters[FLOAT32], nrows), dtype=np.float32)
     nout = sum(counters.values())
-    valid = np.empty((nout, nrows), dtype=np.uint8)
-    slow = np.empty((SLOW_CAP, 4), dtype=np.int64)
-    status, nslow, _row = _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, _P10)
-    if status != OK:
+    if not data or nout == 0:
         return None
+    # room for as many rows as the bytes could hold (every field one byte): the scan says how
+    # many there are, and only the pages it writes are ever touched (counting the newlines
+    # first would cost a pass over the file)
+    bound = len(data) // (len(kinds) + nout) + 1
+    buf = np.frombuffer(data, dtype=np.uint8)
+    i32 = np.empty((counters[INT32], bound), dtype=np.int32)
+    i16 = np.empty((counters[INT16], bound), dtype=np.int16)
+    f32 = np.empty((counters[FLOAT32], bound), dtype=np.float32)
+    valid = np.empty((nout, bound), dtype=np.uint8)
+    slow = np.empty((SLOW_CAP, 4), dtype=np.int64)
+    status, nslow, nrows = _scan(buf, kinds, slots, bound, i32, i16, f32, valid, slow, _P10)
+    if status != OK or nrows == 0:
+        return None
+    i32, i16, f32, valid = i32[:, :nrows], i16[:, :nrows], f32[:, :nrows], valid[:, :nrows]
     if nslow:
         s = slow[:nslow]
         tokens = pa.array([data[a:b] for a, b in zip(s[:, 2].tolist(), s[:, 3].tolist())], pa.binary())
