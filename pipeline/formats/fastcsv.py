@@ -53,6 +53,7 @@ MARGIN = 8
 
 
 _U = np.uint64
+_u = np.uintp  # an unsigned index: numba skips the negative-index wraparound (~10 % of the scan)
 # SWAR constants: eight ASCII bytes in one uint64, the first byte the lowest
 _ASCII0 = _U(0x3030303030303030)
 _HI = _U(0xF0F0F0F0F0F0F0F0)
@@ -107,7 +108,7 @@ def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
     digits = 0
     too_long = False
     while pos < n:
-        c = buf[pos]
+        c = buf[_u(pos)]
         if c < 48 or c > 57:
             break
         digits += 1
@@ -118,12 +119,12 @@ def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
             else:
                 too_long = True
         pos += 1
-    if pos < n and buf[pos] == 46:
+    if pos < n and buf[_u(pos)] == 46:
         if not is_float:
             return BAD_INT, pos, m, e10, too_long
         pos += 1
         while pos < n:
-            c = buf[pos]
+            c = buf[_u(pos)]
             if c < 48 or c > 57:
                 break
             digits += 1
@@ -156,16 +157,16 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
     for r in range(nrows):
         if pos >= n:
             return OK, nslow, r
-        if buf[pos] == 10 or buf[pos] == 13:
+        if buf[_u(pos)] == 10 or buf[_u(pos)] == 13:
             return EMPTY_LINE, nslow, r
         out = 0
         for j in range(nf):
-            k = kinds[j]
+            k = kinds[_u(j)]
             start = pos
             if k == SKIP:
                 end = pos
             else:
-                neg = pos < n and buf[pos] == 45
+                neg = pos < n and buf[_u(pos)] == 45
                 pos += 1 if neg else 0
                 is_float = k == FLOAT32
                 is_null = False
@@ -173,8 +174,8 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 e10 = 0
                 too_long = False
                 # the null tokens are exactly ``nan``, ``-nan`` and ``NaN`` (Layout.parse's null_values)
-                if pos + 2 < n and ((buf[pos] == 110 and buf[pos + 1] == 97 and buf[pos + 2] == 110)
-                                    or (not neg and buf[pos] == 78 and buf[pos + 1] == 97 and buf[pos + 2] == 78)):
+                if pos + 2 < n and ((buf[_u(pos)] == 110 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 110)
+                                    or (not neg and buf[_u(pos)] == 78 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 78)):
                     is_null = True
                     pos += 3
                 else:
@@ -186,7 +187,7 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                         if ki < 8:
                             m = _digits_value(_load8(buf, pos), ki) if ki else 0
                             q = pos + ki
-                            if buf[q] != 46:
+                            if buf[_u(q)] != 46:
                                 if ki:
                                     pos = q
                                     done = True
@@ -203,19 +204,19 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                         st, pos, m, e10, too_long = _number_bytewise(buf, pos, n, is_float)
                         if st != OK:
                             return st, nslow, r
-                    if pos < n and (buf[pos] == 101 or buf[pos] == 69):
+                    if pos < n and (buf[_u(pos)] == 101 or buf[_u(pos)] == 69):
                         if not is_float:
                             return BAD_INT, nslow, r
                         pos += 1
                         eneg = False
-                        if pos < n and (buf[pos] == 45 or buf[pos] == 43):
-                            eneg = buf[pos] == 45
+                        if pos < n and (buf[_u(pos)] == 45 or buf[_u(pos)] == 43):
+                            eneg = buf[_u(pos)] == 45
                             pos += 1
                         ed = 0
                         ev = 0
-                        while pos < n and 48 <= buf[pos] <= 57:
+                        while pos < n and 48 <= buf[_u(pos)] <= 57:
                             if ed < 5:
-                                ev = ev * 10 + (buf[pos] - 48)
+                                ev = ev * 10 + (buf[_u(pos)] - 48)
                             ed += 1
                             pos += 1
                         if ed == 0 or ed > 4:
@@ -224,30 +225,30 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 end = pos
             # the delimiter
             if j < nf - 1:
-                if pos >= n or buf[pos] != 44:
-                    return BAD_FIELDS if pos >= n or buf[pos] == 10 or buf[pos] == 13 else BAD_BYTE, nslow, r
+                if pos >= n or buf[_u(pos)] != 44:
+                    return BAD_FIELDS if pos >= n or buf[_u(pos)] == 10 or buf[_u(pos)] == 13 else BAD_BYTE, nslow, r
                 pos += 1
             elif pos < n:
-                if buf[pos] == 13 and pos + 1 < n and buf[pos + 1] == 10:
+                if buf[_u(pos)] == 13 and pos + 1 < n and buf[_u(pos + 1)] == 10:
                     pos += 2
-                elif buf[pos] == 10:
+                elif buf[_u(pos)] == 10:
                     pos += 1
                 else:
-                    return BAD_FIELDS if buf[pos] == 44 else BAD_BYTE, nslow, r
+                    return BAD_FIELDS if buf[_u(pos)] == 44 else BAD_BYTE, nslow, r
             if k == SKIP:
                 continue
-            s = slots[j]
+            s = slots[_u(j)]
             if is_null:
-                valid[out, r] = 0
+                valid[_u(out), _u(r)] = 0
                 if k == FLOAT32:
-                    f32[s, r] = 0.0
+                    f32[_u(s), _u(r)] = 0.0
                 elif k == INT16:
-                    i16[s, r] = 0
+                    i16[_u(s), _u(r)] = 0
                 else:
-                    i32[s, r] = 0
+                    i32[_u(s), _u(r)] = 0
                 out += 1
                 continue
-            valid[out, r] = 1
+            valid[_u(out), _u(r)] = 1
             if not is_float:
                 if too_long or m > 2147483648:
                     return BAD_INT, nslow, r
@@ -255,20 +256,20 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 if k == INT16:
                     if v < -32768 or v > 32767:
                         return BAD_INT, nslow, r
-                    i16[s, r] = v
+                    i16[_u(s), _u(r)] = v
                 else:
                     if v < -2147483648 or v > 2147483647:
                         return BAD_INT, nslow, r
-                    i32[s, r] = v
+                    i32[_u(s), _u(r)] = v
                 out += 1
                 continue
             if m == 0:
-                f32[s, r] = -0.0 if neg else 0.0
+                f32[_u(s), _u(r)] = -0.0 if neg else 0.0
                 out += 1
                 continue
             fast = not too_long and -300 < e10 < 300
             if fast:
-                d = np.float64(m) * p10[e10 + 300]
+                d = np.float64(m) * p10[_u(e10 + 300)]
                 tmp[0] = d
                 b = bits[0]
                 ex = (b >> np.uint64(52)) & np.uint64(0x7FF)
@@ -289,11 +290,11 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                     if -MARGIN <= low <= MARGIN:
                         fast = False
             if fast:
-                f32[s, r] = -d if neg else d
+                f32[_u(s), _u(r)] = -d if neg else d
             else:
                 if nslow >= slow.shape[0]:
                     return TOO_MANY_SLOW, nslow, r
-                f32[s, r] = 0.0
+                f32[_u(s), _u(r)] = 0.0
                 slow[nslow, 0] = s
                 slow[nslow, 1] = r
                 slow[nslow, 2] = start
