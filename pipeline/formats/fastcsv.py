@@ -1,21 +1,24 @@
 """A compiled fast path for parsing well-formed game files: one pass over the bytes straight
-into Arrow buffers, about twice as fast as pyarrow's or polars' general CSV readers.
+into Arrow buffers, about 1.7x cheaper than pyarrow's or polars' general CSV readers.
 
 Game files are a narrow dialect: fields separated by ``,``, rows by ``\\n`` (or ``\\r\\n``),
 integers and decimal numbers (``%g`` and friends), ``nan`` for unknown. ``parse`` handles
-exactly that and gives up (returns ``None``) on anything else: an unexpected byte, a field
-count that differs, an empty line, an integer out of its type's range, an infinity. The
-caller then takes the general path (``Layout.parse`` with pyarrow), which also locates and
-reports what is wrong, so this module never decides whether a file is good - it only makes
-the common case cheap.
+exactly that and gives up (returns ``None``) on anything else: an unexpected byte (``inf``,
+``+1``, a space, a quote), a field count that differs, an empty line, an integer out of its
+type's range, a ``.`` or exponent in an integer column. The caller then takes the general
+path (``Layout.parse`` with pyarrow), which also locates and reports what is wrong, so this
+module never decides whether a file is good - it only makes the common case cheap.
 
-Values are the same, bit for bit, as pyarrow's (correctly rounded float32): a decimal of at
-most 15 significant digits and a power of ten up to 22 is converted with one correctly
-rounded float64 operation (Clinger's fast path), then rounded to float32; that second
-rounding can differ from a direct one only when the float64 lies exactly halfway between two
-float32s, so such values - and the rare ones outside the fast path (long mantissas, huge
-exponents, float32 subnormals) - are collected and converted by Arrow afterwards
-(``SLOW_CAP`` of them per file at most, else the whole file takes the general path).
+Values are the same, bit for bit, as pyarrow's (correctly rounded float32). The mantissa is
+read as an integer (exact up to 18 digits; integer and fraction digits eight bytes at a time
+with SWAR arithmetic), multiplied by a correctly rounded power of ten in float64 - two
+roundings, so within two units of the last place - and then rounded to float32. That last
+rounding can only go wrong when the float64 lies within a few units of a point halfway
+between two float32s (or in the float32 subnormal range, between two multiples of 2**-149);
+such values, and the rare ones outside this path (more than 18 digits, exponents beyond
++-300, overflow), are collected and converted by Arrow afterwards (``SLOW_CAP`` of them per
+file at most, else the whole file takes the general path). A decimal beyond float32's range
+becomes ``inf`` either way, as in pyarrow, and the validator rejects it.
 
 Examples
 --------
