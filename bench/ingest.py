@@ -241,11 +241,16 @@ def main(argv: list[str] | None = None) -> int:
         runs = [serial_comparison(sample, mcap=mcap, compression=compression) for _ in range(a.repeat)]
         out.update(runs[-1])
         if a.repeat > 1:
-            for key, label in (("ratio_cpu", "plain"), ("ratio_cpu_1thread", "one-thread plain")):
+            # the machine may be shared: the least CPU each side took over the runs is the
+            # steadiest figure (noise only ever adds), the median ratio the second one
+            least = min(r["pipeline"]["cpu_s"] for r in runs)
+            for key, ref, label in (("ratio_cpu", "plain", "plain"),
+                                    ("ratio_cpu_1thread", "plain_1thread", "one-thread plain")):
                 ratios = sorted(r[key] for r in runs)
-                out[key + "_runs"] = ratios
+                best = least / min(r[ref]["cpu_s"] for r in runs)
+                out[key + "_runs"], out[key + "_best"] = ratios, best
                 print(f"ratio to {label} over {a.repeat} runs: {ratios[0]:.2f}-{ratios[-1]:.2f}x "
-                      f"(median {ratios[len(ratios) // 2]:.2f}x)")
+                      f"(median {ratios[len(ratios) // 2]:.2f}x); least CPU of each side: {best:.2f}x")
     if a.parquet_variants:
         out["parquet_variants"] = parquet_variants(sample[0])
         for k, v in out["parquet_variants"].items():

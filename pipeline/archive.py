@@ -65,7 +65,8 @@ PROVENANCE_RECORD = "ss2d.provenance"
 #: on these files (measured in bench/ingest.py).
 ZSTD_LEVEL = -3
 
-COLORS = {"ball": (1.0, 1.0, 1.0), "teammate": (0.15, 0.35, 1.0), "opponent": (1.0, 0.15, 0.15)}
+#: Sphere colours (r, g, b): a zero component is not written (see ``_sphere``).
+COLORS = {"ball": (1.0, 1.0, 1.0), "teammate": (0.0, 0.45, 1.0), "opponent": (1.0, 0.2, 0.0)}
 SIZES = {"ball": 0.5, "teammate": 1.2, "opponent": 1.2}
 
 
@@ -368,15 +369,17 @@ def decode_worlds(datas: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
 
 
 @lru_cache(maxsize=None)
-def _sphere(obj: str, x: float, y: float, alpha: float) -> bytes:
-    """One ``SpherePrimitive`` as the ``spheres`` field of a SceneEntity; every double is
-    written, so that every sphere has the same size."""
-    cls = schema.object_class(obj)
+def _sphere(cls: str, x: float, y: float, alpha: float) -> bytes:
+    """One ``SpherePrimitive`` of an object class as the ``spheres`` field of a SceneEntity.
+    x, y and alpha are always written (they vary per cycle), so that every sphere of a class
+    has the same size; the zero doubles (z, the orientation's x, y, z, a colour's zero
+    components) are left out, as proto3 does - every byte here is written, compressed and
+    checksummed 4776 times a game."""
     r, g, b = COLORS[cls]
     s = SIZES[cls]
-    position = _f64(1, x) + _f64(2, y) + _f64(3, 0.3)
-    pose = _sub(1, position) + _sub(2, _f64(4, 1.0))  # orientation: identity (x = y = z = 0 omitted)
-    color = _f64(1, r) + _f64(2, g) + _f64(3, b) + _f64(4, alpha)
+    position = _f64(1, x) + _f64(2, y)
+    pose = _sub(1, position) + _sub(2, _f64(4, 1.0))  # orientation: identity
+    color = [part for i, v in enumerate((r, g, b)) if v for part in _f64(i + 1, v)] + _f64(4, alpha)
     return b"".join(_sub(9, _sub(1, pose) + _sub(2, _f64(1, s) + _f64(2, s) + _f64(3, s)) + _sub(3, color)))
 
 
@@ -384,27 +387,38 @@ _MARK = {"x": 1.0e300, "y": -1.0e300, "a": 3.0e-300}
 
 
 @lru_cache(maxsize=None)
-def _sphere_layout() -> tuple[int, dict[str, int]]:
-    """Size of one sphere record and where its x, y and alpha doubles lie in it."""
-    rec = _sphere(schema.OBJECTS[0], _MARK["x"], _MARK["y"], _MARK["a"])
+def _sphere_layout(cls: str) -> tuple[int, dict[str, int]]:
+    """Size of one sphere record of a class and where its x, y and alpha doubles lie in it."""
+    rec = _sphere(cls, _MARK["x"], _MARK["y"], _MARK["a"])
     offs = {k: rec.find(struct.pack("<d", v)) for k, v in _MARK.items()}
-    assert all(o > 0 for o in offs.values()) and {len(_sphere(o, 0, 0, 1)) for o in schema.OBJECTS} == {len(rec)}
+    assert all(o > 0 for o in offs.values()) and len(_sphere(cls, 0.0, 0.0, 1.0)) == len(rec)
     return len(rec), offs
 
 
-@lru_cache(maxsize=None)
-def _spheres_template() -> bytes:
-    return b"".join(_sphere(o, 0.0, 0.0, 1.0) for o in schema.OBJECTS)
+def _class_runs() -> list[tuple[str, int, int]]:
+    """``(class, first, end)`` of the runs of ``schema.OBJECTS`` of one class (ball,
+    teammates, opponents)."""
+    runs: list[tuple[str, int, int]] = []
+    for i, o in enumerate(schema.OBJECTS):
+        cls = schema.object_class(o)
+        if runs and runs[-1][0] == cls:
+            runs[-1] = (cls, runs[-1][1], i + 1)
+        else:
+            runs.append((cls, i, i + 1))
+    return runs
 
 
-def _spheres(x: np.ndarray, y: np.ndarray, alpha) -> _Block:
-    """The 23 spheres of one world, ``(rows, 23)`` positions and alpha (a column or 1)."""
-    _, offs = _sphere_layout()
-    template = _spheres_template()
-    fills = {offs["x"]: x, offs["y"]: y}
-    if not np.isscalar(alpha):
-        fills[offs["a"]] = alpha
-    return _Block(template, schema.N_OBJECTS, fills)
+def _spheres(x: np.ndarray, y: np.ndarray, alpha) -> list:
+    """The 23 spheres of one world, ``(rows, 23)`` positions and alpha (a column or 1): one
+    block of equal records per class."""
+    blocks = []
+    for cls, i0, i1 in _class_runs():
+        _, offs = _sphere_layout(cls)
+        fills = {offs["x"]: x[:, i0:i1], offs["y"]: y[:, i0:i1]}
+        if not np.isscalar(alpha):
+            fills[offs["a"]] = alpha[:, i0:i1]
+        blocks.append(_Block(_sphere(cls, 0.0, 0.0, 1.0) * (i1 - i0), i1 - i0, fills))
+    return blocks
 
 
 def _entity_head(ident: str, sec, nsec, ls: int, ln: int) -> list:
@@ -427,8 +441,8 @@ def scene_parts(cube_n: np.ndarray, cube_a: np.ndarray, sec, nsec, ls: int, ln: 
     ny = -np.where(known, cube_n[:, :, 1], 0.0).astype(np.float64)  # y down, as rcssmonitor draws it
     ax = cube_a[:, :, 0].astype(np.float64) + SCENE_OFFSET_X
     ay = -cube_a[:, :, 1].astype(np.float64)
-    noisy = _entity_head("noisy", sec, nsec, ls, ln) + [_spheres(nx, ny, alpha)]
-    accurate = _entity_head("accurate", sec, nsec, ls, ln) + [_spheres(ax, ay, 1.0)]
+    noisy = _entity_head("noisy", sec, nsec, ls, ln) + _spheres(nx, ny, alpha)
+    accurate = _entity_head("accurate", sec, nsec, ls, ln) + _spheres(ax, ay, 1.0)
     return _sub(2, noisy) + _sub(2, accurate)
 
 

@@ -23,6 +23,8 @@ Examples
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import hashlib
 import json
 import os
@@ -40,6 +42,13 @@ from pipeline.problems import Reason
 IO_RETRIES = 3
 IO_BACKOFF_S = 0.2
 REASON_SUFFIX = ".reason.json"
+#: glibc malloc settings for a process that ingests: blocks up to 32 MB (its maximum) come
+#: from the heap, and freed memory stays there up to 512 MB, instead of each file's ~10-30 MB
+#: buffers being mapped fresh and returned to the kernel - which cost ~2500 page faults and
+#: 10-25 ms of system CPU per file (bench/ingest.py, docs/performance.md, "Ingest"). Peak RSS
+#: is the same; a worker's RSS just stays at its peak between files.
+MALLOC_MMAP_THRESHOLD = 32 << 20
+MALLOC_TRIM_THRESHOLD = 512 << 20
 
 
 class PersistentIOError(OSError):
@@ -111,6 +120,19 @@ def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> li
     return removed
 
 
+@functools.cache
+def tune_malloc() -> bool:
+    """Apply ``MALLOC_MMAP_THRESHOLD``/``MALLOC_TRIM_THRESHOLD`` to this process (once; glibc
+    only, elsewhere a no-op). Returns whether it took."""
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # from <malloc.h>
+        return bool(libc.mallopt(m_mmap_threshold, MALLOC_MMAP_THRESHOLD)
+                    and libc.mallopt(m_trim_threshold, MALLOC_TRIM_THRESHOLD))
+    except (OSError, AttributeError):
+        return False
+
+
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -125,6 +147,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
                 compression: str = lake.COMPRESSION) -> dict:
     """Ingest one file. Returns a manifest-shaped dict (see ``pipeline.manifest``) plus
     ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``."""
+    tune_malloc()
     t0, c0 = time.perf_counter(), _cpu()
     wh = Warehouse.at(warehouse_root)
     p = Path(path)
