@@ -28,20 +28,30 @@ import uuid
 from collections import Counter
 from pathlib import Path
 
+# at import, not per run: importing distributed costs ~1 CPU-s, once per process (a served
+# deployment imports it once for all its runs)
+from distributed import Client, LocalCluster, as_completed
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
 from pipeline import lake, manifest
 from pipeline.atomic import remove_stale_temporaries
-from pipeline.ingest_worker import ingest_file, sweep_batch
+from pipeline.ingest_worker import ingest_files, sweep_batch
 from pipeline.paths import Warehouse
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
 FLUSH_EVERY = 100
 FLUSH_SECONDS = 5.0
+#: Files per Dask task, at most: the scheduler and client spend ~5 ms of this process's CPU
+#: per task (about 5 % of a file's work), so large batches go out in groups; small ones one
+#: file a task, with at least ``GROUP_SPREAD`` tasks per worker so that the workers stay even.
+GROUP_MAX = 8
+GROUP_SPREAD = 4
+#: The in-process scheduler's periodic work, lighter: equal tasks need no work stealing (a
+#: 100 ms callback), and no sampling profiler runs in the workers.
 LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.admin.system-monitor.interval": "2s",
-                        "distributed.worker.profile.enabled": False}
+                        "distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False}
 
 
 def safe_batch_id(name: str) -> str:
@@ -93,8 +103,6 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
 def _open_client(dask_address: str | None, workers: int | None):
     import logging
 
-    from distributed import Client, LocalCluster
-
     for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
                  "distributed.worker", "distributed.http.proxy"):
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -108,6 +116,15 @@ def _open_client(dask_address: str | None, workers: int | None):
     dask.config.set(LOCAL_CLUSTER_CONFIG)
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster), cluster
+
+
+def group_size(n_files: int, n_workers: int) -> int:
+    """Files per Dask task: up to ``GROUP_MAX``, and at least ``GROUP_SPREAD`` tasks a worker.
+
+    >>> group_size(12, 2), group_size(1000, 2), group_size(40, 2)
+    (1, 8, 5)
+    """
+    return max(1, min(GROUP_MAX, n_files // (GROUP_SPREAD * max(1, n_workers))))
 
 
 def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
@@ -124,7 +141,6 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                   dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
                   scene: bool = True, compression: str = lake.COMPRESSION, progress: bool = False) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
-    from distributed import as_completed
     from tqdm import tqdm
 
     files, known, interrupted = plan["files"], plan["known"], set(plan["interrupted"])
@@ -148,27 +164,33 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
 
     try:
         names = [Path(f).name for f in files]
-        futures = client.map(ingest_file, files, [batch_id] * len(files), [str(wh.root)] * len(files),
-                             [known.get(n) for n in names], flow_run_id=flow_run_id, mcap=mcap, scene=scene,
-                             compression=compression, pure=False, key=[f"ingest-{uuid.uuid4().hex[:12]}-{i}"
-                                                                      for i in range(len(files))])
-        by_key = {f.key: (f, n) for f, n in zip(futures, names)}
+        n_workers = len(client.scheduler_info()["workers"]) or 1
+        size = group_size(len(files), n_workers)
+        groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
+        run_key = uuid.uuid4().hex[:12]
+        futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
+                             [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
+                             flow_run_id=flow_run_id, mcap=mcap, scene=scene, compression=compression, pure=False,
+                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))])
+        by_key = {f.key: g for f, g in zip(futures, groups)}
         bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
         for fut in as_completed(futures):
-            name = by_key[fut.key][1]
+            group = by_key[fut.key]
             try:
-                res = fut.result()
-            except Exception as exc:  # a bug or a lost worker: the batch goes on, the row says why
-                res = {"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
-                       "message": f"{name}: worker error {type(exc).__name__}: {exc}", "flow_run_id": flow_run_id,
-                       "bytes": None, "bytes_out": 0}
+                group_results = fut.result()
+            except Exception as exc:  # a lost worker: the batch goes on, each file's row says why
+                group_results = [{"batch_id": batch_id, "source_name": names[i], "status": "failed", "reason": None,
+                                  "message": f"{names[i]}: worker error {type(exc).__name__}: {exc}",
+                                  "flow_run_id": flow_run_id, "bytes": None, "bytes_out": 0} for i in group]
             fut.release()
-            res = _adopt(res, known.get(name), interrupted)
-            results.append(res)
-            if res["status"] != "failed" or not known.get(name):
-                # a file that could not be read this time keeps its previous row and outputs
-                pending.append(res)
-            bar.update(1)
+            for i, res in zip(group, group_results):
+                name = names[i]
+                res = _adopt(res, known.get(name), interrupted)
+                results.append(res)
+                if res["status"] != "failed" or not known.get(name):
+                    # a file that could not be read this time keeps its previous row and outputs
+                    pending.append(res)
+            bar.update(len(group))
             if len(pending) >= FLUSH_EVERY or time.monotonic() - last_flush > FLUSH_SECONDS:
                 flush()
         bar.close()

@@ -61,8 +61,9 @@ FIELD_TOPIC = "/field"
 FRAME_ID = "pitch"
 SCENE_OFFSET_X = 2 * schema.PITCH_HALF_LENGTH + 15.0  # accurate pitch to the right of the noisy one
 PROVENANCE_RECORD = "ss2d.provenance"
-#: zstd level of the chunks: level 1 costs about half the CPU of level 3 for 5 % more bytes
-#: on these files (measured in bench/ingest.py).
+#: zstd level of the chunks, by measurement on a real game (docs/performance.md, "Ingest"):
+#: the MCAP stage costs 0.060 CPU-s at level 1, 0.050 at -1, 0.045 at -3 and 0.044 at -5,
+#: for 5.36, 5.49, 5.75 and 7.26 MB.
 ZSTD_LEVEL = -3
 
 #: Sphere colours (r, g, b): a zero component is not written (see ``_sphere``).

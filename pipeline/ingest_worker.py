@@ -203,6 +203,22 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     return done(status=status)
 
 
+def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: list[dict | None], **kw) -> list[dict]:
+    """``ingest_file`` of several files in a row: one Dask task for a group of files, so that
+    the scheduler's ~5 ms per task is paid once per group. A file whose ingest raises (a bug:
+    bad input never raises) gets a ``failed`` row naming the error; the others go on."""
+    out = []
+    for path, known in zip(paths, knowns):
+        try:
+            out.append(ingest_file(path, batch_id, warehouse_root, known, **kw))
+        except Exception as exc:  # noqa: BLE001 - reported in the file's manifest row
+            name = Path(path).name
+            out.append({"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
+                        "message": f"{name}: worker error {type(exc).__name__}: {exc}",
+                        "flow_run_id": kw.get("flow_run_id"), "bytes": None, "bytes_out": 0})
+    return out
+
+
 def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None, *, mcap: bool,
                    scene: bool, compression: str) -> dict:
     prov = {"source_name": md["source_name"], "sha256": md["sha256"], "layout": md["layout"],

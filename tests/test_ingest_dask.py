@@ -70,7 +70,13 @@ def external_cluster(tmp_path):
                 p.wait()
 
 
-def test_external_scheduler_two_workers(prefect_harness, external_cluster, tmp_path):
+def test_external_scheduler_two_workers(prefect_harness, external_cluster, tmp_path, monkeypatch):
+    """Files go out in groups (here two tasks of three files, as a large batch would): every
+    file still gets its own manifest row, and both workers take a group."""
+    import flows.ingest as fi
+
+    monkeypatch.setattr(fi, "GROUP_SPREAD", 1)
+    assert fi.group_size(6, 2) == 3
     batch = tmp_path / "b4"
     expect = make_mixed_batch(batch, 6, bad=False)
     report = run_flow(batch, tmp_path / "wh", external_cluster)

@@ -63,3 +63,25 @@ def test_two_names_same_content_share_a_partition(tmp_path):
     iw.sweep_batch(Warehouse.at(root), "b", {ra2["parquet_path"], ra2["mcap_path"], rb["parquet_path"],
                                              rb["mcap_path"]})
     assert Path(rb["parquet_path"]).exists() and Path(ra2["parquet_path"]).exists()
+
+
+def test_ingest_files_isolates_a_failing_file(tmp_path):
+    """A group of files in one task: a good file, a bad one (quarantined) and one whose ingest
+    raises (here a malformed manifest row) each get their own row; the group goes on."""
+    (code, data) = next(iter(bad_files().values()))
+    paths = []
+    for i, content in enumerate((good_variant(0), data, good_variant(1))):
+        f = tmp_path / good_name(i)
+        f.write_bytes(content)
+        paths.append(str(f))
+    rows = iw.ingest_files(paths, "b", str(tmp_path / "wh"), [None, None, "not a manifest row"], flow_run_id="r")
+    assert [r["source_name"] for r in rows] == [Path(p).name for p in paths]
+    assert [r["status"] for r in rows] == ["ingested", "quarantined", "failed"]
+    assert rows[1]["reason"] == code.value
+    assert "worker error AttributeError" in rows[2]["message"] and rows[2]["flow_run_id"] == "r"
+
+
+def test_tune_malloc_takes_on_glibc():
+    import platform
+
+    assert iw.tune_malloc() is (platform.system() == "Linux" and platform.libc_ver()[0] == "glibc")
