@@ -291,15 +291,17 @@ class _Packer:
     def __init__(self, parts: list):
         self.size = _size(parts)
         self.template = np.zeros(self.size, dtype=np.uint8)
-        self.fills: list[tuple[int, np.ndarray, int]] = []  # (offset, (rows, k) values, stride)
+        # (offset, (rows, k) values, dtype written, stride): a column part as its own dtype, a
+        # block's fields as the doubles they are in the record, whatever the values' dtype
+        self.fills: list[tuple[int, np.ndarray, np.dtype, int]] = []
         o = 0
         for p in parts:
             if isinstance(p, np.ndarray):
-                self.fills.append((o, p, p.itemsize))
+                self.fills.append((o, p, p.dtype, p.itemsize))
             else:
                 self.template[o:o + len(p)] = np.frombuffer(p if isinstance(p, bytes) else p.template, dtype=np.uint8)
                 if isinstance(p, _Block):
-                    self.fills += [(o + off, v, len(p) // p.n) for off, v in p.fills.items()]
+                    self.fills += [(o + off, v, np.dtype("<f8"), len(p) // p.n) for off, v in p.fills.items()]
             o += _plen(p)
 
     def rows(self, lo: int, hi: int) -> np.ndarray:
@@ -308,8 +310,8 @@ class _Packer:
         out = np.empty((n, self.size), dtype=np.uint8)
         out[:] = self.template
         if n:
-            for offset, values, stride in self.fills:
-                view = np.ndarray((n, values.shape[1]), dtype=values.dtype, buffer=out, offset=offset,
+            for offset, values, dtype, stride in self.fills:
+                view = np.ndarray((n, values.shape[1]), dtype=dtype, buffer=out, offset=offset,
                                   strides=(self.size, stride))
                 view[...] = values[lo:hi]
         return out
@@ -435,7 +437,7 @@ def scene_parts(cube_n: np.ndarray, cube_a: np.ndarray, sec, nsec, ls: int, ln: 
     to the right. An unknown noisy object is drawn transparent at the centre spot, so that
     every message has the same shape; a noisy player fades with its pos_count."""
     known = ~np.isnan(cube_n[:, :, 0])
-    alpha = np.clip(1.0 - np.nan_to_num(cube_n[:, :, 2], nan=0.0) / schema.FORGET_COUNT, 0.25, 1.0)
+    alpha = np.clip(1.0 - np.nan_to_num(cube_n[:, :, 2].astype(np.float64), nan=0.0) / schema.FORGET_COUNT, 0.25, 1.0)
     alpha[:, 0] = 1.0  # the ball's pos_count is not a staleness to fade with
     alpha[~known] = 0.0
     nx = np.where(known, cube_n[:, :, 0], 0.0).astype(np.float64)

@@ -107,7 +107,11 @@ def test_scene_messages_are_scene_updates(tmp_path, golden_path):
             if np.isnan(cube_n[r, i, 0]):
                 assert sp.color.a == 0.0
             else:
-                assert sp.pose.position.x == np.float64(cube_n[r, i, 0]) and sp.color.a >= 0.25
+                # every double exactly what was meant (a float32 written into a double's slot
+                # once gave alpha 1.0000002 here, which Python readers took without a word)
+                want = 1.0 if i == 0 else min(1.0, max(0.25, 1.0 - float(cube_n[r, i, 2]) / schema.FORGET_COUNT))
+                assert sp.pose.position.x == np.float64(cube_n[r, i, 0]) and sp.color.a == want
+                assert sp.pose.position.y == -np.float64(cube_n[r, i, 1])
     # teammates blue, opponents red
     accurate = frames[0][1].entities[1]
     assert accurate.spheres[1].color.b > accurate.spheres[1].color.r
