@@ -2,6 +2,7 @@
 schema over the same files, in the same run.
 
     python bench/ingest.py BATCH_DIR [--workers 2] [--no-mcap] [--compression snappy] [--repeat 3]
+    python bench/ingest.py BATCH_DIR --no-flow --interleave 5 [--no-mcap]   # the steadiest ratio
     python bench/ingest.py BATCH_DIR --no-flow --parquet-variants   # Parquet write options compared
     python bench/ingest.py --make 30 --out /tmp/bench-batch     # a batch from the real files
 
@@ -39,6 +40,8 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
 
 REAL = Path("/work/shared/data/real")
+#: ``--scene-every`` (default ``pipeline.archive.SCENE_EVERY``), set by ``main``
+SCENE_EVERY = None
 
 
 def cpu() -> float:
@@ -123,6 +126,8 @@ def stages(path: Path, *, mcap: bool, compression: str) -> dict:
         if mcap:
             t("mcap worlds", lambda: archive.write_archive(gf.table, tmp / "w.mcap", {}, scene=False))
             t("mcap worlds+scene", lambda: archive.write_archive(gf.table, tmp / "s.mcap", {}, scene=True))
+            t("mcap worlds+scene every cycle", lambda: archive.write_archive(gf.table, tmp / "s1.mcap", {}, scene=True,
+                                                                            scene_every=1))
     shutil.rmtree(tmp, ignore_errors=True)
     return {k: round(v, 4) for k, v in best.items()}
 
@@ -175,7 +180,8 @@ def pipeline_serial(files: list[Path], *, mcap: bool, compression: str) -> dict:
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-serial-"))
     c0, t0 = cpu(), time.perf_counter()
-    res = [ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression) for f in files]
+    res = [ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
+           for f in files]
     out = {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": sum(r["rows"] or 0 for r in res),
            "statuses": sorted({r["status"] for r in res}),
            "parquet_bytes": sum(r["parquet_bytes"] or 0 for r in res),
@@ -190,7 +196,7 @@ def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict
     tmp = Path(tempfile.mkdtemp(prefix="bench-flow-"))
     try:
         rep = ingest(batch_dir=str(batch), warehouse_root=str(tmp), workers=workers, mcap=mcap,
-                     compression=compression, progress=False)
+                     compression=compression, scene_every=SCENE_EVERY, progress=False)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     keys = ("files_seen", "counts", "rows", "bytes_in", "bytes_out", "parquet_bytes", "mcap_bytes", "wall_s",
@@ -201,6 +207,17 @@ def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    global SCENE_EVERY
+    from pipeline import archive
+
+    SCENE_EVERY = archive.SCENE_EVERY
+    if argv[:1] == ["--interleaved-child"]:  # the child of interleaved_comparison
+        n, m, comp, every, *files = argv[1:]
+        SCENE_EVERY = int(every)
+        paths = [Path(f) for f in files]
+        interleaved(paths[:1], 1, mcap=m == "1", compression=comp)
+        print(json.dumps(interleaved(paths, int(n), mcap=m == "1", compression=comp)))
+        return 0
     if argv[:1] == ["--plain-only"]:  # the child of plain_parse_one_thread
         files = [Path(f) for f in argv[1:]]
         plain_parse(files[:1])
@@ -213,10 +230,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-mcap", action="store_true")
     ap.add_argument("--compression", default=None, choices=["snappy", "zstd"])
+    ap.add_argument("--scene-every", type=int, default=None, help="scene message every K cycles (default: the pipeline's)")
     ap.add_argument("--no-flow", action="store_true", help="skip the Prefect/Dask run")
     ap.add_argument("--no-serial", action="store_true", help="only the Prefect/Dask run")
     ap.add_argument("--serial-files", type=int, default=12, help="files for the serial CPU comparison")
     ap.add_argument("--repeat", type=int, default=1, help="repeat the serial comparison (noisy machine)")
+    ap.add_argument("--interleave", type=int, default=0,
+                    help="instead: each file N times, plain and ingest alternating, least CPU per file")
     ap.add_argument("--parquet-variants", action="store_true", help="also compare Parquet write options")
     ap.add_argument("--json", help="also write the figures to this JSON file")
     a = ap.parse_args(argv)
@@ -224,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     from pipeline import lake
 
     compression = a.compression or lake.COMPRESSION
+    SCENE_EVERY = a.scene_every or SCENE_EVERY
     mcap = not a.no_mcap
     made = None
     if a.batch_dir:
@@ -237,7 +258,9 @@ def main(argv: list[str] | None = None) -> int:
           f"mcap={mcap} compression={compression}", flush=True)
 
     out = {"files": len(files), "mcap": mcap, "compression": compression}
-    if not a.no_serial:
+    if a.interleave and not a.no_serial:
+        out["interleaved"] = interleaved_comparison(sample, a.interleave, mcap=mcap, compression=compression)
+    elif not a.no_serial:
         runs = [serial_comparison(sample, mcap=mcap, compression=compression) for _ in range(a.repeat)]
         out.update(runs[-1])
         if a.repeat > 1:
@@ -265,6 +288,55 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=str))
     return 0
+
+
+def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> dict:
+    """Each file ``n`` times, plain parse and ingest alternating; per side the sum over files
+    of each file's least CPU. On a shared machine noise only ever adds CPU, so the least of
+    several tries is the steadiest estimate, and alternating exposes both sides to the same
+    conditions."""
+    import polars as pl
+
+    from pipeline.ingest_worker import ingest_file
+
+    sch = polars_schema()
+    plain = {f: [] for f in files}
+    ingest = {f: [] for f in files}
+    for rep in range(n):
+        tmp = Path(tempfile.mkdtemp(prefix="bench-il-"))  # fresh outputs: no rename over a file
+        for f in files:
+            c = cpu()
+            pl.read_csv(f, has_header=False, schema=sch, null_values=["nan"])
+            plain[f].append(cpu() - c)
+            c = cpu()
+            ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
+            ingest[f].append(cpu() - c)
+        shutil.rmtree(tmp, ignore_errors=True)
+    p, i = sum(min(v) for v in plain.values()), sum(min(v) for v in ingest.values())
+    return {"tries": n, "plain_cpu_s": p, "ingest_cpu_s": i, "ratio": i / p,
+            "plain_median_s": sum(sorted(v)[len(v) // 2] for v in plain.values()),
+            "ingest_median_s": sum(sorted(v)[len(v) // 2] for v in ingest.values())}
+
+
+def interleaved_comparison(sample: list[Path], n: int, *, mcap: bool, compression: str) -> dict:
+    """``interleaved`` here (polars with its default threads) and in a child process with one
+    polars thread."""
+    import subprocess
+
+    # warm up imports and caches on one file so that neither side pays them
+    interleaved(sample[:1], 1, mcap=mcap, compression=compression)
+    here = interleaved(sample, n, mcap=mcap, compression=compression)
+    env = {**os.environ, "POLARS_MAX_THREADS": "1"}
+    args = [sys.executable, __file__, "--interleaved-child", str(n), "1" if mcap else "0", compression,
+            str(SCENE_EVERY), *map(str, sample)]
+    one = json.loads(subprocess.run(args, env=env, check=True, capture_output=True, text=True)
+                     .stdout.strip().splitlines()[-1])
+    goal = 2.0 if mcap else 1.3
+    for label, r in (("polars, default threads", here), ("polars, one thread", one)):
+        print(f"interleaved x{n}, least CPU per file, {label}: plain {r['plain_cpu_s']:.3f} CPU-s, ingest "
+              f"{r['ingest_cpu_s']:.3f} CPU-s -> {r['ratio']:.2f}x (medians: "
+              f"{r['ingest_median_s'] / r['plain_median_s']:.2f}x; goal {goal}x)", flush=True)
+    return {"default_threads": here, "one_thread": one}
 
 
 def serial_comparison(sample: list[Path], *, mcap: bool, compression: str) -> dict:

@@ -35,7 +35,7 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
-from pipeline import lake, manifest
+from pipeline import archive, lake, manifest
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.ingest_worker import ingest_files, sweep_batch
 from pipeline.paths import Warehouse
@@ -139,7 +139,8 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
 def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
                   dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-                  scene: bool = True, compression: str = lake.COMPRESSION, progress: bool = False) -> list[dict]:
+                  scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
+                  progress: bool = False) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -170,7 +171,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         run_key = uuid.uuid4().hex[:12]
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
-                             flow_run_id=flow_run_id, mcap=mcap, scene=scene, compression=compression, pure=False,
+                             flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
+                             compression=compression, pure=False,
                              key=[f"ingest-{run_key}-{j}" for j in range(len(groups))])
         by_key = {f.key: g for f, g in zip(futures, groups)}
         bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
@@ -301,7 +303,8 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 @flow(name="ingest", log_prints=True)
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
            dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-           scene: bool = True, compression: str = lake.COMPRESSION, progress: bool = False) -> dict:
+           scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
+           progress: bool = False) -> dict:
     """Ingest one AutoTest batch directory.
 
     Parameters
@@ -312,6 +315,7 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     dask_address : ``tcp://host:8786`` of an existing Dask scheduler; default a LocalCluster
         of ``workers`` process workers (default one per CPU).
     mcap, scene : write the MCAP archive, and its Foxglove scene topic.
+    scene_every : a scene message every k cycles (default ``archive.SCENE_EVERY``; 1 = every cycle).
     compression : Parquet compression (``snappy`` or ``zstd``).
     progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
 
@@ -329,7 +333,7 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, compression=compression, progress=progress)
+                            scene=scene, scene_every=scene_every, compression=compression, progress=progress)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
                           stale_temporaries=plan["stale_temporaries"])

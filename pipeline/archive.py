@@ -61,6 +61,11 @@ FIELD_TOPIC = "/field"
 FRAME_ID = "pitch"
 SCENE_OFFSET_X = 2 * schema.PITCH_HALF_LENGTH + 15.0  # accurate pitch to the right of the noisy one
 PROVENANCE_RECORD = "ss2d.provenance"
+#: ``/scene`` has a message every SCENE_EVERY cycles (5 Hz): the scene is three quarters of
+#: an archive's bytes, and at every cycle it costs ~0.2x the plain parse's CPU more
+#: (docs/performance.md, "Ingest"). ``scene_every=1`` (``ss2d ingest --scene-every 1``, the
+#: flow's parameter) gives a scene per cycle; the world topics always have one.
+SCENE_EVERY = 2
 #: zstd level of the chunks, by measurement on a real game (docs/performance.md, "Ingest"):
 #: the MCAP stage costs 0.060 CPU-s at level 1, 0.050 at -1, 0.045 at -3 and 0.044 at -5,
 #: for 5.36, 5.49, 5.75 and 7.26 MB.
@@ -614,22 +619,29 @@ class LeanMcapWriter:
         if parts:
             self._chunk(b"".join(parts), index, t0, t1)
 
-    def add_rows(self, blob, offsets: np.ndarray, times: np.ndarray, slots: list[tuple[int, int]]) -> None:
+    def add_rows(self, blob, offsets: np.ndarray, slots: list[tuple[int, int, np.ndarray]]) -> None:
         """Rows of ready message records: row ``r`` is ``blob[offsets[r]:offsets[r + 1]]`` and
-        holds one message record (header included) of each channel of ``slots`` at the given
-        offset within the row, all at log time ``times[r]``. Chunks are cut between rows."""
+        holds, for each ``(channel, offset, times)`` of ``slots``, one message record (header
+        included) at that offset within the row with log time ``times[r]``; records within a
+        row and rows are in log-time order. Chunks are cut between rows."""
         mv = memoryview(blob).cast("B")
         offsets = np.asarray(offsets, dtype=np.int64)
-        times = np.asarray(times, dtype=np.int64)
-        rows, s = len(times), 0
+        slots = [(ch, off, np.asarray(t, dtype=np.int64)) for ch, off, t in slots]
+        rows, s = len(offsets) - 1, 0
         cut = offsets.tolist()  # bisect on a list: np.searchsorted cost ~0.2 ms a call here
         while s < rows:
             e = bisect.bisect_left(cut, cut[s] + self.chunk_size, lo=s)
             e = min(max(e, s + 1), rows)
             start = offsets[s:e] - offsets[s]
-            index = {ch: np.stack([times[s:e], start + off], axis=1) for ch, off in slots}
+            entries: dict[int, list[np.ndarray]] = {}
+            for ch, off, t in slots:
+                entries.setdefault(ch, []).append(np.stack([t[s:e], start + off], axis=1))
+            index = {}
+            for ch, parts in entries.items():
+                arr = parts[0] if len(parts) == 1 else np.concatenate(parts)
+                index[ch] = arr if len(parts) == 1 else arr[np.argsort(arr[:, 0], kind="stable")]
             raw = mv[offsets[s]:offsets[e]]
-            self._chunk(raw, index, int(times[s]), int(times[e - 1]))
+            self._chunk(raw, index, min(int(t[s]) for _c, _o, t in slots), max(int(t[e - 1]) for _c, _o, t in slots))
             s = e
 
     def _chunk(self, raw, index: dict, t0: int, t1: int) -> None:
@@ -687,31 +699,48 @@ def _header_parts(channel: int, size: int, seq: np.ndarray, times: np.ndarray) -
 
 
 def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickoff_time=None,
-                  scene: bool = True) -> dict:
+                  scene: bool = True, scene_every: int = SCENE_EVERY) -> dict:
     """Write one game's archive atomically. Returns ``{"path", "bytes", "messages"}`` where
-    ``messages`` counts the per-cycle messages of each world topic.
+    ``messages`` counts the per-cycle messages of each world topic; ``/scene`` has a message
+    every ``scene_every`` cycles (the first cycle's, then every k-th).
 
-    Every cycle's messages (``/noisy``, ``/accurate``, ``/scene``), MCAP record headers
-    included, are one fixed-size row per cycle, built with numpy for one chunk's rows at a
-    time."""
+    The records (MCAP message headers included) of ``scene_every`` consecutive cycles - their
+    ``/noisy`` and ``/accurate`` messages and the first one's ``/scene`` - make one fixed-size
+    row, built with numpy one chunk's rows at a time; a last, shorter group of cycles is a
+    row of its own kind."""
     path = Path(path)
     cycles = table.column("cycle").to_numpy().astype(np.int64)
     rows = len(cycles)
     base = time_base_ns(kickoff_time, int(cycles[0]) if rows else 0)
     times = base + cycles * CYCLE_NS
     cubes = {w: world_cube(table, w) for w in schema.WORLDS}
-    worlds = {w: world_parts(cubes[w], cycles) for w in schema.WORLDS}
-    wsize = _size(worlds["n"])
     with_scene = scene and rows > 0
+    k = max(1, int(scene_every)) if with_scene else 1
     seq = np.arange(rows, dtype=np.int64)
-    # channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field
-    parts = (_header_parts(1, wsize, seq, times) + worlds["n"]
-             + _header_parts(2, wsize, seq, times) + worlds["a"])
-    if with_scene:
-        sec, nsec = np.divmod(times, 1_000_000_000)
-        sp = scene_parts(cubes["n"], cubes["a"], sec, nsec, *stamp_widths(times))
-        parts += _header_parts(3, _size(sp), seq, times) + sp
-    slots = [(1, 0), (2, 31 + wsize)] + ([(3, 2 * (31 + wsize))] if with_scene else [])
+    sec, nsec = np.divmod(times, 1_000_000_000)
+    widths = stamp_widths(times)
+    wsize = _size(world_parts(cubes["n"][:0], cycles[:0]))
+
+    def group(idxs: list[slice]) -> tuple[list, list]:
+        """Parts and slots of rows whose j-th cycles are ``idxs[j]`` (slices: views, not copies,
+        of the cubes); channel ids: 1 /noisy, 2 /accurate, 3 /scene, 4 /field."""
+        parts, slots, off = [], [], 0
+        for j, idx in enumerate(idxs):
+            for ch, w in ((1, "n"), (2, "a")):
+                parts += _header_parts(ch, wsize, seq[idx], times[idx]) + world_parts(cubes[w][idx], cycles[idx])
+                slots.append((ch, off, times[idx]))
+                off += 31 + wsize
+            if j == 0 and with_scene:
+                sp = scene_parts(cubes["n"][idx], cubes["a"][idx], sec[idx], nsec[idx], *widths)
+                parts += _header_parts(3, _size(sp), seq[idx] // k, times[idx]) + sp
+                slots.append((3, off, times[idx]))
+                off += 31 + _size(sp)
+        return parts, slots
+
+    full = rows // k
+    kinds = [group([slice(j, full * k, k) for j in range(k)])] if full else []
+    if rows > full * k:
+        kinds.append(group([slice(full * k + j, full * k + j + 1) for j in range(rows - full * k)]))
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         w = LeanMcapWriter(f, chunk_size=CHUNK_SIZE, level=ZSTD_LEVEL,
                            library=f"ss2d-denoise {schema.PIPELINE_VERSION}")
@@ -720,18 +749,21 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
             w.channel(cid, 1, TOPICS[wd], "protobuf", {"world": schema.WORLD_LABELS[wd]})
         if with_scene:
             w.schema(2, SCENE_SCHEMA_NAME, "protobuf", scene_descriptor())
-            w.channel(3, 2, SCENE_TOPIC, "protobuf")
+            w.channel(3, 2, SCENE_TOPIC, "protobuf", {"every_cycles": str(k)})
             w.channel(4, 2, FIELD_TOPIC, "protobuf")
             # the pitch once, at the first cycle, in a chunk of its own
             w.add_messages([4], [0], [int(times[0])], [field_message(int(times[0]))])
         # one chunk's rows at a time: each ~1 MB block is built, compressed and checksummed
         # while it is in cache, and no array of the whole game's records is ever made
-        packer = _Packer(parts)
-        per_chunk = max(1, CHUNK_SIZE // packer.size)
-        for lo in range(0, rows, per_chunk):
-            block = packer.rows(lo, min(lo + per_chunk, rows))
-            w.add_rows(block.reshape(-1), np.arange(len(block) + 1) * block.shape[1], times[lo:lo + len(block)],
-                       slots)
+        for parts, slots in kinds:
+            packer = _Packer(parts)
+            n = len(slots[0][2])
+            per_chunk = max(1, CHUNK_SIZE // packer.size)
+            for lo in range(0, n, per_chunk):
+                hi = min(lo + per_chunk, n)
+                block = packer.rows(lo, hi)
+                w.add_rows(block.reshape(-1), np.arange(hi - lo + 1) * packer.size,
+                           [(ch, off, t[lo:hi]) for ch, off, t in slots])
         w.metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
         w.finish()
     return {"path": str(path), "bytes": path.stat().st_size, "messages": rows}

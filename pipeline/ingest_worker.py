@@ -144,6 +144,7 @@ def _cpu() -> float:
 
 def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | None = None, *,
                 flow_run_id: str | None = None, mcap: bool = True, scene: bool = True,
+                scene_every: int = archive.SCENE_EVERY,
                 compression: str = lake.COMPRESSION) -> dict:
     """Ingest one file. Returns a manifest-shaped dict (see ``pipeline.manifest``) plus
     ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``."""
@@ -191,7 +192,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     status = plan_status(known, sha, ok=gf.ok)
     try:
         if gf.ok:
-            written = _write_outputs(gf, md, wh, batch_id, flow_run_id, mcap=mcap, scene=scene,
+            written = _write_outputs(gf, md, wh, batch_id, flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
                                      compression=compression)
             out.update(written)
         else:
@@ -220,7 +221,7 @@ def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: l
 
 
 def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None, *, mcap: bool,
-                   scene: bool, compression: str) -> dict:
+                   scene: bool, scene_every: int, compression: str) -> dict:
     prov = {"source_name": md["source_name"], "sha256": md["sha256"], "layout": md["layout"],
             "flow_run_id": flow_run_id, "observer_unum": md["observer_unum"], "kickoff_time": md["kickoff_time"],
             "server_port": md["server_port"]}
@@ -231,7 +232,7 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
                 "rows": str(gf.table.num_rows)}
         dest = wh.archive_file(batch_id, gf.game_id)
         a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, full, kickoff_time=md["kickoff_time"],
-                                                        scene=scene))
+                                                        scene=scene, scene_every=scene_every))
         out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"])
         out["bytes_out"] += a["bytes"]
     return out

@@ -4,6 +4,7 @@ world, read back equal to the frames; a Foxglove SceneUpdate topic."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from pipeline import archive, schema
@@ -19,24 +20,46 @@ def _write(tmp_path, golden_path, **kw):
     return gf, path, res
 
 
-def test_round_trip_equals_frames(tmp_path, golden_path):
-    gf, path, res = _write(tmp_path, golden_path)
-    rows = gf.table.num_rows
+@pytest.mark.parametrize("every,rows", [(1, 400), (2, 399), (3, 400), (archive.SCENE_EVERY, 400)])
+def test_round_trip_equals_frames(tmp_path, golden_path, every, rows):
+    """World topics: one message per cycle, read back equal to the frames; ``/scene`` every
+    ``every`` cycles (the first, then every k-th, a last shorter group included), every
+    message in log-time order through the chunk and message indexes."""
+    import io
+
+    from mcap.reader import SeekingReader
+
+    gf = read_game(golden_path)
+    table = gf.table.slice(0, rows)
+    path = tmp_path / "g.mcap"
+    md = gf.metadata()
+    res = archive.write_archive(table, path, {"source_name": md["source_name"], "sha256": gf.sha256},
+                                kickoff_time=md["kickoff_time"], scene_every=every)
     assert res["messages"] == rows
     summ = archive.archive_summary(path)
-    assert summ["messages"]["/noisy"] == summ["messages"]["/accurate"] == summ["messages"]["/scene"] == rows
-    assert summ["messages"]["/field"] == 1
+    n_scene = -(-rows // every)
+    assert summ["messages"]["/noisy"] == summ["messages"]["/accurate"] == rows
+    assert summ["messages"]["/scene"] == n_scene and summ["messages"]["/field"] == 1
     assert summ["compression"] == ["zstd"] and summ["chunks"] >= 1
     assert summ["provenance"]["sha256"] == gf.sha256
-    cycles = gf.table.column("cycle").to_numpy()
+    cycles = table.column("cycle").to_numpy()
     for w in schema.WORLDS:
         c, t, cube = archive.read_world(path, w)
         assert np.array_equal(c, cycles)
-        ref = archive.world_cube(gf.table, w)
+        ref = archive.world_cube(table, w)
         assert np.array_equal(np.isnan(cube), np.isnan(ref))
         assert np.array_equal(np.nan_to_num(cube), np.nan_to_num(ref))  # float32 stored exactly
         # log time from the cycle: 100 ms per cycle
         assert np.all(np.diff(t) == np.diff(c) * archive.CYCLE_NS)
+    data = path.read_bytes()
+    msgs = [(ch.topic, m.log_time, m.sequence) for _s, ch, m in
+            SeekingReader(io.BytesIO(data), validate_crcs=True).iter_messages(log_time_order=True)]
+    assert len(msgs) == 2 * rows + n_scene + 1
+    assert [t for _tp, t, _q in msgs] == sorted(t for _tp, t, _q in msgs)
+    scene = [(t, q) for tp, t, q in msgs if tp == archive.SCENE_TOPIC]
+    _c, t_world, _cube = archive.read_world(path, "n")
+    assert [t for t, _q in scene] == t_world[::every].tolist()
+    assert [q for _t, q in scene] == list(range(n_scene))
 
 
 def _classes_from_file(path):
@@ -77,7 +100,7 @@ def test_schemas_derive_from_pipeline_schema(tmp_path, golden_path):
 
 
 def test_scene_messages_are_scene_updates(tmp_path, golden_path):
-    gf, path, _ = _write(tmp_path, golden_path)
+    gf, path, _ = _write(tmp_path, golden_path, scene_every=1)
     _summary, classes = _classes_from_file(path)
     scene = classes[archive.SCENE_SCHEMA_NAME]
     with open(path, "rb") as f:
@@ -135,7 +158,7 @@ def test_file_structure_is_valid_mcap(tmp_path, golden_path):
     from mcap.reader import NonSeekingReader, SeekingReader
     from mcap.stream_reader import StreamReader
 
-    gf, path, _ = _write(tmp_path, golden_path)
+    gf, path, _ = _write(tmp_path, golden_path, scene_every=1)
     data = path.read_bytes()
     kinds = Counter(type(r).__name__ for r in StreamReader(io.BytesIO(data), validate_crcs=True).records)
     assert kinds["Header"] == kinds["Footer"] == kinds["DataEnd"] == kinds["Statistics"] == 1
@@ -159,7 +182,7 @@ def test_every_row_size_decodes(tmp_path, golden_path):
     with and without a kick-off time; an empty and a one-row table write valid files."""
     gf = read_game(golden_path)
     path = tmp_path / "t0.mcap"
-    archive.write_archive(gf.table, path, {}, kickoff_time=None)
+    archive.write_archive(gf.table, path, {}, kickoff_time=None, scene_every=1)
     _summary, classes = _classes_from_file(path)
     scene = classes[archive.SCENE_SCHEMA_NAME]
     sizes, nanos = set(), set()

@@ -52,11 +52,12 @@ def run(args) -> int:
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     from flows.ingest import format_report, ingest
 
-    from pipeline import lake
+    from pipeline import archive, lake
 
     report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                     dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
-                    scene=not args.no_scene, compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
+                    scene=not args.no_scene, scene_every=args.scene_every or archive.SCENE_EVERY,
+                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
@@ -76,6 +77,9 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
     p.add_argument("--no-mcap", action="store_true", help="skip the MCAP archive")
     p.add_argument("--no-scene", action="store_true", help="MCAP without the Foxglove scene topic")
+    p.add_argument("--scene-every", type=int, default=None, metavar="K",
+                   help="a scene message every K cycles (default pipeline.archive.SCENE_EVERY, 2: 5 Hz; "
+                        "1: every cycle)")
     p.add_argument("--compression", choices=["snappy", "zstd"], default=None,
                    help="Parquet compression (default: pipeline.lake.COMPRESSION)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
