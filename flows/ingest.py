@@ -4,12 +4,13 @@ quarantine + one manifest row per file, and a per-batch report (Prefect artifact
 Orchestration is coarse on purpose: a Prefect task costs ~165 ms of CPU on a Dask or
 process runner here, a Dask item ~2 ms. So the flow has three tasks on the default thread
 runner - ``plan_batch`` (clean stale temporaries, list files, read the manifest),
-``process_files`` (one task that fans the files out with ``distributed.Client.map`` and
-upserts manifest rows as results arrive) and ``publish_report`` - and per-file outcomes live
-in the manifest and the report, never in task runs.
+``process_files`` (one task that fans the files out with ``distributed.Client.map``, in
+groups of up to ``GROUP_MAX`` files per Dask task, and upserts manifest rows as results
+arrive) and ``publish_report`` - and per-file outcomes live in the manifest and the report,
+never in task runs.
 
 The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
-small dicts). Only this process writes to DuckDB.
+small dicts; ``ingest_files`` runs a group). Only this process writes to DuckDB.
 
 Examples
 --------
