@@ -77,14 +77,19 @@ def polars_schema():
     return {c.name: m.get(str(c.type), pl.String) for c in LAYOUTS["A"].file_columns}
 
 
-def plain_parse(files: list[Path]) -> dict:
+def plain_read(path: Path, sch: dict):
+    """The reference: a plain ``polars.read_csv`` with an explicit schema."""
     import polars as pl
 
+    return pl.read_csv(path, has_header=False, schema=sch, null_values=["nan"])
+
+
+def plain_parse(files: list[Path]) -> dict:
     sch = polars_schema()
     c0, t0 = cpu(), time.perf_counter()
     rows = 0
     for f in files:
-        rows += pl.read_csv(f, has_header=False, schema=sch, null_values=["nan"]).height
+        rows += plain_read(f, sch).height
     return {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": rows}
 
 
@@ -295,8 +300,6 @@ def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> d
     of each file's least CPU. On a shared machine noise only ever adds CPU, so the least of
     several tries is the steadiest estimate, and alternating exposes both sides to the same
     conditions."""
-    import polars as pl
-
     from pipeline.ingest_worker import ingest_file
 
     sch = polars_schema()
@@ -306,7 +309,7 @@ def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> d
         tmp = Path(tempfile.mkdtemp(prefix="bench-il-"))  # fresh outputs: no rename over a file
         for f in files:
             c = cpu()
-            pl.read_csv(f, has_header=False, schema=sch, null_values=["nan"])
+            plain_read(f, sch)
             plain[f].append(cpu() - c)
             c = cpu()
             ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)

@@ -38,7 +38,7 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from pipeline import archive, lake, manifest
 from pipeline.atomic import remove_stale_temporaries
-from pipeline.ingest_worker import ingest_files, sweep_batch
+from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
 from pipeline.paths import Warehouse
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -182,9 +182,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             try:
                 group_results = fut.result()
             except Exception as exc:  # a lost worker: the batch goes on, each file's row says why
-                group_results = [{"batch_id": batch_id, "source_name": names[i], "status": "failed", "reason": None,
-                                  "message": f"{names[i]}: worker error {type(exc).__name__}: {exc}",
-                                  "flow_run_id": flow_run_id, "bytes": None, "bytes_out": 0} for i in group]
+                group_results = [worker_error_row(batch_id, names[i], exc, flow_run_id) for i in group]
             fut.release()
             for i, res in zip(group, group_results):
                 name = names[i]

@@ -213,11 +213,16 @@ def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: l
         try:
             out.append(ingest_file(path, batch_id, warehouse_root, known, **kw))
         except Exception as exc:  # noqa: BLE001 - reported in the file's manifest row
-            name = Path(path).name
-            out.append({"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
-                        "message": f"{name}: worker error {type(exc).__name__}: {exc}",
-                        "flow_run_id": kw.get("flow_run_id"), "bytes": None, "bytes_out": 0})
+            out.append(worker_error_row(batch_id, Path(path).name, exc, kw.get("flow_run_id")))
     return out
+
+
+def worker_error_row(batch_id: str, name: str, exc: BaseException, flow_run_id: str | None) -> dict:
+    """The result of a file whose ingest raised or whose worker was lost: ``failed``, with the
+    error in the message (no reason code: not the file's fault)."""
+    return {"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
+            "message": f"{name}: worker error {type(exc).__name__}: {exc}", "flow_run_id": flow_run_id,
+            "bytes": None, "bytes_out": 0}
 
 
 def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None, *, mcap: bool,

@@ -24,7 +24,7 @@ from pipeline.formats import LAYOUTS, ParseFailure, fastcsv
 from pipeline.formats.layout_c import CARRIED
 from pipeline.gamefile import read_game_bytes
 
-NULLS = ["nan", "-nan", "NaN"]
+NULLS = list(fastcsv.NULL_TOKENS)
 I32, I16, F32 = pa.int32(), pa.int16(), pa.float32()
 LAYOUT_A = LAYOUTS["A"]
 

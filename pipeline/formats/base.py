@@ -81,7 +81,7 @@ class Layout:
                                       skip_rows=skip_rows)
         conv = pacsv.ConvertOptions(column_types={c.name: c.type for c in self.file_columns},
                                     include_columns=[n for n in names if n != TRAILING],
-                                    null_values=["nan", "-nan", "NaN"], strings_can_be_null=False,
+                                    null_values=list(fastcsv.NULL_TOKENS), strings_can_be_null=False,
                                     quoted_strings_can_be_null=False)
         try:
             return pacsv.read_csv(pa.py_buffer(data), read_options=read_opts, convert_options=conv)

@@ -39,6 +39,9 @@ from numba import njit, types
 from numba.extending import intrinsic
 from numba.cpython.unsafe.numbers import trailing_zeros
 
+#: The tokens that mean "unknown" (NULL), in every layout's parse; the compiled scanner
+#: recognises exactly these (its byte comparisons), ``Layout.parse_general`` gives them to pyarrow.
+NULL_TOKENS = ("nan", "-nan", "NaN")
 #: Field kinds of the compiled scanner.
 SKIP, INT32, INT16, FLOAT32 = 0, 1, 2, 3
 _KIND = {pa.int32(): INT32, pa.int16(): INT16, pa.float32(): FLOAT32}
@@ -176,7 +179,7 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 m = 0
                 e10 = 0
                 too_long = False
-                # the null tokens are exactly ``nan``, ``-nan`` and ``NaN`` (Layout.parse's null_values)
+                # exactly NULL_TOKENS: ``nan``, ``-nan`` and ``NaN``
                 if pos + 2 < n and ((buf[_u(pos)] == 110 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 110)
                                     or (not neg and buf[_u(pos)] == 78 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 78)):
                     is_null = True
