@@ -40,6 +40,8 @@ os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
 
 REAL = Path("/work/shared/data/real")
+#: The issue's goals: ingest CPU at most this many times the plain parse's.
+GOALS = {"mcap": 2.0, "no_mcap": 1.3}
 #: ``--scene-every`` (default ``pipeline.archive.SCENE_EVERY``), set by ``main``
 SCENE_EVERY = None
 
@@ -75,6 +77,10 @@ def polars_schema():
 
     m = {"int32": pl.Int32, "int16": pl.Int16, "float": pl.Float32}
     return {c.name: m.get(str(c.type), pl.String) for c in LAYOUTS["A"].file_columns}
+
+
+def goal_for(mcap: bool) -> float:
+    return GOALS["mcap" if mcap else "no_mcap"]
 
 
 def plain_read(path: Path, sch: dict):
@@ -130,7 +136,8 @@ def stages(path: Path, *, mcap: bool, compression: str) -> dict:
                                                compression=compression))
         if mcap:
             t("mcap worlds", lambda: archive.write_archive(gf.table, tmp / "w.mcap", {}, scene=False))
-            t("mcap worlds+scene", lambda: archive.write_archive(gf.table, tmp / "s.mcap", {}, scene=True))
+            t("mcap worlds+scene", lambda: archive.write_archive(gf.table, tmp / "s.mcap", {}, scene=True,
+                                                                scene_every=SCENE_EVERY))
             t("mcap worlds+scene every cycle", lambda: archive.write_archive(gf.table, tmp / "s1.mcap", {}, scene=True,
                                                                             scene_every=1))
     shutil.rmtree(tmp, ignore_errors=True)
@@ -334,7 +341,7 @@ def interleaved_comparison(sample: list[Path], n: int, *, mcap: bool, compressio
             str(SCENE_EVERY), *map(str, sample)]
     one = json.loads(subprocess.run(args, env=env, check=True, capture_output=True, text=True)
                      .stdout.strip().splitlines()[-1])
-    goal = 2.0 if mcap else 1.3
+    goal = goal_for(mcap)
     for label, r in (("polars, default threads", here), ("polars, one thread", one)):
         print(f"interleaved x{n}, least CPU per file, {label}: plain {r['plain_cpu_s']:.3f} CPU-s, ingest "
               f"{r['ingest_cpu_s']:.3f} CPU-s -> {r['ratio']:.2f}x (medians: "
@@ -359,7 +366,7 @@ def serial_comparison(sample: list[Path], *, mcap: bool, compression: str) -> di
               f"({mb / p['cpu_s']:.0f} MB/CPU-s, {1000 * p['cpu_s'] / mb:.1f} CPU-s/GB), {p['rows']} rows")
     print(f"pipeline ingest_file  : {serial['cpu_s']:.2f} CPU-s ({mb / serial['cpu_s']:.0f} MB/CPU-s), "
           f"{serial['rows']} rows -> ratio {out['ratio_cpu']:.2f}x, {out['ratio_cpu_1thread']:.2f}x to one "
-          f"thread (goal {'2.0' if mcap else '1.3'}x)")
+          f"thread (goal {goal_for(mcap)}x)")
     print("stages on one file (CPU-s, best of 3): " + ", ".join(f"{k} {v}" for k, v in stage.items()))
     print(f"output: Parquet {serial['parquet_bytes'] / 1e6:.1f} MB, MCAP {serial['mcap_bytes'] / 1e6:.1f} MB "
           f"for {mb:.0f} MB of CSV", flush=True)

@@ -50,9 +50,11 @@ FLUSH_SECONDS = 5.0
 GROUP_MAX = 8
 GROUP_SPREAD = 4
 #: The in-process scheduler's periodic work, lighter: equal tasks need no work stealing (a
-#: 100 ms callback), and no sampling profiler runs in the workers.
+#: 100 ms callback), and no sampling profiler runs in the workers. A worker holds only the
+#: task it runs (saturation 1.0), so that a worker that dies takes no queued group with it.
 LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.admin.system-monitor.interval": "2s",
-                        "distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False}
+                        "distributed.worker.profile.enabled": False, "distributed.scheduler.work-stealing": False,
+                        "distributed.scheduler.worker-saturation": 1.0}
 
 
 def safe_batch_id(name: str) -> str:
@@ -166,22 +168,35 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
 
     try:
         names = [Path(f).name for f in files]
-        n_workers = len(client.scheduler_info()["workers"]) or 1
+        # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
+        # distributed versions)
+        n_workers = len(client.nthreads()) or 1
         size = group_size(len(files), n_workers)
         groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
         run_key = uuid.uuid4().hex[:12]
+        opts = dict(flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
+                    compression=compression, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
-                             flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                             compression=compression, pure=False,
-                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))])
+                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **opts)
         by_key = {f.key: g for f, g in zip(futures, groups)}
         bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
-        for fut in as_completed(futures):
-            group = by_key[fut.key]
+        done = as_completed(futures)
+        for fut in done:
+            group = by_key.pop(fut.key)
             try:
                 group_results = fut.result()
-            except Exception as exc:  # a lost worker: the batch goes on, each file's row says why
+            except Exception as exc:  # a lost worker (Dask already retried the task)
+                fut.release()
+                if len(group) > 1:
+                    # the group again, one file a task: only the file that kills its worker fails
+                    for i in group:
+                        single = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [known.get(names[i])],
+                                               key=f"ingest-{run_key}-f{i}", **opts)
+                        by_key[single.key] = [i]
+                        done.add(single)
+                    continue
+                # the batch goes on, the file's row says why
                 group_results = [worker_error_row(batch_id, names[i], exc, flow_run_id) for i in group]
             fut.release()
             for i, res in zip(group, group_results):

@@ -5,21 +5,23 @@ zstd-compressed chunks and these channels (protobuf messages; the schema records
 ``FileDescriptorSet``s built at run time, ``ss2d.World`` from ``pipeline.schema``):
 
 ``/noisy``, ``/accurate``
-    one ``ss2d.World`` message per cycle: ``fixed32 cycle = 1`` then one packed ``repeated
+    one ``ss2d.World`` message per row (cycle) of the file: ``fixed32 cycle = 1`` then one packed ``repeated
     float`` per field (``x = 2, y = 3, pos_count = 4, vx = 5, vy = 6, vel_count = 7,
     body = 8, body_count = 9``), each holding the 23 objects in ``schema.OBJECTS`` order, NaN
     for an unknown value. The compact, lossless copy (the frames are float32 and the counts
     small integers). 757 bytes a message.
 ``/scene``
-    one ``foxglove.SceneUpdate`` per cycle: the noisy world on the left pitch, the accurate
-    world on the right one (offset ``SCENE_OFFSET_X`` metres), teammates blue, opponents red,
-    ball white; a noisy player fades with its pos_count. Foxglove's 3D panel draws it.
+    one ``foxglove.SceneUpdate`` every ``SCENE_EVERY`` rows (``scene_every``): the noisy world
+    on the left pitch, the accurate world on the right one (offset ``SCENE_OFFSET_X`` metres),
+    teammates blue, opponents red-orange, ball white; a noisy player fades with its
+    pos_count. Foxglove's 3D panel draws it.
 ``/field``
     one ``foxglove.SceneUpdate`` at the first cycle: both pitches' lines and labels (lifetime
     0, so it stays while the player seeks).
 
-The per-cycle messages are encoded for all cycles at once with numpy (a fixed-size record
-per cycle); JSON (the first version) cost 3-4x the CPU and 2x the bytes before compression.
+The messages are encoded with numpy as fixed-size records, a chunk's rows at a time (see
+``write_archive``); JSON (the first version) cost 3-4x the CPU and 2x the bytes before
+compression.
 
 Log time is the cycle: ``log_time = base + cycle * 100 ms`` where ``base`` is the file
 name's kick-off time minus the first cycle (0 when the name carries no time). A metadata
@@ -61,7 +63,8 @@ FIELD_TOPIC = "/field"
 FRAME_ID = "pitch"
 SCENE_OFFSET_X = 2 * schema.PITCH_HALF_LENGTH + 15.0  # accurate pitch to the right of the noisy one
 PROVENANCE_RECORD = "ss2d.provenance"
-#: ``/scene`` has a message every SCENE_EVERY cycles (5 Hz): the scene is three quarters of
+#: ``/scene`` has a message every SCENE_EVERY rows of a file (5 Hz while play runs: a row is
+#: a play-on cycle, 100 ms): the scene is three quarters of
 #: an archive's bytes, and at every cycle it costs ~0.2x the plain parse's CPU more
 #: (docs/performance.md, "Ingest"). ``scene_every=1`` (``ss2d ingest --scene-every 1``, the
 #: flow's parameter) gives a scene per cycle; the world topics always have one.
@@ -207,7 +210,7 @@ def message_class(name: str):
 
 
 # ----------------------------------------------------------------------------------------
-# encoding: fixed-size protobuf records for all cycles at once, built column-wise with numpy.
+# encoding: fixed-size protobuf records for many rows at once, built column-wise with numpy.
 # A record is a list of parts: constant ``bytes``, a ``(rows, k)`` column array (little-endian,
 # any fixed-width dtype) or a ``_Block`` of equal items with a few varying doubles.
 
@@ -395,12 +398,12 @@ _MARK = {"x": 1.0e300, "y": -1.0e300, "a": 3.0e-300}
 
 
 @lru_cache(maxsize=None)
-def _sphere_layout(cls: str) -> tuple[int, dict[str, int]]:
-    """Size of one sphere record of a class and where its x, y and alpha doubles lie in it."""
+def _sphere_layout(cls: str) -> dict[str, int]:
+    """Where the x, y and alpha doubles lie in a sphere record of a class."""
     rec = _sphere(cls, _MARK["x"], _MARK["y"], _MARK["a"])
     offs = {k: rec.find(struct.pack("<d", v)) for k, v in _MARK.items()}
     assert all(o > 0 for o in offs.values()) and len(_sphere(cls, 0.0, 0.0, 1.0)) == len(rec)
-    return len(rec), offs
+    return offs
 
 
 def _class_runs() -> list[tuple[str, int, int]]:
@@ -421,7 +424,7 @@ def _spheres(x: np.ndarray, y: np.ndarray, alpha) -> list:
     block of equal records per class."""
     blocks = []
     for cls, i0, i1 in _class_runs():
-        _, offs = _sphere_layout(cls)
+        offs = _sphere_layout(cls)
         fills = {offs["x"]: x[:, i0:i1], offs["y"]: y[:, i0:i1]}
         if not np.isscalar(alpha):
             fills[offs["a"]] = alpha[:, i0:i1]
@@ -563,7 +566,7 @@ class LeanMcapWriter:
     """Write schemas, channels, time-ordered messages and metadata records as an indexed,
     zstd-chunked MCAP file. ``add_messages`` takes whole lists at once."""
 
-    def __init__(self, f, *, chunk_size: int = CHUNK_SIZE, level: int = 1, library: str = ""):
+    def __init__(self, f, *, chunk_size: int = CHUNK_SIZE, level: int = ZSTD_LEVEL, library: str = ""):
         self.f = f
         self.chunk_size = chunk_size
         self.zstd = zstandard.ZstdCompressor(level=level)
@@ -714,8 +717,12 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     base = time_base_ns(kickoff_time, int(cycles[0]) if rows else 0)
     times = base + cycles * CYCLE_NS
     cubes = {w: world_cube(table, w) for w in schema.WORLDS}
+    if int(scene_every) < 1:
+        raise ValueError(f"scene_every must be 1 or more, got {scene_every}")
+    if rows > 1 and not np.all(np.diff(cycles) > 0):
+        raise ValueError("write_archive needs strictly increasing cycles (the validator's cycle_order rule)")
     with_scene = scene and rows > 0
-    k = max(1, int(scene_every)) if with_scene else 1
+    k = int(scene_every) if with_scene else 1
     seq = np.arange(rows, dtype=np.int64)
     sec, nsec = np.divmod(times, 1_000_000_000)
     widths = stamp_widths(times)
@@ -749,7 +756,7 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
             w.channel(cid, 1, TOPICS[wd], "protobuf", {"world": schema.WORLD_LABELS[wd]})
         if with_scene:
             w.schema(2, SCENE_SCHEMA_NAME, "protobuf", scene_descriptor())
-            w.channel(3, 2, SCENE_TOPIC, "protobuf", {"every_cycles": str(k)})
+            w.channel(3, 2, SCENE_TOPIC, "protobuf", {"every_rows": str(k)})
             w.channel(4, 2, FIELD_TOPIC, "protobuf")
             # the pitch once, at the first cycle, in a chunk of its own
             w.add_messages([4], [0], [int(times[0])], [field_message(int(times[0]))])

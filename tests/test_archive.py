@@ -200,3 +200,23 @@ def test_every_row_size_decodes(tmp_path, golden_path):
         archive.write_archive(gf.table.slice(0, rows), p, {}, kickoff_time=None)
         assert archive.archive_summary(p)["messages"].get("/noisy", 0) == rows
         assert len(archive.read_world(p, "n")[0]) == rows
+
+
+def test_write_archive_refuses_what_it_cannot_write(tmp_path, golden_path):
+    import pyarrow as pa
+
+    gf = read_game(golden_path)
+    with pytest.raises(ValueError, match="scene_every"):
+        archive.write_archive(gf.table, tmp_path / "a.mcap", {}, scene_every=0)
+    swapped = pa.concat_tables([gf.table.slice(1, 1), gf.table.slice(0, 1), gf.table.slice(2)])
+    with pytest.raises(ValueError, match="increasing cycles"):
+        archive.write_archive(swapped, tmp_path / "b.mcap", {})
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_cli_scene_every_must_be_positive(capsys):
+    from flows.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["ingest", "somewhere", "--scene-every", "0"])
+    assert e.value.code == 2 and "must be 1 or more" in capsys.readouterr().err

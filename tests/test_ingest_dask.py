@@ -85,3 +85,45 @@ def test_external_scheduler_two_workers(prefect_harness, external_cluster, tmp_p
     rows = manifest_rows(tmp_path / "wh")
     for name, e in expect.items():
         assert pq.read_metadata(rows[name]["parquet_path"]).num_rows == e["rows"]
+
+
+#: a file whose ingest takes its worker process down (the test below)
+DOOMED = 1
+
+
+def ingest_files_killing_on_doomed(paths, *args, **kw):
+    """``ingest_files``, except that a group holding the doomed file kills its worker process,
+    as a segfault in a native library would. Module level: workers import it by name."""
+    from pipeline.ingest_worker import ingest_files
+
+    from tests.test_ingest_batches import good_name
+
+    if any(Path(p).name == good_name(DOOMED) for p in paths):
+        os._exit(1)
+    return ingest_files(paths, *args, **kw)
+
+
+def test_lost_worker_fails_only_its_file(prefect_harness, tmp_path, monkeypatch):
+    """A group whose worker dies is sent again one file a task: only the file that kills its
+    worker ends ``failed`` (with the error), its group mates are ingested."""
+    import dask
+    from distributed import LocalCluster
+
+    import flows.ingest as fi
+    from tests.test_ingest_batches import good_name
+
+    monkeypatch.setattr(fi, "GROUP_SPREAD", 1)  # 6 files, 2 workers: 2 groups of 3
+    monkeypatch.setattr(fi, "ingest_files", ingest_files_killing_on_doomed)
+    batch = tmp_path / "b6"
+    make_mixed_batch(batch, 6, bad=False)
+    assert (batch / good_name(DOOMED)).exists()
+    # the flow's own LocalCluster settings, and no retry of a task whose worker died (Dask's
+    # retries would only make the test slower: the doomed file kills every worker it meets)
+    with dask.config.set({**fi.LOCAL_CLUSTER_CONFIG, "distributed.scheduler.allowed-failures": 0}):
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+            report = run_flow(batch, tmp_path / "wh", cluster.scheduler_address)
+    assert report["counts"]["ingested"] == 5 and report["counts"]["failed"] == 1
+    rows = manifest_rows(tmp_path / "wh")
+    doomed = rows[good_name(DOOMED)]
+    assert doomed["status"] == "failed" and "KilledWorker" in doomed["message"]
+    assert all(r["status"] == "ingested" for n, r in rows.items() if n != good_name(DOOMED))

@@ -56,7 +56,8 @@ def run(args) -> int:
 
     report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                     dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
-                    scene=not args.no_scene, scene_every=args.scene_every or archive.SCENE_EVERY,
+                    scene=not args.no_scene,
+                    scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
                     compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
@@ -64,6 +65,15 @@ def run(args) -> int:
     else:
         print(format_report(report))
     return 1 if report["counts"]["failed"] else 0
+
+
+def _positive(text: str) -> int:
+    import argparse
+
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
+    return n
 
 
 def register(sub) -> None:
@@ -77,7 +87,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
     p.add_argument("--no-mcap", action="store_true", help="skip the MCAP archive")
     p.add_argument("--no-scene", action="store_true", help="MCAP without the Foxglove scene topic")
-    p.add_argument("--scene-every", type=int, default=None, metavar="K",
+    p.add_argument("--scene-every", type=_positive, default=None, metavar="K",
                    help="a scene message every K cycles (default pipeline.archive.SCENE_EVERY, 2: 5 Hz; "
                         "1: every cycle)")
     p.add_argument("--compression", choices=["snappy", "zstd"], default=None,

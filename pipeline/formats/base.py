@@ -64,15 +64,21 @@ class Layout:
     def parse(self, data: bytes, source: str, *, use_threads: bool = False, skip_rows: int = 0) -> pa.Table:
         """Typed parse of the whole file: the compiled fast path (``fastcsv``) for well-formed
         bytes, else pyarrow, whose failure is located and raised."""
-        fast = fastcsv.parse(_skip_lines(data, skip_rows), *self._fast_fields())
-        if fast is not None:
-            return fast
+        fields = self._fast_fields()
+        if fields is not None:
+            fast = fastcsv.parse(_skip_lines(data, skip_rows), *fields)
+            if fast is not None:
+                return fast
         return self.parse_general(data, source, use_threads=use_threads, skip_rows=skip_rows)
 
     @functools.cache
-    def _fast_fields(self) -> tuple[tuple, tuple]:
-        return (tuple(None if c.name == TRAILING else c.name for c in self.file_columns),
-                tuple(None if c.name == TRAILING else c.type for c in self.file_columns))
+    def _fast_fields(self) -> tuple[tuple, tuple] | None:
+        """Names and types for ``fastcsv.parse``, or None when this layout's types are outside
+        the fast path (B and C: float64 columns)."""
+        types = tuple(None if c.name == TRAILING else c.type for c in self.file_columns)
+        if not fastcsv.supports(types):
+            return None
+        return tuple(None if c.name == TRAILING else c.name for c in self.file_columns), types
 
     def parse_general(self, data: bytes, source: str, *, use_threads: bool = False, skip_rows: int = 0) -> pa.Table:
         """Typed parse of the whole file with pyarrow; a failure is located and raised."""

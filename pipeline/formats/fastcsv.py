@@ -39,8 +39,9 @@ from numba import njit, types
 from numba.extending import intrinsic
 from numba.cpython.unsafe.numbers import trailing_zeros
 
-#: The tokens that mean "unknown" (NULL), in every layout's parse; the compiled scanner
-#: recognises exactly these (its byte comparisons), ``Layout.parse_general`` gives them to pyarrow.
+#: The tokens that mean "unknown" (NULL), in every layout's parse: ``Layout.parse_general``
+#: gives them to pyarrow, and the compiled scanner's byte comparisons spell out the same three
+#: (``tests/test_fastcsv.py`` checks that both paths agree on them and on their near misses).
 NULL_TOKENS = ("nan", "-nan", "NaN")
 #: Field kinds of the compiled scanner.
 SKIP, INT32, INT16, FLOAT32 = 0, 1, 2, 3
@@ -149,7 +150,17 @@ def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
     return OK, pos, m, e10, too_long
 
 
-@njit(cache=True, nogil=True, boundscheck=False)
+def _compiled(fn):
+    """``njit`` with numba's on-disk cache (~2 s of compiling once, ~0.2 s to load after);
+    without it where no cache directory is writable (numba raises at decoration then)."""
+    opts = dict(nogil=True, boundscheck=False)
+    try:
+        return njit(cache=True, **opts)(fn)
+    except RuntimeError:
+        return njit(**opts)(fn)
+
+
+@_compiled
 def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma: no cover - compiled
     """Parse the rows of ``buf`` (uint8), at most ``nrows``. ``kinds[j]``/``slots[j]``: kind of
     field ``j`` and its row in the output matrix of that kind (``valid`` is indexed by output
@@ -279,8 +290,8 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 tmp[0] = d
                 b = bits[0]
                 ex = (b >> np.uint64(52)) & np.uint64(0x7FF)
-                # |d - exact| is under 2 units of d's last place (the power of ten and the
-                # product each rounded once at most; m is exact): d rounds to the right float32
+                # |d - exact| is under 3 units of d's last place (the power of ten and the
+                # product each rounded once at most, and m itself beyond 15 digits): d rounds to the right float32
                 # unless it lies within a few units of a float32 midpoint (low 29 bits
                 # 0x10000000) or overflows float32. Below the float32 normal range (float32
                 # subnormals, common in real files: decaying velocities) the float32s are the
@@ -312,11 +323,16 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
     return OK, nslow, nrows
 
 
+def supports(types: tuple) -> bool:
+    """Whether the fast path can parse fields of these types (``None``: an empty field)."""
+    return all(t is None or t in _KIND for t in types)
+
+
 def parse(data: bytes, names: tuple, types: tuple) -> pa.Table | None:
     """Parse ``data`` (no header, the fields ``names``/``types``; a ``None`` name is an empty
     field that is dropped) into a one-chunk Arrow table, or ``None`` when the bytes are not of
     the narrow dialect this handles (see the module docstring)."""
-    if any(n is not None and t not in _KIND for n, t in zip(names, types)):
+    if not supports(tuple(t for n, t in zip(names, types) if n is not None)):
         return None
     kinds = np.array([SKIP if n is None else _KIND[t] for n, t in zip(names, types)], dtype=np.int8)
     slots = np.zeros(len(kinds), dtype=np.int32)
