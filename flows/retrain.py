@@ -8,9 +8,13 @@ champion and both baselines on the same test windows; metrics into ``eval_metric
 into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
 ``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
 
-Rule: the challenger is promoted when there is no champion, or when its mean position error at
-pos_count >= 3 on the test games is below the champion's by more than ``min_improvement``
-(a fraction; default 0: any gain).
+Rule: the challenger is promoted when there is no champion, or when the whole confidence
+interval of its gain over the champion lies above ``min_improvement`` (a fraction; default 0).
+The gain is ``1 - challenger / champion`` of the mean position error at pos_count >= 3 on the
+test games, its interval a paired bootstrap over whole test games
+(``training.evaluate.bootstrap``, 95 %): a challenger whose gain is inside the noise of which
+games happen to be in the test split does not replace the champion. The decision record holds
+both means with their intervals and the gain's.
 
 Served as the deployment ``retrain/nightly`` (cron, nightly by default) in
 ``flows/deployments.py``.
@@ -29,7 +33,8 @@ from pipeline.paths import Warehouse
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 DECISIONS_TABLE = "model_decisions"
-RULE = "mean position error at pos_count >= 3 on the snapshot's test games (all opponents)"
+RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
+        "promoted when its 95 % paired-bootstrap interval over test games lies above min_improvement")
 
 
 @task(name="build_training_snapshot")
@@ -52,7 +57,7 @@ def train_challenger(snapshot: str, warehouse_root: str, train_config: dict) -> 
 @task(name="score")
 def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | None) -> dict:
     from pipeline.snapshot import open_snapshot
-    from training.evaluate import Method, evaluate_snapshot, store_metrics
+    from training.evaluate import Method, bootstrap, evaluate_snapshot, store_metrics
     from training.registry import Registry
     from training.report import write_report
 
@@ -73,6 +78,12 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     for role, name in names.items():
         out[role] = {"name": name, "mean_pc_ge3": res.metric(name), "median_pc_ge3": res.metric(name, stat="median"),
                      "mean_known": res.metric(name, "known"), "mean_unknown": res.metric(name, "unknown")}
+    boot = bootstrap(res, list(names.values()) + ["last_seen"])
+    out["bootstrap"] = {"games": boot["games"], "slots": boot["slots"], "confidence": boot["confidence"]}
+    for role, name in names.items():
+        out[role]["interval_pc_ge3"] = boot["mean"][name].as_dict()
+    if "champion" in names:
+        out["gain"] = boot["gain"][(names["challenger"], names["champion"])].as_dict()
     out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
     out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
     for role in names:
@@ -81,15 +92,21 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     return out
 
 
-def decide_rule(challenger: float | None, champion: float | None, min_improvement: float = 0.0) -> tuple[bool, str]:
-    """(promote?, why) from the two mean errors at pos_count >= 3."""
+def decide_rule(challenger: float | None, champion: float | None, min_improvement: float = 0.0,
+                gain: dict | None = None) -> tuple[bool, str]:
+    """(promote?, why) from the two mean errors at pos_count >= 3 and the interval of the
+    challenger's gain over the champion (``{"value", "lo", "hi"}``, fractions)."""
     if champion is None:
         return True, "no champion yet"
     if challenger is None:
         return False, "challenger has no score at pos_count >= 3"
-    if challenger < champion * (1.0 - min_improvement):
-        return True, f"challenger {challenger:.3f} m < champion {champion:.3f} m"
-    return False, f"challenger {challenger:.3f} m does not beat champion {champion:.3f} m"
+    if gain is None:  # no interval (e.g. no shared slots): the point estimate alone
+        gain = {"value": 1.0 - challenger / champion, "lo": 1.0 - challenger / champion, "hi": 1.0 - challenger / champion}
+    what = (f"challenger {challenger:.3f} m vs champion {champion:.3f} m: gain {100 * gain['value']:.1f} % "
+            f"[{100 * gain['lo']:.1f}, {100 * gain['hi']:.1f}]")
+    if gain["lo"] > min_improvement:
+        return True, f"{what} lies above {100 * min_improvement:g} %"
+    return False, f"{what} does not lie above {100 * min_improvement:g} % (inside the noise or worse)"
 
 
 def _record_decision_table(database: Path, decision: dict) -> None:
@@ -126,7 +143,7 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
     reg = Registry(warehouse_root)
     ch = scores.get("challenger", {}).get("mean_pc_ge3")
     cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
-    promote, why = decide_rule(ch, cp, min_improvement)
+    promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None)
     onnx = None
     if promote:
         reg.promote(challenger, reason=f"retrain: {why}")
@@ -141,7 +158,10 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
                 "challenger": challenger, "champion_before": champion,
                 "champion_after": challenger if promote else champion, "promoted": promote, "reason": why,
                 "rule": RULE, "min_improvement": min_improvement, "challenger_mean_pc_ge3": ch,
-                "champion_mean_pc_ge3": cp, "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
+                "champion_mean_pc_ge3": cp, "gain": scores.get("gain") if champion else None,
+                "challenger_interval_pc_ge3": scores.get("challenger", {}).get("interval_pc_ge3"),
+                "champion_interval_pc_ge3": scores.get("champion", {}).get("interval_pc_ge3") if champion else None,
+                "bootstrap": scores.get("bootstrap"), "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
                 "kinematic_mean_pc_ge3": scores["kinematic"]["mean_pc_ge3"], "eval_id": scores["eval_id"],
                 "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
@@ -151,17 +171,22 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
 
 def _markdown(d: dict) -> str:
     f = lambda v: "-" if v is None else f"{v:.3f} m"  # noqa: E731
+    ci = lambda i: "-" if not i else f"[{i['lo']:.3f}, {i['hi']:.3f}]"  # noqa: E731
+    b = d.get("bootstrap") or {}
     return "\n".join([f"# retrain: {'PROMOTED' if d['promoted'] else 'kept champion'}", "",
-                      f"{d['reason']} (rule: {d['rule']})", "", "| | mean error pc>=3 |", "|---|---|",
-                      f"| challenger `{d['challenger']}` | {f(d['challenger_mean_pc_ge3'])} |",
-                      f"| champion `{d['champion_before']}` | {f(d['champion_mean_pc_ge3'])} |",
-                      f"| last-seen | {f(d['last_seen_mean_pc_ge3'])} |", f"| kinematic | {f(d['kinematic_mean_pc_ge3'])} |",
+                      f"{d['reason']} (rule: {d['rule']})", "",
+                      f"intervals: {100 * b.get('confidence', 0.95):.0f} %, paired bootstrap over {b.get('games', '-')} test games",
+                      "", "| | mean error pc>=3 | interval |", "|---|---|---|",
+                      f"| challenger `{d['challenger']}` | {f(d['challenger_mean_pc_ge3'])} | {ci(d.get('challenger_interval_pc_ge3'))} |",
+                      f"| champion `{d['champion_before']}` | {f(d['champion_mean_pc_ge3'])} | {ci(d.get('champion_interval_pc_ge3'))} |",
+                      f"| last-seen | {f(d['last_seen_mean_pc_ge3'])} | |", f"| kinematic | {f(d['kinematic_mean_pc_ge3'])} | |",
                       "", f"snapshot `{d['snapshot_id']}`, eval `{d['eval_id']}`, report `{d['report']}`"])
 
 
 @flow(name="retrain", log_prints=True)
-def retrain(warehouse_root: str | None = None, batches: list[str] | None = None, model: str = "lstm7",
-            lookback: int = 5, target: str = "residual", epochs: int = 30, max_minutes: float | None = 30.0,
+def retrain(warehouse_root: str | None = None, batches: list[str] | None = None, model: str | None = None,
+            lookback: int | None = None, target: str | None = None, epochs: int | None = None,
+            max_minutes: float | None = 30.0,
             seed: int = 0, split: dict | None = None, min_improvement: float = 0.0,
             train_overrides: dict | None = None, snapshot: str | None = None, export_onnx: bool = True) -> dict:
     """Retrain and maybe promote.
@@ -170,10 +195,11 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     ----------
     warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
     batches : batch ids to snapshot (default every ingested batch).
-    model, lookback, target, epochs, max_minutes, seed : the challenger's training config;
-        ``train_overrides`` sets any other ``TrainConfig`` field (``lr``, ``patience``, ...).
+    model, lookback, target, epochs, max_minutes, seed : the challenger's training config (None:
+        ``TrainConfig``'s default, the benchmarked recipe); ``train_overrides`` sets any other
+        ``TrainConfig`` field (``lr``, ``patience``, ...).
     split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
-    min_improvement : the share by which the challenger must beat the champion.
+    min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.
     export_onnx : export a promoted challenger to ONNX (checked against torch) beside its checkpoint.
 
@@ -182,8 +208,12 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     from prefect.runtime import flow_run as runtime_flow_run
 
     from training.registry import Registry
+    from training.train import TrainConfig
 
     logger = get_run_logger()
+    given = {"model": model, "lookback": lookback, "target": target, "epochs": epochs}
+    defaults = {k: TrainConfig.__dataclass_fields__[k].default for k in given}
+    model, lookback, target, epochs = (given[k] if given[k] is not None else defaults[k] for k in given)
     root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")

@@ -106,11 +106,25 @@ def test_onnx_export_matches_torch(tmp_path):
     from training.models import make_denoiser
 
     torch.manual_seed(0)
-    for name in ("dnn1", "lstm8"):
-        m = make_denoiser(name, 3)
+    for name, target in (("dnn1", "residual"), ("lstm8", "split")):
+        m = make_denoiser(name, 3, target=target)
         p = export_onnx(m, 3, tmp_path / f"{name}.onnx")
         c = check_onnx(m, p, 3)
-        assert c["ok"], c
+        assert c["ok"] and c["runtime"] == "onnxruntime", c
+    # the served blend is part of the graph: the exported model pulls held opponents to the noisy position
+    m.set_blend(np.linspace(0.0, 1.0, 31))
+    p = export_onnx(m, 3, tmp_path / "blend.onnx")
+    c = check_onnx(m, p, 3)
+    assert c["ok"], c
+    m.set_blend(np.zeros(31))
+    p = export_onnx(m, 3, tmp_path / "zero.onnx")
+    x = np.random.default_rng(1).uniform(-1, 1, (4, 3, 184)).astype(np.float32)
+    from training.baselines import last_seen
+    from training.export import onnx_outputs
+
+    got = onnx_outputs(p, x)[0]
+    held = ~np.isnan(last_seen(x))
+    assert np.allclose(got[held], last_seen(x)[held], atol=1e-4)  # weight 0 everywhere: last-seen where held
 
 
 def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):

@@ -28,7 +28,7 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
 
     root, split = ingested
     fast = dict(model="dnn1", lookback=5, epochs=4, max_minutes=1.0, split=split)
-    untrained = {"lr": 0.0, "eval_batches": 2}
+    untrained = {"lr": 0.0, "eval_batches": 2, "serve": "model"}  # served bare: far worse than last-seen
 
     first = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, **fast)
     assert first["promoted"] and first["reason"] == "no champion yet"
@@ -43,19 +43,37 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     assert reg.champion()["run_id"] == better["challenger"]
     assert better["onnx"]["ok"] and (reg.run_dir(better["challenger"]) / "model.onnx").exists()
 
+    assert better["gain"]["lo"] > 0 and better["bootstrap"]["games"] == 1
+
+    # the same recipe and seed again: an equal model, its gain is no more than noise -> kept
+    same = retrain(warehouse_root=str(root), target="residual", train_overrides={"lr": 3e-3, "patience": 10},
+                   snapshot=snap, **fast)
+    assert not same["promoted"], same
+    assert abs(same["gain"]["value"]) < 1e-6 and same["gain"]["lo"] <= 1e-6 and "inside the noise" in same["reason"]
+    assert same["challenger_mean_pc_ge3"] == pytest.approx(same["champion_mean_pc_ge3"], rel=1e-9)
+
     worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, snapshot=snap, **fast)
     assert not worse["promoted"], worse
     assert worse["champion_after"] == better["challenger"] == reg.champion()["run_id"]
 
-    assert [d["promoted"] for d in reg.decisions()] == [True, True, False]
+    assert [d["promoted"] for d in reg.decisions()] == [True, True, False, False]
     con = duckdb.connect(str(root / "ss2d.duckdb"), read_only=True)
     try:
         got = con.execute(f"select promoted from {DECISIONS_TABLE} order by decided_at").fetchall()
         n_metrics = con.execute("select count(distinct eval_id) from eval_metrics").fetchone()[0]
     finally:
         con.close()
-    assert [g[0] for g in got] == [True, True, False] and n_metrics == 3
-    assert decide_rule(1.0, 1.0) == (False, "challenger 1.000 m does not beat champion 1.000 m")
+    assert [g[0] for g in got] == [True, True, False, False] and n_metrics == 4
+
+
+def test_decide_rule_needs_the_whole_interval_above_the_bar():
+    from flows.retrain import decide_rule
+
+    assert decide_rule(1.0, None) == (True, "no champion yet")
+    assert not decide_rule(0.9, 1.0, gain={"value": 0.1, "lo": -0.01, "hi": 0.2})[0]  # better on average, inside the noise
+    assert decide_rule(0.9, 1.0, gain={"value": 0.1, "lo": 0.02, "hi": 0.2})[0]
+    assert not decide_rule(0.9, 1.0, 0.05, gain={"value": 0.1, "lo": 0.02, "hi": 0.2})[0]  # above 0, not above 5 %
+    assert not decide_rule(1.0, 1.0)[0]
 
 
 def test_retrain_deployment_is_listed():

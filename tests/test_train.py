@@ -58,7 +58,7 @@ def test_epoch_order_is_a_pure_function_of_seed_and_epoch():
 
 
 def _cfg(snap, tmp_path, **kw):
-    base = dict(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=4, patience=100, eval_batches=4,
+    base = dict(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=4, patience=100, eval_batches=4, batch_size=64,
                 warehouse=str(tmp_path / "wh"), progress=False, seed=0, residual_scale=None, unknown_weight=1.0)
     base.update(kw)
     return TrainConfig(**base)
@@ -68,7 +68,9 @@ def test_tiny_training_lowers_the_loss_and_checkpoints_the_config(snap, tmp_path
     r = train(_cfg(snap, tmp_path, epochs=6))
     h = r.history
     assert h[-1]["train_loss"] < 0.7 * h[0]["train_loss"]
-    assert r.best_val_loss <= h[0]["val_loss"]
+    # selection on the quantity reported: the kept epoch has the lowest validation error at pos_count >= 3
+    assert r.best_val_metrics["pc_ge3"] == min(e["val_pc_ge3"] for e in h[1:])
+    assert r.best_val_metrics["pc_ge3"] < h[0]["val_pc_ge3"]
     ck = torch.load(r.run_dir / "best.pt", weights_only=False)
     assert ck["snapshot_id"] == snap.snapshot_id and ck["config"]["model"] == "dnn1" and ck["config"]["lookback"] == 5
     reg = Registry(tmp_path / "wh")
@@ -83,16 +85,67 @@ def test_default_objective_lowers_the_training_loss(snap, tmp_path):
 
 
 def test_deterministic_and_resumable(snap, tmp_path):
-    a = train(_cfg(snap, tmp_path, run_id="a", model="lstm8", epochs=3))
-    b = train(_cfg(snap, tmp_path, run_id="b", model="lstm8", epochs=3))
+    # constant learning rate: a cosine schedule over the epochs would differ between a 1-epoch run
+    # and its 3-epoch continuation by design (the schedule's horizon is the run's epochs)
+    a = train(_cfg(snap, tmp_path, run_id="a", model="lstm8", epochs=3, schedule="constant"))
+    b = train(_cfg(snap, tmp_path, run_id="b", model="lstm8", epochs=3, schedule="constant"))
     sa = torch.load(a.run_dir / "last.pt", weights_only=False)["model"]
     sb = torch.load(b.run_dir / "last.pt", weights_only=False)["model"]
     assert all(torch.equal(sa[k], sb[k]) for k in sa)
-    train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=1))
-    c = train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=3), resume=True)
+    train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=1, schedule="constant"))
+    c = train(_cfg(snap, tmp_path, run_id="c", model="lstm8", epochs=3, schedule="constant"), resume=True)
     sc = torch.load(c.run_dir / "last.pt", weights_only=False)["model"]
     assert all(torch.allclose(sa[k], sc[k], atol=1e-6) for k in sa)
     assert [h["epoch"] for h in c.history] == [-1, 0, 1, 2]
+
+
+def test_cosine_learning_rate_over_the_budget_or_the_epochs(snap, tmp_path):
+    from training.train import lr_at
+
+    cfg = _cfg(snap, tmp_path)
+    assert lr_at(cfg, 0.0) == pytest.approx(cfg.lr) and lr_at(cfg, 1.0) == pytest.approx(0.02 * cfg.lr)
+    assert lr_at(cfg, 0.5) == pytest.approx(0.51 * cfg.lr) and lr_at(cfg, 0.3) > lr_at(cfg, 0.6)
+    r = train(_cfg(snap, tmp_path, epochs=4))
+    lrs = [e["lr"] for e in r.history[1:]]
+    assert lrs == sorted(lrs, reverse=True) and lrs[-1] < 0.1 * cfg.lr
+
+
+def test_default_threads_leave_the_machine_room():
+    import os
+
+    from training.train import check_load, default_threads
+
+    n = default_threads()
+    assert 1 <= n <= max(1, (os.cpu_count() or 1) // 2)
+    assert check_load(10 * (os.cpu_count() or 1)) is not None  # more threads than cores: warned
+
+
+def test_mirror_keeps_sentinels_and_doubles_nothing_else(snap):
+    from training.data import mirror_pitch
+
+    ds = WindowDataset.from_snapshot(snap, "train", 5)
+    x, y = ds.batch(np.arange(32))
+    flip = torch.zeros(32, dtype=torch.bool)
+    flip[::2] = True
+    mx, my = mirror_pitch(x, y, flip)
+    assert torch.equal(mx[1::2], x[1::2]) and torch.equal(my[1::2], y[1::2])  # not flipped: untouched
+    back, yb = mirror_pitch(mx, my, flip)
+    assert torch.equal(back, x) and torch.equal(yb, y)  # an involution
+    assert torch.equal(my[::2, 0::2], y[::2, 0::2]) and torch.equal(my[::2, 1::2], -y[::2, 1::2])
+    assert (mx < -1.99).sum() == (x < -1.99).sum()  # every sentinel (-2 scaled) stays
+
+
+def test_served_blend_is_fitted_and_travels_with_the_checkpoint(snap, tmp_path):
+    r = train(_cfg(snap, tmp_path, epochs=2))
+    m = json.loads((r.run_dir / "metrics.json").read_text())["training"]["serve"]
+    assert len(m["weights"]) == 31 and all(0.0 <= w <= 1.0 for w in m["weights"])
+    for b in m["bins"]:
+        if b["n"]:
+            assert b["served"] <= min(b["model"], b["last_seen"]) + 1e-9  # the grid holds both ends
+    reg = Registry(tmp_path / "wh")
+    served, _ = reg.load(r.run_id)
+    bare, _ = reg.load(r.run_id, served=False)
+    assert served.blend_weights() == pytest.approx(m["weights"]) and bare.blend_weights() is None
 
 
 def test_early_stopping(snap, tmp_path):

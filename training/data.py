@@ -209,3 +209,46 @@ def loader(ds: WindowDataset, batch_size: int, *, seed: int = 0, shuffle: bool =
     """A DataLoader whose batches are gathered whole (``collate_fn`` passes them through)."""
     sampler = EpochBatchSampler(len(ds), batch_size, seed=seed, shuffle=shuffle)
     return torch.utils.data.DataLoader(ds, batch_sampler=sampler, collate_fn=lambda b: b, num_workers=num_workers)
+
+
+def _mirror_columns() -> tuple[list[int], list[int], list[int], list[int]]:
+    """Feature positions of every object's y, vy and body, and of its x and vx (the unknown flags)."""
+    from pipeline.features import feature_index
+
+    cols = {f: [feature_index(o, f) for o in schema.OBJECTS] for f in ("x", "y", "vx", "vy", "body")}
+    return cols["y"], cols["vy"], cols["body"], cols["x"] + cols["vx"]
+
+
+_Y, _VY, _BODY, _FLAGS = _mirror_columns()
+_UNKNOWN_X = schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"]
+_UNKNOWN_V = schema.UNKNOWN_VELOCITY[0] / schema.SCALE["vx"]
+_UNKNOWN_BODY = schema.UNKNOWN_BODY / schema.SCALE["body"]
+
+
+def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The windows ``flip`` (bool, (B,)) mirrored across the pitch's long axis: y -> -y, vy -> -vy
+    and body angle -> -body for every object the world model holds (sentinels stay as they are),
+    and the targets' y -> -y. The game is symmetric under this mirror, so it doubles the data.
+
+    >>> from pipeline.features import make_features_matrix, feature_index
+    >>> raw = np.full((1, 184), np.nan); i = feature_index("opp1", "x")
+    >>> raw[0, i:i + 8] = [10.0, 5.0, 0, 0.5, 0.25, 0, 90.0, 0]
+    >>> x = torch.from_numpy(make_features_matrix(raw))[None]
+    >>> m, t = mirror_pitch(x, torch.ones(1, 22), torch.tensor([True]))
+    >>> [round(float(v), 4) for v in (m[0, 0, i + 1] * 34, m[0, 0, i + 4] * 3, m[0, 0, i + 6] * 180, t[0, 1])]
+    [-5.0, -0.25, -90.0, -1.0]
+    >>> float(m[0, 0, feature_index("opp2", "y")]) == float(x[0, 0, feature_index("opp2", "y")])  # unknown: kept
+    True
+    """
+    if not bool(flip.any()):
+        return x, y
+    x = x.clone()
+    f = flip.view(-1, *([1] * (x.dim() - 1)))
+    pos_known = x[..., _FLAGS[:len(_Y)]] > _UNKNOWN_X + 1e-3
+    vel_known = x[..., _FLAGS[len(_Y):]] > _UNKNOWN_V + 1e-3
+    body_known = x[..., _BODY] > _UNKNOWN_BODY + 1e-3
+    for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
+        v = x[..., cols]
+        x[..., cols] = torch.where(f & known, -v, v)
+    y = torch.where(flip[:, None], y * torch.tensor([1.0, -1.0], dtype=y.dtype).repeat(y.shape[1] // 2), y)
+    return x, y

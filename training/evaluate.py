@@ -305,3 +305,82 @@ def headline(result: EvalResult) -> list[dict]:
                      "mean_known": g("known"), "mean_unknown": g("unknown"), "coverage_unknown": g("unknown", stat="coverage"),
                      "opp5_mean_pc_ge3": g("pos_count_ge3", scope="opp5"), "opp5_mean_known": g("known", scope="opp5")})
     return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# noise: confidence intervals by resampling whole games
+
+BOOTSTRAP_SAMPLES = 2000
+CONFIDENCE = 0.95
+
+
+@dataclass
+class Interval:
+    """A statistic and its bootstrap confidence interval."""
+
+    value: float
+    lo: float
+    hi: float
+
+    def as_dict(self) -> dict:
+        return {"value": self.value, "lo": self.lo, "hi": self.hi}
+
+    def __str__(self) -> str:
+        return f"{self.value:.3f} [{self.lo:.3f}, {self.hi:.3f}]"
+
+
+def game_sums(result: EvalResult, methods: list[str], slice_: str = "pos_count_ge3") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(game ids, slot counts (G,), error sums (M, G)) of ``slice_`` (scope ``all``) per test game;
+    the slots are those every method answers, so the methods are compared on the same slots."""
+    mask = next(m for sl, pcb, db, m in slice_masks(result.windows, "all") if sl == slice_ and pcb is None and db is None)
+    for m in methods:
+        mask = mask & ~np.isnan(result.errors[m])
+    games, inverse = np.unique(result.windows.game_id.astype(str), return_inverse=True)
+    per_slot_game = np.broadcast_to(inverse[:, None], mask.shape)[mask]
+    counts = np.bincount(per_slot_game, minlength=len(games)).astype(np.float64)
+    sums = np.stack([np.bincount(per_slot_game, weights=result.errors[m][mask], minlength=len(games)) for m in methods])
+    return games, counts, sums
+
+
+def bootstrap(result: EvalResult, methods: list[str], *, slice_: str = "pos_count_ge3",
+              n_samples: int = BOOTSTRAP_SAMPLES, confidence: float = CONFIDENCE, seed: int = 0) -> dict:
+    """Paired bootstrap over whole test games: the test games are drawn with replacement
+    ``n_samples`` times, the same draws for every method, and each draw's mean error of
+    ``slice_`` is computed per method (the errors of one game are correlated, so games, not
+    slots, are the unit). Returns ``{"games": G, "mean": {m: Interval}, "gain": {(a, b): Interval}}``
+    where the gain of ``a`` over ``b`` is ``1 - mean_a / mean_b`` (positive: ``a`` is better)."""
+    games, counts, sums = game_sums(result, methods, slice_)
+    if len(games) == 0 or counts.sum() == 0:
+        raise ValueError(f"no slots of {slice_} that every method answers")
+    rng = np.random.default_rng(seed)
+    draws = rng.multinomial(len(games), np.full(len(games), 1.0 / len(games)), size=n_samples).astype(np.float64)
+    n = draws @ counts
+    ok = n > 0
+    means = (draws @ sums.T)[ok] / n[ok, None]  # (samples, M)
+    point = sums.sum(1) / counts.sum()
+    q = [(1 - confidence) / 2 * 100, (1 + confidence) / 2 * 100]
+    out = {"games": int(len(games)), "slots": int(counts.sum()), "samples": int(ok.sum()), "confidence": confidence,
+           "slice": slice_, "mean": {}, "gain": {}}
+    for i, m in enumerate(methods):
+        lo, hi = np.percentile(means[:, i], q)
+        out["mean"][m] = Interval(float(point[i]), float(lo), float(hi))
+    for i, a in enumerate(methods):
+        for j, b in enumerate(methods):
+            if i != j:
+                g = 1.0 - means[:, i] / means[:, j]
+                lo, hi = np.percentile(g, q)
+                out["gain"][(a, b)] = Interval(float(1.0 - point[i] / point[j]), float(lo), float(hi))
+    return out
+
+
+def never_worse(result: EvalResult, method: str, reference: str = "last_seen", *, tolerance: float = 0.0) -> list[dict]:
+    """Per pos_count bin (known opponents, scope ``all``): ``method``'s and ``reference``'s mean
+    error and whether ``method`` is not worse (within ``tolerance`` metres)."""
+    rows = []
+    for label in PC_LABELS:
+        a = result.metric(method, "pos_count", pos_count_bin=label)
+        b = result.metric(reference, "pos_count", pos_count_bin=label)
+        n = result.metric(reference, "pos_count", stat="n", pos_count_bin=label)
+        rows.append({"pos_count_bin": label, "n": n, method: a, reference: b,
+                     "ok": None if a is None or b is None else bool(a <= b + tolerance)})
+    return rows

@@ -1,9 +1,16 @@
 """The paper's nine architectures, a small Transformer encoder, and the ``Denoiser`` wrapper.
 
-Every network maps a window (B, L, 184) of scaled noisy features to 22 numbers in the scaled
-target space; ``Denoiser`` turns those into metres (x, y of opponents 1..11). With
-``target="residual"`` the network predicts the correction to the noisy position where the
-observer holds the opponent, and the absolute position where it does not.
+Every network maps a window (B, L, 184) of scaled noisy features to numbers in the scaled
+target space (22, or 44 for ``target="split"``); ``Denoiser`` turns those into metres (x, y of
+opponents 1..11). With ``target="split"`` (the default) the first 22 outputs are the correction
+to the noisy position, used where the observer holds the opponent, and the other 22 the absolute
+position, used where it has forgotten it: two heads, so that forgotten opponents are learned as
+easily as held ones. ``"residual"`` shares one output per coordinate between the two cases.
+
+A ``Denoiser`` may carry a *blend* per pos_count (``set_blend``): where the observer holds an
+opponent with pos_count c, the served estimate is ``noisy + w[c] * (model - noisy)``; weights
+fitted on the validation games (``training.serve``) keep the served model from being worse than
+last-seen where the network is not better.
 
 Examples
 --------
@@ -25,7 +32,9 @@ from pipeline.features import feature_index
 
 N_IN = len(schema.FEATURE_COLUMNS)  # 184
 N_OUT = len(schema.TARGET_COLUMNS)  # 22
-TARGETS = ("absolute", "residual")
+TARGETS = ("absolute", "residual", "split")
+#: metres per unit of the correction head of the split target (the trainer's default)
+SPLIT_RESIDUAL_SCALE = 3.0
 
 #: name -> (kind, hidden sizes). The paper's table (FORMATS.md section 5), plus a Transformer.
 ARCHITECTURES: dict[str, tuple[str, tuple[int, ...]]] = {
@@ -45,14 +54,22 @@ ARCHITECTURES: dict[str, tuple[str, tuple[int, ...]]] = {
 OPP_XY_INDEX = [feature_index(o, f) for o in schema.OPPONENTS for f in ("x", "y")]
 OPP_X_INDEX = [feature_index(o, "x") for o in schema.OPPONENTS]
 TARGET_SCALE = [schema.SCALE[f] for _ in schema.OPPONENTS for f in ("x", "y")]
+OPP_PC_INDEX = [feature_index(o, "pos_count") for o in schema.OPPONENTS]
 #: scaled x of an unknown slot is -2 (both sentinel variants use x = -105)
 UNKNOWN_X_SCALED = schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"]
+#: blend weights are indexed by pos_count 0 .. UNKNOWN_COUNT (the features cap the count there)
+N_BLEND = schema.UNKNOWN_COUNT + 1
+
+
+def n_outputs(target: str) -> int:
+    """Network outputs for a target coding: 44 for ``split`` (two heads), else 22."""
+    return 2 * N_OUT if target == "split" else N_OUT
 
 
 class DNN(nn.Module):
     """Fully connected, ReLU. ``window="flat"`` sees the flattened window, ``"last"`` one row."""
 
-    def __init__(self, hidden: tuple[int, ...], lookback: int, *, window: str = "flat"):
+    def __init__(self, hidden: tuple[int, ...], lookback: int, *, window: str = "flat", n_out: int = N_OUT):
         super().__init__()
         if window not in ("flat", "last"):
             raise ValueError(f"window must be 'flat' or 'last', got {window!r}")
@@ -61,7 +78,7 @@ class DNN(nn.Module):
         for h in hidden:
             layers += [nn.Linear(n, h), nn.ReLU()]
             n = h
-        layers.append(nn.Linear(n, N_OUT))
+        layers.append(nn.Linear(n, n_out))
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -74,11 +91,11 @@ class LSTM(nn.Module):
     """Stacked LSTM layers of the given sizes (one ``nn.LSTM`` each, as sizes differ), then a
     linear read-out of the last step."""
 
-    def __init__(self, hidden: tuple[int, ...]):
+    def __init__(self, hidden: tuple[int, ...], *, n_out: int = N_OUT):
         super().__init__()
         sizes = (N_IN,) + tuple(hidden)
         self.layers = nn.ModuleList(nn.LSTM(a, b, batch_first=True) for a, b in zip(sizes[:-1], sizes[1:]))
-        self.head = nn.Linear(hidden[-1], N_OUT)
+        self.head = nn.Linear(hidden[-1], n_out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         for layer in self.layers:
@@ -89,33 +106,34 @@ class LSTM(nn.Module):
 class Transformer(nn.Module):
     """A small Transformer encoder over the window (learned positions), read out at the last step."""
 
-    def __init__(self, lookback: int, *, d_model: int = 64, heads: int = 4, layers: int = 2, ff: int = 128):
+    def __init__(self, lookback: int, *, d_model: int = 64, heads: int = 4, layers: int = 2, ff: int = 128,
+                 n_out: int = N_OUT):
         super().__init__()
         self.inp = nn.Linear(N_IN, d_model)
         self.pos = nn.Parameter(torch.zeros(1, lookback, d_model))
         layer = nn.TransformerEncoderLayer(d_model, heads, ff, dropout=0.0, batch_first=True, norm_first=True)
         self.encoder = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
-        self.head = nn.Linear(d_model, N_OUT)
+        self.head = nn.Linear(d_model, n_out)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         h = self.inp(x) + self.pos[:, -x.shape[1]:, :]
         return self.head(self.encoder(h)[:, -1, :])
 
 
-def build_network(name: str, lookback: int, *, dnn_window: str = "flat") -> nn.Module:
+def build_network(name: str, lookback: int, *, dnn_window: str = "flat", n_out: int = N_OUT) -> nn.Module:
     if name not in ARCHITECTURES:
         raise ValueError(f"unknown model {name!r}; choose one of {', '.join(ARCHITECTURES)}")
     kind, hidden = ARCHITECTURES[name]
     if kind == "dnn":
-        return DNN(hidden, lookback, window=dnn_window)
+        return DNN(hidden, lookback, window=dnn_window, n_out=n_out)
     if kind == "lstm":
-        return LSTM(hidden)
-    return Transformer(lookback, d_model=hidden[0])
+        return LSTM(hidden, n_out=n_out)
+    return Transformer(lookback, d_model=hidden[0], n_out=n_out)
 
 
-def build_model(name: str, lookback: int, *, dnn_window: str = "flat") -> nn.Module:
+def build_model(name: str, lookback: int, *, dnn_window: str = "flat", n_out: int = N_OUT) -> nn.Module:
     """The bare network by name (output in the scaled target space)."""
-    return build_network(name, lookback, dnn_window=dnn_window)
+    return build_network(name, lookback, dnn_window=dnn_window, n_out=n_out)
 
 
 def model_kind(name: str) -> str:
@@ -128,20 +146,26 @@ class Denoiser(nn.Module):
     ``target="absolute"``: the network predicts x / 52.5, y / 34. ``target="residual"``: where
     the observer holds the opponent at the last step, it predicts the correction
     (accurate - noisy) / ``residual_scale`` (metres; None: the position scale), elsewhere the
-    absolute position. A residual scale of about a metre puts the corrections on the scale of
-    the absolute targets, so the loss is not dominated by the forgotten opponents."""
+    absolute position. ``target="split"``: 44 outputs, the correction (first 22, in units of
+    ``residual_scale`` metres, default ``SPLIT_RESIDUAL_SCALE``) where held, the absolute
+    position (last 22) where forgotten."""
 
-    def __init__(self, net: nn.Module, *, target: str = "residual", residual_scale: float | None = None):
+    def __init__(self, net: nn.Module, *, target: str = "split", residual_scale: float | None = None):
         super().__init__()
         if target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
         if residual_scale is not None and residual_scale <= 0:
             raise ValueError(f"residual_scale must be positive, got {residual_scale}")
+        if target == "split" and residual_scale is None:
+            residual_scale = SPLIT_RESIDUAL_SCALE
         self.net, self.target, self.residual_scale = net, target, residual_scale
         self.register_buffer("xy_index", torch.tensor(OPP_XY_INDEX, dtype=torch.long), persistent=False)
+        self.register_buffer("pc_index", torch.tensor(OPP_PC_INDEX, dtype=torch.long), persistent=False)
         self.register_buffer("scale", torch.tensor(TARGET_SCALE, dtype=torch.float32), persistent=False)
         rs = self.scale if residual_scale is None else torch.full((N_OUT,), float(residual_scale))
         self.register_buffer("rscale", rs.clone(), persistent=False)
+        self.register_buffer("blend", torch.ones(N_BLEND), persistent=False)
+        self.blended = False
 
     def _known(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(noisy x, y of the opponents at the last step in metres, 1.0 where held else 0.0), (B, 22) each."""
@@ -151,9 +175,12 @@ class Denoiser(nn.Module):
         return noisy * self.scale * known, known
 
     def encode(self, x: torch.Tensor, y_metres: torch.Tensor) -> torch.Tensor:
-        """The training target of ``y_metres`` (B, 22) for inputs ``x``."""
+        """The training target of ``y_metres`` (B, 22) for inputs ``x`` (not for ``split``, whose
+        loss is taken on the decoded positions in metres)."""
         if self.target == "absolute":
             return y_metres / self.scale
+        if self.target == "split":
+            raise ValueError("the split target is trained on decoded positions (compute_loss), not encoded targets")
         noisy, known = self._known(x)
         return known * (y_metres - noisy) / self.rscale + (1.0 - known) * y_metres / self.scale
 
@@ -161,18 +188,49 @@ class Denoiser(nn.Module):
         return self.net(x)
 
     def decode(self, x: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        """Network outputs -> positions in metres (B, 22), without the blend."""
         if self.target == "absolute":
             return out * self.scale
         noisy, known = self._known(x)
+        if self.target == "split":
+            return known * (noisy + out[:, :N_OUT] * self.rscale) + (1.0 - known) * out[:, N_OUT:] * self.scale
         return known * (noisy + out * self.rscale) + (1.0 - known) * out * self.scale
 
+    def set_blend(self, weights) -> None:
+        """Serve ``noisy + w[pos_count] * (model - noisy)`` for held opponents (``weights``: one per
+        pos_count 0 .. UNKNOWN_COUNT); ``None`` serves the network as is."""
+        if weights is None:
+            self.blend.fill_(1.0)
+            self.blended = False
+            return
+        w = torch.as_tensor(weights, dtype=torch.float32).reshape(-1)
+        if w.numel() != N_BLEND:
+            raise ValueError(f"blend needs {N_BLEND} weights (pos_count 0..{N_BLEND - 1}), got {w.numel()}")
+        self.blend.copy_(w)
+        self.blended = True
+
+    def blend_weights(self) -> list[float] | None:
+        return [float(v) for v in self.blend] if self.blended else None
+
+    def apply_blend(self, x: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+        """Positions ``pred`` (B, 22) pulled towards the noisy ones by the per-pos_count blend."""
+        last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
+        noisy, known = self._known(x)
+        pc = torch.round(last.index_select(1, self.pc_index) * schema.SCALE["pos_count"])
+        w = self.blend[pc.clamp(0, N_BLEND - 1).long()].repeat_interleave(2, dim=1)
+        return pred + known * (1.0 - w) * (noisy - pred)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.decode(x, self.net(x))
+        pred = self.decode(x, self.net(x))
+        return self.apply_blend(x, pred) if self.blended else pred
 
 
-def make_denoiser(name: str, lookback: int, *, target: str = "residual", dnn_window: str = "flat",
-                  residual_scale: float | None = None) -> Denoiser:
-    return Denoiser(build_network(name, lookback, dnn_window=dnn_window), target=target, residual_scale=residual_scale)
+def make_denoiser(name: str, lookback: int, *, target: str = "split", dnn_window: str = "flat",
+                  residual_scale: float | None = None, blend=None) -> Denoiser:
+    d = Denoiser(build_network(name, lookback, dnn_window=dnn_window, n_out=n_outputs(target)), target=target,
+                 residual_scale=residual_scale)
+    d.set_blend(blend)
+    return d
 
 
 def n_parameters(m: nn.Module) -> int:

@@ -105,15 +105,17 @@ class Registry:
             return hits[0]
         raise LookupError(f"model {ref!r}: {'ambiguous' if hits else 'not found'} in {self.runs_dir}")
 
-    def load(self, ref: str, *, map_location: str = "cpu"):
-        """(Denoiser in eval mode, config dict) of a run's best checkpoint."""
+    def load(self, ref: str, *, map_location: str = "cpu", served: bool = True):
+        """(Denoiser in eval mode, config dict) of a run's best checkpoint; ``served=True`` applies the
+        checkpoint's per-pos_count blend (``training.serve``) where it has one, ``False`` gives the
+        bare network."""
         from training.models import make_denoiser
 
         run_id = self.resolve(ref)
         ck = torch.load(self.checkpoint(run_id), map_location=map_location, weights_only=False)
         cfg = ck["config"]
         model = make_denoiser(cfg["model"], cfg["lookback"], target=cfg["target"], dnn_window=cfg.get("dnn_window", "flat"),
-                              residual_scale=cfg.get("residual_scale"))
+                              residual_scale=cfg.get("residual_scale"), blend=ck.get("blend") if served else None)
         model.net.load_state_dict(ck["model"])
         model.eval()
         return model, {**cfg, "run_id": run_id, "snapshot_id": ck.get("snapshot_id"), "epoch": ck.get("epoch")}

@@ -10,7 +10,7 @@ import re
 from pathlib import Path
 
 from training import figures
-from training.evaluate import DIST_LABELS, PC_LABELS, EvalResult, headline
+from training.evaluate import DIST_LABELS, PC_LABELS, EvalResult, bootstrap, headline, never_worse
 
 
 def _f(v, digits=2):
@@ -50,6 +50,7 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
         L.append(f"| {h['method']} | {_f(h['mean_pc_ge3'])} | {_f(h['median_pc_ge3'])} | {_f(h['p90_pc_ge3'])} | "
                  f"{_pct(gain)} | {_f(h['mean_known'])} | {_f(h['mean_unknown'])} ({_pct(h['coverage_unknown'])}) | "
                  f"{_f(h['opp5_mean_pc_ge3'])} | {_f(h['opp5_mean_known'])} |")
+    L += noise_section(result, models, reference)
     for scope in ("all", "opp5"):
         L += _breakdown(result, methods, scope, "pos_count", "pos_count_bin", PC_LABELS,
                         f"## Mean error by pos_count ({scope}; n = samples)", "pos_count")
@@ -64,6 +65,33 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
     out.write_text("\n".join(L))
     (folder / "metrics.json").write_text(json.dumps(result.metrics, default=str))
     return out
+
+
+def noise_section(result: EvalResult, models: list[str], reference: str = "last_seen") -> list[str]:
+    """Bootstrap intervals over test games (each model, the reference, the gains) and, per model,
+    the pos_count bins where it is worse than ``reference``."""
+    if not models or reference not in result.errors:
+        return []
+    try:
+        boot = bootstrap(result, models + [reference])
+    except ValueError:
+        return []
+    L = ["", f"## Noise: {100 * boot['confidence']:.0f} % intervals, paired bootstrap over {boot['games']} games", "",
+         "| method | mean pc>=3 | interval | gain over last-seen | interval |", "|---|---|---|---|---|"]
+    for m in models + [reference]:
+        i = boot["mean"][m]
+        g = boot["gain"].get((m, reference))
+        L.append(f"| {m} | {_f(i.value, 3)} | [{_f(i.lo, 3)}, {_f(i.hi, 3)}] | "
+                 + ("- | - |" if g is None else f"{100 * g.value:.1f} % | [{100 * g.lo:.1f}, {100 * g.hi:.1f}] % |"))
+    if len(models) >= 2:
+        g = boot["gain"][(models[0], models[1])]
+        L += ["", f"Gain of {models[0]} over {models[1]}: {100 * g.value:.1f} % [{100 * g.lo:.1f}, {100 * g.hi:.1f}]."]
+    for m in models:
+        worse = [r for r in never_worse(result, m, reference) if r["ok"] is False]
+        L += ["", f"{m} against {reference} per pos_count bin: " + (
+            "not worse in any bin." if not worse else
+            "worse in " + ", ".join(f"{r['pos_count_bin']} ({_f(r[m])} vs {_f(r[reference])} m)" for r in worse) + ".")]
+    return L
 
 
 def _breakdown(result, methods, scope: str, by: str, bin_key: str, labels, title: str, head: str) -> list[str]:

@@ -1,9 +1,17 @@
-"""The trainer: Adam, MSE, batch 64; validation every epoch; early stopping; best checkpoint
-with the full config and the snapshot id; deterministic by seed; resumable.
+"""The trainer: Adam with a cosine learning rate over the budget, MSE in metres, batch 256, the
+pitch mirrored at random; validation every epoch on the quantity reported (mean error at
+pos_count >= 3 on the validation games, forgotten opponents second); early stopping; best
+checkpoint with the full config, the snapshot id and the served blend; deterministic by seed;
+resumable.
 
-Read top to bottom (after nanoGPT): ``TrainConfig`` -> ``get_batch`` -> ``estimate_loss`` ->
-``train``. The loss is estimated over a fixed number of batches of train and validation (the
-same batches every epoch).
+Read top to bottom (after nanoGPT): ``TrainConfig`` -> ``get_batch`` -> ``compute_loss`` ->
+``validate`` -> ``train``. The loss is also estimated over a fixed number of batches of train
+and validation (the same batches every epoch), for the history.
+
+The budget (``max_minutes``) is wall-clock time by default, or the process's CPU time with
+``budget_clock="cpu"`` (fair when other jobs share the cores). The learning rate decays over
+whichever runs out first, the epochs or the budget. The CPU thread count defaults to what does
+not oversubscribe the machine (``default_threads``).
 
 Examples
 --------
@@ -30,35 +38,45 @@ from tqdm.auto import tqdm
 
 from pipeline.paths import Warehouse
 from pipeline.snapshot import Snapshot, open_snapshot
-from training.data import WindowDataset, epoch_order
+from training.data import WindowDataset, epoch_order, mirror_pitch
 from training.models import ARCHITECTURES, TARGETS, Denoiser, make_denoiser, n_parameters
 from training.registry import Registry, new_run_id
+
+SCHEDULES = ("cosine", "constant")
+BUDGET_CLOCKS = ("wall", "cpu")
+SERVE_MODES = ("blend", "model")
 
 
 @dataclass
 class TrainConfig:
-    """Everything a run depends on (stored in every checkpoint)."""
+    """Everything a run depends on (stored in every checkpoint). The defaults are the recipe
+    that won ``bench/train_recipe.py`` (docs/results.md)."""
 
     snapshot: str  # snapshot directory or id (resolved under the warehouse's snapshots/)
-    model: str = "lstm7"
-    lookback: int = 5
-    target: str = "residual"  # "residual": accurate - noisy where held, else absolute
-    residual_scale: float | None = 1.0  # metres per unit of the residual output (None: the position scale)
-    unknown_weight: float = 30.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
+    model: str = "lstm6"
+    lookback: int = 10
+    target: str = "split"  # "split": correction where held, absolute where forgotten (two heads)
+    residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
+    unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
+    mirror: bool = True  # mirror the pitch (y -> -y) for a random half of every training batch
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
-    batch_size: int = 64
+    batch_size: int = 256
     lr: float = 1e-3
+    schedule: str = "cosine"  # learning rate over the budget (or the epochs): "cosine" decay or "constant"
     weight_decay: float = 0.0
-    epochs: int = 30
-    patience: int = 4  # epochs without validation improvement before stopping
-    min_delta: float = 0.0
-    eval_batches: int = 50  # batches per split in estimate_loss
+    epochs: int = 60
+    patience: int = 10  # epochs without validation improvement before stopping
+    min_delta: float = 0.0  # relative gain of the validation error that counts as an improvement
+    eval_batches: int = 50  # batches per split in estimate_loss (the history's losses)
+    val_windows: int = 20000  # validation windows scored each epoch (all when fewer)
     max_steps_per_epoch: int | None = None
-    max_minutes: float | None = None  # wall-clock budget (checked between steps)
+    max_minutes: float | None = None  # budget (checked between steps), on ``budget_clock``
+    budget_clock: str = "wall"  # "wall" or "cpu" (this process's CPU time)
+    serve: str = "blend"  # "blend": per pos_count blend with the noisy position fitted on validation; "model"
     seed: int = 0
     device: str = "auto"  # "auto": CUDA when present, else CPU
-    num_threads: int | None = None
+    num_threads: int | None = None  # None: default_threads()
     warehouse: str | None = None
     run_id: str | None = None
     snapshot_id: str | None = None  # filled in from the snapshot
@@ -69,8 +87,15 @@ class TrainConfig:
             raise ValueError(f"unknown model {self.model!r}; choose one of {', '.join(ARCHITECTURES)}")
         if self.target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
-        if self.lookback < 1 or self.batch_size < 1 or self.epochs < 0 or self.eval_batches < 1:
-            raise ValueError("lookback, batch_size, eval_batches must be >= 1 and epochs >= 0")
+        for name, allowed in (("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.lookback < 1 or self.batch_size < 1 or self.epochs < 0 or self.eval_batches < 1 or self.val_windows < 1:
+            raise ValueError("lookback, batch_size, eval_batches, val_windows must be >= 1 and epochs >= 0")
+        if self.num_threads is not None and self.num_threads < 1:
+            raise ValueError(f"num_threads must be >= 1, got {self.num_threads}")
+        if self.max_minutes is not None and self.max_minutes <= 0:
+            raise ValueError(f"max_minutes must be > 0, got {self.max_minutes}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -85,6 +110,7 @@ class TrainResult:
     epochs_run: int
     history: list[dict] = field(default_factory=list)
     stopped: str = ""
+    best_val_metrics: dict | None = None
 
 
 def resolve_snapshot(ref: str, warehouse: str | None = None) -> Snapshot:
@@ -138,8 +164,12 @@ def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.
 
 def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weight: float = 1.0,
                  reduction: str = "mean") -> torch.Tensor:
-    """MSE in the scaled target space; the forgotten opponents' slots weighted by ``unknown_weight``."""
-    err = (model.raw(x) - model.encode(x, y)) ** 2
+    """Squared error, the forgotten opponents' slots weighted by ``unknown_weight``: in metres on
+    the decoded positions for the ``split`` target, else in the scaled target space."""
+    if model.target == "split":
+        err = (model.decode(x, model.raw(x)) - y) ** 2
+    else:
+        err = (model.raw(x) - model.encode(x, y)) ** 2
     if unknown_weight != 1.0:
         known = model._known(x)[1]
         err = err * (known + (1.0 - known) * unknown_weight)
@@ -149,7 +179,7 @@ def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weig
 @torch.no_grad()
 def estimate_loss(model: Denoiser, ds: WindowDataset, batches: list[np.ndarray], device: torch.device,
                   unknown_weight: float = 1.0) -> float:
-    """Mean (weighted) MSE in the scaled target space over fixed batches."""
+    """Mean (weighted) squared error of ``compute_loss`` over fixed batches."""
     model.eval()
     total, n = 0.0, 0
     for idx in batches:
@@ -160,10 +190,85 @@ def estimate_loss(model: Denoiser, ds: WindowDataset, batches: list[np.ndarray],
     return total / max(n, 1)
 
 
+def validation_subset(n: int, limit: int, seed: int) -> np.ndarray:
+    """The validation windows scored every epoch: all, or a fixed sorted sample of ``limit``."""
+    if n <= limit:
+        return np.arange(n)
+    return np.sort(np.random.default_rng([seed, 2 * 10**6]).choice(n, limit, replace=False))
+
+
+@torch.no_grad()
+def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device) -> dict:
+    """The quantities the model is selected on, in metres: mean error at pos_count >= 3 (held
+    opponents), of the forgotten opponents, and of every held one."""
+    from training.evaluate import position_errors, predict_model
+
+    windows = ds.windows.subset(idx)
+    was_training = model.training
+    pred = predict_model(model, ds.features, windows, device=str(device))
+    model.train(was_training)
+    err = position_errors(pred, windows.targets)
+    pc = windows.pos_count
+    known = ~np.isnan(pc)
+    ge3 = known & (np.where(known, pc, -1) >= 3)
+    mean = lambda m: float(err[m].mean()) if m.any() else None  # noqa: E731
+    return {"pc_ge3": mean(ge3), "forgotten": mean(~known), "known": mean(known)}
+
+
+def better(new: dict, best: dict | None, rel_tol: float) -> bool:
+    """Model selection: a lower validation error at pos_count >= 3 (by more than ``rel_tol`` of
+    it); within that tolerance, fewer metres on the forgotten opponents."""
+    if best is None:
+        return True
+    a, b = new["pc_ge3"], best["pc_ge3"]
+    if a is None or b is None:  # no slot at pos_count >= 3 in the validation games: the held ones
+        a, b = new["known"], best["known"]
+    if a < b * (1.0 - rel_tol):
+        return True
+    if a <= b * (1.0 + rel_tol) and new.get("forgotten") is not None and best.get("forgotten") is not None:
+        return new["forgotten"] < best["forgotten"] and a <= b
+    return False
+
+
+def lr_at(cfg: TrainConfig, progress: float) -> float:
+    """The learning rate at ``progress`` (0..1 of the epochs or the budget, whichever is further)."""
+    if cfg.schedule == "constant":
+        return cfg.lr
+    p = min(max(progress, 0.0), 1.0)
+    return cfg.lr * (0.02 + 0.98 * 0.5 * (1.0 + math.cos(math.pi * p)))
+
+
+def default_threads() -> int:
+    """Torch CPU threads that do not oversubscribe the machine: half the cores (at least 1, at
+    most 4: an LSTM step on a small batch gains little beyond), fewer when the load average says
+    other jobs hold the cores."""
+    cores = os.cpu_count() or 1
+    n = max(1, min(4, cores // 2))
+    try:
+        free = cores - os.getloadavg()[0]
+    except OSError:
+        return n
+    return max(1, min(n, int(free))) if free >= 1 else 1
+
+
+def check_load(threads: int) -> str | None:
+    """A warning when the load average says other jobs already use the cores ``threads`` would take."""
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return None
+    if load + threads > cores + 0.5:
+        return (f"load average {load:.1f} on {cores} cores: {threads} torch thread(s) will compete with other jobs "
+                f"(threads spinning against each other cost far more CPU per step); consider --threads 1 or a quieter time")
+    return None
+
+
 def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int, val_loss: float,
-                    optimizer=None, state: dict | None = None) -> None:
+                    optimizer=None, state: dict | None = None, val_metrics: dict | None = None) -> None:
     ck = {"model": model.net.state_dict(), "config": cfg.to_dict(), "snapshot_id": cfg.snapshot_id,
-          "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model)}
+          "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model),
+          "val_metrics": val_metrics, "blend": model.blend_weights()}
     if optimizer is not None:
         ck["optimizer"] = optimizer.state_dict()
         ck["state"] = state or {}
@@ -173,13 +278,34 @@ def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int
     tmp.replace(path)
 
 
+class Budget:
+    """Seconds spent on ``clock`` ("wall" or "cpu": this process's CPU time), carried over a resume."""
+
+    def __init__(self, clock: str, minutes: float | None, spent: float = 0.0):
+        self._now = time.perf_counter if clock == "wall" else time.process_time
+        self.seconds = 60.0 * minutes if minutes else None
+        self._t0 = self._now() - spent
+
+    def spent(self) -> float:
+        return self._now() - self._t0
+
+    def fraction(self) -> float:
+        return self.spent() / self.seconds if self.seconds else 0.0
+
+    def out(self) -> bool:
+        return self.seconds is not None and self.spent() > self.seconds
+
+
 def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None = None) -> TrainResult:
     """Train one model on ``cfg.snapshot``; the run lands in the registry (``cfg.warehouse``).
 
     ``resume=True`` continues run ``cfg.run_id`` from its ``last.pt`` (the epoch after the last
     finished one, with the optimizer, the early-stopping state and the RNG states)."""
-    if cfg.num_threads:
-        torch.set_num_threads(cfg.num_threads)
+    threads = cfg.num_threads or default_threads()
+    torch.set_num_threads(threads)
+    warning = check_load(threads) if pick_device(cfg.device).type == "cpu" else None
+    if warning and cfg.progress:
+        print(f"warning: {warning}", file=sys.stderr)
     snap = resolve_snapshot(cfg.snapshot, cfg.warehouse)
     cfg.snapshot_id = snap.snapshot_id
     registry = registry or Registry(cfg.warehouse)
@@ -197,32 +323,37 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     if len(train_ds) == 0:
         raise ValueError(f"snapshot {snap.snapshot_id}: no training windows of lookback {cfg.lookback}")
     if len(val_ds) == 0:
-        val_ds = train_ds  # tiny snapshots: early stopping on the training estimate (stated in the history)
+        val_ds = train_ds  # tiny snapshots: selection on the training windows (stated in the metrics)
     model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window,
                           residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
     val_eval = eval_indices(len(val_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
+    val_idx = validation_subset(len(val_ds), cfg.val_windows, cfg.seed)
 
-    state = {"epoch": -1, "best_val": math.inf, "best_epoch": -1, "bad_epochs": 0, "history": [], "elapsed_s": 0.0}
+    state = {"epoch": -1, "best_val": math.inf, "best_metrics": None, "best_epoch": -1, "bad_epochs": 0,
+             "history": [], "elapsed_s": 0.0, "step": 0}
     if resume:
         ck = torch.load(registry.checkpoint(cfg.run_id, "last"), map_location=device, weights_only=False)
         model.net.load_state_dict(ck["model"])
         optimizer.load_state_dict(ck["optimizer"])
-        state = ck["state"]
+        state = {**state, **ck["state"]}
         torch.set_rng_state(ck["rng"]["torch"])
         np.random.set_state(ck["rng"]["numpy"])
         random.setstate(ck["rng"]["python"])
     if state["epoch"] < 0 and not resume:
-        v0 = estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight)
         state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight),
-                                 "val_loss": v0, "samples_per_s": None})
+                                 "val_loss": estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight),
+                                 **{f"val_{k}": v for k, v in validate(model, val_ds, val_idx, device).items()},
+                                 "samples_per_s": None})
 
-    t_start = time.perf_counter() - state["elapsed_s"]
+    budget = Budget(cfg.budget_clock, cfg.max_minutes, state["elapsed_s"])
     stopped = "epochs"
     steps_per_epoch = -(-len(train_ds) // cfg.batch_size)
     if cfg.max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, cfg.max_steps_per_epoch)
+    total_steps = max(1, steps_per_epoch * cfg.epochs)
+    mirror_rng = torch.Generator().manual_seed(cfg.seed + 1)
     model.train()
     for epoch in range(state["epoch"] + 1, cfg.epochs):
         order = epoch_order(len(train_ds), cfg.seed, epoch)
@@ -230,38 +361,50 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         t0, seen, running = time.perf_counter(), 0, None
         hint = use_prefetch(cfg.prefetch, epoch, train_ds.features)
         out_of_time = False
+        mirror_rng.manual_seed(cfg.seed * 100003 + epoch)  # the flips are a pure function of (seed, epoch)
         for step in bar:
             idx = order[step * cfg.batch_size:(step + 1) * cfg.batch_size]
             x, y = get_batch(train_ds, idx, device)
             if hint:
                 train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
+            if cfg.mirror:
+                flip = torch.rand(len(idx), generator=mirror_rng) < 0.5
+                x, y = mirror_pitch(x, y, flip.to(x.device))
+            lr = lr_at(cfg, max(state["step"] / total_steps, budget.fraction()))
+            for group in optimizer.param_groups:
+                group["lr"] = lr
             loss = compute_loss(model, x, y, cfg.unknown_weight)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            state["step"] += 1
             seen += len(idx)
             lv = loss.item()
             running = lv if running is None else 0.95 * running + 0.05 * lv
             if step % 10 == 0:
-                bar.set_postfix(loss=f"{running:.4g}", samples_s=f"{seen / max(time.perf_counter() - t0, 1e-9):.0f}")
-            if cfg.max_minutes and time.perf_counter() - t_start > 60 * cfg.max_minutes:
+                bar.set_postfix(loss=f"{running:.4g}", lr=f"{lr:.2g}",
+                                samples_s=f"{seen / max(time.perf_counter() - t0, 1e-9):.0f}")
+            if budget.out():
                 out_of_time = True
                 break
         bar.close()
         rate = seen / max(time.perf_counter() - t0, 1e-9)
         tl = estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight)
         vl = estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight)
-        state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl, "samples_per_s": rate,
-                                 "steps": step + 1})
+        vm = validate(model, val_ds, val_idx, device)
+        state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl,
+                                 **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": rate,
+                                 "steps": step + 1, "lr": lr})
         if cfg.progress:
-            tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.5f} val {vl:.5f} ({rate:.0f} samples/s)", file=sys.stderr)
-        if vl < state["best_val"] - cfg.min_delta:
-            state.update(best_val=vl, best_epoch=epoch, bad_epochs=0)
-            save_checkpoint(run_dir / "best.pt", model, cfg, epoch=epoch, val_loss=vl)
+            tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.4f} val {vl:.4f}, validation error pc>=3 "
+                       f"{_m(vm['pc_ge3'])} forgotten {_m(vm['forgotten'])} ({rate:.0f} samples/s)", file=sys.stderr)
+        if better(vm, state["best_metrics"], cfg.min_delta):
+            state.update(best_val=vl, best_metrics=vm, best_epoch=epoch, bad_epochs=0)
+            save_checkpoint(run_dir / "best.pt", model, cfg, epoch=epoch, val_loss=vl, val_metrics=vm)
         else:
             state["bad_epochs"] += 1
         state["epoch"] = epoch
-        state["elapsed_s"] = time.perf_counter() - t_start
+        state["elapsed_s"] = budget.spent()
         save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl, optimizer=optimizer, state=state)
         if state["bad_epochs"] >= cfg.patience:
             stopped = "early_stopping"
@@ -272,13 +415,38 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     if not (run_dir / "best.pt").exists():  # epochs=0: keep the initial model as "best"
         save_checkpoint(run_dir / "best.pt", model, cfg, epoch=-1, val_loss=state["history"][0]["val_loss"])
         state["best_val"] = state["history"][0]["val_loss"]
+    serve = fit_served_blend(run_dir / "best.pt", model, val_ds, device) if cfg.serve == "blend" else None
     registry.write_metrics(cfg.run_id, {"training": {"history": state["history"], "best_val_loss": state["best_val"],
+                                                     "best_val_metrics": state["best_metrics"],
                                                      "best_epoch": state["best_epoch"], "stopped": stopped,
                                                      "validation_is_train": val_ds is train_ds,
                                                      "n_train_windows": len(train_ds), "n_val_windows": len(val_ds),
-                                                     "device": str(device), "elapsed_s": state["elapsed_s"]}})
+                                                     "device": str(device), "threads": threads,
+                                                     "budget_clock": cfg.budget_clock, "elapsed_s": state["elapsed_s"],
+                                                     "load_warning": warning, "serve": serve}})
     return TrainResult(cfg.run_id, run_dir, state["best_val"], state["best_epoch"], state["epoch"] + 1,
-                       state["history"], stopped)
+                       state["history"], stopped, state["best_metrics"])
+
+
+def _m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3f} m"
+
+
+def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device: torch.device) -> dict:
+    """Fit the per-pos_count blend of the best checkpoint on every validation window and store it
+    in the checkpoint (``training.serve``); returns the fitted weights with their validation errors."""
+    from training.serve import fit_blend
+
+    ck = torch.load(best, map_location=device, weights_only=False)
+    model.net.load_state_dict(ck["model"])
+    model.set_blend(None)
+    fit = fit_blend(model, val_ds.features, val_ds.windows, device=str(device))
+    model.set_blend(fit["weights"])
+    ck["blend"] = model.blend_weights()
+    tmp = best.with_name(best.name + ".tmp")
+    torch.save(ck, tmp)
+    tmp.replace(best)
+    return fit
 
 
 def config_from_json(path: str | Path) -> TrainConfig:

@@ -44,12 +44,29 @@ def run(args) -> int:
             reg.write_metrics(m.run_id, {"evaluation": {"eval_id": res.eval_id, "source": res.source_id,
                                                         "mean_pc_ge3": res.metric(m.name)}})
     out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
-           "headline": headline(res)}
+           "headline": headline(res), **noise(res, [m.name for m in methods if m.kind == "model"])}
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
         print(format_headline(out))
     return 0
+
+
+def noise(res, models: list[str]) -> dict:
+    """Bootstrap intervals over the scored games and each model's bins worse than last-seen."""
+    from training.evaluate import bootstrap, never_worse
+
+    if not models or "last_seen" not in res.errors:
+        return {}
+    try:
+        boot = bootstrap(res, models + ["last_seen"])
+    except ValueError:
+        return {}
+    return {"bootstrap": {"games": boot["games"], "confidence": boot["confidence"],
+                          "mean_pc_ge3": {k: v.as_dict() for k, v in boot["mean"].items()},
+                          "gain_over_last_seen": {m: boot["gain"][(m, "last_seen")].as_dict() for m in models}},
+            "worse_than_last_seen": {m: [r["pos_count_bin"] for r in never_worse(res, m) if r["ok"] is False]
+                                     for m in models}}
 
 
 def _m(v) -> str:
@@ -68,6 +85,17 @@ def format_headline(out: dict) -> str:
         lines.append(f"{r['method']:<24} {_m(r['mean_pc_ge3']):>10} {gain:>12} {_m(r['median_pc_ge3']):>7} "
                      f"{_m(r['p90_pc_ge3']):>6} {_m(r['mean_known']):>6} {_m(r['mean_unknown']):>9} "
                      f"{_m(r['opp5_mean_pc_ge3']):>10}")
+    b = out.get("bootstrap")
+    if b:
+        lines += ["", f"{100 * b['confidence']:.0f} % intervals, paired bootstrap over {b['games']} games:"]
+        for m, i in b["mean_pc_ge3"].items():
+            g = b["gain_over_last_seen"].get(m)
+            lines.append(f"  {m:<24} mean pc>=3 {i['value']:.3f} m [{i['lo']:.3f}, {i['hi']:.3f}]"
+                         + ("" if g is None else f", gain over last-seen {100 * g['value']:.1f} % "
+                                                 f"[{100 * g['lo']:.1f}, {100 * g['hi']:.1f}]"))
+        for m, bins in out["worse_than_last_seen"].items():
+            lines.append(f"  {m}: " + ("not worse than last-seen in any pos_count bin" if not bins
+                                       else "worse than last-seen at pos_count " + ", ".join(bins)))
     return "\n".join(lines)
 
 

@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 
 from training.models import ARCHITECTURES, TARGETS
+from training.train import BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, TrainConfig
+
+
+#: CLI option -> TrainConfig field; an option left out takes the TrainConfig default (the benchmarked recipe)
+TRAIN_OPTIONS = ("model", "lookback", "target", "dnn_window", "batch_size", "lr", "schedule", "residual_scale",
+                 "weight_decay", "unknown_weight", "mirror", "epochs", "patience", "eval_batches", "val_windows",
+                 "max_minutes", "budget_clock", "serve", "seed", "device", "run_id")
 
 
 def run_train(args) -> int:
     from training.train import TrainConfig, train
 
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     resume = bool(args.resume)
     if resume:
         from training.registry import Registry
@@ -24,18 +28,17 @@ def run_train(args) -> int:
         cfg = config_from_json(reg.run_dir(args.resume) / "config.json")
         cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
         cfg.progress = not args.quiet
+        cfg.num_threads = args.threads or cfg.num_threads
     else:
-        cfg = TrainConfig(snapshot=args.snapshot, model=args.model, lookback=args.lookback, target=args.target,
-                          dnn_window=args.dnn_window, batch_size=args.batch_size, lr=args.lr,
-                          residual_scale=args.residual_scale or None, weight_decay=args.weight_decay,
-                          unknown_weight=args.unknown_weight,
-                          epochs=30 if args.epochs is None else args.epochs, patience=args.patience,
-                          eval_batches=args.eval_batches, max_minutes=args.max_minutes, seed=args.seed,
-                          device=args.device, warehouse=args.warehouse, run_id=args.run_id,
-                          num_threads=args.threads, progress=not args.quiet)
+        given = {k: getattr(args, k) for k in TRAIN_OPTIONS if getattr(args, k) is not None}
+        if given.get("residual_scale") == 0:
+            given["residual_scale"] = None
+        cfg = TrainConfig(snapshot=args.snapshot, warehouse=args.warehouse, num_threads=args.threads,
+                          progress=not args.quiet, **given)
     res = train(cfg, resume=resume)
     out = {"run_id": res.run_id, "run_dir": str(res.run_dir), "best_val_loss": res.best_val_loss,
-           "best_epoch": res.best_epoch, "epochs_run": res.epochs_run, "stopped": res.stopped}
+           "best_val_metrics": res.best_val_metrics, "best_epoch": res.best_epoch, "epochs_run": res.epochs_run,
+           "stopped": res.stopped}
     if args.promote:
         from training.registry import Registry
 
@@ -55,7 +58,7 @@ def run_models(args) -> int:
             c, tr = r["config"], r["metrics"].get("training", {})
             ev = r["metrics"].get("evaluation", {})
             print(f"{'*' if r['run_id'] == champ else ' '} {r['run_id']}  {c['model']:<11} L={c['lookback']:<2} "
-                  f"{c['target']:<8} snapshot={c.get('snapshot_id')}  val={tr.get('best_val_loss', float('nan')):.5f}"
+                  f"{c['target']:<8} snapshot={c.get('snapshot_id')}  val pc>=3={_val(tr)}"
                   + (f"  pc>=3 mean={ev['mean_pc_ge3']:.2f} m" if ev.get("mean_pc_ge3") is not None else ""))
         return 0
     if args.action == "champion":
@@ -82,25 +85,39 @@ def run_models(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("train", help="train a model (DNN, LSTM, Transformer) on a training snapshot")
     p.add_argument("--snapshot", help="snapshot directory or id (under the warehouse's snapshots/)")
-    p.add_argument("--model", default="lstm7", choices=list(ARCHITECTURES))
-    p.add_argument("--lookback", type=int, default=5)
-    p.add_argument("--target", default="residual", choices=list(TARGETS),
-                   help="residual: predict accurate - noisy where held (default); absolute: the position")
-    p.add_argument("--residual-scale", type=float, default=1.0,
-                   help="metres per unit of the residual output (default 1; 0: the position scale, 52.5 / 34 m)")
-    p.add_argument("--unknown-weight", type=float, default=30.0,
-                   help="loss weight of forgotten opponents' slots (default 30, for --residual-scale 1; 1: plain MSE)")
-    p.add_argument("--weight-decay", type=float, default=0.0)
-    p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 30)")
-    p.add_argument("--patience", type=int, default=4, help="early stopping: epochs without validation gain")
-    p.add_argument("--eval-batches", type=int, default=50, help="batches per split in the loss estimate")
-    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    d = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    p.add_argument("--model", default=None, choices=list(ARCHITECTURES), help=f"architecture (default {d['model']})")
+    p.add_argument("--lookback", type=int, default=None, help=f"window rows (default {d['lookback']})")
+    p.add_argument("--target", default=None, choices=list(TARGETS),
+                   help=f"split: a correction head where held and an absolute head where forgotten (default "
+                        f"{d['target']}); residual: one shared output; absolute: the position")
+    p.add_argument("--residual-scale", type=float, default=None,
+                   help="metres per unit of the correction output (default 3 for split; 0: the position scale)")
+    p.add_argument("--unknown-weight", type=float, default=None,
+                   help=f"loss weight of forgotten opponents' slots (default {d['unknown_weight']:g}: plain MSE)")
+    p.add_argument("--no-mirror", dest="mirror", action="store_false", default=None,
+                   help="do not mirror the pitch (y -> -y) for half of every batch")
+    p.add_argument("--weight-decay", type=float, default=None)
+    p.add_argument("--dnn-window", default=None, choices=["flat", "last"], help="DNN input: flat window or last row")
+    p.add_argument("--batch-size", type=int, default=None, help=f"default {d['batch_size']}")
+    p.add_argument("--lr", type=float, default=None, help=f"peak learning rate (default {d['lr']:g})")
+    p.add_argument("--schedule", default=None, choices=list(SCHEDULES),
+                   help=f"learning rate over the budget or the epochs (default {d['schedule']})")
+    p.add_argument("--epochs", type=int, default=None, help=f"maximum epochs (default {d['epochs']})")
+    p.add_argument("--patience", type=int, default=None,
+                   help=f"early stopping: epochs without validation gain (default {d['patience']})")
+    p.add_argument("--eval-batches", type=int, default=None, help="batches per split in the loss estimate")
+    p.add_argument("--val-windows", type=int, default=None,
+                   help=f"validation windows scored each epoch (default {d['val_windows']})")
+    p.add_argument("--max-minutes", type=float, default=None, help="time budget (see --budget-clock)")
+    p.add_argument("--budget-clock", default=None, choices=list(BUDGET_CLOCKS),
+                   help="wall-clock (default) or this process's CPU time")
+    p.add_argument("--serve", default=None, choices=list(SERVE_MODES),
+                   help="blend (default): per pos_count blend with the noisy position fitted on validation; model: the network as is")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--device", default=None, help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: half the cores, at most 4, fewer under load)")
     p.add_argument("--run-id", default=None)
     p.add_argument("--resume", metavar="RUN_ID", default=None, help="continue a run from its last checkpoint")
     p.add_argument("--promote", action="store_true", help="make the run the champion")
@@ -115,6 +132,11 @@ def register(sub) -> None:
     m.add_argument("--output", default=None, help="export: ONNX path (default <run>/model.onnx)")
     m.add_argument("--warehouse", default=None)
     m.set_defaults(func=run_models)
+
+
+def _val(training: dict) -> str:
+    v = (training.get("best_val_metrics") or {}).get("pc_ge3")
+    return "-" if v is None else f"{v:.2f} m"
 
 
 def _need_snapshot() -> int:
