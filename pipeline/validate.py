@@ -74,7 +74,7 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
             mask = pc.is_null(arr)
             i = _first(mask)
             problems.append(make_problem(Reason.MISSING_REQUIRED, source,
-                                         f"value missing (nan) where the accurate block is always complete "
+                                         f"value missing (nan, in any spelling) where the accurate block is always complete "
                                          f"({arr.null_count} of {n} rows)", column=col.name,
                                          row=i + 1 + row_offset, cycle=cycles[i].as_py() if col.name != "cycle" else None,
                                          value="nan"))
@@ -93,9 +93,18 @@ def validate_table(table: pa.Table, source: str, *, carried: tuple[str, ...] | N
         # one min/max per column; infinities and out-of-domain values both show here,
         # and only a failing column is looked at row by row
         mn, mx = (v.as_py() for v in pc.min_max(arr).values())
-        if mn is None or (mn >= d.lo and mx <= d.hi):
+        has_nan = pa.types.is_floating(arr.type) and pc.any(pc.is_nan(arr)).as_py()
+        if not has_nan and (mn is None or (mn >= d.lo and mx <= d.hi)):
             continue
         finite = arr
+        if has_nan:
+            # every spelling of nan parses to NULL (fastcsv.NULL_TOKENS); a float NaN that a
+            # parse let through would pass every range check (min/max skip NaN) and poison
+            # every query and training target, so it is rejected here whatever made it
+            emit(Reason.NON_FINITE, col.name, pc.is_nan(arr), "value is NaN (not NULL) after parsing")
+            finite = pc.if_else(pc.is_nan(arr), None, arr)
+            if mn is None or (mn >= d.lo and mx <= d.hi):
+                continue
         if pa.types.is_floating(arr.type) and (math.isinf(mn) or math.isinf(mx)):
             emit(Reason.NON_FINITE, col.name, pc.is_inf(arr), "value is infinite")
             finite = pc.if_else(pc.is_inf(arr), None, arr)

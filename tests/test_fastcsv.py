@@ -436,8 +436,8 @@ FALLBACKS = {
     "non-empty trailing field": lambda ls: _join(_replace(ls, 3, 370, "0")),
     "nan in the trailing field": lambda ls: _join(_replace(ls, 3, 370, "nan")),
     "empty numeric field": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "")),
-    "-NaN": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "-NaN")),
-    "NAN": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "NAN")),
+    "+nan followed by a digit": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "+nan1")),
+    "+n": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "+n")),
     "lone CR line ends": lambda ls: _join(ls, "\r"),
     "BOM": lambda ls: "\ufeff".encode() + _join(ls),
     "five exponent digits": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "1e00001")),
@@ -456,6 +456,11 @@ TAKEN = {
                                               3, INT32_FIELD, "-2147483648")),
     "nulls everywhere": lambda ls: _join([",".join(["nan", "-nan", "NaN"][j % 3] for j in range(370)) + ","] * 3),
     "int nulls": lambda ls: _join(_replace(_replace(ls, 1, INT16_FIELD, "-nan"), 2, INT32_FIELD, "NaN")),
+    # every spelling of nan (any case, any sign) is NULL on both paths (issue 13)
+    "-NaN": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "-NaN")),
+    "NAN": lambda ls: _join(_replace(ls, 3, FLOAT_FIELD, "NAN")),
+    "every nan spelling": lambda ls: _join([",".join(NULLS[j % len(NULLS)] for j in range(370)) + ","] * 3),
+    "+nan in int columns": lambda ls: _join(_replace(_replace(ls, 1, INT16_FIELD, "+nan"), 2, INT32_FIELD, "-NAN")),
 }
 
 

@@ -2,7 +2,7 @@
 into Arrow buffers, about 1.7x cheaper than pyarrow's or polars' general CSV readers.
 
 Game files are a narrow dialect: fields separated by ``,``, rows by ``\\n`` (or ``\\r\\n``),
-integers and decimal numbers (``%g`` and friends), ``nan`` for unknown. ``parse`` handles
+integers and decimal numbers (``%g`` and friends), ``nan`` (any case, any sign) for unknown. ``parse`` handles
 exactly that and gives up (returns ``None``) on anything else: an unexpected byte (``inf``,
 ``+1``, a space, a quote), a field count that differs, an empty line, an integer out of its
 type's range, a ``.`` or exponent in an integer column. The caller then takes the general
@@ -32,6 +32,8 @@ True
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pyarrow as pa
 from llvmlite import ir
@@ -39,10 +41,13 @@ from numba import njit, types
 from numba.extending import intrinsic
 from numba.cpython.unsafe.numbers import trailing_zeros
 
-#: The tokens that mean "unknown" (NULL), in every layout's parse: ``Layout.parse_general``
-#: gives them to pyarrow, and the compiled scanner's byte comparisons spell out the same three
-#: (``tests/test_fastcsv.py`` checks that both paths agree on them and on their near misses).
-NULL_TOKENS = ("nan", "-nan", "NaN")
+#: The tokens that mean "unknown" (NULL), in every layout's parse: ``nan`` in any case, with or
+#: without a sign (``nan``, ``-nan``, ``NaN``, ``NAN``, ``+nan``, ``-NaN``, ...: 24 spellings).
+#: ``Layout.parse_general`` gives them to pyarrow (which would otherwise read the ones outside
+#: its defaults as a float NaN that passes every range check), and the compiled scanner compares
+#: bytes case-insensitively after an optional sign (``tests/test_fastcsv.py`` checks that both
+#: paths agree on them and on their near misses). After parsing no NaN remains in any column.
+NULL_TOKENS = tuple(sign + "".join(t) for sign in ("", "-", "+") for t in itertools.product("nN", "aA", "nN"))
 #: Field kinds of the compiled scanner.
 SKIP, INT32, INT16, FLOAT32 = 0, 1, 2, 3
 _KIND = {pa.int32(): INT32, pa.int16(): INT16, pa.float32(): FLOAT32}
@@ -184,17 +189,22 @@ def _scan(buf, kinds, slots, nrows, i32, i16, f32, valid, slow, p10):  # pragma:
                 end = pos
             else:
                 neg = pos < n and buf[_u(pos)] == 45
-                pos += 1 if neg else 0
+                plus = pos < n and buf[_u(pos)] == 43
+                pos += 1 if neg or plus else 0
                 is_float = k == FLOAT32
                 is_null = False
                 m = 0
                 e10 = 0
                 too_long = False
-                # exactly NULL_TOKENS: ``nan``, ``-nan`` and ``NaN``
-                if pos + 2 < n and ((buf[_u(pos)] == 110 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 110)
-                                    or (not neg and buf[_u(pos)] == 78 and buf[_u(pos + 1)] == 97 and buf[_u(pos + 2)] == 78)):
+                # exactly NULL_TOKENS: ``nan`` in any case (a byte | 32 is its lower case), after
+                # an optional sign
+                if pos + 2 < n and ((buf[_u(pos)] | 32) == 110 and (buf[_u(pos + 1)] | 32) == 97
+                                    and (buf[_u(pos + 2)] | 32) == 110):
                     is_null = True
                     pos += 3
+                elif plus:
+                    # ``+1`` and friends: the general path's business
+                    return BAD_BYTE, nslow, r
                 else:
                     st = OK
                     done = False

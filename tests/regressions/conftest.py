@@ -1,0 +1,27 @@
+"""Shared parts of the issue-13 regression tests: one real Dask LocalCluster (process workers)
+for the session, and the ingest flow run under the real Prefect test harness."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def dask_address():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        yield cluster.scheduler_address
+
+
+@pytest.fixture()
+def ingest(prefect_harness, dask_address):
+    """``ingest(batch_dir, root, **kw)``: the real ingest flow on the session's cluster."""
+    from flows.ingest import ingest as flow
+
+    def run(batch: Path, root: Path, **kw) -> dict:
+        return flow(batch_dir=str(batch), warehouse_root=str(root), dask_address=dask_address, **kw)
+
+    return run
