@@ -63,6 +63,28 @@ def safe_batch_id(name: str) -> str:
     return s or "batch"
 
 
+def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
+    """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
+    directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
+    Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
+    import duckdb
+
+    bdir = Path(batch_dir).expanduser().resolve()
+    wh = Warehouse.at(warehouse_root)
+    if replace_batch or not wh.database.is_file():
+        return
+    try:
+        con = duckdb.connect(str(wh.database), read_only=True)
+    except duckdb.Error:
+        return
+    try:
+        manifest.check_batch_dir(con, safe_batch_id(batch_id or bdir.name), str(bdir))
+    except duckdb.Error:  # a warehouse from before batches were bound: the flow migrates it
+        return
+    finally:
+        con.close()
+
+
 def list_batch(batch_dir: Path) -> list[Path]:
     """Regular, non-hidden files of the batch directory (not recursive), sorted by name."""
     return sorted(p for p in batch_dir.iterdir() if p.is_file() and not p.name.startswith("."))
@@ -86,21 +108,26 @@ def _io_error_only(task, task_run, state) -> bool:
 
 
 @task(name="plan_batch", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
-def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str) -> dict:
-    """Clean stale temporaries of this batch, list its files, read what the manifest knows."""
+def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str, replace_batch: bool = False) -> dict:
+    """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
+    stale temporaries of this batch, list its files, read what the manifest knows."""
     wh = Warehouse.at(warehouse_root)
-    stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
-                                                       wh.root / "archive" / f"batch_id={batch_id}",
-                                                       wh.quarantine_dir(batch_id)))
-    files = [str(p) for p in list_batch(Path(batch_dir))]
     con = manifest.connect(wh.database)
     try:
+        moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
+        stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
+                                                           wh.root / "archive" / f"batch_id={batch_id}",
+                                                           wh.quarantine_dir(batch_id)))
+        files = [str(p) for p in list_batch(Path(batch_dir))]
+        # a batch moved to this directory: the old directory's files it lacks leave the batch
+        dropped = manifest.drop_missing(con, batch_id, [Path(f).name for f in files]) if moved_from else []
         known = manifest.read_batch(con, batch_id)
         interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
         manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
     finally:
         con.close()
-    return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale}
+    return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale,
+            "moved_from": moved_from, "dropped": dropped}
 
 
 def _open_client(dask_address: str | None, workers: int | None):
@@ -226,7 +253,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
 
 
 def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
-                 orchestration_cpu_s: float, stale_temporaries: int = 0) -> dict:
+                 orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
+                 dropped: list[str] | None = None) -> dict:
     """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
     counts = Counter(r["status"] for r in results)
     reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
@@ -250,6 +278,7 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "worker_processes": len({r["pid"] for r in results if r.get("pid")}),
         "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
+        "moved_from": moved_from, "dropped": list(dropped or []),
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
                       "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
                      if r["status"] in ("quarantined", "failed")],
@@ -274,6 +303,10 @@ def format_report(report: dict) -> str:
              f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
              f"{_mb(report['bytes_out'])} | {_mb(report['parquet_bytes'])} | {_mb(report['mcap_bytes'])} | "
              f"{report['wall_s']:.1f} s | {report['throughput_mb_s'] or 0:.1f} MB/s |", ""]
+    if report.get("moved_from"):
+        lines += [f"Batch moved here from `{report['moved_from']}` (--replace-batch); "
+                  f"{len(report.get('dropped') or [])} of its files that this directory lacks were removed: "
+                  + (", ".join(report["dropped"][:20]) or "none") + ".", ""]
     share = report["orchestration_share"]
     lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
                  + (f" ({100 * share:.1f} %)" if share is not None else "")
@@ -318,7 +351,7 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
            dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
            scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False) -> dict:
+           progress: bool = False, replace_batch: bool = False) -> dict:
     """Ingest one AutoTest batch directory.
 
     Parameters
@@ -332,6 +365,9 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     scene_every : a scene message every k cycles (default ``archive.SCENE_EVERY``; 1 = every cycle).
     compression : Parquet compression (``snappy`` or ``zstd``).
     progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
+    replace_batch : move ``batch_id`` to this directory when it is bound to another one (the
+        directory of its first ingest); without it such a run is refused
+        (``pipeline.manifest.BatchDirConflict``) before anything is written.
 
     Returns the batch report (see ``build_report``).
     """
@@ -343,14 +379,15 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
-    plan = plan_batch(str(bdir), bid, root, run_id)
+    plan = plan_batch(str(bdir), bid, root, run_id, replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
                             scene=scene, scene_every=scene_every, compression=compression, progress=progress)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
-                          stale_temporaries=plan["stale_temporaries"])
+                          stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
+                          dropped=plan["dropped"])
     publish_report(report, root)
     c = report["counts"]
     logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed", bid,

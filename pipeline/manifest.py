@@ -80,6 +80,82 @@ def runs_ddl() -> str:
     return f"create table if not exists {RUNS_TABLE} (\n    {cols}\n);"
 
 
+# ----------------------------------------------------------------------------------------
+# Batches: a batch id is bound to the directory it was first ingested from, so that another
+# folder of the same name (the default id) cannot replace the first folder's games.
+
+BATCHES_TABLE = "batches"
+BATCHES_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("batch_id", "varchar primary key"),
+    ("batch_dir", "varchar not null"),  # absolute, resolved
+    ("bound_at", "timestamp"),
+    ("flow_run_id", "varchar"),  # the run that bound (or moved) it
+)
+
+
+def batches_ddl() -> str:
+    cols = ",\n    ".join(f"{n} {t}" for n, t in BATCHES_COLUMNS)
+    return f"create table if not exists {BATCHES_TABLE} (\n    {cols}\n);"
+
+
+class BatchDirConflict(ValueError):
+    """A batch id already bound to another directory, and no ``replace_batch``."""
+
+    def __init__(self, batch_id: str, bound_dir: str, batch_dir: str):
+        self.batch_id, self.bound_dir, self.batch_dir = batch_id, bound_dir, batch_dir
+        super().__init__(
+            f"batch id {batch_id!r} belongs to {bound_dir} (first ingested from there), not to {batch_dir}: "
+            f"give this directory its own id with --batch-id NAME, or pass --replace-batch to move batch "
+            f"{batch_id!r} to {batch_dir} (its games from {bound_dir} that {batch_dir} lacks are then removed)")
+
+
+def bound_dir(con, batch_id: str) -> str | None:
+    row = con.execute(f"select batch_dir from {BATCHES_TABLE} where batch_id = ?", [batch_id]).fetchone()
+    return row[0] if row else None
+
+
+def check_batch_dir(con, batch_id: str, batch_dir: str, *, replace: bool = False) -> str | None:
+    """Raise ``BatchDirConflict`` when ``batch_id`` is bound to a directory other than
+    ``batch_dir`` and ``replace`` is not set; returns the directory it is bound to (or None)."""
+    bound = bound_dir(con, batch_id)
+    if bound is not None and bound != str(batch_dir) and not replace:
+        raise BatchDirConflict(batch_id, bound, str(batch_dir))
+    return bound
+
+
+def bind_batch(con, batch_id: str, batch_dir: str, flow_run_id: str, *, replace: bool = False) -> str | None:
+    """Bind ``batch_id`` to ``batch_dir`` (first ingest), or move it there (``replace``).
+    Returns the directory it was bound to before when that differs (a move), else None."""
+    bound = check_batch_dir(con, batch_id, batch_dir, replace=replace)
+    if bound == str(batch_dir):
+        return None
+    now = dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
+    con.execute(f"insert or replace into {BATCHES_TABLE} values (?, ?, ?, ?)",
+                [batch_id, str(batch_dir), now, flow_run_id])
+    return bound
+
+
+def drop_missing(con, batch_id: str, names: list[str]) -> list[str]:
+    """Delete the manifest rows of batch ``batch_id`` whose file is not in ``names`` (a batch
+    moved to another directory); the flow's sweep then removes their outputs."""
+    gone = [r[0] for r in con.execute(f"select source_name from {MANIFEST_TABLE} where batch_id = ? and "
+                                      f"not list_contains(?, source_name) order by source_name",
+                                      [batch_id, names]).fetchall()]
+    if gone:
+        con.execute(f"delete from {MANIFEST_TABLE} where batch_id = ? and list_contains(?, source_name)",
+                    [batch_id, gone])
+    return gone
+
+
+def migrate(con) -> None:
+    """Bring a warehouse written by an older version up to date (idempotent, cheap)."""
+    con.execute(batches_ddl())
+    # a batch ingested before batches were bound belongs to the directory of its latest run
+    con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, started_at), min(started_at), "
+                f"arg_max(flow_run_id, started_at) from {RUNS_TABLE} where batch_dir is not null and batch_id not in "
+                f"(select batch_id from {BATCHES_TABLE}) group by batch_id")
+
+
 def connect(database: str | Path):
     """Open the warehouse database (creating the manifest tables). Only the flow process calls this."""
     import duckdb
@@ -88,6 +164,7 @@ def connect(database: str | Path):
     con = duckdb.connect(str(database))
     con.execute(manifest_ddl())
     con.execute(runs_ddl())
+    migrate(con)
     return con
 
 

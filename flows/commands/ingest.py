@@ -50,15 +50,23 @@ def run(args) -> int:
         return 2
     # a throw-away server (no PREFECT_API_URL) must not phone home either
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    from flows.ingest import format_report, ingest
+    from flows.ingest import check_binding, format_report, ingest
 
     from pipeline import archive, lake
+    from pipeline.manifest import BatchDirConflict
+
+    try:
+        check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
+    except BatchDirConflict as exc:
+        print(f"ss2d ingest: {exc}", file=sys.stderr)
+        return 2
 
     report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                     dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
                     scene=not args.no_scene,
                     scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
-                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
+                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
+                    replace_batch=args.replace_batch)
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
@@ -82,6 +90,9 @@ def register(sub) -> None:
     p.add_argument("--show-last", action="store_true",
                    help="print the report of the last finished run (e.g. a deployment's) and exit")
     p.add_argument("--batch-id", help="partition value (default: the directory name)")
+    p.add_argument("--replace-batch", action="store_true",
+                   help="move the batch id to this directory when it belongs to another one (its games "
+                        "from there that this directory lacks are removed); without it such a run is refused")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
     p.add_argument("--dask-address", help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
