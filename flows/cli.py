@@ -19,6 +19,7 @@ COMMANDS = [
     "flows.commands.sql",
     "flows.commands.build_training",
     "flows.commands.simulate",
+    "flows.commands.doctor",
 ]
 
 

@@ -195,6 +195,10 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
 
     try:
         names = [Path(f).name for f in files]
+        # a known duplicate whose stored copy is gone is processed again in full
+        known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
+                     (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
+                 for n, k in known.items()}
         # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
         # distributed versions)
         n_workers = len(client.nthreads()) or 1
@@ -238,6 +242,19 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                 flush()
         bar.close()
         flush()
+        # the same content twice (in this run, or stored before): stored once, the others
+        # recorded as duplicates of the first copy
+        redo = resolve_duplicates(results, con, batch_id)
+        for name in redo:  # an original whose stored copy another file wrote, or that has none
+            i = names.index(name)
+            res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
+                                key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+            j = next(j for j, r in enumerate(results) if r["source_name"] == name)
+            if res["status"] == "ingested" and results[j]["status"] in manifest.STORED_STATUSES:
+                res["status"] = results[j]["status"]  # the run's outcome for the file stays
+            results[j] = res
+            pending.append(res)
+        flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
         referenced = {v for r in manifest.read_batch(con, batch_id).values()
                       for k, v in r.items() if k.endswith("_path") and v}
@@ -252,6 +269,64 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     return results
 
 
+def _written_by_another(r: dict) -> bool:
+    """Whether the stored Parquet or MCAP of result ``r`` names another file in its provenance
+    (copies with one content share one partition, and the last writer's name is in it)."""
+    from pipeline.lake import read_provenance
+
+    try:
+        if r.get("parquet_path") and read_provenance(r["parquet_path"]).get("source_name") != r["source_name"]:
+            return True
+        if r.get("mcap_path") and archive.archive_summary(r["mcap_path"])["provenance"].get("source_name") \
+                != r["source_name"]:
+            return True
+    except Exception:  # noqa: BLE001 - unreadable: written again
+        return True
+    return False
+
+
+def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
+    """Mark every file of this run whose content (sha256) is already stored - by a file of
+    another batch, or of this batch outside this run, or by the first (by name) of this run's
+    files with that content - as ``duplicate`` of that copy, with no outputs of its own (the
+    sweep removes what its worker wrote). Upserts the changed rows. Returns the names of the
+    originals to ingest once more: one
+    whose stored Parquet another copy wrote (its provenance would name that copy), or one that
+    was itself a known duplicate and so wrote nothing."""
+    live = ("duplicate",) + manifest.STORED_STATUSES
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(results):
+        if r["status"] in live and r.get("sha256"):
+            groups.setdefault(r["sha256"], []).append(i)
+    if not groups:
+        return []
+    others = manifest.stored_copies(con, sorted(groups), batch_id=batch_id,
+                                    exclude_names=[r["source_name"] for r in results])
+    changed, redo = [], []
+    for sha, idx in groups.items():
+        idx = sorted(idx, key=lambda i: results[i]["source_name"])
+        if sha in others:
+            first, dups = others[sha]["key"], idx
+        else:
+            orig = results[idx[0]]
+            first, dups = f"{batch_id}/{orig['source_name']}", idx[1:]
+            if orig["status"] == "duplicate":
+                redo.append(orig["source_name"])
+            elif dups and _written_by_another(orig):
+                redo.append(orig["source_name"])
+        for i in dups:
+            r = results[i]
+            if r["status"] == "duplicate" and r.get("duplicate_of") == first:
+                continue
+            r.update(status="duplicate", duplicate_of=first, parquet_path=None, parquet_bytes=None, parquet_crc32=None,
+                     mcap_path=None, mcap_bytes=None, mcap_crc32=None, mcap_messages=None, quarantine_path=None,
+                     bytes_out=0, message=f"{r['source_name']}: same content (sha256 {sha[:16]}...) as {first}, "
+                                          f"stored once, under that name")
+            changed.append(r)
+    manifest.upsert(con, changed)
+    return redo
+
+
 def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
                  orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
                  dropped: list[str] | None = None) -> dict:
@@ -260,8 +335,8 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
     reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
     worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
     bytes_in = sum(r.get("bytes") or 0 for r in results)
-    rows = sum(r.get("rows") or 0 for r in results if r["status"] in ("ingested", "replaced", "unchanged"))
-    processed = [r for r in results if r["status"] in ("ingested", "replaced")]
+    rows = sum(r.get("rows") or 0 for r in results if r["status"] in manifest.STORED_STATUSES)
+    processed = [r for r in results if r["status"] in ("ingested", "replaced", "repaired")]
     return {
         "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
         "files_seen": len(results), "counts": {s: counts.get(s, 0) for s in manifest.ALL_STATUSES},
@@ -282,6 +357,10 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
                       "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
                      if r["status"] in ("quarantined", "failed")],
+        "duplicates": [{"file": r["source_name"], "duplicate_of": r.get("duplicate_of")}
+                       for r in sorted(results, key=lambda r: r["source_name"]) if r["status"] == "duplicate"],
+        "repaired": [{"file": r["source_name"], "status": r["status"], "damage": r["repaired"]}
+                     for r in sorted(results, key=lambda r: r["source_name"]) if r.get("repaired")],
     }
 
 
@@ -294,10 +373,11 @@ def format_report(report: dict) -> str:
     c = report["counts"]
     lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
              f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
-             "| files seen | ingested | replaced | unchanged | quarantined | failed |",
-             "|---:|---:|---:|---:|---:|---:|",
+             "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | skipped |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
-             f"{c['quarantined']} | {c['failed']} |", "",
+             f"{c['quarantined']} | {c['failed']} | {c.get('repaired', 0)} | {c.get('duplicate', 0)} | "
+             f"{len(report.get('skipped') or [])} |", "",
              "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
@@ -318,6 +398,16 @@ def format_report(report: dict) -> str:
         for p in report["problems"][:200]:
             msg = (p["message"] or "").replace("|", "\\|")
             lines.append(f"| {p['file']} | {p['status']} | {p['reason']} | {msg[:300]} |")
+    if report.get("duplicates"):
+        lines += ["", "## Duplicates (same content as a stored file: not stored again)", "",
+                  "| file | duplicate of |", "|---|---|"]
+        lines += [f"| {d['file']} | {d['duplicate_of']} |" for d in report["duplicates"][:200]]
+    if report.get("repaired"):
+        lines += ["", "## Repaired (outputs missing or damaged, rewritten)", "", "| file | status | was |", "|---|---|---|"]
+        lines += [f"| {d['file']} | {d['status']} | {d['damage'].replace('|', '/')} |" for d in report["repaired"][:200]]
+    if report.get("skipped"):
+        lines += ["", "## Skipped entries of the batch directory (not read)", "", "| entry | reason |", "|---|---|"]
+        lines += [f"| {d['file']} | {d['reason']}: {d['message']} |" for d in report["skipped"][:200]]
     return "\n".join(lines) + "\n"
 
 
@@ -390,8 +480,8 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
                           dropped=plan["dropped"])
     publish_report(report, root)
     c = report["counts"]
-    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed", bid,
-                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"])
+    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed, %d repaired, %d duplicate", bid,
+                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"], c["repaired"], c["duplicate"])
     return report
 
 

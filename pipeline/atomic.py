@@ -12,11 +12,16 @@ import uuid
 from pathlib import Path
 from typing import Iterator
 
+from pipeline.paths import NAME_MAX, fit_name
+
 TMP_MARK = ".tmp-"
 
 
 def tmp_name(path: Path) -> Path:
-    return path.with_name(f"{TMP_MARK}{path.name}.{uuid.uuid4().hex[:8]}")
+    """A temporary name next to ``path``; a name too long for one (``NAME_MAX`` bytes with the
+    mark and the random tag) keeps a prefix and a hash of itself."""
+    tag = f".{uuid.uuid4().hex[:8]}"
+    return path.with_name(TMP_MARK + fit_name(path.name, tag, NAME_MAX - len(TMP_MARK)))
 
 
 def fsync_dir(path: Path) -> None:

@@ -33,15 +33,14 @@ import shutil
 import time
 from pathlib import Path
 
-from pipeline import archive, lake, schema
-from pipeline.atomic import atomic_path, write_bytes_atomic
+from pipeline import archive, integrity, lake, schema
+from pipeline.atomic import TMP_MARK, atomic_path, write_bytes_atomic
 from pipeline.gamefile import GameFile, read_game_bytes
-from pipeline.paths import FRAMES_FILE, Warehouse
+from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
 from pipeline.problems import Reason
 
 IO_RETRIES = 3
 IO_BACKOFF_S = 0.2
-REASON_SUFFIX = ".reason.json"
 #: glibc malloc settings for a process that ingests: blocks up to 32 MB (its maximum) come
 #: from the heap, and freed memory stays there up to 512 MB, instead of each file's ~10-30 MB
 #: buffers being mapped fresh and returned to the kernel - which cost ~2500 page faults and
@@ -77,16 +76,31 @@ def plan_status(known: dict | None, sha256: str, *, ok: bool) -> str:
 
 
 def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Path, Path]:
-    d = warehouse.quarantine_dir(batch_id)
-    return d / name, d / (name + REASON_SUFFIX)
+    """A rejected file's copy and its reason (``pipeline.paths``: apart, so names cannot clash)."""
+    return warehouse.quarantine_file(batch_id, name), warehouse.quarantine_reason(batch_id, name)
 
 
-def _outputs_present(known: dict) -> bool:
-    """Whether the outputs the manifest row names are still on disk."""
+def outputs_damage(known: dict, warehouse: Warehouse, batch_id: str) -> str | None:
+    """What is wrong with the outputs the manifest row ``known`` names, by the cheap checks
+    (``integrity.check``: present, regular, the recorded size, magic bytes at both ends), or
+    None when they are intact. A quarantine copy in the layout before issue 13 counts as
+    damaged, so that a re-ingest moves it."""
     if known.get("status") == "quarantined" or known.get("reason"):
-        return bool(known.get("quarantine_path")) and Path(known["quarantine_path"]).exists()
-    paths = [known.get("parquet_path")] + ([known["mcap_path"]] if known.get("mcap_path") else [])
-    return all(p and Path(p).exists() for p in paths)
+        q = known.get("quarantine_path")
+        if not q or Path(q) != quarantine_paths(warehouse, batch_id, known["source_name"])[0]:
+            return "quarantine copy in an old layout"
+        bad = integrity.check(q, "quarantine", known.get("bytes"))
+        if bad is None and not warehouse.reason_of(q).is_file():
+            bad = "reason file missing"
+        return None if bad is None else f"{q}: {bad}"
+    for kind in ("parquet", "mcap"):
+        path = known.get(f"{kind}_path")
+        if kind == "mcap" and not path:
+            continue
+        bad = integrity.check(path, kind, known.get(f"{kind}_bytes"))
+        if bad is not None:
+            return f"{path}: {bad}"
+    return None
 
 
 def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> list[str]:
@@ -112,9 +126,14 @@ def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> li
                 removed.append(str(f))
     q = warehouse.quarantine_dir(batch_id)
     if q.is_dir():
-        for f in q.iterdir():
-            base = str(f)[: -len(REASON_SUFFIX)] if f.name.endswith(REASON_SUFFIX) else str(f)
-            if f.is_file() and base not in referenced and not f.name.startswith(".tmp-"):
+        keep = set(referenced) | {str(warehouse.reason_of(p)) for p in referenced
+                                  if Path(p).parent.parent == q or Path(p).parent == q}
+        for f in [*q.iterdir(), *(q / QUARANTINE_FILES).glob("*"), *(q / QUARANTINE_REASONS).glob("*")]:
+            if f.name.startswith(TMP_MARK) or not f.is_file() or f.is_symlink():
+                continue
+            # the layout before issue 13: <name> and <name>.reason.json side by side
+            base = str(f)[: -len(LEGACY_REASON_SUFFIX)] if f.name.endswith(LEGACY_REASON_SUFFIX) else str(f)
+            if str(f) not in keep and base not in referenced:
                 f.unlink(missing_ok=True)
                 removed.append(str(f))
     return removed
@@ -154,8 +173,9 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     p = Path(path)
     name = p.name
     out: dict = {"batch_id": batch_id, "source_name": name, "source_path": str(p), "flow_run_id": flow_run_id,
-                 "parquet_path": None, "parquet_bytes": None, "mcap_path": None, "mcap_bytes": None,
-                 "mcap_messages": None, "quarantine_path": None, "bytes_out": 0, "io_tries": 1}
+                 "parquet_path": None, "parquet_bytes": None, "parquet_crc32": None, "mcap_path": None,
+                 "mcap_bytes": None, "mcap_crc32": None, "mcap_messages": None, "quarantine_path": None,
+                 "duplicate_of": None, "bytes_out": 0, "io_tries": 1}
 
     def done(**kw) -> dict:
         out.update(kw)
@@ -172,12 +192,19 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     # the hash decides "unchanged" only when the manifest knows the file; otherwise the
     # parse computes it anyway (hashing 10 MB costs ~10 ms)
     sha = hashlib.sha256(data).hexdigest() if known and known.get("sha256") else None
-    if sha is not None and known.get("sha256") == sha and _outputs_present(known):
+    damage = None
+    if sha is not None and known.get("sha256") == sha and known.get("status") == "duplicate":
+        # still the same content as the stored copy it duplicates (the flow checks that copy)
+        keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
+                                          "kickoff_time", "server_port", "duplicate_of", "message")}
+        return done(status="duplicate", sha256=sha, bytes=len(data), **keep)
+    if sha is not None and known.get("sha256") == sha and \
+            (damage := outputs_damage(known | {"source_name": name}, wh, batch_id)) is None:
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
         keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
                                           "kickoff_time", "server_port", "reason", "message", "parquet_path",
-                                          "parquet_bytes", "mcap_path", "mcap_bytes", "mcap_messages",
-                                          "quarantine_path")}
+                                          "parquet_bytes", "parquet_crc32", "mcap_path", "mcap_bytes", "mcap_crc32",
+                                          "mcap_messages", "quarantine_path")}
         status = "quarantined" if known.get("status") == "quarantined" else "unchanged"
         return done(status=status, sha256=sha, bytes=len(data), **keep)
 
@@ -190,6 +217,11 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         out["message"] = None
     sha = gf.sha256
     status = plan_status(known, sha, ok=gf.ok)
+    if damage is not None:
+        # same bytes as before, but an output is missing or damaged: rewritten below
+        out["repaired"] = damage
+        if status == "unchanged":
+            status = "repaired"
     try:
         if gf.ok:
             written = _write_outputs(gf, md, wh, batch_id, flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
@@ -231,14 +263,16 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
             "flow_run_id": flow_run_id, "observer_unum": md["observer_unum"], "kickoff_time": md["kickoff_time"],
             "server_port": md["server_port"]}
     res, _ = _retry_io(lambda: lake.write_frames(gf.table, wh, batch_id, gf.game_id, prov, compression=compression))
-    out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"]}
+    out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"],
+           "parquet_crc32": integrity.crc32_file(res["path"])}
     if mcap:
         full = {**prov, "game_id": gf.game_id, "batch_id": batch_id, "pipeline_version": schema.PIPELINE_VERSION,
                 "rows": str(gf.table.num_rows)}
         dest = wh.archive_file(batch_id, gf.game_id)
         a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, full, kickoff_time=md["kickoff_time"],
                                                         scene=scene, scene_every=scene_every))
-        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"])
+        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"],
+                   mcap_crc32=integrity.crc32_file(a["path"]))
         out["bytes_out"] += a["bytes"]
     return out
 

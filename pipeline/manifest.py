@@ -23,21 +23,28 @@ MANIFEST_COLUMNS: tuple[tuple[str, str], ...] = (
     ("observer_unum", "tinyint"),
     ("kickoff_time", "timestamp"),
     ("server_port", "integer"),
-    ("status", "varchar not null"),  # ingested | unchanged | replaced | quarantined | failed
+    ("status", "varchar not null"),  # see ALL_STATUSES
     ("reason", "varchar"),
     ("message", "varchar"),
     ("parquet_path", "varchar"),
     ("parquet_bytes", "bigint"),
+    ("parquet_crc32", "bigint"),
     ("mcap_path", "varchar"),
     ("mcap_bytes", "bigint"),
+    ("mcap_crc32", "bigint"),
     ("mcap_messages", "bigint"),
     ("quarantine_path", "varchar"),
+    ("duplicate_of", "varchar"),  # status duplicate: '<batch_id>/<source_name>' of the stored copy
     ("flow_run_id", "varchar"),
     ("first_seen_at", "timestamp"),
     ("updated_at", "timestamp"),
 )
 MANIFEST_TABLE = "manifest"
-STATUSES = ("ingested", "unchanged", "replaced", "quarantined")
+#: ``repaired``: same bytes as before, but an output was missing or damaged and was rewritten.
+#: ``duplicate``: the same content (sha256) as a file stored before (``duplicate_of``); not stored again.
+STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
+#: The statuses of a file whose game is in the lake (``sql/staging/stg_games.sql`` lists the same).
+STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
 MANIFEST_KEY = ("batch_id", "source_name")
 
 
@@ -63,6 +70,9 @@ RUNS_COLUMNS: tuple[tuple[str, str], ...] = (
     ("replaced", "integer"),
     ("quarantined", "integer"),
     ("failed", "integer"),
+    ("repaired", "integer"),
+    ("duplicate", "integer"),
+    ("skipped", "integer"),  # entries of the batch directory that are not read (see the report)
     ("rows", "bigint"),
     ("bytes_in", "bigint"),
     ("bytes_out", "bigint"),
@@ -109,6 +119,29 @@ class BatchDirConflict(ValueError):
             f"{batch_id!r} to {batch_dir} (its games from {bound_dir} that {batch_dir} lacks are then removed)")
 
 
+def stored_copies(con, shas: list[str], *, batch_id: str, exclude_names: list[str]) -> dict[str, dict]:
+    """For each of ``shas``, the first stored copy in the warehouse outside this run's files
+    (``exclude_names`` of batch ``batch_id``): ``sha256 -> {"key", "parquet_path", "mcap_path"}``,
+    the earliest ``first_seen_at`` winning (then batch id, file name)."""
+    if not shas:
+        return {}
+    rows = con.execute(
+        f"select sha256, batch_id, source_name from {MANIFEST_TABLE} where list_contains(?, sha256) "
+        f"and list_contains(?, status) and not (batch_id = ? and list_contains(?, source_name)) "
+        f"order by first_seen_at, batch_id, source_name", [shas, list(STORED_STATUSES), batch_id, exclude_names]).fetchall()
+    out: dict[str, dict] = {}
+    for sha, b, name in rows:
+        out.setdefault(sha, {"key": f"{b}/{name}"})
+    return out
+
+
+def is_stored(con, key: str) -> bool:
+    """Whether ``'<batch_id>/<source_name>'`` is a stored file of the manifest."""
+    b, _, name = key.partition("/")
+    return con.execute(f"select count(*) from {MANIFEST_TABLE} where batch_id = ? and source_name = ? and "
+                       f"list_contains(?, status)", [b, name, list(STORED_STATUSES)]).fetchone()[0] > 0
+
+
 def bound_dir(con, batch_id: str) -> str | None:
     row = con.execute(f"select batch_dir from {BATCHES_TABLE} where batch_id = ?", [batch_id]).fetchone()
     return row[0] if row else None
@@ -148,7 +181,14 @@ def drop_missing(con, batch_id: str, names: list[str]) -> list[str]:
 
 
 def migrate(con) -> None:
-    """Bring a warehouse written by an older version up to date (idempotent, cheap)."""
+    """Bring a warehouse written by an older version up to date (idempotent, cheap): columns
+    added since are added (NULL in old rows), batches are bound from their runs."""
+    for table, columns in ((MANIFEST_TABLE, MANIFEST_COLUMNS), (RUNS_TABLE, RUNS_COLUMNS)):
+        have = {r[0] for r in con.execute(f"select column_name from information_schema.columns "
+                                          f"where table_name = ? and table_schema = current_schema()", [table]).fetchall()}
+        for name, typ in columns:
+            if have and name not in have:
+                con.execute(f"alter table {table} add column if not exists {name} {typ.replace(' not null', '')}")
     con.execute(batches_ddl())
     # a batch ingested before batches were bound belongs to the directory of its latest run
     con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, started_at), min(started_at), "
@@ -231,8 +271,9 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
     now = dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
     c = report["counts"]
     con.execute(f"update {RUNS_TABLE} set finished_at = ?, files_seen = ?, ingested = ?, unchanged = ?, "
-                f"replaced = ?, quarantined = ?, failed = ?, rows = ?, bytes_in = ?, bytes_out = ?, wall_s = ?, "
-                f"report_json = ? where flow_run_id = ?",
+                f"replaced = ?, quarantined = ?, failed = ?, repaired = ?, duplicate = ?, skipped = ?, rows = ?, "
+                f"bytes_in = ?, bytes_out = ?, wall_s = ?, report_json = ? where flow_run_id = ?",
                 [now, report["files_seen"], c.get("ingested", 0), c.get("unchanged", 0), c.get("replaced", 0),
-                 c.get("quarantined", 0), c.get("failed", 0), report["rows"], report["bytes_in"],
+                 c.get("quarantined", 0), c.get("failed", 0), c.get("repaired", 0), c.get("duplicate", 0),
+                 len(report.get("skipped") or []), report["rows"], report["bytes_in"],
                  report["bytes_out"], report["wall_s"], json.dumps(report, default=str), flow_run_id])

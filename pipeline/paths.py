@@ -26,6 +26,17 @@ FRAMES_PARTITION = "lake/frames/batch_id={batch_id}/game_id={game_id}"
 FRAMES_FILE = "part-0.parquet"
 ARCHIVE_FILE = "archive/batch_id={batch_id}/{game_id}.mcap"
 QUARANTINE_DIR = "quarantine/batch_id={batch_id}"
+#: A rejected file's byte-for-byte copy, and (apart, so that no input name can clash with a
+#: reason: ``x.csv`` and ``x.csv.json`` may both be inputs) the JSON that says why.
+QUARANTINE_FILES, QUARANTINE_REASONS = "files", "reasons"
+QUARANTINE_FILE = QUARANTINE_DIR + "/" + QUARANTINE_FILES + "/{name}"
+QUARANTINE_REASON = QUARANTINE_DIR + "/" + QUARANTINE_REASONS + "/{name}"  # {name}: fit_name(file name, REASON_SUFFIX)
+REASON_SUFFIX = ".json"
+#: Layout of quarantines written before issue 13 (copy and reason side by side), still read
+#: where a manifest row points there; a re-ingest moves them to the layout above.
+LEGACY_REASON_SUFFIX = ".reason.json"
+#: Longest file name (bytes) of common file systems (ext4, xfs, btrfs, tmpfs).
+NAME_MAX = 255
 DATABASE_FILE = "ss2d.duckdb"
 SNAPSHOT_DIR = "snapshots/{snapshot_id}"
 MODELS_DIR = "models"
@@ -35,6 +46,25 @@ SNAPSHOT_FEATURES = "features.f32"
 SNAPSHOT_ROWS = "rows.parquet"
 SNAPSHOT_WINDOWS = "windows.parquet"
 SNAPSHOT_MANIFEST = "manifest.json"
+
+
+def fit_name(name: str, suffix: str = "", limit: int = NAME_MAX) -> str:
+    """``name + suffix`` when it fits in ``limit`` bytes, else a prefix of ``name`` and a hash
+    of all of it (so distinct names stay distinct) before ``suffix``.
+
+    >>> fit_name("a.csv", ".json")
+    'a.csv.json'
+    >>> n = fit_name("x" * 300, ".json"); len(n.encode()), n.endswith(".json")
+    (255, True)
+    """
+    import hashlib
+
+    if len((name + suffix).encode()) <= limit:
+        return name + suffix
+    tag = "~" + hashlib.sha256(name.encode()).hexdigest()[:16]
+    room = limit - len((tag + suffix).encode())
+    prefix = name.encode()[:max(room, 0)].decode("utf-8", "ignore")
+    return prefix + tag + suffix
 
 
 def default_root() -> Path:
@@ -74,6 +104,19 @@ class Warehouse:
 
     def quarantine_dir(self, batch_id: str) -> Path:
         return self.root / QUARANTINE_DIR.format(batch_id=batch_id)
+
+    def quarantine_file(self, batch_id: str, name: str) -> Path:
+        return self.root / QUARANTINE_FILE.format(batch_id=batch_id, name=name)
+
+    def quarantine_reason(self, batch_id: str, name: str) -> Path:
+        return self.root / QUARANTINE_REASON.format(batch_id=batch_id, name=fit_name(name, REASON_SUFFIX))
+
+    def reason_of(self, quarantine_path: str | Path) -> Path:
+        """The reason file of a quarantine copy (either layout)."""
+        q = Path(quarantine_path)
+        if q.parent.name == QUARANTINE_FILES:
+            return q.parent.parent / QUARANTINE_REASONS / fit_name(q.name, REASON_SUFFIX)
+        return q.with_name(q.name + LEGACY_REASON_SUFFIX)
 
     @property
     def database(self) -> Path:

@@ -51,8 +51,9 @@ def normalized_state(root: Path) -> tuple[dict, dict]:
     """Manifest rows and output files with run ids, timestamps and the root taken out."""
     rows = {}
     for name, r in manifest_rows(root).items():
+        # the outputs' CRC-32 covers their bytes, which hold the run id (provenance)
         r = {k: (v.replace(str(root), "<root>") if isinstance(v, str) else v) for k, v in r.items()
-             if k not in ("flow_run_id", "first_seen_at", "updated_at")}
+             if k not in ("flow_run_id", "first_seen_at", "updated_at", "parquet_crc32", "mcap_crc32")}
         rows[name] = r
     files = {}
     for p in sorted(root.rglob("*")):
@@ -65,7 +66,7 @@ def normalized_state(root: Path) -> tuple[dict, dict]:
             s = archive.archive_summary(p)
             s["provenance"].pop("flow_run_id", None)
             files[rel] = s
-        elif p.name.endswith(".reason.json"):
+        elif p.parent.name == "reasons":
             d = json.loads(p.read_text())
             d.pop("flow_run_id")
             files[rel] = d
@@ -104,7 +105,8 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
             assert r["status"] == "quarantined" and r["reason"] == e["reason"], (name, r["reason"])
             q = Path(r["quarantine_path"])
             assert q.read_bytes() == (batch / name).read_bytes()  # never lost
-            reason = json.loads(Path(str(q) + ".reason.json").read_text())
+            assert q == wh.quarantine_file("b1", name)
+            reason = json.loads(wh.reason_of(q).read_text())
             assert reason["reason"] == e["reason"] and name in reason["message"]
             assert r["parquet_path"] is None
     assert report["rows"] == sum(e["rows"] for e in expect.values() if e["ok"])
@@ -155,8 +157,8 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
     assert not wh.frames_partition("b1", old["game_id"]).exists()
     f = rows3[fixed]
     assert f["status"] == "replaced" and f["reason"] is None and f["quarantine_path"] is None
-    assert not (wh.quarantine_dir("b1") / fixed).exists()
-    assert not (wh.quarantine_dir("b1") / (fixed + ".reason.json")).exists()
+    assert not wh.quarantine_file("b1", fixed).exists()
+    assert not wh.quarantine_reason("b1", fixed).exists()
     assert pq.read_metadata(f["parquet_path"]).num_rows == 400 - 9
     assert rows3[good_name(0)]["first_seen_at"] == first_seen
 
@@ -192,7 +194,7 @@ def test_sigkill_then_rerun_equals_clean_run(prefect_harness, dask_address, tmp_
     deadline = time.monotonic() + 120
     try:
         while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((crashed / "lake").rglob("*.parquet"))) + len(list(crashed.rglob("*.reason.json"))) >= want:
+            if len(list((crashed / "lake").rglob("*.parquet"))) + len(list(crashed.glob("quarantine/*/reasons/*"))) >= want:
                 break
             time.sleep(0.01)
         assert proc.poll() is None, "the run ended before it could be killed"

@@ -35,7 +35,7 @@ def test_quarantine_keeps_bytes_and_reason(tmp_path):
     assert r["status"] == "quarantined" and r["reason"] == code.value
     q = Path(r["quarantine_path"])
     assert q.read_bytes() == data
-    assert json.loads(Path(str(q) + iw.REASON_SUFFIX).read_text())["reason"] == code.value
+    assert json.loads(Warehouse.at(tmp_path / "wh").reason_of(q).read_text())["reason"] == code.value
     again = iw.ingest_file(str(f), "b", str(tmp_path / "wh"), r)
     assert again["status"] == "quarantined" and again["reason"] == code.value
 

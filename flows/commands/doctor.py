@@ -1,0 +1,37 @@
+"""``ss2d doctor``: check a warehouse against its manifest (see ``pipeline.doctor``).
+
+One line per problem (``missing``, ``damaged``, ``orphaned``, ``dangling``), exit 1 when there
+is any, 0 when the warehouse is sound, 2 when there is no warehouse to check.
+"""
+
+from __future__ import annotations
+
+import sys
+
+
+def run(args) -> int:
+    from pipeline.doctor import check_warehouse
+    from pipeline.paths import Warehouse
+
+    wh = Warehouse.at(args.warehouse)
+    try:
+        findings = check_warehouse(wh, full=not args.quick)
+    except FileNotFoundError as exc:
+        print(f"ss2d doctor: {exc} (pass --warehouse DIR)", file=sys.stderr)
+        return 2
+    for f in findings:
+        print(f.line(wh.root))
+    if findings:
+        print(f"ss2d doctor: {len(findings)} problems in {wh.root}; `ss2d ingest` of a batch repairs its "
+              f"damaged or missing outputs and removes its orphans", file=sys.stderr)
+        return 1
+    print(f"ss2d doctor: {wh.root} matches its manifest", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("doctor", help="check a warehouse's files against its manifest (missing, damaged, orphaned)")
+    p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
+    p.add_argument("--quick", action="store_true",
+                   help="sizes and magic bytes only (what a re-ingest checks), no CRC-32 / sha256 read")
+    p.set_defaults(func=run)

@@ -1,0 +1,95 @@
+"""``ss2d doctor``: check a whole warehouse against its manifest, one line per problem.
+
+For every manifest row: a stored game's Parquet and MCAP are present, of the recorded size,
+with their magic bytes, and of the recorded CRC-32 (``integrity.check(full=True)``); a
+quarantined file's copy is present with the input's size and sha256, next to its reason; a
+duplicate's stored copy is still stored. Then every file under ``lake/``, ``archive/`` and
+``quarantine/`` that no row references is orphaned (temporaries of a killed run included).
+A re-ingest of the batch repairs what is damaged or missing and removes the orphans.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline import integrity, manifest
+from pipeline.paths import Warehouse
+
+
+@dataclass(frozen=True)
+class Finding:
+    kind: str  # missing | damaged | orphaned | dangling
+    path: str
+    detail: str
+
+    def line(self, root: Path) -> str:
+        try:
+            shown = str(Path(self.path).relative_to(root))
+        except ValueError:
+            shown = self.path
+        return f"{self.kind}: {shown}: {self.detail}"
+
+
+def _kind_of(problem: str) -> str:
+    return "missing" if problem == "missing" else "damaged"
+
+
+def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[list[Finding], set[str]]:
+    """Findings of the manifest rows, and every path they reference (reason files included)."""
+    out: list[Finding] = []
+    referenced: set[str] = set()
+    stored = {f"{r['batch_id']}/{r['source_name']}" for r in rows if r["status"] in manifest.STORED_STATUSES}
+    for r in rows:
+        who = f"batch {r['batch_id']}, file {r['source_name']}"
+        if r["status"] in manifest.STORED_STATUSES:
+            for kind in ("parquet", "mcap"):
+                path = r.get(f"{kind}_path")
+                if kind == "mcap" and not path:
+                    continue
+                referenced.add(str(path))
+                bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
+                if bad:
+                    out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
+        elif r["status"] == "quarantined":
+            q = r.get("quarantine_path")
+            if q:
+                referenced.add(str(q))
+                referenced.add(str(wh.reason_of(q)))
+            bad = integrity.check(q, "quarantine", r.get("bytes"), sha256=r.get("sha256"), full=full)
+            if bad:
+                out.append(Finding(_kind_of(bad), str(q), f"quarantine copy: {bad} ({who})"))
+            elif not wh.reason_of(q).is_file():
+                out.append(Finding("missing", str(wh.reason_of(q)), f"reason of a quarantine copy ({who})"))
+        elif r["status"] == "duplicate" and r.get("duplicate_of") not in stored:
+            out.append(Finding("dangling", who, f"duplicate of {r.get('duplicate_of')}, which is not stored"))
+    return out, referenced
+
+
+def _files(wh: Warehouse) -> list[Path]:
+    out = []
+    for top in (wh.frames, wh.root / "archive", wh.root / "quarantine"):
+        if top.is_dir():
+            out += [p for p in top.rglob("*") if not p.is_dir()]
+    return sorted(out)
+
+
+def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
+    """Every problem of warehouse ``wh`` (raises ``FileNotFoundError`` without a database)."""
+    import duckdb
+
+    if not wh.database.is_file():
+        raise FileNotFoundError(f"no warehouse database at {wh.database}")
+    con = duckdb.connect(str(wh.database), read_only=True)
+    try:
+        cur = con.execute(f"select * from {manifest.MANIFEST_TABLE} order by batch_id, source_name")
+        names = [d[0] for d in cur.description]
+        rows = [dict(zip(names, r)) for r in cur.fetchall()]
+    finally:
+        con.close()
+    findings, referenced = check_rows(rows, wh, full=full)
+    for p in _files(wh):
+        if str(p) not in referenced:
+            what = "temporary file of a killed run" if p.name.startswith(".tmp-") else "no manifest row references it"
+            findings.append(Finding("orphaned", str(p), what))
+    return findings
