@@ -189,7 +189,11 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     def flush() -> None:
         nonlocal last_flush
         if pending:
-            manifest.upsert(con, pending)
+            for bad in manifest.upsert(con, pending):
+                # a row the manifest could not hold went in as failed: the report says so too
+                for r in pending:
+                    if r["source_name"] == bad["source_name"]:
+                        r.update(status="failed", reason=None, message=bad["message"])
             pending.clear()
         last_flush = time.monotonic()
 

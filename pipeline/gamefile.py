@@ -44,11 +44,42 @@ class NameInfo:
     server_port: int | None
 
 
-def parse_name(name: str) -> NameInfo:
-    """Kick-off time, observer unum and server port from an AutoTest file name (None if it
-    does not follow ``YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv``)."""
+#: What a name of the AutoTest form may hold (``Reason.BAD_NAME`` otherwise): a TCP port, and a
+#: uniform number of the observing player (``schema.N_PLAYERS`` players a team).
+PORT_RANGE = (1, 65535)
+UNUM_RANGE = (1, schema.N_PLAYERS)
+
+
+def name_problem(name: str) -> str | None:
+    """What is wrong with a name of the AutoTest form (an impossible date, an unum outside
+    1..11, a port outside 1..65535), or None (also for names not of that form).
+
+    >>> name_problem("2026-13-45-10-30-15_9_E6000.csv")
+    'kick-off time 2026-13-45-10-30-15 is not a real date and time (YYYY-MM-DD-HH-MM-SS)'
+    >>> name_problem("2026-12-12-10-30-15_12_E99999999999.csv")
+    'observer unum 12 is outside 1..11'
+    """
     m = NAME_RE.match(Path(name).name)
     if not m:
+        return None
+    try:
+        dt.datetime.strptime(m["ts"], "%Y-%m-%d-%H-%M-%S")
+    except ValueError:
+        return f"kick-off time {m['ts']} is not a real date and time (YYYY-MM-DD-HH-MM-SS)"
+    unum, port = int(m["unum"]), int(m["port"])
+    if not UNUM_RANGE[0] <= unum <= UNUM_RANGE[1]:
+        return f"observer unum {unum} is outside {UNUM_RANGE[0]}..{UNUM_RANGE[1]}"
+    if not PORT_RANGE[0] <= port <= PORT_RANGE[1]:
+        return f"server port {port} is outside {PORT_RANGE[0]}..{PORT_RANGE[1]}"
+    return None
+
+
+def parse_name(name: str) -> NameInfo:
+    """Kick-off time, observer unum and server port from an AutoTest file name (None if it
+    does not follow ``YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv``, or holds a value that
+    ``name_problem`` rejects)."""
+    m = NAME_RE.match(Path(name).name)
+    if not m or name_problem(name) is not None:
         return NameInfo(None, None, None)
     return NameInfo(dt.datetime.strptime(m["ts"], "%Y-%m-%d-%H-%M-%S"), int(m["unum"]), int(m["port"]))
 
@@ -156,6 +187,11 @@ def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False) -> G
     sha = hashlib.sha256(data).hexdigest()
     size = len(data)
     info = parse_name(source)
+    bad_name = name_problem(source)
+    if bad_name is not None:
+        report = Report(source)
+        report.add(make_problem(Reason.BAD_NAME, source, bad_name, value=Path(source).name))
+        return GameFile(source, sha, size, report, name_info=info)
     body, layout, report = check_bytes(data, source)
     gf = GameFile(source, sha, size, report, name_info=info)
     if layout is None:

@@ -221,10 +221,73 @@ def unfinished_runs(con, batch_id: str, *, exclude: str | None = None) -> set[st
     return {r[0] for r in rows if r[0] != exclude}
 
 
-def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> None:
-    """Insert or replace manifest rows (key: batch_id, source_name), keeping ``first_seen_at``."""
+#: Value ranges of the manifest's integer types (DuckDB's).
+INT_RANGES = {"tinyint": (-2 ** 7, 2 ** 7 - 1), "smallint": (-2 ** 15, 2 ** 15 - 1),
+              "integer": (-2 ** 31, 2 ** 31 - 1), "bigint": (-2 ** 63, 2 ** 63 - 1)}
+
+
+def row_problem(row: dict) -> str | None:
+    """Why the manifest could not store ``row`` (a value outside its column's type), or None.
+    Checked before every write, so that one file's values can never fail a flush."""
+    for name, typ in MANIFEST_COLUMNS:
+        v = row.get(name)
+        base = typ.split()[0]
+        if v is None:
+            if "not null" in typ:
+                return f"column {name} is required"
+            continue
+        if base in INT_RANGES:
+            lo, hi = INT_RANGES[base]
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                return f"column {name} ({base}, {lo}..{hi}) cannot hold {v!r}"
+        elif base == "varchar" and not isinstance(v, str):
+            return f"column {name} (varchar) cannot hold {type(v).__name__} {v!r}"
+        elif base == "timestamp" and not isinstance(v, dt.datetime):
+            try:
+                dt.datetime.fromisoformat(str(v))
+            except ValueError:
+                return f"column {name} (timestamp) cannot hold {v!r}"
+    return None
+
+
+def failed_row(row: dict, problem: str) -> dict:
+    """The row stored for a file whose own row could not be: ``failed``, no sha256 (the next
+    run tries the file again), the problem in the message."""
+    return {"batch_id": row.get("batch_id"), "source_name": row.get("source_name"), "status": "failed",
+            "reason": None, "flow_run_id": row.get("flow_run_id") if isinstance(row.get("flow_run_id"), str) else None,
+            "message": f"{row.get('source_name')}: manifest row rejected: {problem}"}
+
+
+def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> list[dict]:
+    """Insert or replace manifest rows (key: batch_id, source_name), keeping ``first_seen_at``.
+
+    A row whose values its columns cannot hold (``row_problem``) is stored as ``failed_row``
+    instead, and should the set-based write fail anyway each row is written alone, so that one
+    row never rolls back the others. Returns the rows stored as failed that way."""
     if not rows:
-        return
+        return []
+    rejected = []
+    checked = []
+    for r in rows:
+        problem = row_problem(r)
+        if problem is not None:
+            r = failed_row(r, problem)
+            rejected.append(r)
+        checked.append(r)
+    try:
+        _upsert(con, checked, now=now)
+    except Exception:  # noqa: BLE001 - isolate the row: one at a time
+        for r in checked:
+            try:
+                _upsert(con, [r], now=now)
+            except Exception as exc:  # noqa: BLE001
+                bad = failed_row(r, f"{type(exc).__name__}: {exc}")
+                _upsert(con, [bad], now=now)
+                rejected.append(bad)
+    return rejected
+
+
+def _upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> None:
     now = now or dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
     keys = [(r["batch_id"], r["source_name"]) for r in rows]
     first = {}

@@ -28,6 +28,8 @@ class Reason(str, Enum):
     COUNT_OUT_OF_RANGE = "count_out_of_range"
     OUT_OF_DOMAIN = "out_of_domain"
     IO_ERROR = "io_error"
+    BAD_NAME = "bad_name"
+    TOO_LARGE = "too_large"
 
     def __str__(self) -> str:  # so f-strings print the code
         return self.value
@@ -49,6 +51,10 @@ RULES: dict[Reason, str] = {
     Reason.COUNT_OUT_OF_RANGE: "counts lie in their range",
     Reason.OUT_OF_DOMAIN: "values lie in their physical domain",
     Reason.IO_ERROR: "the file can be read",
+    Reason.BAD_NAME: "a name of the AutoTest form YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv holds a real date "
+                     "and time, an observer unum 1..11 and a server port 1..65535",
+    Reason.TOO_LARGE: "a game file is at most the size cap (pipeline.gamefile.MAX_FILE_BYTES, 100 MB; "
+                      "a real game is about 10 MB)",
 }
 
 

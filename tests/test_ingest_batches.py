@@ -102,7 +102,8 @@ def make_mixed_batch(d: Path, n_good: int = 4, *, bad: bool = True) -> dict[str,
 
 def test_every_reason_code_has_a_bad_file():
     codes = {code for code, _ in bad_files().values()}
-    assert codes == set(Reason) - {Reason.IO_ERROR}
+    # not content: the name and the size have their own tests (tests/regressions/)
+    assert codes == set(Reason) - {Reason.IO_ERROR, Reason.BAD_NAME, Reason.TOO_LARGE}
 
 
 @pytest.mark.parametrize("name", sorted(bad_files()))
