@@ -38,6 +38,8 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from pipeline import archive, lake, manifest
 from pipeline.atomic import remove_stale_temporaries
+from pipeline.batchdir import scan_batch
+from pipeline.gamefile import MAX_FILE_BYTES
 from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
 from pipeline.paths import Warehouse
 
@@ -85,11 +87,6 @@ def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | No
         con.close()
 
 
-def list_batch(batch_dir: Path) -> list[Path]:
-    """Regular, non-hidden files of the batch directory (not recursive), sorted by name."""
-    return sorted(p for p in batch_dir.iterdir() if p.is_file() and not p.name.startswith("."))
-
-
 def _cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
@@ -118,7 +115,8 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
         stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
                                                            wh.root / "archive" / f"batch_id={batch_id}",
                                                            wh.quarantine_dir(batch_id)))
-        files = [str(p) for p in list_batch(Path(batch_dir))]
+        listed, skipped = scan_batch(batch_dir)
+        files = [str(p) for p in listed]
         # a batch moved to this directory: the old directory's files it lacks leave the batch
         dropped = manifest.drop_missing(con, batch_id, [Path(f).name for f in files]) if moved_from else []
         known = manifest.read_batch(con, batch_id)
@@ -127,7 +125,7 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     finally:
         con.close()
     return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale,
-            "moved_from": moved_from, "dropped": dropped}
+            "moved_from": moved_from, "dropped": dropped, "skipped": [e.to_dict() for e in skipped]}
 
 
 def _open_client(dask_address: str | None, workers: int | None):
@@ -170,7 +168,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
                   dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
                   scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-                  progress: bool = False) -> list[dict]:
+                  progress: bool = False, max_file_bytes: int = MAX_FILE_BYTES) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -210,7 +208,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
         run_key = uuid.uuid4().hex[:12]
         opts = dict(flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                    compression=compression, pure=False)
+                    compression=compression, max_file_bytes=max_file_bytes, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
                              key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **opts)
@@ -333,7 +331,7 @@ def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
 
 def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
                  orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
-                 dropped: list[str] | None = None) -> dict:
+                 dropped: list[str] | None = None, skipped: list[dict] | None = None) -> dict:
     """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
     counts = Counter(r["status"] for r in results)
     reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
@@ -358,6 +356,8 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
         "moved_from": moved_from, "dropped": list(dropped or []),
+        # entries of the batch directory that were not read, with why (pipeline.batchdir)
+        "skipped": list(skipped or []),
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
                       "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
                      if r["status"] in ("quarantined", "failed")],
@@ -445,7 +445,7 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
            dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
            scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False, replace_batch: bool = False) -> dict:
+           progress: bool = False, replace_batch: bool = False, max_file_bytes: int = MAX_FILE_BYTES) -> dict:
     """Ingest one AutoTest batch directory.
 
     Parameters
@@ -462,6 +462,8 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     replace_batch : move ``batch_id`` to this directory when it is bound to another one (the
         directory of its first ingest); without it such a run is refused
         (``pipeline.manifest.BatchDirConflict``) before anything is written.
+    max_file_bytes : a larger file is quarantined (``too_large``) before it is read (default
+        ``pipeline.gamefile.MAX_FILE_BYTES``, 100 MB).
 
     Returns the batch report (see ``build_report``).
     """
@@ -477,11 +479,12 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, scene_every=scene_every, compression=compression, progress=progress)
+                            scene=scene, scene_every=scene_every, compression=compression, progress=progress,
+                            max_file_bytes=max_file_bytes)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
-                          dropped=plan["dropped"])
+                          dropped=plan["dropped"], skipped=plan["skipped"])
     publish_report(report, root)
     c = report["counts"]
     logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed, %d repaired, %d duplicate", bid,

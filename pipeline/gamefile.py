@@ -35,6 +35,10 @@ MAGIC = {b"\x1f\x8b": "gzip", b"PK\x03\x04": "zip", b"BZh": "bzip2", b"\xfd7zXZ\
          b"\x28\xb5\x2f\xfd": "zstd", b"PAR1": "parquet", b"\x89MCAP": "mcap"}
 BOM = b"\xef\xbb\xbf"
 GAME_ID_LENGTH = 16
+#: The largest file ingest (and ``ss2d inspect``) reads; a larger one is quarantined as
+#: ``too_large`` before it is read (a real game is ~10 MB; a 200 MB file made a worker peak at
+#: ~900 MB). ``ss2d ingest --max-file-mb`` / the flow's ``max_file_bytes`` override it.
+MAX_FILE_BYTES = 100 * 10 ** 6
 
 
 @dataclass(frozen=True)
@@ -218,11 +222,19 @@ def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False) -> G
     return gf
 
 
-def read_game(path: str | Path, *, use_threads: bool = False) -> GameFile:
-    """Read one game file from disk (see ``read_game_bytes``). IO errors are reported, not raised."""
+def read_game(path: str | Path, *, use_threads: bool = False, max_bytes: int = MAX_FILE_BYTES) -> GameFile:
+    """Read one game file from disk (see ``read_game_bytes``). IO errors are reported, not
+    raised; a file over ``max_bytes`` is reported ``too_large`` without being read."""
+    from pipeline.batchdir import TooLarge, read_regular
+
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_regular(path, max_bytes)
+    except TooLarge as exc:
+        r = Report(str(path))
+        r.add(make_problem(Reason.TOO_LARGE, str(path), f"file is {exc.size:,} bytes, over the cap of {exc.cap:,}",
+                           value=exc.size))
+        return GameFile(str(path), "", exc.size, r)
     except OSError as exc:
         r = Report(str(path))
         r.add(make_problem(Reason.IO_ERROR, str(path), f"cannot read: {exc}"))

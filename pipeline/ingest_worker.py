@@ -35,7 +35,8 @@ from pathlib import Path
 
 from pipeline import archive, integrity, lake, schema
 from pipeline.atomic import TMP_MARK, atomic_path, write_bytes_atomic
-from pipeline.gamefile import GameFile, read_game_bytes
+from pipeline.batchdir import TooLarge, open_regular, read_regular
+from pipeline.gamefile import MAX_FILE_BYTES, GameFile, game_id_for, read_game_bytes
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
 from pipeline.problems import Reason
 
@@ -164,9 +165,11 @@ def _cpu() -> float:
 def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | None = None, *,
                 flow_run_id: str | None = None, mcap: bool = True, scene: bool = True,
                 scene_every: int = archive.SCENE_EVERY,
-                compression: str = lake.COMPRESSION) -> dict:
+                compression: str = lake.COMPRESSION, max_file_bytes: int = MAX_FILE_BYTES) -> dict:
     """Ingest one file. Returns a manifest-shaped dict (see ``pipeline.manifest``) plus
-    ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``."""
+    ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``. A file over
+    ``max_file_bytes`` is quarantined (``too_large``) without being read into memory; a
+    symbolic link or anything but a regular file is not read (``failed``, io_error)."""
     tune_malloc()
     t0, c0 = time.perf_counter(), _cpu()
     wh = Warehouse.at(warehouse_root)
@@ -183,7 +186,13 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         return out
 
     try:
-        data, tries = _retry_io(p.read_bytes)
+        data, tries = _retry_io(read_regular, p, max_file_bytes)
+    except TooLarge as exc:
+        try:
+            return done(**_quarantine_too_large(p, exc, known, wh, batch_id, flow_run_id))
+        except OSError as err:
+            return done(status="failed", reason=Reason.IO_ERROR.value, sha256=None, bytes=exc.size,
+                        message=f"{p}: [io_error] cannot quarantine a too large file: {err}")
     except OSError as exc:
         return done(status="failed", reason=Reason.IO_ERROR.value, io_tries=IO_RETRIES,
                     message=f"{p}: [io_error] cannot read after {IO_RETRIES} tries: {exc}", sha256=None,
@@ -279,6 +288,11 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
 
 def _quarantine(data: bytes, gf: GameFile, md: dict, wh: Warehouse, batch_id: str, name: str,
                 flow_run_id: str | None) -> dict:
+    return _write_quarantine(lambda tmp: tmp.write_bytes(data), len(data), md, wh, batch_id, name, flow_run_id)
+
+
+def _write_quarantine(write_copy, size: int, md: dict, wh: Warehouse, batch_id: str, name: str,
+                      flow_run_id: str | None) -> dict:
     dest, reason_path = quarantine_paths(wh, batch_id, name)
     reason = {"source_name": name, "batch_id": batch_id, "sha256": md["sha256"], "bytes": md["bytes"],
               "layout": md["layout"], "reason": md["reason"], "message": md["message"],
@@ -286,5 +300,43 @@ def _quarantine(data: bytes, gf: GameFile, md: dict, wh: Warehouse, batch_id: st
     # the reason first, then the copy: a copy is never without its reason
     _retry_io(write_bytes_atomic, reason_path, json.dumps(reason, indent=2, default=str).encode())
     with atomic_path(dest) as tmp:
-        _retry_io(tmp.write_bytes, data)
-    return {"quarantine_path": str(dest), "bytes_out": len(data)}
+        _retry_io(write_copy, tmp)
+    return {"quarantine_path": str(dest), "bytes_out": size}
+
+
+def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Warehouse, batch_id: str,
+                          flow_run_id: str | None) -> dict:
+    """Quarantine a file over the size cap, reading it in 1 MB chunks (hash, then copy) so that
+    a worker's memory does not grow with the file."""
+    from pipeline.problems import make_problem
+
+    def chunks():
+        fd, _size = open_regular(p)
+        with os.fdopen(fd, "rb") as f:
+            while chunk := f.read(integrity.CHUNK):
+                yield chunk
+
+    h = hashlib.sha256()
+    for chunk in chunks():
+        h.update(chunk)
+    sha = h.hexdigest()
+    problem = make_problem(Reason.TOO_LARGE, str(p), f"file is {exc.size:,} bytes, over the cap of {exc.cap:,} "
+                                                      f"(a real game is ~10 MB; raise it with --max-file-mb)",
+                           value=exc.size)
+    md = {"sha256": sha, "bytes": exc.size, "layout": None, "reason": Reason.TOO_LARGE.value,
+          "message": problem.message, "problems": [problem.to_dict()]}
+    out = {"status": "quarantined", "sha256": sha, "bytes": exc.size, "game_id": game_id_for(sha), "layout": None,
+           "rows": 0, "reason": Reason.TOO_LARGE.value, "message": problem.message}
+    damage = None
+    if known and known.get("sha256") == sha and known.get("status") == "quarantined":
+        damage = outputs_damage(known | {"source_name": p.name}, wh, batch_id)
+        if damage is None:
+            return out | {"quarantine_path": known["quarantine_path"]}
+        out["repaired"] = damage
+
+    def copy(tmp: Path) -> None:
+        with open(tmp, "wb") as dst:
+            for chunk in chunks():
+                dst.write(chunk)
+
+    return out | _write_quarantine(copy, exc.size, md, wh, batch_id, p.name, flow_run_id)

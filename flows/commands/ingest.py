@@ -53,6 +53,7 @@ def run(args) -> int:
     from flows.ingest import check_binding, format_report, ingest
 
     from pipeline import archive, lake
+    from pipeline.gamefile import MAX_FILE_BYTES
     from pipeline.manifest import BatchDirConflict
 
     try:
@@ -66,7 +67,8 @@ def run(args) -> int:
                     scene=not args.no_scene,
                     scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
                     compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
-                    replace_batch=args.replace_batch)
+                    replace_batch=args.replace_batch,
+                    max_file_bytes=MAX_FILE_BYTES if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
@@ -81,6 +83,18 @@ def _positive(text: str) -> int:
     n = int(text)
     if n < 1:
         raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
+    return n
+
+
+def _megabytes(text: str) -> float:
+    import argparse
+
+    try:
+        n = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number of MB, got {text!r}") from None
+    if not n > 0 or n == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be more than 0 MB, got {text}")
     return n
 
 
@@ -103,6 +117,9 @@ def register(sub) -> None:
                         "1: every cycle)")
     p.add_argument("--compression", choices=["snappy", "zstd"], default=None,
                    help="Parquet compression (default: pipeline.lake.COMPRESSION)")
+    p.add_argument("--max-file-mb", type=_megabytes, default=None, metavar="MB",
+                   help="a larger file is quarantined (too_large) before it is read (default "
+                        "pipeline.gamefile.MAX_FILE_BYTES: 100 MB; a real game is ~10 MB)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
