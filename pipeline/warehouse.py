@@ -439,6 +439,7 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
     t0 = time.perf_counter()
     warehouse = as_warehouse(warehouse)
     con.execute(manifest.manifest_ddl())
+    con.execute(manifest.batches_ddl())
     con.execute(SNAPSHOT_DDL)
     params = {"frames_source": frames_source(warehouse)}
     objects = {}

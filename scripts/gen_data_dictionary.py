@@ -50,12 +50,22 @@ NOTES = {
     "observer_unum": ("", "uniform number of the writing player (its teammate slot is its self estimate)"),
     "kickoff_time": ("local time", "time of the first PlayOn cycle, from the file name"),
     "server_port": ("", "rcssserver port, from the file name"),
-    "status": ("", "ingested | unchanged | replaced | quarantined"),
-    "reason": ("", "why a file was quarantined"), "message": ("", "the validator's message"),
+    "status": ("", " | ".join(manifest.ALL_STATUSES) + "; the lake holds the game for "
+               + ", ".join(manifest.STORED_STATUSES) + " (repaired: an output was missing or damaged and was "
+               "rewritten; duplicate: the same sha256 as a stored file, not stored again)"),
+    "reason": ("", "why a file was quarantined (`pipeline/problems.py` reason codes, e.g. bad_name, too_large)"),
+    "message": ("", "the validator's message"),
     "parquet_path": ("", "lake partition file"), "parquet_bytes": ("bytes", "size of the partition file"),
+    "parquet_crc32": ("", "CRC-32 of the partition file (checked by `ss2d doctor`)"),
     "mcap_path": ("", "MCAP archive file"), "mcap_bytes": ("bytes", "size of the MCAP file"),
+    "mcap_crc32": ("", "CRC-32 of the MCAP file (checked by `ss2d doctor`)"),
     "mcap_messages": ("messages", "messages in the MCAP file"),
-    "quarantine_path": ("", "where a rejected file was moved"),
+    "quarantine_path": ("", f"byte-for-byte copy of a rejected file, `{paths.QUARANTINE_FILE}`; its reason "
+                            f"is `{paths.QUARANTINE_REASON}{paths.REASON_SUFFIX}`"),
+    "duplicate_of": ("", "status duplicate: `<batch_id>/<source_name>` of the stored file with the same content"),
+    "batch_dir": ("", "the directory a batch id is bound to (absolute); another one is refused without "
+                      "`--replace-batch`"),
+    "bound_at": ("UTC", "when the batch id was bound (or moved) to batch_dir"),
     "flow_run_id": ("", "Prefect flow run that wrote the row"),
     "first_seen_at": ("UTC", "first ingest of the file"), "updated_at": ("UTC", "last change of the row"),
     "world": ("", "noisy (observer's world model) | accurate (server full state)"),
@@ -183,6 +193,9 @@ def render() -> str:
          f"canonical frames (one row per PlayOn cycle, {len(schema.FRAME_COLUMNS)} columns below, zstd Parquet),",
          "with provenance in the key-value metadata (`ss2d.source_name`, `ss2d.sha256`, `ss2d.layout`,",
          "`ss2d.pipeline_version`, `ss2d.flow_run_id`, ...). `batch_id` and `game_id` are Hive partition keys.", "",
+         f"Rejected files: `warehouse/{paths.QUARANTINE_FILE}` (byte-for-byte copy) and",
+         f"`warehouse/{paths.QUARANTINE_REASON}{paths.REASON_SUFFIX}` (JSON: reason code, message, problems),",
+         "apart so that no input name can clash with a reason file.", "",
          "## Frame columns", "",
          "`cycle` (integer), then for each world (`n` noisy = the observer's world model, `a` accurate = the",
          "server's full state) and each object (`ball`, teammates `tm1`..`tm11`, opponents `opp1`..`opp11`)",
@@ -206,12 +219,14 @@ def render() -> str:
     extra = {
         manifest.MANIFEST_TABLE: "The ingest manifest (`pipeline/manifest.py`, written by the ingest flow): one row "
                                  "per input file and batch, key (batch_id, source_name).",
+        manifest.BATCHES_TABLE: "Each batch id and the directory it is bound to (`pipeline/manifest.py`, written "
+                                "by the ingest flow): a batch id reused by another directory is refused.",
         "dim_snapshots": "One row per training snapshot built (written by `pipeline.snapshot_build`).",
         "dim_snapshot_games": "The games of each snapshot with their frozen split and their first row in the "
                               "feature array.",
         "fct_windows": "View over `snapshots/*/windows.parquet`: " + header_comment(paths.SQL_DIR / "marts" / "fct_windows.sql"),
     }
-    order = ["manifest", "stg_frames", "stg_games", "stg_observations", "int_playon_sequences", "int_observations",
+    order = ["manifest", "batches", "stg_frames", "stg_games", "stg_observations", "int_playon_sequences", "int_observations",
              "int_observation_cells", "dim_snapshots", "dim_snapshot_games", "fct_windows"]
     names = [n for n in order if n in objs] + sorted(set(objs) - set(order))
     for n in names:
