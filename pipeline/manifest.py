@@ -191,8 +191,9 @@ def migrate(con) -> None:
                 con.execute(f"alter table {table} add column if not exists {name} {typ.replace(' not null', '')}")
     con.execute(batches_ddl())
     # a batch ingested before batches were bound belongs to the directory of its latest run
-    con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, started_at), min(started_at), "
-                f"arg_max(flow_run_id, started_at) from {RUNS_TABLE} where batch_dir is not null and batch_id not in "
+    latest = "coalesce(started_at, timestamp '1970-01-01')"
+    con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, {latest}), min(started_at), "
+                f"arg_max(flow_run_id, {latest}) from {RUNS_TABLE} where batch_dir is not null and batch_id not in "
                 f"(select batch_id from {BATCHES_TABLE}) group by batch_id")
 
 

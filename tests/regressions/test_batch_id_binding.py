@@ -61,18 +61,22 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     finally:
         con.close()
     # --replace-batch moves the batch: b's file replaces a's, a's other file leaves the batch
+    # (b's game is stored already, as week1-b: week1's row is a duplicate of it, stored once)
     report = ingest(b, root, replace_batch=True)
     assert report["moved_from"] == str(a.resolve()) and report["dropped"] == [good_name(1)]
-    assert report["counts"]["replaced"] == 1
+    assert report["counts"]["duplicate"] == 1
     con = manifest.connect(Warehouse.at(root).database)
     try:
         week1 = manifest.read_batch(con, "week1")
         assert manifest.bound_dir(con, "week1") == str(b.resolve())
     finally:
         con.close()
-    assert set(week1) == {good_name(0)}
-    parts = list((Warehouse.at(root).frames / "batch_id=week1").iterdir())
-    assert [p.name for p in parts] == [f"game_id={week1[good_name(0)]['game_id']}"]
+    assert set(week1) == {good_name(0)} and week1[good_name(0)]["duplicate_of"] == f"week1-b/{good_name(0)}"
+    assert not list((Warehouse.at(root).frames / "batch_id=week1").glob("*/*.parquet"))
+    # another game in b: now stored under week1
+    (b / good_name(3)).write_bytes(good_variant(3))
+    report = ingest(b, root)
+    assert report["counts"]["ingested"] == 1 and report["counts"]["duplicate"] == 1
     # and now a is the other folder
     with pytest.raises(manifest.BatchDirConflict):
         ingest(a, root)

@@ -97,3 +97,40 @@ def test_damaged_outputs_are_repaired_and_doctor_finds_them(ingest, tmp_path, ca
     report = ingest(batch, root)
     assert report["counts"]["repaired"] == 1 and report["counts"]["unchanged"] == 3
     assert _doctor(root, capsys) == (0, [])
+
+
+#: The manifest's and ingest_runs' columns before issue 13 (what older warehouses hold).
+OLD_MANIFEST = ("batch_id varchar not null, source_name varchar not null, game_id varchar, sha256 varchar, "
+                "bytes bigint, layout varchar, rows bigint, cycle_min integer, cycle_max integer, "
+                "observer_unum tinyint, kickoff_time timestamp, server_port integer, status varchar not null, "
+                "reason varchar, message varchar, parquet_path varchar, parquet_bytes bigint, mcap_path varchar, "
+                "mcap_bytes bigint, mcap_messages bigint, quarantine_path varchar, flow_run_id varchar, "
+                "first_seen_at timestamp, updated_at timestamp, primary key (batch_id, source_name)")
+OLD_RUNS = ("flow_run_id varchar primary key, batch_id varchar not null, batch_dir varchar, started_at timestamp, "
+            "finished_at timestamp, files_seen integer, ingested integer, unchanged integer, replaced integer, "
+            "quarantined integer, failed integer, rows bigint, bytes_in bigint, bytes_out bigint, wall_s double, "
+            "report_json varchar")
+
+
+def test_a_warehouse_from_before_opens_and_gains_the_columns(tmp_path):
+    import duckdb
+
+    db = tmp_path / "ss2d.duckdb"
+    con = duckdb.connect(str(db))
+    con.execute(f"create table manifest ({OLD_MANIFEST})")
+    con.execute(f"create table ingest_runs ({OLD_RUNS})")
+    con.execute("insert into manifest (batch_id, source_name, status, sha256) values ('b', 'x.csv', 'ingested', 'ab')")
+    con.execute("insert into ingest_runs (flow_run_id, batch_id, batch_dir) values ('r', 'b', '/data/b')")
+    con.close()
+    con = manifest.connect(db)
+    try:
+        assert manifest.read_batch(con, "b")["x.csv"]["parquet_crc32"] is None
+        assert manifest.bound_dir(con, "b") == "/data/b"
+        manifest.upsert(con, [{"batch_id": "b", "source_name": "y.csv", "status": "duplicate",
+                               "duplicate_of": "b/x.csv", "parquet_crc32": 7}])
+        assert manifest.read_batch(con, "b")["y.csv"]["duplicate_of"] == "b/x.csv"
+        manifest.finish_run(con, "r", {"counts": {"repaired": 2}, "files_seen": 2, "rows": 0, "bytes_in": 0,
+                                       "bytes_out": 0, "wall_s": 1.0, "skipped": [{}]})
+        assert con.execute("select repaired, skipped from ingest_runs").fetchall() == [(2, 1)]
+    finally:
+        con.close()
