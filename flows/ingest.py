@@ -249,8 +249,12 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         redo = resolve_duplicates(results, con, batch_id)
         for name in redo:  # an original whose stored copy another file wrote, or that has none
             i = names.index(name)
-            res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
-                                key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+            try:
+                res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
+                                    key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+            except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
+                get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
+                continue
             j = next(j for j, r in enumerate(results) if r["source_name"] == name)
             if res["status"] == "ingested" and results[j]["status"] in manifest.STORED_STATUSES:
                 res["status"] = results[j]["status"]  # the run's outcome for the file stays
