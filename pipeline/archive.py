@@ -577,11 +577,14 @@ class LeanMcapWriter:
         self.metadata_indexes: list[bytes] = []
         self.counts: dict[int, int] = {}
         self.start = self.end = None
+        #: CRC-32 of every byte written (the manifest's ``mcap_crc32``), kept as they go out
+        self.crc = 0
         self._write(_MAGIC + _rec("header", _s("") + _s(library)))
 
     def _write(self, b: bytes) -> None:
         self.f.write(b)
         self.pos += len(b)
+        self.crc = crc32(b, self.crc)
 
     def schema(self, sid: int, name: str, encoding: str, data: bytes) -> int:
         r = _rec("schema", struct.pack("<H", sid) + _s(name) + _s(encoding) + _s(data))
@@ -703,7 +706,7 @@ def _header_parts(channel: int, size: int, seq: np.ndarray, times: np.ndarray) -
 
 def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickoff_time=None,
                   scene: bool = True, scene_every: int = SCENE_EVERY) -> dict:
-    """Write one game's archive atomically. Returns ``{"path", "bytes", "messages"}`` where
+    """Write one game's archive atomically. Returns ``{"path", "bytes", "messages", "crc32"}`` where
     ``messages`` counts the per-cycle messages of each world topic; ``/scene`` has a message
     every ``scene_every`` cycles (the first cycle's, then every k-th).
 
@@ -773,7 +776,7 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
                            [(ch, off, t[lo:hi]) for ch, off, t in slots])
         w.metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in provenance.items()})
         w.finish()
-    return {"path": str(path), "bytes": path.stat().st_size, "messages": rows}
+    return {"path": str(path), "bytes": path.stat().st_size, "messages": rows, "crc32": w.crc}
 
 
 # ----------------------------------------------------------------------------------------

@@ -272,6 +272,8 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
             "flow_run_id": flow_run_id, "observer_unum": md["observer_unum"], "kickoff_time": md["kickoff_time"],
             "server_port": md["server_port"]}
     res, _ = _retry_io(lambda: lake.write_frames(gf.table, wh, batch_id, gf.game_id, prov, compression=compression))
+    # the CRC-32 of the file just written, from the page cache (~1 ms a game; the MCAP writer
+    # keeps its own as it writes)
     out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"],
            "parquet_crc32": integrity.crc32_file(res["path"])}
     if mcap:
@@ -280,8 +282,7 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
         dest = wh.archive_file(batch_id, gf.game_id)
         a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, full, kickoff_time=md["kickoff_time"],
                                                         scene=scene, scene_every=scene_every))
-        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"],
-                   mcap_crc32=integrity.crc32_file(a["path"]))
+        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"], mcap_crc32=a["crc32"])
         out["bytes_out"] += a["bytes"]
     return out
 
