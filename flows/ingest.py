@@ -159,7 +159,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
     """A file a killed run already finished keeps the status that run gave it, so that
     kill + re-run ends in the same manifest as one clean run."""
     if (result["status"] == "unchanged" and known and known.get("flow_run_id") in interrupted
-            and known.get("status") in ("ingested", "replaced")):
+            and known.get("status") in ("ingested", "replaced", "repaired")):
         result["status"] = known["status"]
     return result
 
