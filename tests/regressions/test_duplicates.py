@@ -5,7 +5,6 @@ report lists it."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import pyarrow.parquet as pq
 
