@@ -38,6 +38,8 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from pipeline import archive, lake, manifest
 from pipeline.atomic import remove_stale_temporaries
+from pipeline.batchdir import scan_batch
+from pipeline.gamefile import MAX_FILE_BYTES
 from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
 from pipeline.paths import Warehouse
 
@@ -63,9 +65,26 @@ def safe_batch_id(name: str) -> str:
     return s or "batch"
 
 
-def list_batch(batch_dir: Path) -> list[Path]:
-    """Regular, non-hidden files of the batch directory (not recursive), sorted by name."""
-    return sorted(p for p in batch_dir.iterdir() if p.is_file() and not p.name.startswith("."))
+def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
+    """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
+    directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
+    Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
+    import duckdb
+
+    bdir = Path(batch_dir).expanduser().resolve()
+    wh = Warehouse.at(warehouse_root)
+    if replace_batch or not wh.database.is_file():
+        return
+    try:
+        con = duckdb.connect(str(wh.database), read_only=True)
+    except duckdb.Error:
+        return
+    try:
+        manifest.check_batch_dir(con, safe_batch_id(batch_id or bdir.name), str(bdir))
+    except duckdb.Error:  # a warehouse from before batches were bound: the flow migrates it
+        return
+    finally:
+        con.close()
 
 
 def _cpu() -> float:
@@ -86,21 +105,27 @@ def _io_error_only(task, task_run, state) -> bool:
 
 
 @task(name="plan_batch", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
-def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str) -> dict:
-    """Clean stale temporaries of this batch, list its files, read what the manifest knows."""
+def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str, replace_batch: bool = False) -> dict:
+    """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
+    stale temporaries of this batch, list its files, read what the manifest knows."""
     wh = Warehouse.at(warehouse_root)
-    stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
-                                                       wh.root / "archive" / f"batch_id={batch_id}",
-                                                       wh.quarantine_dir(batch_id)))
-    files = [str(p) for p in list_batch(Path(batch_dir))]
     con = manifest.connect(wh.database)
     try:
+        moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
+        stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
+                                                           wh.root / "archive" / f"batch_id={batch_id}",
+                                                           wh.quarantine_dir(batch_id)))
+        listed, skipped = scan_batch(batch_dir)
+        files = [str(p) for p in listed]
+        # a batch moved to this directory: the old directory's files it lacks leave the batch
+        dropped = manifest.drop_missing(con, batch_id, [Path(f).name for f in files]) if moved_from else []
         known = manifest.read_batch(con, batch_id)
         interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
         manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
     finally:
         con.close()
-    return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale}
+    return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale,
+            "moved_from": moved_from, "dropped": dropped, "skipped": [e.to_dict() for e in skipped]}
 
 
 def _open_client(dask_address: str | None, workers: int | None):
@@ -134,7 +159,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
     """A file a killed run already finished keeps the status that run gave it, so that
     kill + re-run ends in the same manifest as one clean run."""
     if (result["status"] == "unchanged" and known and known.get("flow_run_id") in interrupted
-            and known.get("status") in ("ingested", "replaced")):
+            and known.get("status") in ("ingested", "replaced", "repaired")):
         result["status"] = known["status"]
     return result
 
@@ -143,7 +168,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
                   dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
                   scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-                  progress: bool = False) -> list[dict]:
+                  progress: bool = False, max_file_bytes: int = MAX_FILE_BYTES) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -162,12 +187,20 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     def flush() -> None:
         nonlocal last_flush
         if pending:
-            manifest.upsert(con, pending)
+            for bad in manifest.upsert(con, pending):
+                # a row the manifest could not hold went in as failed: the report says so too
+                for r in pending:
+                    if r["source_name"] == bad["source_name"]:
+                        r.update(status="failed", reason=None, message=bad["message"])
             pending.clear()
         last_flush = time.monotonic()
 
     try:
         names = [Path(f).name for f in files]
+        # a known duplicate whose stored copy is gone is processed again in full
+        known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
+                     (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
+                 for n, k in known.items()}
         # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
         # distributed versions)
         n_workers = len(client.nthreads()) or 1
@@ -175,7 +208,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
         run_key = uuid.uuid4().hex[:12]
         opts = dict(flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                    compression=compression, pure=False)
+                    compression=compression, max_file_bytes=max_file_bytes, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
                              key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **opts)
@@ -211,6 +244,23 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                 flush()
         bar.close()
         flush()
+        # the same content twice (in this run, or stored before): stored once, the others
+        # recorded as duplicates of the first copy
+        redo = resolve_duplicates(results, con, batch_id)
+        for name in redo:  # an original whose stored copy another file wrote, or that has none
+            i = names.index(name)
+            try:
+                res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
+                                    key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+            except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
+                get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
+                continue
+            j = next(j for j, r in enumerate(results) if r["source_name"] == name)
+            if res["status"] == "ingested" and results[j]["status"] in manifest.STORED_STATUSES:
+                res["status"] = results[j]["status"]  # the run's outcome for the file stays
+            results[j] = res
+            pending.append(res)
+        flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
         referenced = {v for r in manifest.read_batch(con, batch_id).values()
                       for k, v in r.items() if k.endswith("_path") and v}
@@ -225,15 +275,74 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     return results
 
 
+def _written_by_another(r: dict) -> bool:
+    """Whether the stored Parquet or MCAP of result ``r`` names another file in its provenance
+    (copies with one content share one partition, and the last writer's name is in it)."""
+    from pipeline.lake import read_provenance
+
+    try:
+        if r.get("parquet_path") and read_provenance(r["parquet_path"]).get("source_name") != r["source_name"]:
+            return True
+        if r.get("mcap_path") and archive.archive_summary(r["mcap_path"])["provenance"].get("source_name") \
+                != r["source_name"]:
+            return True
+    except Exception:  # noqa: BLE001 - unreadable: written again
+        return True
+    return False
+
+
+def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
+    """Mark every file of this run whose content (sha256) is already stored - by a file of
+    another batch, or of this batch outside this run, or by the first (by name) of this run's
+    files with that content - as ``duplicate`` of that copy, with no outputs of its own (the
+    sweep removes what its worker wrote). Upserts the changed rows. Returns the names of the
+    originals to ingest once more: one
+    whose stored Parquet another copy wrote (its provenance would name that copy), or one that
+    was itself a known duplicate and so wrote nothing."""
+    live = ("duplicate",) + manifest.STORED_STATUSES
+    groups: dict[str, list[int]] = {}
+    for i, r in enumerate(results):
+        if r["status"] in live and r.get("sha256"):
+            groups.setdefault(r["sha256"], []).append(i)
+    if not groups:
+        return []
+    others = manifest.stored_copies(con, sorted(groups), batch_id=batch_id,
+                                    exclude_names=[r["source_name"] for r in results])
+    changed, redo = [], []
+    for sha, idx in groups.items():
+        idx = sorted(idx, key=lambda i: results[i]["source_name"])
+        if sha in others:
+            first, dups = others[sha]["key"], idx
+        else:
+            orig = results[idx[0]]
+            first, dups = f"{batch_id}/{orig['source_name']}", idx[1:]
+            if orig["status"] == "duplicate":
+                redo.append(orig["source_name"])
+            elif dups and _written_by_another(orig):
+                redo.append(orig["source_name"])
+        for i in dups:
+            r = results[i]
+            if r["status"] == "duplicate" and r.get("duplicate_of") == first:
+                continue
+            r.update(status="duplicate", duplicate_of=first, parquet_path=None, parquet_bytes=None, parquet_crc32=None,
+                     mcap_path=None, mcap_bytes=None, mcap_crc32=None, mcap_messages=None, quarantine_path=None,
+                     bytes_out=0, message=f"{r['source_name']}: same content (sha256 {sha[:16]}...) as {first}, "
+                                          f"stored once, under that name")
+            changed.append(r)
+    manifest.upsert(con, changed)
+    return redo
+
+
 def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
-                 orchestration_cpu_s: float, stale_temporaries: int = 0) -> dict:
+                 orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
+                 dropped: list[str] | None = None, skipped: list[dict] | None = None) -> dict:
     """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
     counts = Counter(r["status"] for r in results)
     reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
     worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
     bytes_in = sum(r.get("bytes") or 0 for r in results)
-    rows = sum(r.get("rows") or 0 for r in results if r["status"] in ("ingested", "replaced", "unchanged"))
-    processed = [r for r in results if r["status"] in ("ingested", "replaced")]
+    rows = sum(r.get("rows") or 0 for r in results if r["status"] in manifest.STORED_STATUSES)
+    processed = [r for r in results if r["status"] in ("ingested", "replaced", "repaired")]
     return {
         "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
         "files_seen": len(results), "counts": {s: counts.get(s, 0) for s in manifest.ALL_STATUSES},
@@ -250,9 +359,16 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "worker_processes": len({r["pid"] for r in results if r.get("pid")}),
         "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
+        "moved_from": moved_from, "dropped": list(dropped or []),
+        # entries of the batch directory that were not read, with why (pipeline.batchdir)
+        "skipped": list(skipped or []),
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
                       "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
                      if r["status"] in ("quarantined", "failed")],
+        "duplicates": [{"file": r["source_name"], "duplicate_of": r.get("duplicate_of")}
+                       for r in sorted(results, key=lambda r: r["source_name"]) if r["status"] == "duplicate"],
+        "repaired": [{"file": r["source_name"], "status": r["status"], "damage": r["repaired"]}
+                     for r in sorted(results, key=lambda r: r["source_name"]) if r.get("repaired")],
     }
 
 
@@ -265,15 +381,20 @@ def format_report(report: dict) -> str:
     c = report["counts"]
     lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
              f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
-             "| files seen | ingested | replaced | unchanged | quarantined | failed |",
-             "|---:|---:|---:|---:|---:|---:|",
+             "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | skipped |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
-             f"{c['quarantined']} | {c['failed']} |", "",
+             f"{c['quarantined']} | {c['failed']} | {c.get('repaired', 0)} | {c.get('duplicate', 0)} | "
+             f"{len(report.get('skipped') or [])} |", "",
              "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
              f"{_mb(report['bytes_out'])} | {_mb(report['parquet_bytes'])} | {_mb(report['mcap_bytes'])} | "
              f"{report['wall_s']:.1f} s | {report['throughput_mb_s'] or 0:.1f} MB/s |", ""]
+    if report.get("moved_from"):
+        lines += [f"Batch moved here from `{report['moved_from']}` (--replace-batch); "
+                  f"{len(report.get('dropped') or [])} of its files that this directory lacks were removed: "
+                  + (", ".join(report["dropped"][:20]) or "none") + ".", ""]
     share = report["orchestration_share"]
     lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
                  + (f" ({100 * share:.1f} %)" if share is not None else "")
@@ -285,6 +406,16 @@ def format_report(report: dict) -> str:
         for p in report["problems"][:200]:
             msg = (p["message"] or "").replace("|", "\\|")
             lines.append(f"| {p['file']} | {p['status']} | {p['reason']} | {msg[:300]} |")
+    if report.get("duplicates"):
+        lines += ["", "## Duplicates (same content as a stored file: not stored again)", "",
+                  "| file | duplicate of |", "|---|---|"]
+        lines += [f"| {d['file']} | {d['duplicate_of']} |" for d in report["duplicates"][:200]]
+    if report.get("repaired"):
+        lines += ["", "## Repaired (outputs missing or damaged, rewritten)", "", "| file | status | was |", "|---|---|---|"]
+        lines += [f"| {d['file']} | {d['status']} | {d['damage'].replace('|', '/')} |" for d in report["repaired"][:200]]
+    if report.get("skipped"):
+        lines += ["", "## Skipped entries of the batch directory (not read)", "", "| entry | reason |", "|---|---|"]
+        lines += [f"| {d['file']} | {d['reason']}: {d['message']} |" for d in report["skipped"][:200]]
     return "\n".join(lines) + "\n"
 
 
@@ -318,7 +449,7 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
            dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
            scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False) -> dict:
+           progress: bool = False, replace_batch: bool = False, max_file_bytes: int = MAX_FILE_BYTES) -> dict:
     """Ingest one AutoTest batch directory.
 
     Parameters
@@ -332,6 +463,11 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     scene_every : a scene message every k cycles (default ``archive.SCENE_EVERY``; 1 = every cycle).
     compression : Parquet compression (``snappy`` or ``zstd``).
     progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
+    replace_batch : move ``batch_id`` to this directory when it is bound to another one (the
+        directory of its first ingest); without it such a run is refused
+        (``pipeline.manifest.BatchDirConflict``) before anything is written.
+    max_file_bytes : a larger file is quarantined (``too_large``) before it is read (default
+        ``pipeline.gamefile.MAX_FILE_BYTES``, 100 MB).
 
     Returns the batch report (see ``build_report``).
     """
@@ -343,18 +479,20 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
-    plan = plan_batch(str(bdir), bid, root, run_id)
+    plan = plan_batch(str(bdir), bid, root, run_id, replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, scene_every=scene_every, compression=compression, progress=progress)
+                            scene=scene, scene_every=scene_every, compression=compression, progress=progress,
+                            max_file_bytes=max_file_bytes)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
-                          stale_temporaries=plan["stale_temporaries"])
+                          stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
+                          dropped=plan["dropped"], skipped=plan["skipped"])
     publish_report(report, root)
     c = report["counts"]
-    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed", bid,
-                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"])
+    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed, %d repaired, %d duplicate", bid,
+                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"], c["repaired"], c["duplicate"])
     return report
 
 

@@ -23,21 +23,28 @@ MANIFEST_COLUMNS: tuple[tuple[str, str], ...] = (
     ("observer_unum", "tinyint"),
     ("kickoff_time", "timestamp"),
     ("server_port", "integer"),
-    ("status", "varchar not null"),  # ingested | unchanged | replaced | quarantined | failed
+    ("status", "varchar not null"),  # see ALL_STATUSES
     ("reason", "varchar"),
     ("message", "varchar"),
     ("parquet_path", "varchar"),
     ("parquet_bytes", "bigint"),
+    ("parquet_crc32", "bigint"),
     ("mcap_path", "varchar"),
     ("mcap_bytes", "bigint"),
+    ("mcap_crc32", "bigint"),
     ("mcap_messages", "bigint"),
     ("quarantine_path", "varchar"),
+    ("duplicate_of", "varchar"),  # status duplicate: '<batch_id>/<source_name>' of the stored copy
     ("flow_run_id", "varchar"),
     ("first_seen_at", "timestamp"),
     ("updated_at", "timestamp"),
 )
 MANIFEST_TABLE = "manifest"
-STATUSES = ("ingested", "unchanged", "replaced", "quarantined")
+#: ``repaired``: same bytes as before, but an output was missing or damaged and was rewritten.
+#: ``duplicate``: the same content (sha256) as a file stored before (``duplicate_of``); not stored again.
+STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
+#: The statuses of a file whose game is in the lake (``sql/staging/stg_games.sql`` lists the same).
+STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
 MANIFEST_KEY = ("batch_id", "source_name")
 
 
@@ -63,6 +70,9 @@ RUNS_COLUMNS: tuple[tuple[str, str], ...] = (
     ("replaced", "integer"),
     ("quarantined", "integer"),
     ("failed", "integer"),
+    ("repaired", "integer"),
+    ("duplicate", "integer"),
+    ("skipped", "integer"),  # entries of the batch directory that are not read (see the report)
     ("rows", "bigint"),
     ("bytes_in", "bigint"),
     ("bytes_out", "bigint"),
@@ -80,6 +90,113 @@ def runs_ddl() -> str:
     return f"create table if not exists {RUNS_TABLE} (\n    {cols}\n);"
 
 
+# ----------------------------------------------------------------------------------------
+# Batches: a batch id is bound to the directory it was first ingested from, so that another
+# folder of the same name (the default id) cannot replace the first folder's games.
+
+BATCHES_TABLE = "batches"
+BATCHES_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("batch_id", "varchar primary key"),
+    ("batch_dir", "varchar not null"),  # absolute, resolved
+    ("bound_at", "timestamp"),
+    ("flow_run_id", "varchar"),  # the run that bound (or moved) it
+)
+
+
+def batches_ddl() -> str:
+    cols = ",\n    ".join(f"{n} {t}" for n, t in BATCHES_COLUMNS)
+    return f"create table if not exists {BATCHES_TABLE} (\n    {cols}\n);"
+
+
+class BatchDirConflict(ValueError):
+    """A batch id already bound to another directory, and no ``replace_batch``."""
+
+    def __init__(self, batch_id: str, bound_dir: str, batch_dir: str):
+        self.batch_id, self.bound_dir, self.batch_dir = batch_id, bound_dir, batch_dir
+        super().__init__(
+            f"batch id {batch_id!r} belongs to {bound_dir} (first ingested from there), not to {batch_dir}: "
+            f"give this directory its own id with --batch-id NAME, or pass --replace-batch to move batch "
+            f"{batch_id!r} to {batch_dir} (its games from {bound_dir} that {batch_dir} lacks are then removed)")
+
+
+def stored_copies(con, shas: list[str], *, batch_id: str, exclude_names: list[str]) -> dict[str, dict]:
+    """For each of ``shas``, the first stored copy in the warehouse outside this run's files
+    (``exclude_names`` of batch ``batch_id``): ``sha256 -> {"key", "parquet_path", "mcap_path"}``,
+    the earliest ``first_seen_at`` winning (then batch id, file name)."""
+    if not shas:
+        return {}
+    rows = con.execute(
+        f"select sha256, batch_id, source_name from {MANIFEST_TABLE} where list_contains(?, sha256) "
+        f"and list_contains(?, status) and not (batch_id = ? and list_contains(?, source_name)) "
+        f"order by first_seen_at, batch_id, source_name", [shas, list(STORED_STATUSES), batch_id, exclude_names]).fetchall()
+    out: dict[str, dict] = {}
+    for sha, b, name in rows:
+        out.setdefault(sha, {"key": f"{b}/{name}"})
+    return out
+
+
+def is_stored(con, key: str) -> bool:
+    """Whether ``'<batch_id>/<source_name>'`` is a stored file of the manifest."""
+    b, _, name = key.partition("/")
+    return con.execute(f"select count(*) from {MANIFEST_TABLE} where batch_id = ? and source_name = ? and "
+                       f"list_contains(?, status)", [b, name, list(STORED_STATUSES)]).fetchone()[0] > 0
+
+
+def bound_dir(con, batch_id: str) -> str | None:
+    row = con.execute(f"select batch_dir from {BATCHES_TABLE} where batch_id = ?", [batch_id]).fetchone()
+    return row[0] if row else None
+
+
+def check_batch_dir(con, batch_id: str, batch_dir: str, *, replace: bool = False) -> str | None:
+    """Raise ``BatchDirConflict`` when ``batch_id`` is bound to a directory other than
+    ``batch_dir`` and ``replace`` is not set; returns the directory it is bound to (or None)."""
+    bound = bound_dir(con, batch_id)
+    if bound is not None and bound != str(batch_dir) and not replace:
+        raise BatchDirConflict(batch_id, bound, str(batch_dir))
+    return bound
+
+
+def bind_batch(con, batch_id: str, batch_dir: str, flow_run_id: str, *, replace: bool = False) -> str | None:
+    """Bind ``batch_id`` to ``batch_dir`` (first ingest), or move it there (``replace``).
+    Returns the directory it was bound to before when that differs (a move), else None."""
+    bound = check_batch_dir(con, batch_id, batch_dir, replace=replace)
+    if bound == str(batch_dir):
+        return None
+    now = dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
+    con.execute(f"insert or replace into {BATCHES_TABLE} values (?, ?, ?, ?)",
+                [batch_id, str(batch_dir), now, flow_run_id])
+    return bound
+
+
+def drop_missing(con, batch_id: str, names: list[str]) -> list[str]:
+    """Delete the manifest rows of batch ``batch_id`` whose file is not in ``names`` (a batch
+    moved to another directory); the flow's sweep then removes their outputs."""
+    gone = [r[0] for r in con.execute(f"select source_name from {MANIFEST_TABLE} where batch_id = ? and "
+                                      f"not list_contains(?, source_name) order by source_name",
+                                      [batch_id, names]).fetchall()]
+    if gone:
+        con.execute(f"delete from {MANIFEST_TABLE} where batch_id = ? and list_contains(?, source_name)",
+                    [batch_id, gone])
+    return gone
+
+
+def migrate(con) -> None:
+    """Bring a warehouse written by an older version up to date (idempotent, cheap): columns
+    added since are added (NULL in old rows), batches are bound from their runs."""
+    for table, columns in ((MANIFEST_TABLE, MANIFEST_COLUMNS), (RUNS_TABLE, RUNS_COLUMNS)):
+        have = {r[0] for r in con.execute(f"select column_name from information_schema.columns "
+                                          f"where table_name = ? and table_schema = current_schema()", [table]).fetchall()}
+        for name, typ in columns:
+            if have and name not in have:
+                con.execute(f"alter table {table} add column if not exists {name} {typ.replace(' not null', '')}")
+    con.execute(batches_ddl())
+    # a batch ingested before batches were bound belongs to the directory of its latest run
+    latest = "coalesce(started_at, timestamp '1970-01-01')"
+    con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, {latest}), min(started_at), "
+                f"arg_max(flow_run_id, {latest}) from {RUNS_TABLE} where batch_dir is not null and batch_id not in "
+                f"(select batch_id from {BATCHES_TABLE}) group by batch_id")
+
+
 def connect(database: str | Path):
     """Open the warehouse database (creating the manifest tables). Only the flow process calls this."""
     import duckdb
@@ -88,6 +205,7 @@ def connect(database: str | Path):
     con = duckdb.connect(str(database))
     con.execute(manifest_ddl())
     con.execute(runs_ddl())
+    migrate(con)
     return con
 
 
@@ -104,10 +222,73 @@ def unfinished_runs(con, batch_id: str, *, exclude: str | None = None) -> set[st
     return {r[0] for r in rows if r[0] != exclude}
 
 
-def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> None:
-    """Insert or replace manifest rows (key: batch_id, source_name), keeping ``first_seen_at``."""
+#: Value ranges of the manifest's integer types (DuckDB's).
+INT_RANGES = {"tinyint": (-2 ** 7, 2 ** 7 - 1), "smallint": (-2 ** 15, 2 ** 15 - 1),
+              "integer": (-2 ** 31, 2 ** 31 - 1), "bigint": (-2 ** 63, 2 ** 63 - 1)}
+
+
+def row_problem(row: dict) -> str | None:
+    """Why the manifest could not store ``row`` (a value outside its column's type), or None.
+    Checked before every write, so that one file's values can never fail a flush."""
+    for name, typ in MANIFEST_COLUMNS:
+        v = row.get(name)
+        base = typ.split()[0]
+        if v is None:
+            if "not null" in typ:
+                return f"column {name} is required"
+            continue
+        if base in INT_RANGES:
+            lo, hi = INT_RANGES[base]
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                return f"column {name} ({base}, {lo}..{hi}) cannot hold {v!r}"
+        elif base == "varchar" and not isinstance(v, str):
+            return f"column {name} (varchar) cannot hold {type(v).__name__} {v!r}"
+        elif base == "timestamp" and not isinstance(v, dt.datetime):
+            try:
+                dt.datetime.fromisoformat(str(v))
+            except ValueError:
+                return f"column {name} (timestamp) cannot hold {v!r}"
+    return None
+
+
+def failed_row(row: dict, problem: str) -> dict:
+    """The row stored for a file whose own row could not be: ``failed``, no sha256 (the next
+    run tries the file again), the problem in the message."""
+    return {"batch_id": row.get("batch_id"), "source_name": row.get("source_name"), "status": "failed",
+            "reason": None, "flow_run_id": row.get("flow_run_id") if isinstance(row.get("flow_run_id"), str) else None,
+            "message": f"{row.get('source_name')}: manifest row rejected: {problem}"}
+
+
+def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> list[dict]:
+    """Insert or replace manifest rows (key: batch_id, source_name), keeping ``first_seen_at``.
+
+    A row whose values its columns cannot hold (``row_problem``) is stored as ``failed_row``
+    instead, and should the set-based write fail anyway each row is written alone, so that one
+    row never rolls back the others. Returns the rows stored as failed that way."""
     if not rows:
-        return
+        return []
+    rejected = []
+    checked = []
+    for r in rows:
+        problem = row_problem(r)
+        if problem is not None:
+            r = failed_row(r, problem)
+            rejected.append(r)
+        checked.append(r)
+    try:
+        _upsert(con, checked, now=now)
+    except Exception:  # noqa: BLE001 - isolate the row: one at a time
+        for r in checked:
+            try:
+                _upsert(con, [r], now=now)
+            except Exception as exc:  # noqa: BLE001
+                bad = failed_row(r, f"{type(exc).__name__}: {exc}")
+                _upsert(con, [bad], now=now)
+                rejected.append(bad)
+    return rejected
+
+
+def _upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> None:
     now = now or dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
     keys = [(r["batch_id"], r["source_name"]) for r in rows]
     first = {}
@@ -154,8 +335,9 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
     now = dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
     c = report["counts"]
     con.execute(f"update {RUNS_TABLE} set finished_at = ?, files_seen = ?, ingested = ?, unchanged = ?, "
-                f"replaced = ?, quarantined = ?, failed = ?, rows = ?, bytes_in = ?, bytes_out = ?, wall_s = ?, "
-                f"report_json = ? where flow_run_id = ?",
+                f"replaced = ?, quarantined = ?, failed = ?, repaired = ?, duplicate = ?, skipped = ?, rows = ?, "
+                f"bytes_in = ?, bytes_out = ?, wall_s = ?, report_json = ? where flow_run_id = ?",
                 [now, report["files_seen"], c.get("ingested", 0), c.get("unchanged", 0), c.get("replaced", 0),
-                 c.get("quarantined", 0), c.get("failed", 0), report["rows"], report["bytes_in"],
+                 c.get("quarantined", 0), c.get("failed", 0), c.get("repaired", 0), c.get("duplicate", 0),
+                 len(report.get("skipped") or []), report["rows"], report["bytes_in"],
                  report["bytes_out"], report["wall_s"], json.dumps(report, default=str), flow_run_id])

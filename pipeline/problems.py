@@ -28,6 +28,8 @@ class Reason(str, Enum):
     COUNT_OUT_OF_RANGE = "count_out_of_range"
     OUT_OF_DOMAIN = "out_of_domain"
     IO_ERROR = "io_error"
+    BAD_NAME = "bad_name"
+    TOO_LARGE = "too_large"
 
     def __str__(self) -> str:  # so f-strings print the code
         return self.value
@@ -39,16 +41,20 @@ RULES: dict[Reason, str] = {
     Reason.NOT_TEXT: "a game file is uncompressed ASCII text",
     Reason.UNKNOWN_LAYOUT: "the first row has 371 (A), 369 (B) or 275 (C) fields",
     Reason.WRONG_FIELD_COUNT: "every row has the layout's field count",
-    Reason.NON_NUMERIC: "every field is a number (or nan where a value may be unknown)",
+    Reason.NON_NUMERIC: "every field is a number (or nan, in any case or sign, where a value may be unknown)",
     Reason.TRUNCATED_LAST_ROW: "the last row is complete",
     Reason.MISSING_REQUIRED: "the cycle and the accurate block are always present",
-    Reason.NON_FINITE: "values are finite",
+    Reason.NON_FINITE: "values are finite (no inf, and no NaN left after parsing: nan means NULL)",
     Reason.INCOMPLETE_OBJECT: "an object's x, y and pos_count are known or unknown together",
     Reason.CYCLE_MISMATCH: "the second cycle column equals the first",
     Reason.CYCLE_ORDER: "cycles strictly increase (no duplicate, no step back)",
     Reason.COUNT_OUT_OF_RANGE: "counts lie in their range",
     Reason.OUT_OF_DOMAIN: "values lie in their physical domain",
     Reason.IO_ERROR: "the file can be read",
+    Reason.BAD_NAME: "a name of the AutoTest form YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv holds a real date "
+                     "and time, an observer unum 1..11 and a server port 1..65535",
+    Reason.TOO_LARGE: "a game file is at most the size cap (pipeline.gamefile.MAX_FILE_BYTES, 100 MB; "
+                      "a real game is about 10 MB)",
 }
 
 

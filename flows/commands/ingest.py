@@ -50,15 +50,25 @@ def run(args) -> int:
         return 2
     # a throw-away server (no PREFECT_API_URL) must not phone home either
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    from flows.ingest import format_report, ingest
+    from flows.ingest import check_binding, format_report, ingest
 
     from pipeline import archive, lake
+    from pipeline.gamefile import MAX_FILE_BYTES
+    from pipeline.manifest import BatchDirConflict
+
+    try:
+        check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
+    except BatchDirConflict as exc:
+        print(f"ss2d ingest: {exc}", file=sys.stderr)
+        return 2
 
     report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                     dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
                     scene=not args.no_scene,
                     scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
-                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
+                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
+                    replace_batch=args.replace_batch,
+                    max_file_bytes=MAX_FILE_BYTES if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
@@ -76,12 +86,27 @@ def _positive(text: str) -> int:
     return n
 
 
+def _megabytes(text: str) -> float:
+    import argparse
+
+    try:
+        n = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number of MB, got {text!r}") from None
+    if not n > 0 or n == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be more than 0 MB, got {text}")
+    return n
+
+
 def register(sub) -> None:
     p = sub.add_parser("ingest", help="ingest a batch directory into the warehouse (Prefect flow on Dask)")
     p.add_argument("batch_dir", nargs="?", help="directory of match CSV files")
     p.add_argument("--show-last", action="store_true",
                    help="print the report of the last finished run (e.g. a deployment's) and exit")
     p.add_argument("--batch-id", help="partition value (default: the directory name)")
+    p.add_argument("--replace-batch", action="store_true",
+                   help="move the batch id to this directory when it belongs to another one (its games "
+                        "from there that this directory lacks are removed); without it such a run is refused")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
     p.add_argument("--dask-address", help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
@@ -92,6 +117,9 @@ def register(sub) -> None:
                         "1: every cycle)")
     p.add_argument("--compression", choices=["snappy", "zstd"], default=None,
                    help="Parquet compression (default: pipeline.lake.COMPRESSION)")
+    p.add_argument("--max-file-mb", type=_megabytes, default=None, metavar="MB",
+                   help="a larger file is quarantined (too_large) before it is read (default "
+                        "pipeline.gamefile.MAX_FILE_BYTES: 100 MB; a real game is ~10 MB)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
