@@ -14,8 +14,11 @@ Examples
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
+
+from pipeline.errors import UsageError
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SQL_DIR = REPO_ROOT / "sql"
@@ -37,6 +40,28 @@ SNAPSHOT_WINDOWS = "windows.parquet"
 SNAPSHOT_MANIFEST = "manifest.json"
 
 
+#: Every id that becomes a path component (batch, snapshot, training run): a letter or digit
+#: first, then letters, digits and ``._-``, at most 128 characters (so never ``.``, ``..``, a
+#: separator or a hidden name). Checked before any write; ids are refused, never rewritten.
+ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"
+_ID_RE = re.compile(ID_PATTERN)
+
+
+def check_id(kind: str, value: str, *, fix: str | None = None) -> str:
+    """``value`` if it matches ``ID_PATTERN``, else a ``UsageError`` naming ``kind`` and the pattern.
+
+    >>> check_id("batch id", "week-1.a")
+    'week-1.a'
+    >>> check_id("snapshot id", "../x")
+    Traceback (most recent call last):
+    ...
+    pipeline.errors.UsageError: snapshot id '../x' is not allowed (ids match ^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$)
+    """
+    if not isinstance(value, str) or not _ID_RE.fullmatch(value):
+        raise UsageError(f"{kind} {value!r} is not allowed (ids match {ID_PATTERN})", fix=fix)
+    return value
+
+
 def default_root() -> Path:
     return Path(os.environ.get(ENV_ROOT, DEFAULT_ROOT))
 
@@ -51,6 +76,17 @@ class Warehouse:
     def at(cls, root: str | Path | None = None) -> "Warehouse":
         return cls(Path(root) if root is not None else default_root())
 
+    def check_root(self) -> "Warehouse":
+        """This warehouse, when its root is a directory or can become one; else a ``UsageError``."""
+        for p in (self.root, *self.root.parents):
+            if p.exists():
+                if not p.is_dir():
+                    where = "" if p == self.root else f" ({p} is a file)"
+                    raise UsageError(f"the warehouse root {self.root} is not a directory{where}",
+                                     fix=f"pass --warehouse DIR (or set {ENV_ROOT}) naming a directory")
+                break
+        return self
+
     @property
     def lake(self) -> Path:
         return self.root / "lake"
@@ -64,15 +100,18 @@ class Warehouse:
         return str(self.frames / "*" / "*" / FRAMES_FILE)
 
     def frames_partition(self, batch_id: str, game_id: str) -> Path:
+        check_id("batch id", batch_id)
         return self.root / FRAMES_PARTITION.format(batch_id=batch_id, game_id=game_id)
 
     def frames_file(self, batch_id: str, game_id: str) -> Path:
         return self.frames_partition(batch_id, game_id) / FRAMES_FILE
 
     def archive_file(self, batch_id: str, game_id: str) -> Path:
+        check_id("batch id", batch_id)
         return self.root / ARCHIVE_FILE.format(batch_id=batch_id, game_id=game_id)
 
     def quarantine_dir(self, batch_id: str) -> Path:
+        check_id("batch id", batch_id)
         return self.root / QUARANTINE_DIR.format(batch_id=batch_id)
 
     @property
@@ -80,6 +119,7 @@ class Warehouse:
         return self.root / DATABASE_FILE
 
     def snapshot_dir(self, snapshot_id: str) -> Path:
+        check_id("snapshot id", snapshot_id)
         return self.root / SNAPSHOT_DIR.format(snapshot_id=snapshot_id)
 
     @property
