@@ -19,7 +19,6 @@ Served as the deployment ``retrain/nightly`` (cron, nightly by default) in
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 from prefect import flow, get_run_logger, task
@@ -93,16 +92,9 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
 
 
 def _record_decision_table(database: Path, decision: dict) -> None:
-    import duckdb
+    from pipeline import db
 
-    for attempt in range(20):
-        try:
-            con = duckdb.connect(str(database))
-            break
-        except duckdb.IOException:
-            time.sleep(0.5)
-    else:
-        raise RuntimeError(f"{database}: busy")
+    con = db.connect(database)
     try:
         con.execute(f"create table if not exists {DECISIONS_TABLE} (decided_at timestamp, flow_run_id varchar, "
                     "snapshot_id varchar, challenger varchar, champion_before varchar, champion_after varchar, "

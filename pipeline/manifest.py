@@ -82,10 +82,9 @@ def runs_ddl() -> str:
 
 def connect(database: str | Path):
     """Open the warehouse database (creating the manifest tables). Only the flow process calls this."""
-    import duckdb
+    from pipeline import db
 
-    Path(database).parent.mkdir(parents=True, exist_ok=True)
-    con = duckdb.connect(str(database))
+    con = db.connect(database)
     con.execute(manifest_ddl())
     con.execute(runs_ddl())
     return con

@@ -42,7 +42,8 @@ from pathlib import Path
 import duckdb
 import pyarrow as pa
 
-from pipeline import manifest, schema
+from pipeline import db, manifest, schema
+from pipeline.errors import UsageError
 from pipeline.paths import SQL_DIR, SNAPSHOT_WINDOWS, Warehouse
 
 LAYERS = ("staging", "intermediate")
@@ -258,7 +259,9 @@ def gen_fct_windows() -> str:
                "-- a window of L rows ends at step L - 1 of its sequence or later: none crosses a gap\n"
                "where steps.step >= lookbacks.lookback - 1")
     return _model(header, [
-        ("snapshot_games", "select * from dim_snapshot_games\nwhere snapshot_id = '{{ snapshot_id }}'"),
+        # the builder's games: a temporary table of its connection while it builds (so that a
+        # killed build leaves no rows in dim_snapshot_games), dim_snapshot_games once recorded
+        ("snapshot_games", "select * from {{ snapshot_games }}\nwhere snapshot_id = '{{ snapshot_id }}'"),
         ("sequences", "select * from int_playon_sequences"),
         ("lookbacks", "select unnest({{ lookbacks }})::smallint as lookback"),
         ("frames", frames), ("steps", steps), ("windows", windows),
@@ -323,12 +326,12 @@ def as_warehouse(warehouse: Warehouse | str | Path | None) -> Warehouse:
 
 
 def connect(warehouse: Warehouse | str | Path | None = None, *, read_only: bool = False,
-            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None) -> duckdb.DuckDBPyConnection:
-    """Open ``ss2d.duckdb`` of a warehouse (created if missing, unless ``read_only``)."""
+            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None,
+            copy_when_busy: bool = False, wait_s: float | None = None) -> duckdb.DuckDBPyConnection:
+    """Open ``ss2d.duckdb`` of a warehouse (created if missing, unless ``read_only``), waiting for
+    another process's lock (``pipeline.db.connect``)."""
     wh = as_warehouse(warehouse)
-    if not read_only:
-        wh.root.mkdir(parents=True, exist_ok=True)
-    con = duckdb.connect(str(wh.database), read_only=read_only)
+    con = db.connect(wh.database, read_only=read_only, copy_when_busy=copy_when_busy, wait_s=wait_s)
     con.execute("set enable_progress_bar = false")
     if memory_limit:
         con.execute(f"set memory_limit = '{memory_limit}'")
@@ -506,11 +509,12 @@ def run_sql_tests(con: duckdb.DuckDBPyConnection, *, sql_dir: Path = SQL_DIR,
 
 
 def analysis_path(name: str, sql_dir: Path = SQL_DIR) -> Path:
-    path = sql_dir / "analysis" / f"{name}.sql"
-    if not path.exists():
-        have = ", ".join(p.stem for p in sql_files("analysis", sql_dir))
-        raise FileNotFoundError(f"no analysis named {name!r} (sql/analysis/{name}.sql); have: {have}")
-    return path
+    """The file of analysis ``name``, one of ``analysis_names()`` (a name, never a path)."""
+    names = analysis_names(sql_dir)
+    if name not in names:
+        raise UsageError(f"no analysis named {name!r}",
+                         fix=f"use one of `ss2d sql --list` ({', '.join(names)}), or --file PATH for another file")
+    return sql_dir / "analysis" / f"{name}.sql"
 
 
 def analysis_names(sql_dir: Path = SQL_DIR) -> list[str]:

@@ -247,37 +247,26 @@ def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # warehouse
 
-def store_metrics(result: EvalResult, database: str | Path, *, retries: int = 20) -> int:
+def store_metrics(result: EvalResult, database: str | Path) -> int:
     """Append the metrics to ``eval_metrics`` in the DuckDB file (created if missing); returns rows.
-    A busy database (another process writing) is retried for a while."""
-    import duckdb
+    A busy database (another process writing) is waited for (``pipeline.db.connect``)."""
+    from pipeline import db
 
     t = result.table()
-    Path(database).parent.mkdir(parents=True, exist_ok=True)
-    delay = 0.2
-    for attempt in range(retries):
-        try:
-            con = duckdb.connect(str(database))
-        except duckdb.IOException:
-            if attempt == retries - 1:
-                raise
-            time.sleep(delay)
-            delay = min(delay * 1.5, 3.0)
-            continue
-        try:
-            con.register("new_metrics", t)
-            con.execute(f"create table if not exists {TABLE} as select * from new_metrics limit 0")
-            con.execute(f"insert into {TABLE} by name select * from new_metrics")
-            return t.num_rows
-        finally:
-            con.close()
-    return 0
+    con = db.connect(database)
+    try:
+        con.register("new_metrics", t)
+        con.execute(f"create table if not exists {TABLE} as select * from new_metrics limit 0")
+        con.execute(f"insert into {TABLE} by name select * from new_metrics")
+        return t.num_rows
+    finally:
+        con.close()
 
 
 def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
-    import duckdb
+    from pipeline import db
 
-    con = duckdb.connect(str(database), read_only=True)
+    con = db.connect(database, read_only=True, copy_when_busy=True)
     try:
         q = f"select * from {TABLE}" + (" where eval_id = ?" if eval_id else "")
         return con.execute(q, [eval_id] if eval_id else []).to_arrow_table()

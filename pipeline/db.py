@@ -1,0 +1,147 @@
+"""Opening the warehouse database (``ss2d.duckdb``): the one place that calls ``duckdb.connect``
+on it, so that every command and flow meets another process's lock the same way.
+
+DuckDB lets one process write a database file, and no other process open it meanwhile, not even
+read-only. So:
+
+- ``connect`` waits while another process holds the file's lock: a bounded back-off (``wait_s``,
+  default ``LOCK_WAIT_S`` or ``$SS2D_LOCK_WAIT_S``), reported once through ``notify`` (stderr by
+  default), then ``WarehouseBusy``: one line naming the process that holds it.
+- ``connect(..., read_only=True, copy_when_busy=True)`` (readers such as ``ss2d sql``): when the
+  wait runs out, the reader opens a private copy of the file and its write-ahead log, taken while
+  neither changed (so a committed state: DuckDB writes the log at commit), and says so.
+- Writers hold the lock briefly (the ingest flow opens a connection per manifest flush), so
+  two ingests, or a query during an ingest, take turns.
+
+A missing database is created by a writer; a reader is told how to make one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import duckdb
+
+from pipeline.errors import UsageError, WarehouseBusy
+from pipeline.paths import Warehouse
+
+#: seconds a connection waits for another process's lock (``$SS2D_LOCK_WAIT_S`` overrides)
+LOCK_WAIT_S = 120.0
+ENV_LOCK_WAIT = "SS2D_LOCK_WAIT_S"
+#: back-off between tries: first, factor, largest (seconds)
+BACKOFF = (0.05, 1.5, 2.0)
+#: tries at a consistent copy (the writer may change the file while it is copied)
+COPY_TRIES = 20
+_LOCK_TEXT = "Could not set lock on file"
+_PID = re.compile(r"\(PID (\d+)\)")
+
+
+def lock_wait_s() -> float:
+    try:
+        return float(os.environ.get(ENV_LOCK_WAIT, LOCK_WAIT_S))
+    except ValueError:
+        raise UsageError(f"{ENV_LOCK_WAIT}={os.environ[ENV_LOCK_WAIT]!r} is not a number of seconds",
+                         fix=f"unset it or give seconds, e.g. {ENV_LOCK_WAIT}=60") from None
+
+
+def is_lock_error(exc: BaseException) -> bool:
+    return isinstance(exc, duckdb.IOException) and _LOCK_TEXT in str(exc)
+
+
+def holder(exc: BaseException) -> str:
+    m = _PID.search(str(exc))
+    return f"process {m.group(1)}" if m else "another process"
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def connect(database: str | Path, *, read_only: bool = False, wait_s: float | None = None,
+            copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr
+            ) -> duckdb.DuckDBPyConnection:
+    """A connection to ``database`` (``<root>/ss2d.duckdb``), waiting for another process's lock.
+
+    Parameters
+    ----------
+    read_only : open read-only (the file must exist).
+    wait_s : the longest wait for the lock (default ``lock_wait_s()``); 0 tries once.
+    copy_when_busy : (read-only only) after the wait, read a consistent copy instead of failing.
+    notify : called once with a line when the wait starts (None: silent).
+    """
+    database = Path(database)
+    Warehouse(database.parent).check_root()
+    if read_only and not database.exists():
+        raise UsageError(f"no warehouse database at {database}",
+                         fix="ingest a batch first (ss2d ingest DIR), or pass --warehouse")
+    if not read_only:
+        database.parent.mkdir(parents=True, exist_ok=True)
+    wait = lock_wait_s() if wait_s is None else float(wait_s)
+    deadline = time.monotonic() + wait
+    delay, factor, largest = BACKOFF
+    told = False
+    while True:
+        try:
+            return duckdb.connect(str(database), read_only=read_only)
+        except duckdb.IOException as exc:
+            if not is_lock_error(exc):
+                raise
+            left = deadline - time.monotonic()
+            if left <= 0:
+                if read_only and copy_when_busy:
+                    return _connect_copy(database, exc, notify)
+                raise WarehouseBusy(f"{database} is still locked by {holder(exc)} after {wait:.0f} s",
+                                    fix=f"run again when it has finished, or wait longer with {ENV_LOCK_WAIT}=SECONDS"
+                                    ) from None
+            if not told and notify is not None:
+                notify(f"{database} is locked by {holder(exc)} (an ingest, a build or a query): "
+                       f"waiting up to {wait:.0f} s")
+                told = True
+            time.sleep(min(delay, left))
+            delay = min(delay * factor, largest)
+
+
+def _state(paths: list[Path]) -> tuple:
+    out = []
+    for p in paths:
+        try:
+            st = p.stat()
+            out.append((st.st_ino, st.st_size, st.st_mtime_ns))
+        except FileNotFoundError:
+            out.append(None)
+    return tuple(out)
+
+
+def _connect_copy(database: Path, exc: BaseException, notify) -> duckdb.DuckDBPyConnection:
+    """Read-only connection to a copy of the database and its WAL taken while neither changed."""
+    wal = database.with_name(database.name + ".wal")
+    tmp = Path(tempfile.mkdtemp(prefix="ss2d-db-copy-"))
+    try:
+        for _ in range(COPY_TRIES):
+            before = _state([database, wal])
+            copy = tmp / database.name
+            shutil.copyfile(database, copy)
+            if wal.exists():
+                try:
+                    shutil.copyfile(wal, tmp / wal.name)
+                except FileNotFoundError:
+                    pass  # checkpointed meanwhile: the states differ, try again
+            if _state([database, wal]) == before:
+                con = duckdb.connect(str(copy), read_only=True)
+                if notify is not None:
+                    notify(f"{database} is in use by {holder(exc)}: reading a copy of its last committed state")
+                return con  # the files are removed below; the open connection keeps them readable
+            for p in tmp.iterdir():
+                p.unlink()
+            time.sleep(0.2)
+        raise WarehouseBusy(f"{database} kept changing while it was copied ({holder(exc)} writes to it)",
+                            fix="run again when it has finished")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
