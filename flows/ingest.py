@@ -10,12 +10,14 @@ arrive) and ``publish_report`` - and per-file outcomes live in the manifest and 
 never in task runs.
 
 The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
-small dicts; ``ingest_files`` runs a group). Only this process writes to DuckDB.
+small dicts; ``ingest_files`` runs a group). Only this process writes to DuckDB, and it holds
+the database's lock only while it reads the plan or flushes manifest rows (a connection each
+time, ``pipeline.db.connect`` waits for another process's lock), so that two ingests or a query
+during an ingest take turns.
 
-Examples
---------
->>> safe_batch_id("AutoTest 2026/12 #3")
-'AutoTest_2026_12_3'
+Every parameter is checked before any work (``check_parameters``): the batch id, the default
+being the directory's name, must already match ``pipeline.paths.ID_PATTERN`` (it is refused,
+never rewritten), and the numeric ones are in their ``pipeline.options`` ranges.
 """
 
 from __future__ import annotations
@@ -31,15 +33,17 @@ from pathlib import Path
 
 # at import, not per run: importing distributed costs ~1 CPU-s, once per process (a served
 # deployment imports it once for all its runs)
+import duckdb
 from distributed import Client, LocalCluster, as_completed
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
-from pipeline import archive, lake, manifest
+from pipeline import archive, lake, manifest, options
 from pipeline.atomic import remove_stale_temporaries
+from pipeline.errors import UsageError
 from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
-from pipeline.paths import Warehouse
+from pipeline.paths import Warehouse, check_id
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
 FLUSH_EVERY = 100
@@ -57,10 +61,32 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
                         "distributed.scheduler.worker-saturation": 1.0}
 
 
-def safe_batch_id(name: str) -> str:
-    """A batch id usable as a Hive partition value: letters, digits, ``._-``."""
-    s = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("_")
-    return s or "batch"
+#: Parquet compressions the lake accepts
+COMPRESSIONS = ("snappy", "zstd")
+#: the Dask dashboard, when asked for, listens here only (it has no authentication)
+DASHBOARD_ADDRESS = "127.0.0.1:0"
+
+
+def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None, *,
+                     workers: int | None = None, scene_every: int = archive.SCENE_EVERY,
+                     compression: str = lake.COMPRESSION) -> tuple[Path, str, Path]:
+    """(batch directory, batch id, warehouse root), resolved, or a ``UsageError`` naming the
+    parameter, what is wrong and the fix. Runs before any work (the CLI calls it before Prefect)."""
+    bdir = Path(batch_dir).expanduser().resolve()
+    if not bdir.is_dir():
+        what = "is not a directory" if bdir.exists() else "does not exist"
+        raise UsageError(f"batch directory {bdir} {what}", fix="give the folder that holds the match CSV files")
+    if batch_id is None:
+        bid = check_id("batch id", bdir.name,
+                       fix="the folder's name is the default batch id: pass --batch-id ID (batch_id=) with a safe one")
+    else:
+        bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
+    root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
+    options.WORKERS.check_optional(workers, label="workers (--workers)")
+    options.SCENE_EVERY.check(scene_every, label="scene_every (--scene-every)")
+    if compression not in COMPRESSIONS:
+        raise UsageError(f"compression {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+    return bdir, bid, root
 
 
 def list_batch(batch_dir: Path) -> list[Path]:
@@ -78,7 +104,9 @@ def _io_error_only(task, task_run, state) -> bool:
     momentarily unavailable) is retried; anything else fails the task at once."""
     try:
         state.result()
-    except OSError:
+    except UsageError:
+        return False  # a busy warehouse was already waited for (pipeline.db)
+    except (OSError, duckdb.IOException):
         return True
     except Exception:
         return False
@@ -103,7 +131,9 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale}
 
 
-def _open_client(dask_address: str | None, workers: int | None):
+def _open_client(dask_address: str | None, workers: int | None, *, dashboard: bool = False):
+    """A client of ``dask_address``, or of a new LocalCluster of ``workers`` process workers (on
+    loopback; with a dashboard on 127.0.0.1 only when ``dashboard``)."""
     import logging
 
     for name in ("distributed", "distributed.scheduler", "distributed.nanny", "distributed.core",
@@ -117,7 +147,8 @@ def _open_client(dask_address: str | None, workers: int | None):
     # an idle LocalCluster costs ~3.5 % of a core in this process (event-loop ticks, system
     # monitor); these settings bring it to ~2.5 %, and no sampling profiler runs in the workers
     dask.config.set(LOCAL_CLUSTER_CONFIG)
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=DASHBOARD_ADDRESS if dashboard else None)
     return Client(cluster), cluster
 
 
@@ -143,7 +174,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
                   dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
                   scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-                  progress: bool = False) -> list[dict]:
+                  progress: bool = False, dashboard: bool = False) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -152,17 +183,23 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     results: list[dict] = []
     if not files:
         return results
-    client, cluster = _open_client(dask_address, workers)
+    client, cluster = _open_client(dask_address, workers, dashboard=dashboard)
+    if dashboard and cluster is not None:
+        get_run_logger().info("Dask dashboard (this machine only): %s", client.dashboard_link)
+        print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     pending: list[dict] = []
     last_flush = time.monotonic()
-    # one connection for the run (opening one costs ~50 ms of CPU); the database's write lock
-    # is this process's while the batch runs
-    con = manifest.connect(wh.database)
 
     def flush() -> None:
+        # a connection per flush (~50 ms of CPU, every FLUSH_SECONDS at most): the database's
+        # lock is held only meanwhile, so another ingest or a query can take its turn
         nonlocal last_flush
         if pending:
-            manifest.upsert(con, pending)
+            con = manifest.connect(wh.database)
+            try:
+                manifest.upsert(con, pending)
+            finally:
+                con.close()
             pending.clear()
         last_flush = time.monotonic()
 
@@ -212,13 +249,16 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         bar.close()
         flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
-        referenced = {v for r in manifest.read_batch(con, batch_id).values()
-                      for k, v in r.items() if k.endswith("_path") and v}
+        con = manifest.connect(wh.database)
+        try:
+            known_now = manifest.read_batch(con, batch_id)
+        finally:
+            con.close()
+        referenced = {v for r in known_now.values() for k, v in r.items() if k.endswith("_path") and v}
         swept = sweep_batch(wh, batch_id, referenced)
         if swept:
             get_run_logger().info("removed %d unreferenced outputs of batch %s", len(swept), batch_id)
     finally:
-        con.close()
         client.close()
         if cluster is not None:
             cluster.close()
@@ -318,36 +358,38 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
            dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
            scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False) -> dict:
+           progress: bool = False, dashboard: bool = False) -> dict:
     """Ingest one AutoTest batch directory.
 
     Parameters
     ----------
     batch_dir : directory of match CSV files (one game each).
-    batch_id : partition value; default the directory's name.
+    batch_id : partition value; default the directory's name. Either must match
+        ``pipeline.paths.ID_PATTERN`` (refused, not rewritten).
     warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
     dask_address : ``tcp://host:8786`` of an existing Dask scheduler; default a LocalCluster
-        of ``workers`` process workers (default one per CPU).
+        of ``workers`` process workers (default one per CPU; 1 to ``options.MAX_WORKERS``).
     mcap, scene : write the MCAP archive, and its Foxglove scene topic.
     scene_every : a scene message every k cycles (default ``archive.SCENE_EVERY``; 1 = every cycle).
     compression : Parquet compression (``snappy`` or ``zstd``).
     progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
+    dashboard : the LocalCluster's Dask dashboard, on 127.0.0.1 (its address is logged); off
+        by default (it has no authentication).
 
     Returns the batch report (see ``build_report``).
     """
     t0, c0 = time.perf_counter(), _cpu()
-    bdir = Path(batch_dir).expanduser().resolve()
-    if not bdir.is_dir():
-        raise NotADirectoryError(f"batch directory {bdir} does not exist")
-    bid = safe_batch_id(batch_id or bdir.name)
-    root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
+    bdir, bid, root_path = check_parameters(batch_dir, batch_id, warehouse_root, workers=workers,
+                                            scene_every=scene_every, compression=compression)
+    root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
     plan = plan_batch(str(bdir), bid, root, run_id)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, scene_every=scene_every, compression=compression, progress=progress)
+                            scene=scene, scene_every=scene_every, compression=compression, progress=progress,
+                            dashboard=dashboard)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
                           stale_temporaries=plan["stale_temporaries"])

@@ -219,4 +219,4 @@ def test_cli_scene_every_must_be_positive(capsys):
 
     with pytest.raises(SystemExit) as e:
         main(["ingest", "somewhere", "--scene-every", "0"])
-    assert e.value.code == 2 and "must be 1 or more" in capsys.readouterr().err
+    assert e.value.code == 2 and "must be an integer from 1" in capsys.readouterr().err

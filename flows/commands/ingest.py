@@ -1,7 +1,9 @@
 """``ss2d ingest DIR``: run the ingest flow directly (progress bar), print the batch report.
 
-Without ``PREFECT_API_URL`` Prefect starts a throw-away server for the run (10-30 s here);
-with it (see docs/operations.md) the run is recorded on that server.
+With ``PREFECT_API_URL`` (see docs/operations.md) the run is recorded on that server; without
+it on the project's server when one runs (``ss2d server start``), else on a throw-away server
+Prefect starts for the run (10-30 s here; ``flows.commands.server.ensure_api``). Every argument
+is checked first (``flows.ingest.check_parameters``): a mistake is one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -10,21 +12,23 @@ import json
 import os
 import sys
 
+from pipeline import options
+from pipeline.errors import UsageError
+from pipeline.paths import ID_PATTERN
+
 
 def show_last(args) -> int:
     """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
     that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
-    import duckdb
-
     from flows.ingest import format_report
+    from pipeline import db
     from pipeline.manifest import RUNS_TABLE
-    from pipeline.paths import Warehouse
+    from pipeline.paths import Warehouse, check_id
 
     wh = Warehouse.at(args.warehouse)
-    if not wh.database.exists():
-        print(f"no warehouse database at {wh.database}", file=sys.stderr)
-        return 1
-    con = duckdb.connect(str(wh.database), read_only=True)
+    if args.batch_id:
+        check_id("batch id", args.batch_id)
+    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     where = "finished_at is not null" + (" and batch_id = ?" if args.batch_id else "")
     row = con.execute(f"select report_json from {RUNS_TABLE} where {where} order by finished_at desc limit 1",
                       [args.batch_id] if args.batch_id else []).fetchone()
@@ -46,19 +50,28 @@ def run(args) -> int:
     if args.show_last:
         return show_last(args)
     if args.batch_dir is None:
-        print("ss2d ingest: a batch directory is required (or --show-last)", file=sys.stderr)
-        return 2
+        raise UsageError("a batch directory is required", fix="ss2d ingest DIR (or --show-last)")
     # a throw-away server (no PREFECT_API_URL) must not phone home either
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    from flows.ingest import format_report, ingest
+    from prefect.settings import PREFECT_API_URL, temporary_settings
 
+    from flows.commands.server import ensure_api
+    from flows.ingest import check_parameters, format_report, ingest
     from pipeline import archive, lake
 
-    report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
-                    dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
-                    scene=not args.no_scene,
-                    scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
-                    compression=args.compression or lake.COMPRESSION, progress=not args.no_progress)
+    params = dict(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
+                  dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
+                  scene=not args.no_scene,
+                  scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
+                  compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
+                  dashboard=args.dashboard)
+    check_parameters(params["batch_dir"], params["batch_id"], params["warehouse_root"], workers=params["workers"],
+                     scene_every=params["scene_every"], compression=params["compression"])
+    url, kind = ensure_api()
+    if kind == "project":
+        print(f"ss2d ingest: recording the run on the project's Prefect server at {url}", file=sys.stderr)
+    with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
+        report = ingest(**params)
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
@@ -67,27 +80,22 @@ def run(args) -> int:
     return 1 if report["counts"]["failed"] else 0
 
 
-def _positive(text: str) -> int:
-    import argparse
-
-    n = int(text)
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be 1 or more, got {n}")
-    return n
-
-
 def register(sub) -> None:
     p = sub.add_parser("ingest", help="ingest a batch directory into the warehouse (Prefect flow on Dask)")
     p.add_argument("batch_dir", nargs="?", help="directory of match CSV files")
     p.add_argument("--show-last", action="store_true",
                    help="print the report of the last finished run (e.g. a deployment's) and exit")
-    p.add_argument("--batch-id", help="partition value (default: the directory name)")
+    p.add_argument("--batch-id", help=f"partition value (default: the directory name); must match {ID_PATTERN}")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
     p.add_argument("--dask-address", help="scheduler of an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
-    p.add_argument("--workers", type=int, help="LocalCluster process workers (default: one per CPU)")
+    p.add_argument("--workers", type=options.WORKERS.arg(),
+                   help=f"LocalCluster process workers, 1 to {options.MAX_WORKERS} (default: one per CPU)")
+    p.add_argument("--dashboard", action="store_true",
+                   help="serve the LocalCluster's Dask dashboard on 127.0.0.1 (off by default: it has no "
+                        "authentication) and print its address")
     p.add_argument("--no-mcap", action="store_true", help="skip the MCAP archive")
     p.add_argument("--no-scene", action="store_true", help="MCAP without the Foxglove scene topic")
-    p.add_argument("--scene-every", type=_positive, default=None, metavar="K",
+    p.add_argument("--scene-every", type=options.SCENE_EVERY.arg(), default=None, metavar="K",
                    help="a scene message every K cycles (default pipeline.archive.SCENE_EVERY, 2: 5 Hz; "
                         "1: every cycle)")
     p.add_argument("--compression", choices=["snappy", "zstd"], default=None,

@@ -10,6 +10,13 @@ process that serves its deployments.
   SIGTERM since a Prefect runner ignores its first, SIGKILL after ``--timeout``).
 - ``status``: health and process ids. ``env``: the shell lines to export.
 
+``ensure_api`` is how a command that runs a flow directly (``ss2d ingest``) finds its API: the
+``PREFECT_API_URL`` configured, else the project's server when it is healthy (the URL ``start``
+recorded in ``$PREFECT_HOME/server.url``), else Prefect's temporary server, given
+``START_TIMEOUT_S`` to start (``PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS`` overrides;
+Prefect's own default, 20 s, is too short on a loaded 2-core machine). One that does not start
+is one line naming the fix (``ss2d server start``), exit code 2.
+
 Examples
 --------
 >>> api_url("127.0.0.1", 4200)
@@ -28,6 +35,8 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+from pipeline import options
+from pipeline.errors import UsageError
 from pipeline.paths import REPO_ROOT
 
 DEFAULT_HOST = "127.0.0.1"
@@ -91,6 +100,56 @@ def wait_deployments(url: str, timeout: float, proc: subprocess.Popen | None = N
             return False
         time.sleep(0.25)
     return not todo
+
+
+#: Prefect's setting for the temporary server's startup wait (prefect 3.x)
+ENV_EPHEMERAL_TIMEOUT = "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"
+
+
+def _url_file() -> Path:
+    return prefect_home() / "server.url"
+
+
+def project_server_url() -> str:
+    """The URL of the server ``ss2d server start`` started (recorded while it runs), else the
+    default one (``SS2D_PREFECT_PORT`` or 4200 on 127.0.0.1)."""
+    try:
+        if _read_pid("server") is not None:
+            return _url_file().read_text().strip()
+    except OSError:
+        pass
+    return api_url(DEFAULT_HOST, int(os.environ.get("SS2D_PREFECT_PORT", DEFAULT_PORT)))
+
+
+def ensure_api(timeout_s: float | None = None) -> tuple[str, str]:
+    """(API URL, "configured" | "project" | "temporary") for a flow run in this process; starts
+    Prefect's temporary server when neither a configured API nor the project's server answers.
+    A temporary server that does not start in time is a ``UsageError`` (one line, the fix)."""
+    from prefect.settings import PREFECT_API_URL
+
+    url = PREFECT_API_URL.value()
+    if url:
+        return url, "configured"
+    url = project_server_url()
+    if healthy(url):
+        return url, "project"
+    if timeout_s is None:
+        raw = os.environ.get(ENV_EPHEMERAL_TIMEOUT)
+        try:
+            timeout_s = options.SECONDS.parse(raw) if raw else START_TIMEOUT_S
+        except ValueError as exc:
+            raise UsageError(f"{ENV_EPHEMERAL_TIMEOUT} {exc}") from None
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()
+    try:
+        server.start(timeout=max(1, round(timeout_s)))
+    except Exception as exc:  # Prefect raises RuntimeError("Timed out while attempting ...")
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"Prefect's temporary server did not start within {timeout_s:.0f} s ({first})",
+                         fix="start the project's server once with `ss2d server start` and run again "
+                             f"(or allow it longer: {ENV_EPHEMERAL_TIMEOUT}=SECONDS)") from None
+    return server.api_url, "temporary"
 
 
 def _pid_file(name: str) -> Path:
@@ -167,6 +226,7 @@ def start(args) -> int:
                   f"see {prefect_home() / 'server.log'}", file=sys.stderr)
             _stop("server", 10)
             return 1
+        _url_file().write_text(url + "\n")
         print(f"server healthy at {url} after {time.monotonic() - t0:.1f} s (pid {proc.pid}, "
               f"PREFECT_HOME={prefect_home()})")
     print(f"export PREFECT_API_URL={url}")
@@ -198,6 +258,8 @@ def serve(args) -> int:
 def stop(args) -> int:
     stopped_serve = _stop("serve", args.timeout)
     stopped_server = _stop("server", args.timeout)
+    if stopped_server:
+        _url_file().unlink(missing_ok=True)
     print(f"serve: {'stopped' if stopped_serve else 'not running'}; "
           f"server: {'stopped' if stopped_server else 'not running'}")
     return 0
@@ -228,8 +290,9 @@ def register(sub) -> None:
                                ("env", env, "print the environment lines to export")):
         q = ssub.add_parser(name, help=helptext)
         q.add_argument("--host", default=DEFAULT_HOST)
-        q.add_argument("--port", type=int, default=int(os.environ.get("SS2D_PREFECT_PORT", DEFAULT_PORT)))
-        q.add_argument("--timeout", type=float, default=START_TIMEOUT_S if name != "stop" else 30.0)
+        q.add_argument("--port", type=options.PORT.arg(), default=int(os.environ.get("SS2D_PREFECT_PORT", DEFAULT_PORT)))
+        q.add_argument("--timeout", type=options.SECONDS.arg(), default=START_TIMEOUT_S if name != "stop" else 30.0,
+                       help="seconds (default %(default)s)")
         if name == "start":
             q.add_argument("--no-services", action="store_true", help="API only (no scheduler services)")
         if name == "serve":

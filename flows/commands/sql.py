@@ -1,5 +1,8 @@
 """``ss2d sql NAME``: run ``sql/analysis/NAME.sql`` (or ``--file F``) on the warehouse, print a table.
 
+``NAME`` is one of ``ss2d sql --list`` (a name, never a path). Queries run on a read-only
+connection (the refresh before them writes); a ``--file`` may write only with ``--write``.
+
 The same files run in the plain DuckDB CLI (``duckdb warehouse/ss2d.duckdb < sql/analysis/NAME.sql``)
 where it is installed; this command needs none (the ``duckdb`` Python package has no CLI).
 
@@ -16,6 +19,11 @@ import csv
 import sys
 import time
 from pathlib import Path
+
+import duckdb
+
+from pipeline import options
+from pipeline.errors import UsageError, WarehouseBusy
 
 PLOT_PREFIX = "-- plot:"
 
@@ -133,8 +141,6 @@ def format_table(table, limit: int | None) -> str:
 
 
 def run(args) -> int:
-    import duckdb
-
     from pipeline import warehouse as W
 
     if args.list:
@@ -142,20 +148,36 @@ def run(args) -> int:
             print(n)
         return 0
     if not args.name and not args.file and not args.tests:
-        print("ss2d sql: give an analysis NAME, --file, --tests or --list", file=sys.stderr)
-        return 2
+        raise UsageError("nothing to run", fix="give an analysis NAME (see --list), --file PATH or --tests")
+    if args.name and args.file:
+        raise UsageError("give an analysis NAME or --file PATH, not both")
+    if args.write and not args.file:
+        raise UsageError("--write is for --file only", fix="the analyses and the tests run read-only")
+    # what to run is settled before the database is opened
+    path = None if args.tests else Path(args.file) if args.file else W.analysis_path(args.name)
+    if path is not None and not path.is_file():
+        raise UsageError(f"no SQL file at {path}", fix="give the path of a .sql file to --file")
+    text = path.read_text() if path is not None else None
     wh = W.as_warehouse(args.warehouse)
-    if args.no_refresh:
-        con = W.connect(wh, read_only=True)
-    else:
+    busy = False
+    if not args.no_refresh:
+        # the refresh writes (views, the incremental tables): a writer's turn, bounded wait
         try:
             con = W.connect(wh)
-        except duckdb.IOException as exc:  # another process (an ingest) holds the write lock
-            print(f"ss2d sql: {wh.database} is in use ({exc}); querying it read-only, not refreshed",
-                  file=sys.stderr)
-            con = W.connect(wh, read_only=True)
+        except WarehouseBusy as exc:
+            if args.write:
+                raise
+            print(f"ss2d sql: {exc.cause}; querying its last committed state, not refreshed", file=sys.stderr)
+            busy = True
         else:
-            W.refresh(con, wh)
+            try:
+                W.refresh(con, wh)
+            finally:
+                con.close()
+    # queries read: read-only (a copy of the last committed state while another process writes),
+    # unless --write was asked for a --file
+    con = W.connect(wh) if args.write else W.connect(wh, read_only=True, copy_when_busy=True,
+                                                     wait_s=0 if busy else None)
     try:
         if args.tests:
             results = W.run_sql_tests(con)
@@ -164,10 +186,14 @@ def run(args) -> int:
                 for s in r.sample:
                     print(f"       {s}")
             return 0 if all(r.ok for r in results) else 1
-        path = Path(args.file) if args.file else W.analysis_path(args.name)
-        text = path.read_text()
         t0 = time.perf_counter()
-        table = W.run_query(con, text)
+        try:
+            table = W.run_query(con, text)
+        except duckdb.Error as exc:
+            if args.file and not args.write and "read-only" in str(exc):
+                raise UsageError(f"{path} writes to the warehouse ({str(exc).splitlines()[0]})",
+                                 fix="files run read-only; pass --write to let it write") from None
+            raise
         seconds = time.perf_counter() - t0
     finally:
         con.close()
@@ -191,11 +217,13 @@ def run(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("sql", help="run an analysis query (sql/analysis/NAME.sql) on the warehouse")
-    p.add_argument("name", nargs="?", help="analysis name (see --list)")
-    p.add_argument("--file", help="run this SQL file instead")
+    p.add_argument("name", nargs="?", help="analysis name, one of --list")
+    p.add_argument("--file", metavar="PATH", help="run this SQL file instead (read-only unless --write)")
+    p.add_argument("--write", action="store_true",
+                   help="let the --file statements write to the warehouse (default: read-only)")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
     p.add_argument("--plot", metavar="PNG", help="draw the file's figure into PNG")
-    p.add_argument("--limit", type=int, default=40, help="rows to print (default 40)")
+    p.add_argument("--limit", type=options.ROW_LIMIT.arg(), default=40, help="rows to print (default 40)")
     p.add_argument("--all", action="store_true", help="print every row")
     p.add_argument("--csv", action="store_true", help="CSV on stdout")
     p.add_argument("--list", action="store_true", help="list the analyses")
