@@ -9,7 +9,13 @@
    ``windows.parquet``;
 5. write ``manifest.json`` (games per split, parameters, the source manifest rows, so that a
    model traces back to CSV checksums), move the directory into place atomically and record the
-   snapshot in ``dim_snapshots`` / ``dim_snapshot_games``.
+   snapshot in ``dim_snapshots`` / ``dim_snapshot_games`` (one transaction; while it builds, the
+   games are in a temporary table of the builder's connection).
+
+A build killed at any point leaves at most a temporary folder (``.tmp/snapshot-<id>-<pid>``) and,
+from builds before this rule, games without a snapshot; ``clean_dead_builds`` (run first by every
+build, callable by a repair command) removes what dead builds left. The feature workers exit
+with the build (``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
 
 Examples
 --------
@@ -23,7 +29,11 @@ import datetime as dt
 import hashlib
 import json
 import os
+import re
 import shutil
+import signal
+import sys
+import threading
 import time
 from collections import deque
 import itertools
@@ -37,9 +47,9 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline import paths, schema, warehouse as wh_mod
+from pipeline import options, paths, schema, warehouse as wh_mod
 from pipeline.features import UNKNOWN_VARIANTS, make_features_matrix
-from pipeline.paths import Warehouse
+from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import SPLITS, SnapshotGame, SnapshotManifest
 from pipeline.splits import SplitSpec, assign_splits
 
@@ -47,6 +57,13 @@ DEFAULT_LOOKBACKS = (5, 10, 15)
 BUILDER = "pipeline.snapshot_build"
 WINDOW_ROWS_PER_GROUP = 256 * 1024
 WINDOW_GAMES_PER_QUERY = 50
+#: the temporary table (of the builder's connection) that holds the games while a snapshot builds
+BUILD_GAMES_TABLE = "_snapshot_games_build"
+#: temporary folders of builds: ``<root>/.tmp/snapshot-<id>-<pid>``; replaced snapshots on their
+#: way out: ``<root>/snapshots/.old-<id>-<pid>``
+BUILD_TMP = "snapshot-{snapshot_id}-{pid}"
+OLD_SNAPSHOT = ".old-{snapshot_id}-{pid}"
+_LEFTOVER = re.compile(r"^(?:snapshot|\.old)-(?P<sid>.+)-(?P<pid>\d+)$")
 FLOAT_WINDOW_COLUMNS = [n for n, t in wh_mod.window_columns_sql() if t == "float"]
 
 
@@ -86,9 +103,9 @@ class BuildResult:
 
 
 def _check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec]:
-    lbs = tuple(sorted({int(L) for L in lookbacks}))
-    if not lbs or lbs[0] < 1:
-        raise ValueError(f"lookbacks must be positive integers, got {lookbacks!r}")
+    lbs = tuple(sorted({options.LOOKBACK.check(L, label="lookbacks") for L in lookbacks}))
+    if not lbs:
+        raise ValueError(f"lookbacks needs at least one window length, got {lookbacks!r}")
     if unknown not in UNKNOWN_VARIANTS:
         raise ValueError(f"unknown must be one of {UNKNOWN_VARIANTS}, got {unknown!r}")
     if split is None:
@@ -164,6 +181,78 @@ def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tup
     return feats, pa.table(arrays, schema=rows_schema(row_targets))
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Pool initializer: the worker dies with the process that started it. On Linux the kernel
+    sends it SIGKILL (PR_SET_PDEATHSIG); elsewhere a thread watches the parent id. A parent that
+    died before this ran is seen at once."""
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_pdeathsig = 1
+            armed = ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(1.0)
+            os._exit(1)
+        threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None) -> dict:
+    """Remove what killed builds left: their temporary folders and replaced snapshots on their way
+    out (named with the pid of a process that is gone), and ``dim_snapshot_games`` rows of a
+    snapshot that ``dim_snapshots`` does not record. Returns what was removed, by kind.
+
+    A build holds the database's lock from before it makes its folder until after it is moved, so
+    while ``con`` (a write connection) is open no other build is half-way; the pid check keeps the
+    folders of a live process anyway."""
+    wh = wh_mod.as_warehouse(warehouse)
+    removed: dict[str, list[str]] = {"temporary_folders": [], "old_snapshots": [], "unrecorded_snapshot_games": []}
+    for parent, kind in ((wh.root / ".tmp", "temporary_folders"), (wh.snapshots, "old_snapshots")):
+        if not parent.is_dir():
+            continue
+        for p in sorted(parent.iterdir()):
+            m = _LEFTOVER.match(p.name)
+            if not m or (kind == "old_snapshots") != p.name.startswith(".old-"):
+                continue
+            pid = int(m.group("pid"))
+            if pid == os.getpid() or _alive(pid):
+                continue
+            shutil.rmtree(p, ignore_errors=True)
+            removed[kind].append(p.name)
+    own = con is None
+    con = con or wh_mod.connect(wh)
+    try:
+        con.execute(wh_mod.SNAPSHOT_DDL)
+        ids = [r[0] for r in con.execute(
+            "select distinct snapshot_id from dim_snapshot_games "
+            "where snapshot_id not in (select snapshot_id from dim_snapshots) order by 1").fetchall()]
+        if ids:
+            con.execute("delete from dim_snapshot_games where snapshot_id not in "
+                        "(select snapshot_id from dim_snapshots)")
+        removed["unrecorded_snapshot_games"] = ids
+    finally:
+        if own:
+            con.close()
+    return removed
+
+
 def _game_to_file(wh_root: str, g: dict, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
     """Worker: one game's features written in place (at its row_start) into the feature file;
     returns its ``rows`` table (small)."""
@@ -215,7 +304,8 @@ def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str,
                 take(_game_to_file(args[0], g, *args[1:]))
         else:
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
+                                     initargs=(os.getpid(),)) as pool:
                 futs: deque = deque()
                 it = iter(small)
                 for g in itertools.islice(it, 4 * workers):
@@ -233,10 +323,13 @@ def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str,
     return {"n_rows": n_rows}
 
 
-def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tuple[str, str]] | None = None) -> str:
-    """The window mart of one snapshot (optionally of some of its games), in file order."""
+def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tuple[str, str]] | None = None, *,
+                  games_table: str = "dim_snapshot_games") -> str:
+    """The window mart of one snapshot (optionally of some of its games), in file order; its
+    games from ``games_table`` (the builder's temporary table while it builds)."""
     text = (paths.SQL_DIR / "marts" / "fct_windows.sql").read_text()
     q = wh_mod.render(text, snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
+                      snapshot_games=games_table,
                       games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
     # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
     # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).
@@ -257,7 +350,8 @@ def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path, 
         pending: list[pa.Table] = []
         pending_rows = 0
         for i in range(0, len(keys), games_per_query):
-            reader = con.sql(windows_query(snapshot_id, lookbacks, keys[i:i + games_per_query])).to_arrow_reader(
+            reader = con.sql(windows_query(snapshot_id, lookbacks, keys[i:i + games_per_query],
+                                           games_table=BUILD_GAMES_TABLE)).to_arrow_reader(
                 WINDOW_ROWS_PER_GROUP)
             for b in reader:
                 pending.append(pa.Table.from_batches([b]).cast(sch))
@@ -275,6 +369,7 @@ def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path, 
 
 
 def _record(con, manifest: SnapshotManifest, path: Path, games: list[dict]) -> None:
+    """The snapshot and its games into ``dim_snapshots`` / ``dim_snapshot_games``, in one transaction."""
     sid = manifest.snapshot_id
     con.execute("begin")
     try:
@@ -282,14 +377,18 @@ def _record(con, manifest: SnapshotManifest, path: Path, games: list[dict]) -> N
         con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
                     [sid, manifest.created_at, str(path), manifest.n_rows, len(games),
                      json.dumps(manifest.parameters, default=str)])
+        con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
+        con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")
         con.execute("commit")
     except Exception:
         con.execute("rollback")
         raise
+    con.execute(f"drop table if exists {BUILD_GAMES_TABLE}")
 
 
 def _register_games(con, snapshot_id: str, games: list[dict]) -> None:
-    con.execute("delete from dim_snapshot_games where snapshot_id = ?", [snapshot_id])
+    """The games of the snapshot being built into the connection's temporary table (the window
+    mart reads it); ``_record`` copies them into ``dim_snapshot_games`` when the build is done."""
     t = pa.table({
         "snapshot_id": [snapshot_id] * len(games),
         "game_id": [g["game_id"] for g in games], "batch_id": [g["batch_id"] for g in games],
@@ -300,7 +399,9 @@ def _register_games(con, snapshot_id: str, games: list[dict]) -> None:
         "row_start": pa.array([g["row_start"] for g in games], pa.int64())})
     con.register("_snapshot_games_in", t)
     try:
-        con.execute("insert into dim_snapshot_games by name select * from _snapshot_games_in")
+        con.execute(f"create or replace temp table {BUILD_GAMES_TABLE} as "
+                    "select * from dim_snapshot_games limit 0")
+        con.execute(f"insert into {BUILD_GAMES_TABLE} by name select * from _snapshot_games_in")
     finally:
         con.unregister("_snapshot_games_in")
 
@@ -333,6 +434,9 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
     Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
     """
     lbs, spec = _check_options(lookbacks, unknown, split)
+    if snapshot_id is not None:
+        check_id("snapshot id", snapshot_id, fix="pass a --snapshot-id (snapshot_id=) that matches it")
+    options.WORKERS.check(workers, label="workers")
     wh = wh_mod.as_warehouse(warehouse)
     own = con is None
     con = con or wh_mod.connect(wh, memory_limit=memory_limit)
@@ -340,6 +444,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
     try:
         t0 = time.perf_counter()
         wh_mod.refresh(con, wh, analysis=False)
+        clean_dead_builds(wh, con)
         t["refresh"] = time.perf_counter() - t0
         chosen = select_games(con, batches=batches, games=games)
         if not chosen:
@@ -356,7 +461,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                       "games": sorted(games) if games is not None else None, "row_targets": row_targets,
                       "builder": BUILDER, "pipeline_version": schema.PIPELINE_VERSION}
         sid = snapshot_id or default_snapshot_id(parameters, [g["sha256"] or g["game_id"] for g in chosen], split_of)
-        tmp = wh.root / ".tmp" / f"snapshot-{sid}-{os.getpid()}"
+        tmp = wh.root / ".tmp" / BUILD_TMP.format(snapshot_id=sid, pid=os.getpid())
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         try:
@@ -388,16 +493,12 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
             dest = wh.snapshot_dir(sid)
             dest.parent.mkdir(parents=True, exist_ok=True)
             if dest.exists():
-                old = dest.with_name(f".old-{sid}-{os.getpid()}")
+                old = dest.with_name(OLD_SNAPSHOT.format(snapshot_id=sid, pid=os.getpid()))
                 os.replace(dest, old)
                 os.replace(tmp, dest)
                 shutil.rmtree(old, ignore_errors=True)
             else:
                 os.replace(tmp, dest)
-        except BaseException:
-            if not wh.snapshot_dir(sid).exists():  # a failed first build leaves no dimension rows
-                con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
-            raise
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
         _record(con, manifest, dest, chosen)

@@ -10,7 +10,7 @@ with
 
 snapshot_games as (
 
-    select * from dim_snapshot_games
+    select * from {{ snapshot_games }}
     where snapshot_id = '{{ snapshot_id }}'
 
 ),
