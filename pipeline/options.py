@@ -36,12 +36,13 @@ class Range:
 
     def describe(self) -> str:
         kind = "an integer" if self.integer else "a number"
-        lo = f"{self.lo:g}"
+        fmt = (lambda v: str(int(v))) if self.integer else (lambda v: f"{v:g}")
+        lo = fmt(self.lo)
         if self.hi is None:
             return f"{kind} greater than {lo}" if self.lo_open else f"{kind} of {lo} or more"
         if self.lo_open:
-            return f"{kind} greater than {lo} and at most {self.hi:g}"
-        return f"{kind} from {lo} to {self.hi:g}"
+            return f"{kind} greater than {lo} and at most {fmt(self.hi)}"
+        return f"{kind} from {lo} to {fmt(self.hi)}"
 
     def problem(self, value) -> str | None:
         """Why ``value`` is out of range (None when it is in range)."""

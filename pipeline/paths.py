@@ -47,6 +47,10 @@ ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$"
 _ID_RE = re.compile(ID_PATTERN)
 
 
+def is_id(value) -> bool:
+    return isinstance(value, str) and _ID_RE.fullmatch(value) is not None
+
+
 def check_id(kind: str, value: str, *, fix: str | None = None) -> str:
     """``value`` if it matches ``ID_PATTERN``, else a ``UsageError`` naming ``kind`` and the pattern.
 
@@ -57,7 +61,7 @@ def check_id(kind: str, value: str, *, fix: str | None = None) -> str:
     ...
     pipeline.errors.UsageError: snapshot id '../x' is not allowed (ids match ^[A-Za-z0-9][A-Za-z0-9._-]{0,127}$)
     """
-    if not isinstance(value, str) or not _ID_RE.fullmatch(value):
+    if not is_id(value):
         raise UsageError(f"{kind} {value!r} is not allowed (ids match {ID_PATTERN})", fix=fix)
     return value
 

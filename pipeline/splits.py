@@ -22,6 +22,8 @@ import hashlib
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
+from pipeline.errors import UsageError
+
 SPLITS = ("train", "validation", "test")
 METHODS = ("hash", "batch", "games")
 DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
@@ -37,7 +39,7 @@ def unit_hash(game_id: str, salt: str = DEFAULT_SALT) -> float:
 def check_fractions(fractions: Iterable[float]) -> tuple[float, float, float]:
     f = tuple(float(x) for x in fractions)
     if len(f) != 3 or any(x < 0 for x in f) or abs(sum(f) - 1.0) > 1e-9:
-        raise ValueError(f"split fractions must be three non-negative numbers summing to 1 "
+        raise UsageError(f"split fractions must be three non-negative numbers summing to 1 "
                          f"(train, validation, test), got {f}")
     return f  # type: ignore[return-value]
 

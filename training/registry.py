@@ -30,7 +30,12 @@ from pathlib import Path
 import torch
 
 from pipeline.atomic import write_bytes_atomic
-from pipeline.paths import Warehouse
+from pipeline.errors import UsageError
+from pipeline.paths import Warehouse, check_id
+
+
+class UnknownModel(UsageError, LookupError):
+    """A model reference (run id, prefix, ``champion``, ``latest``) that names no run."""
 
 
 def now() -> str:
@@ -53,7 +58,7 @@ class Registry:
         self.runs_dir = self.dir / "runs"
 
     def run_dir(self, run_id: str) -> Path:
-        return self.runs_dir / run_id
+        return self.runs_dir / check_id("run id", run_id)
 
     def create_run(self, run_id: str, config: dict) -> Path:
         d = self.run_dir(run_id)
@@ -91,19 +96,20 @@ class Registry:
         if ref == "champion":
             c = self.champion()
             if c is None:
-                raise LookupError(f"no champion in {self.dir}")
+                raise UnknownModel(f"no champion in {self.dir}", fix="promote one: ss2d models promote RUN")
             return c["run_id"]
         ids = [r["run_id"] for r in self.runs()]
         if ref == "latest":
             if not ids:
-                raise LookupError(f"no runs in {self.dir}")
+                raise UnknownModel(f"no runs in {self.dir}", fix="train one: ss2d train --snapshot ID")
             return ids[-1]
         if ref in ids:
             return ref
         hits = [i for i in ids if i.startswith(ref)]
         if len(hits) == 1:
             return hits[0]
-        raise LookupError(f"model {ref!r}: {'ambiguous' if hits else 'not found'} in {self.runs_dir}")
+        raise UnknownModel(f"model {ref!r}: {'ambiguous' if hits else 'not found'} in {self.runs_dir}",
+                           fix="see `ss2d models list`")
 
     def load(self, ref: str, *, map_location: str = "cpu"):
         """(Denoiser in eval mode, config dict) of a run's best checkpoint."""

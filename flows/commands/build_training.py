@@ -8,14 +8,24 @@ from __future__ import annotations
 import json
 import sys
 
+from pipeline import options
+from pipeline.paths import ID_PATTERN, Warehouse, check_id
+from pipeline.splits import check_fractions
+
 
 def _list(v: str | None) -> list[str]:
     return [x for x in (v or "").split(",") if x]
 
 
 def run(args) -> int:
-    params = dict(lookbacks=[int(x) for x in _list(args.lookbacks)],
-                  fractions=[float(x) for x in _list(args.fractions)], salt=args.salt,
+    # every check before any work (and before Prefect starts)
+    Warehouse.at(args.warehouse).check_root()
+    if args.snapshot_id is not None:
+        check_id("snapshot id", args.snapshot_id, fix="pass a --snapshot-id that matches it")
+    for b in _list(args.batches) + _list(args.validation_batches) + _list(args.test_batches):
+        check_id("batch id", b)
+    check_fractions(args.fractions)
+    params = dict(lookbacks=list(args.lookbacks), fractions=list(args.fractions), salt=args.salt,
                   validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
                   validation_games=_list(args.validation_games), test_games=_list(args.test_games),
                   unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
@@ -56,10 +66,12 @@ def run(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("build-training", help="materialize a training snapshot (features, windows, split manifest)")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
-    p.add_argument("--lookbacks", default="5,10,15", help="window lengths, comma separated (default 5,10,15)")
+    p.add_argument("--lookbacks", type=options.LOOKBACK.list_arg(), default=[5, 10, 15],
+                   help=f"window lengths, comma separated, each {options.LOOKBACK.describe()} (default 5,10,15)")
     p.add_argument("--split", choices=["hash", "batch", "games"], help="split method (default: hash, or batch/games "
                    "when hold-out lists are given)")
-    p.add_argument("--fractions", default="0.8,0.1,0.1", help="train,validation,test fractions of the hash split")
+    p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=[0.8, 0.1, 0.1],
+                   help="train,validation,test fractions of the hash split (each 0 to 1, summing to 1)")
     p.add_argument("--salt", default="ss2d", help="salt of the hash split")
     p.add_argument("--validation-batches", help="batches held out for validation (comma separated)")
     p.add_argument("--test-batches", help="batches held out for test (comma separated)")
@@ -69,7 +81,7 @@ def register(sub) -> None:
                    help="unknown positions: paper (-105, -68) or code (-105, -105)")
     p.add_argument("--batches", help="only these batches (comma separated)")
     p.add_argument("--games", help="only these game ids (comma separated)")
-    p.add_argument("--snapshot-id", help="default: a hash of the parameters and the games' sha256")
+    p.add_argument("--snapshot-id", help=f"default: a hash of the parameters and the games' sha256; must match {ID_PATTERN}")
     p.add_argument("--row-targets", action="store_true", help="also write the 22 targets per row into rows.parquet")
     p.add_argument("--no-check", action="store_true", help="skip the sql/tests assertions before building")
     p.add_argument("--no-flow", action="store_true", help="run the builder directly, without Prefect")

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import json
 
+from pipeline import options
+from pipeline.errors import UsageError
+
 
 def run(args) -> int:
     from pipeline.paths import Warehouse
@@ -25,16 +28,15 @@ def run(args) -> int:
         methods.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
                               model, int(cfg["lookback"]), cfg["run_id"]))
     if not methods:
-        print("ss2d evaluate: nothing to score (no --model, no champion, --no-baselines)")
-        return 2
+        raise UsageError("nothing to score (no --model, no champion, --no-baselines)",
+                         fix="pass --model RUN or leave the baselines on")
     if args.batch:
         snap = open_snapshot(batch_snapshot(wh, args.batch))
         res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="batch",
                                 source_id=args.batch)
     else:
         if not args.snapshot:
-            print("ss2d evaluate: give --snapshot S or --batch B")
-            return 2
+            raise UsageError("nothing to score on", fix="give --snapshot ID|DIR or --batch BATCH_ID")
         snap = resolve_snapshot(args.snapshot, args.warehouse)
         res = evaluate_snapshot(snap, methods, split=args.split, lookback=args.lookback)
     n = store_metrics(res, wh.database)
@@ -78,7 +80,7 @@ def register(sub) -> None:
     p.add_argument("--model", action="append", help="run id, prefix, 'champion' or 'latest' (repeatable; "
                                                       "default: the champion)")
     p.add_argument("--split", default="test", choices=["train", "validation", "test"])
-    p.add_argument("--lookback", type=int, default=None, help="window set (default: the largest a model needs, >= 5)")
+    p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=None, help="window set (default: the largest a model needs, >= 5)")
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--report", default=None, help="report folder (default warehouse/reports/<eval_id>)")
     p.add_argument("--warehouse", default=None)

@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from pipeline import schema
+from pipeline import options, schema
 from pipeline.simulate import constants as K
 
 REPO = Path(__file__).resolve().parents[2]
@@ -106,13 +106,13 @@ def run(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="write a synthetic AutoTest batch (Layout A), or profile a batch against real files")
-    p.add_argument("--games", type=int, help="number of matches")
+    p.add_argument("--games", type=options.COUNT.arg(), help="number of matches")
     p.add_argument("--out", help="batch directory to write")
-    p.add_argument("--seed", type=int, default=0, help="batch seed: the same seed gives the same bytes")
-    p.add_argument("--workers", type=int, default=1, help="worker processes")
+    p.add_argument("--seed", type=options.SEED.arg(), default=0, help="batch seed: the same seed gives the same bytes")
+    p.add_argument("--workers", type=options.WORKERS.arg(), default=1, help="worker processes")
     p.add_argument("--writers", default="9", help="unums of the players that write a file, e.g. 9,5")
-    p.add_argument("--cycles", type=int, default=schema.CYCLES_PER_MATCH, help="cycles per match (tests use fewer)")
-    p.add_argument("--servers", type=int, default=K.DEFAULT_SERVERS,
+    p.add_argument("--cycles", type=options.COUNT.arg(), default=schema.CYCLES_PER_MATCH, help="cycles per match (tests use fewer)")
+    p.add_argument("--servers", type=options.COUNT.arg(), default=K.DEFAULT_SERVERS,
                    help="parallel rcssserver ports the names imitate (E6000, E6010, ...)")
     p.add_argument("--profile", nargs="?", const=True, default=None, metavar="DIR",
                    help="print the statistics of DIR (or of --out once written) next to the real files")

@@ -5,11 +5,19 @@ from __future__ import annotations
 import json
 import sys
 
+from pipeline import options
+from pipeline.errors import UsageError
+from pipeline.paths import check_id
 from training.models import ARCHITECTURES, TARGETS
 
 
 def run_train(args) -> int:
-    from training.train import TrainConfig, train
+    from training.train import TrainConfig, resolve_snapshot, train
+
+    if args.run_id is not None:
+        check_id("run id", args.run_id, fix="pass a --run-id that matches it")
+    if args.snapshot and not args.resume:
+        resolve_snapshot(args.snapshot, args.warehouse)  # a bad reference is one line, before any work
 
     if args.threads:
         import torch
@@ -21,7 +29,10 @@ def run_train(args) -> int:
         from training.train import config_from_json
 
         reg = Registry(args.warehouse)
-        cfg = config_from_json(reg.run_dir(args.resume) / "config.json")
+        config = reg.run_dir(args.resume) / "config.json"
+        if not config.exists():
+            raise UsageError(f"no training run {args.resume!r} in {reg.runs_dir}", fix="see `ss2d models list`")
+        cfg = config_from_json(config)
         cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
         cfg.progress = not args.quiet
     else:
@@ -63,8 +74,7 @@ def run_models(args) -> int:
         return 0
     if args.action == "promote":
         if not args.run:
-            print("ss2d models promote RUN", file=sys.stderr)
-            return 2
+            raise UsageError("which run?", fix="ss2d models promote RUN (see `ss2d models list`)")
         print(json.dumps(reg.promote(reg.resolve(args.run), reason=args.reason), indent=2))
         return 0
     if args.action == "export":
@@ -83,24 +93,24 @@ def register(sub) -> None:
     p = sub.add_parser("train", help="train a model (DNN, LSTM, Transformer) on a training snapshot")
     p.add_argument("--snapshot", help="snapshot directory or id (under the warehouse's snapshots/)")
     p.add_argument("--model", default="lstm7", choices=list(ARCHITECTURES))
-    p.add_argument("--lookback", type=int, default=5)
+    p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=5)
     p.add_argument("--target", default="residual", choices=list(TARGETS),
                    help="residual: predict accurate - noisy where held (default); absolute: the position")
-    p.add_argument("--residual-scale", type=float, default=1.0,
+    p.add_argument("--residual-scale", type=options.NON_NEGATIVE.arg(), default=1.0,
                    help="metres per unit of the residual output (default 1; 0: the position scale, 52.5 / 34 m)")
-    p.add_argument("--unknown-weight", type=float, default=30.0,
+    p.add_argument("--unknown-weight", type=options.NON_NEGATIVE.arg(), default=30.0,
                    help="loss weight of forgotten opponents' slots (default 30, for --residual-scale 1; 1: plain MSE)")
-    p.add_argument("--weight-decay", type=float, default=0.0)
+    p.add_argument("--weight-decay", type=options.NON_NEGATIVE.arg(), default=0.0)
     p.add_argument("--dnn-window", default="flat", choices=["flat", "last"], help="DNN input: flat window or last row")
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 30)")
-    p.add_argument("--patience", type=int, default=4, help="early stopping: epochs without validation gain")
-    p.add_argument("--eval-batches", type=int, default=50, help="batches per split in the loss estimate")
-    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--batch-size", type=options.COUNT.arg(), default=64)
+    p.add_argument("--lr", type=options.POSITIVE.arg(), default=1e-3)
+    p.add_argument("--epochs", type=options.COUNT.arg(), default=None, help="maximum epochs (default 30)")
+    p.add_argument("--patience", type=options.NON_NEGATIVE_INT.arg(), default=4, help="early stopping: epochs without validation gain")
+    p.add_argument("--eval-batches", type=options.COUNT.arg(), default=50, help="batches per split in the loss estimate")
+    p.add_argument("--max-minutes", type=options.MINUTES.arg(), default=None, help="wall-clock budget")
+    p.add_argument("--seed", type=options.SEED.arg(), default=0)
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument("--threads", type=options.THREADS.arg(), default=None, help="torch CPU threads")
     p.add_argument("--run-id", default=None)
     p.add_argument("--resume", metavar="RUN_ID", default=None, help="continue a run from its last checkpoint")
     p.add_argument("--promote", action="store_true", help="make the run the champion")
@@ -118,5 +128,4 @@ def register(sub) -> None:
 
 
 def _need_snapshot() -> int:
-    print("ss2d train: --snapshot is required (or --resume RUN_ID)", file=sys.stderr)
-    return 2
+    raise UsageError("--snapshot is required", fix="pass --snapshot ID|DIR (or --resume RUN_ID)")
