@@ -63,7 +63,7 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
 
 #: Parquet compressions the lake accepts
 COMPRESSIONS = ("snappy", "zstd")
-#: the Dask dashboard, when asked for, listens here only (it has no authentication)
+#: the scheduler's HTTP server listens here only: the dashboard, when asked for, has no authentication
 DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 
@@ -147,8 +147,10 @@ def _open_client(dask_address: str | None, workers: int | None, *, dashboard: bo
     # an idle LocalCluster costs ~3.5 % of a core in this process (event-loop ticks, system
     # monitor); these settings bring it to ~2.5 %, and no sampling profiler runs in the workers
     dask.config.set(LOCAL_CLUSTER_CONFIG)
+    # the scheduler's HTTP server (health, metrics; the dashboard's pages only when asked for)
+    # listens on a free loopback port: never every interface, never a fixed port two runs share
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=DASHBOARD_ADDRESS if dashboard else None)
+                           dashboard_address=DASHBOARD_ADDRESS, scheduler_kwargs={"dashboard": dashboard})
     return Client(cluster), cluster
 
 
