@@ -8,25 +8,36 @@ from __future__ import annotations
 import pytest
 
 from flows.cli import main
-from pipeline.errors import UsageError
-from pipeline.paths import ID_PATTERN, Warehouse, check_id
+from pipeline.paths import Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
+
+
+def _pattern():
+    from pipeline.paths import ID_PATTERN  # the fix's names: imported per test, so that the
+    return ID_PATTERN                      # tests fail (not error) on the code before it
+
+
+def _usage_error():
+    from pipeline.errors import UsageError
+    return UsageError
 
 UNSAFE = ["../x", "..", ".", "a/b", "a b", ".hidden", "-x", "x" * 129, "", "a\\b", "é"]
 
 
 @pytest.mark.parametrize("value", UNSAFE)
 def test_unsafe_ids_are_refused_with_the_pattern(value):
-    with pytest.raises(UsageError) as e:
+    from pipeline.paths import check_id
+
+    with pytest.raises(_usage_error()) as e:
         check_id("batch id", value)
-    assert ID_PATTERN in str(e.value)
+    assert _pattern() in str(e.value)
 
 
 def test_path_templates_refuse_unsafe_ids(tmp_path):
     wh = Warehouse(tmp_path)
     for call in (lambda: wh.snapshot_dir("../x"), lambda: wh.frames_partition("a/b", "g"),
                  lambda: wh.quarantine_dir(".."), lambda: wh.archive_file("../../etc", "g")):
-        with pytest.raises(UsageError):
+        with pytest.raises(_usage_error()):
             call()
 
 
@@ -44,7 +55,7 @@ def test_build_training_snapshot_id_outside_the_warehouse(small_warehouse, flow,
     argv = ["build-training", "--warehouse", str(wh), "--snapshot-id", "../escaped", "--lookbacks", "1"]
     rc = main(argv + ([] if flow else ["--no-flow"]))
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and len(err.splitlines()) == 1 and ID_PATTERN in err, err
+    assert rc == 2 and len(err.splitlines()) == 1 and _pattern() in err, err
     assert not (wh / "escaped").exists() and not (small_warehouse / "escaped").exists()
     after = sorted(p.relative_to(small_warehouse) for p in small_warehouse.rglob("*"))
     assert after == before
@@ -53,7 +64,7 @@ def test_build_training_snapshot_id_outside_the_warehouse(small_warehouse, flow,
 def test_library_builder_refuses_too(small_warehouse):
     from pipeline.snapshot_build import build_snapshot
 
-    with pytest.raises(UsageError, match="snapshot id"):
+    with pytest.raises(_usage_error(), match="snapshot id"):
         build_snapshot(small_warehouse / "wh", snapshot_id="../escaped", lookbacks=(1,), workers=1)
     assert not (small_warehouse / "wh" / "escaped").exists()
 
@@ -64,7 +75,7 @@ def test_batch_id_is_refused_not_renamed(tmp_path, capsys):
     rc = main(["ingest", str(batch), "--batch-id", "a/b", "--warehouse", str(tmp_path / "wh"), "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
-    assert "'a/b'" in err and ID_PATTERN in err
+    assert "'a/b'" in err and _pattern() in err
     assert not (tmp_path / "wh").exists()
 
 
@@ -74,15 +85,15 @@ def test_unsafe_folder_name_says_to_pass_batch_id(tmp_path, capsys):
     rc = main(["ingest", str(batch), "--warehouse", str(tmp_path / "wh"), "--no-progress"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
-    assert "--batch-id" in err and ID_PATTERN in err
+    assert "--batch-id" in err and _pattern() in err
     assert not (tmp_path / "wh").exists()
 
 
 def test_run_ids_are_checked(tmp_path, capsys):
     rc = main(["train", "--snapshot", "s1", "--run-id", "../../evil", "--warehouse", str(tmp_path / "wh")])
     err = capsys.readouterr().err.strip()
-    assert rc == 2 and "run id" in err and ID_PATTERN in err
+    assert rc == 2 and "run id" in err and _pattern() in err
     from training.registry import Registry
 
-    with pytest.raises(UsageError):
+    with pytest.raises(_usage_error()):
         Registry(tmp_path / "wh").run_dir("../x")

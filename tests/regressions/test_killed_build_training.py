@@ -19,7 +19,7 @@ import pytest
 
 from pipeline import warehouse as W
 from pipeline.paths import REPO_ROOT, Warehouse
-from pipeline.snapshot_build import build_snapshot, clean_dead_builds
+from pipeline.snapshot_build import build_snapshot
 from tests.helpers_snapshot import golden_pieces, ingest_files
 
 pytestmark = pytest.mark.timeout(300)
@@ -81,6 +81,8 @@ def test_sigkill_mid_build_then_rebuild_equals_clean(lakes):
 def test_clean_dead_builds_removes_leftovers(tmp_path):
     """What a build killed before these rules left: its folder, a replaced snapshot on its way out,
     games of a snapshot never recorded. A live process's folder stays."""
+    from pipeline.snapshot_build import clean_dead_builds
+
     root = tmp_path / "wh"
     ingest_files(golden_pieces(tmp_path / "csv", 2), root, "b1")
     wh = Warehouse.at(root)

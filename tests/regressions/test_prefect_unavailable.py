@@ -63,3 +63,27 @@ def test_configured_api_is_used(prefect_harness):
     from prefect.settings import PREFECT_API_URL
 
     assert ensure_api() == (PREFECT_API_URL.value(), "configured")
+
+
+@pytest.mark.slow
+def test_project_server_is_used_when_it_runs(tmp_path):
+    """With the project's server up (``ss2d server start``) and no ``PREFECT_API_URL``, the run is
+    recorded there: no temporary server is started."""
+    env = _env(tmp_path)
+    port = env["SS2D_PREFECT_PORT"]
+
+    def ss2d(*argv, timeout=240):
+        return subprocess.run([sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, env=env,
+                              capture_output=True, text=True, timeout=timeout)
+
+    start = ss2d("server", "start", "--port", port, "--no-services")
+    try:
+        assert start.returncode == 0, start.stderr[-3000:]
+        batch = tmp_path / "b1"
+        make_mixed_batch(batch, 1, bad=False)
+        p = ss2d("ingest", str(batch), "--workers", "1", "--no-progress", "--no-mcap")
+        assert p.returncode == 0, p.stderr[-3000:]
+        assert f"recording the run on the project's Prefect server at http://127.0.0.1:{port}/api" in p.stderr
+        assert "Starting temporary server" not in p.stderr
+    finally:
+        ss2d("server", "stop", "--port", port)
