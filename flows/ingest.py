@@ -61,8 +61,6 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
                         "distributed.scheduler.worker-saturation": 1.0}
 
 
-#: Parquet compressions the lake accepts
-COMPRESSIONS = ("snappy", "zstd")
 #: the scheduler's HTTP server listens here only: the dashboard, when asked for, has no authentication
 DASHBOARD_ADDRESS = "127.0.0.1:0"
 
@@ -84,8 +82,8 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
     root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
     options.WORKERS.check_optional(workers, label="workers (--workers)")
     options.SCENE_EVERY.check(scene_every, label="scene_every (--scene-every)")
-    if compression not in COMPRESSIONS:
-        raise UsageError(f"compression {compression!r} is not one of {', '.join(COMPRESSIONS)}")
+    if compression not in lake.COMPRESSIONS:
+        raise UsageError(f"compression {compression!r} is not one of {', '.join(lake.COMPRESSIONS)}")
     return bdir, bid, root
 
 

@@ -27,6 +27,8 @@ META_PREFIX = "ss2d."
 #: writes in ~0.02 CPU-s and 3.4 MB, zstd level 1 in ~0.035 CPU-s and 2.7 MB. Ingest is
 #: CPU-bound and DuckDB decodes snappy faster, so snappy; ``compression="zstd"`` is one argument away.
 COMPRESSION = "snappy"
+#: the compressions a lake partition may have
+COMPRESSIONS = ("snappy", "zstd")
 COMPRESSION_LEVEL = 1
 ROW_GROUP_SIZE = 8192
 #: Column statistics (min/max) only for ``cycle``: a game is one row group (4-7k rows), so the

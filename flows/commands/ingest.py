@@ -12,7 +12,7 @@ import json
 import os
 import sys
 
-from pipeline import options
+from pipeline import lake, options
 from pipeline.errors import UsageError
 from pipeline.paths import ID_PATTERN
 
@@ -57,7 +57,7 @@ def run(args) -> int:
 
     from flows.commands.server import ensure_api
     from flows.ingest import check_parameters, format_report, ingest
-    from pipeline import archive, lake
+    from pipeline import archive
 
     params = dict(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                   dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
@@ -98,7 +98,7 @@ def register(sub) -> None:
     p.add_argument("--scene-every", type=options.SCENE_EVERY.arg(), default=None, metavar="K",
                    help="a scene message every K cycles (default pipeline.archive.SCENE_EVERY, 2: 5 Hz; "
                         "1: every cycle)")
-    p.add_argument("--compression", choices=["snappy", "zstd"], default=None,
+    p.add_argument("--compression", choices=list(lake.COMPRESSIONS), default=None,
                    help="Parquet compression (default: pipeline.lake.COMPRESSION)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
