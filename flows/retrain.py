@@ -173,8 +173,18 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     """
     from prefect.runtime import flow_run as runtime_flow_run
 
+    from pipeline import options
+    from pipeline.paths import check_id
     from training.registry import Registry
 
+    # the parameters (a deployment's, typed by hand) are checked before any work
+    options.LOOKBACK.check(lookback, label="lookback")
+    options.COUNT.check(epochs, label="epochs")
+    options.MINUTES.check_optional(max_minutes, label="max_minutes")
+    options.SEED.check(seed, label="seed")
+    options.FRACTION.check(min_improvement, label="min_improvement")
+    for b in batches or ():
+        check_id("batch id", b)
     logger = get_run_logger()
     root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
     reg = Registry(root)

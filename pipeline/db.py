@@ -8,7 +8,7 @@ read-only. So:
   default ``LOCK_WAIT_S`` or ``$SS2D_LOCK_WAIT_S``), reported once through ``notify`` (stderr by
   default), then ``WarehouseBusy``: one line naming the process that holds it.
 - ``connect(..., read_only=True, copy_when_busy=True)`` (readers such as ``ss2d sql``): when the
-  wait runs out, the reader opens a private copy of the file and its write-ahead log, taken while
+  wait (at most ``READER_WAIT_S``) runs out, the reader opens a private copy of the file and its write-ahead log, taken while
   neither changed (so a committed state: DuckDB writes the log at commit), and says so.
 - Writers hold the lock briefly (the ingest flow opens a connection per manifest flush), so
   two ingests, or a query during an ingest, take turns.
@@ -35,6 +35,8 @@ from pipeline.paths import Warehouse
 #: seconds a connection waits for another process's lock (``$SS2D_LOCK_WAIT_S`` overrides)
 LOCK_WAIT_S = 120.0
 ENV_LOCK_WAIT = "SS2D_LOCK_WAIT_S"
+#: a reader that can fall back to a copy waits at most this long first (seconds)
+READER_WAIT_S = 10.0
 #: back-off between tries: first, factor, largest (seconds)
 BACKOFF = (0.05, 1.5, 2.0)
 #: tries at a consistent copy (the writer may change the file while it is copied)
@@ -72,7 +74,8 @@ def connect(database: str | Path, *, read_only: bool = False, wait_s: float | No
     Parameters
     ----------
     read_only : open read-only (the file must exist).
-    wait_s : the longest wait for the lock (default ``lock_wait_s()``); 0 tries once.
+    wait_s : the longest wait for the lock (default ``lock_wait_s()``, for a reader that may read
+        a copy at most ``READER_WAIT_S``); 0 tries once.
     copy_when_busy : (read-only only) after the wait, read a consistent copy instead of failing.
     notify : called once with a line when the wait starts (None: silent).
     """
@@ -83,7 +86,9 @@ def connect(database: str | Path, *, read_only: bool = False, wait_s: float | No
                          fix="ingest a batch first (ss2d ingest DIR), or pass --warehouse")
     if not read_only:
         database.parent.mkdir(parents=True, exist_ok=True)
-    wait = lock_wait_s() if wait_s is None else float(wait_s)
+    if wait_s is None:
+        wait_s = min(lock_wait_s(), READER_WAIT_S) if read_only and copy_when_busy else lock_wait_s()
+    wait = float(wait_s)
     deadline = time.monotonic() + wait
     delay, factor, largest = BACKOFF
     told = False

@@ -141,6 +141,7 @@ def format_table(table, limit: int | None) -> str:
 
 
 def run(args) -> int:
+    from pipeline import db
     from pipeline import warehouse as W
 
     if args.list:
@@ -161,9 +162,10 @@ def run(args) -> int:
     wh = W.as_warehouse(args.warehouse)
     busy = False
     if not args.no_refresh:
-        # the refresh writes (views, the incremental tables): a writer's turn, bounded wait
+        # the refresh writes (views, the incremental tables): a writer's turn, a short wait (without
+        # it the query reads the last committed state)
         try:
-            con = W.connect(wh)
+            con = W.connect(wh, wait_s=None if args.write else min(db.lock_wait_s(), db.READER_WAIT_S))
         except WarehouseBusy as exc:
             if args.write:
                 raise

@@ -77,3 +77,14 @@ def test_snapshot_builder_checks_workers_and_lookbacks(tmp_path):
     with pytest.raises(UsageError, match="lookbacks must be an integer from 1"):
         build_snapshot(tmp_path / "wh", lookbacks=(5, -1))
     assert not (tmp_path / "wh").exists()
+
+
+@pytest.mark.parametrize("kw", [{"lookback": 0}, {"epochs": 0}, {"max_minutes": -1.0}, {"seed": -1},
+                                {"min_improvement": 1.5}, {"batches": ["../b"]}])
+def test_retrain_flow_parameters_checked_before_any_work(kw, tmp_path):
+    from flows.retrain import retrain
+    from pipeline.errors import UsageError
+
+    with pytest.raises(UsageError):
+        retrain.fn(warehouse_root=str(tmp_path / "wh"), **kw)
+    assert not (tmp_path / "wh").exists()
