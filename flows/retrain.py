@@ -23,7 +23,6 @@ Served as the deployment ``retrain/nightly`` (cron, nightly by default) in
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 from prefect import flow, get_run_logger, task
@@ -110,16 +109,9 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
 
 
 def _record_decision_table(database: Path, decision: dict) -> None:
-    import duckdb
+    from pipeline import db
 
-    for attempt in range(20):
-        try:
-            con = duckdb.connect(str(database))
-            break
-        except duckdb.IOException:
-            time.sleep(0.5)
-    else:
-        raise RuntimeError(f"{database}: busy")
+    con = db.connect(database)
     try:
         con.execute(f"create table if not exists {DECISIONS_TABLE} (decided_at timestamp, flow_run_id varchar, "
                     "snapshot_id varchar, challenger varchar, champion_before varchar, champion_after varchar, "
@@ -207,13 +199,23 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     """
     from prefect.runtime import flow_run as runtime_flow_run
 
+    from pipeline import options
+    from pipeline.paths import check_id
     from training.registry import Registry
     from training.train import TrainConfig
 
-    logger = get_run_logger()
     given = {"model": model, "lookback": lookback, "target": target, "epochs": epochs}
     defaults = {k: TrainConfig.__dataclass_fields__[k].default for k in given}
     model, lookback, target, epochs = (given[k] if given[k] is not None else defaults[k] for k in given)
+    # the parameters (a deployment's, typed by hand) are checked before any work
+    options.LOOKBACK.check(lookback, label="lookback")
+    options.COUNT.check(epochs, label="epochs")
+    options.MINUTES.check_optional(max_minutes, label="max_minutes")
+    options.SEED.check(seed, label="seed")
+    options.FRACTION.check(min_improvement, label="min_improvement")
+    for b in batches or ():
+        check_id("batch id", b)
+    logger = get_run_logger()
     root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")

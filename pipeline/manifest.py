@@ -199,10 +199,9 @@ def migrate(con) -> None:
 
 def connect(database: str | Path):
     """Open the warehouse database (creating the manifest tables). Only the flow process calls this."""
-    import duckdb
+    from pipeline import db
 
-    Path(database).parent.mkdir(parents=True, exist_ok=True)
-    con = duckdb.connect(str(database))
+    con = db.connect(database)
     con.execute(manifest_ddl())
     con.execute(runs_ddl())
     migrate(con)

@@ -6,6 +6,9 @@ import dataclasses
 import json
 import sys
 
+from pipeline import options
+from pipeline.errors import UsageError
+from pipeline.paths import check_id
 from training.models import ARCHITECTURES, TARGETS
 from training.train import BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, TrainConfig
 
@@ -17,7 +20,12 @@ TRAIN_OPTIONS = ("model", "lookback", "target", "dnn_window", "batch_size", "lr"
 
 
 def run_train(args) -> int:
-    from training.train import TrainConfig, train
+    from training.train import TrainConfig, resolve_snapshot, train
+
+    if args.run_id is not None:
+        check_id("run id", args.run_id, fix="pass a --run-id that matches it")
+    if args.snapshot and not args.resume:
+        resolve_snapshot(args.snapshot, args.warehouse)  # a bad reference is one line, before any work
 
     resume = bool(args.resume)
     if resume:
@@ -25,7 +33,10 @@ def run_train(args) -> int:
         from training.train import config_from_json
 
         reg = Registry(args.warehouse)
-        cfg = config_from_json(reg.run_dir(args.resume) / "config.json")
+        config = reg.run_dir(args.resume) / "config.json"
+        if not config.exists():
+            raise UsageError(f"no training run {args.resume!r} in {reg.runs_dir}", fix="see `ss2d models list`")
+        cfg = config_from_json(config)
         cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
         cfg.progress = not args.quiet
         cfg.num_threads = args.threads or cfg.num_threads
@@ -66,8 +77,7 @@ def run_models(args) -> int:
         return 0
     if args.action == "promote":
         if not args.run:
-            print("ss2d models promote RUN", file=sys.stderr)
-            return 2
+            raise UsageError("which run?", fix="ss2d models promote RUN (see `ss2d models list`)")
         print(json.dumps(reg.promote(reg.resolve(args.run), reason=args.reason), indent=2))
         return 0
     if args.action == "export":
@@ -87,36 +97,36 @@ def register(sub) -> None:
     p.add_argument("--snapshot", help="snapshot directory or id (under the warehouse's snapshots/)")
     d = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     p.add_argument("--model", default=None, choices=list(ARCHITECTURES), help=f"architecture (default {d['model']})")
-    p.add_argument("--lookback", type=int, default=None, help=f"window rows (default {d['lookback']})")
+    p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=None, help=f"window rows (default {d['lookback']})")
     p.add_argument("--target", default=None, choices=list(TARGETS),
                    help=f"split: a correction head where held and an absolute head where forgotten (default "
                         f"{d['target']}); residual: one shared output; absolute: the position")
-    p.add_argument("--residual-scale", type=float, default=None,
+    p.add_argument("--residual-scale", type=options.NON_NEGATIVE.arg(), default=None,
                    help="metres per unit of the correction output (default 3 for split; 0: the position scale)")
-    p.add_argument("--unknown-weight", type=float, default=None,
+    p.add_argument("--unknown-weight", type=options.NON_NEGATIVE.arg(), default=None,
                    help=f"loss weight of forgotten opponents' slots (default {d['unknown_weight']:g}: plain MSE)")
     p.add_argument("--no-mirror", dest="mirror", action="store_false", default=None,
                    help="do not mirror the pitch (y -> -y) for half of every batch")
-    p.add_argument("--weight-decay", type=float, default=None)
+    p.add_argument("--weight-decay", type=options.NON_NEGATIVE.arg(), default=None)
     p.add_argument("--dnn-window", default=None, choices=["flat", "last"], help="DNN input: flat window or last row")
-    p.add_argument("--batch-size", type=int, default=None, help=f"default {d['batch_size']}")
-    p.add_argument("--lr", type=float, default=None, help=f"peak learning rate (default {d['lr']:g})")
+    p.add_argument("--batch-size", type=options.COUNT.arg(), default=None, help=f"default {d['batch_size']}")
+    p.add_argument("--lr", type=options.POSITIVE.arg(), default=None, help=f"peak learning rate (default {d['lr']:g})")
     p.add_argument("--schedule", default=None, choices=list(SCHEDULES),
                    help=f"learning rate over the budget or the epochs (default {d['schedule']})")
-    p.add_argument("--epochs", type=int, default=None, help=f"maximum epochs (default {d['epochs']})")
-    p.add_argument("--patience", type=int, default=None,
+    p.add_argument("--epochs", type=options.COUNT.arg(), default=None, help=f"maximum epochs (default {d['epochs']})")
+    p.add_argument("--patience", type=options.NON_NEGATIVE_INT.arg(), default=None,
                    help=f"early stopping: epochs without validation gain (default {d['patience']})")
-    p.add_argument("--eval-batches", type=int, default=None, help="batches per split in the loss estimate")
-    p.add_argument("--val-windows", type=int, default=None,
+    p.add_argument("--eval-batches", type=options.COUNT.arg(), default=None, help="batches per split in the loss estimate")
+    p.add_argument("--val-windows", type=options.COUNT.arg(), default=None,
                    help=f"validation windows scored each epoch (default {d['val_windows']})")
-    p.add_argument("--max-minutes", type=float, default=None, help="time budget (see --budget-clock)")
+    p.add_argument("--max-minutes", type=options.MINUTES.arg(), default=None, help="time budget (see --budget-clock)")
     p.add_argument("--budget-clock", default=None, choices=list(BUDGET_CLOCKS),
                    help="wall-clock (default) or this process's CPU time")
     p.add_argument("--serve", default=None, choices=list(SERVE_MODES),
                    help="blend (default): per pos_count blend with the noisy position fitted on validation; model: the network as is")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seed", type=options.SEED.arg(), default=None)
     p.add_argument("--device", default=None, help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=options.THREADS.arg(), default=None,
                    help="torch CPU threads (default: half the cores, at most 4, fewer under load)")
     p.add_argument("--run-id", default=None)
     p.add_argument("--resume", metavar="RUN_ID", default=None, help="continue a run from its last checkpoint")
@@ -140,5 +150,4 @@ def _val(training: dict) -> str:
 
 
 def _need_snapshot() -> int:
-    print("ss2d train: --snapshot is required (or --resume RUN_ID)", file=sys.stderr)
-    return 2
+    raise UsageError("--snapshot is required", fix="pass --snapshot ID|DIR (or --resume RUN_ID)")
