@@ -32,6 +32,8 @@ from pipeline.paths import Warehouse
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 DECISIONS_TABLE = "model_decisions"
+#: a gain's lower bound must pass the bar by more than this (float noise of equal models' means)
+GAIN_TOLERANCE = 1e-6
 RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
         "promoted when its 95 % paired-bootstrap interval over test games lies above min_improvement")
 
@@ -103,7 +105,7 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
         gain = {"value": 1.0 - challenger / champion, "lo": 1.0 - challenger / champion, "hi": 1.0 - challenger / champion}
     what = (f"challenger {challenger:.3f} m vs champion {champion:.3f} m: gain {100 * gain['value']:.1f} % "
             f"[{100 * gain['lo']:.1f}, {100 * gain['hi']:.1f}]")
-    if gain["lo"] > min_improvement:
+    if gain["lo"] > min_improvement + GAIN_TOLERANCE:
         return True, f"{what} lies above {100 * min_improvement:g} %"
     return False, f"{what} does not lie above {100 * min_improvement:g} % (inside the noise or worse)"
 

@@ -84,12 +84,13 @@ def good_name(i: int) -> str:
     return f"2026-12-12-10-{30 + i:02d}-15_9_E6{i:03d}.csv"
 
 
-def make_mixed_batch(d: Path, n_good: int = 4, *, bad: bool = True) -> dict[str, dict]:
-    """Write ``n_good`` good files and (optionally) every bad one into ``d``.
+def make_mixed_batch(d: Path, n_good: int = 4, *, bad: bool = True, first: int = 0) -> dict[str, dict]:
+    """Write ``n_good`` good files (variants ``first ..``: batches with different ``first`` hold
+    different games, not duplicates) and (optionally) every bad one into ``d``.
     Returns name -> {"ok", "reason", "rows"} (rows = CSV data rows of a good file)."""
     d.mkdir(parents=True, exist_ok=True)
     expect = {}
-    for i in range(n_good):
+    for i in range(first, first + n_good):
         data = good_variant(i)
         (d / good_name(i)).write_bytes(data)
         expect[good_name(i)] = {"ok": True, "reason": None, "rows": data.count(b"\n")}

@@ -118,8 +118,8 @@ def test_two_ingests_on_one_warehouse(prefect_harness, tmp_path):
     root = tmp_path / "wh"
     root.mkdir()
     batches = []
-    for name in ("b1", "b2"):
-        make_mixed_batch(tmp_path / name, 2, bad=False)
+    for k, name in enumerate(("b1", "b2")):
+        make_mixed_batch(tmp_path / name, 2, bad=False, first=2 * k)  # different games, not duplicates
         batches.append(tmp_path / name)
     env = dict(os.environ, PREFECT_API_URL=PREFECT_API_URL.value(), SS2D_WAREHOUSE=str(root))
     logs = [tmp_path / f"{b.name}.err" for b in batches]
