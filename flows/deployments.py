@@ -19,8 +19,9 @@ def ingest_deployment():
 
 
 def retrain_deployment():
-    """``retrain/nightly``: snapshot the ingested batches, train a challenger, promote it only if it
-    beats the champion on the frozen test games (cron from ``SS2D_RETRAIN_CRON``, default nightly)."""
+    """``retrain/nightly``: snapshot the ingested batches, train a challenger (the default recipe),
+    promote it only if the interval of its gain over the champion on the frozen test games lies
+    above ``min_improvement`` (cron from ``SS2D_RETRAIN_CRON``, default nightly)."""
     import os
 
     from flows.retrain import DEFAULT_CRON, retrain
