@@ -48,12 +48,11 @@ class PlainLSTM(nn.Module):
 
     def __init__(self):
         super().__init__()
-        from pipeline import schema
-        from pipeline.features import feature_index
+        from training.models import OPP_XY_INDEX, TARGET_SCALE, UNKNOWN_X_SCALED
 
-        xy = [feature_index(o, f) for o in schema.OPPONENTS for f in ("x", "y")]
-        self.register_buffer("xy", torch.tensor(xy))
-        self.register_buffer("scale", torch.tensor([52.5, 34.0] * 11))
+        self.register_buffer("xy", torch.tensor(OPP_XY_INDEX))
+        self.register_buffer("scale", torch.tensor(TARGET_SCALE))  # (52.5, 34) m per opponent
+        self.unknown_x = UNKNOWN_X_SCALED
         self.lstm = nn.LSTM(184, 256, batch_first=True)
         self.head = nn.Sequential(nn.Linear(256, 128), nn.ReLU(), nn.Linear(128, 44))
 
@@ -61,7 +60,7 @@ class PlainLSTM(nn.Module):
         h, _ = self.lstm(x)
         out = self.head(h[:, -1])
         noisy = x[:, -1].index_select(1, self.xy)
-        held = (noisy[:, 0::2] > -2.0 + 1e-3).float().repeat_interleave(2, dim=1)
+        held = (noisy[:, 0::2] > self.unknown_x + 1e-3).float().repeat_interleave(2, dim=1)
         return held * (noisy * self.scale + 3.0 * out[:, :22]) + (1 - held) * self.scale * out[:, 22:]
 
 

@@ -90,3 +90,31 @@ def test_residual_scale_in_metres():
     t = d.encode(x, y)
     assert t[0, 0].item() == pytest.approx(1.0, abs=1e-4) and t[0, 1].item() == pytest.approx(1.7, abs=1e-4)
     assert torch.allclose(d.decode(x, t), y, atol=1e-4)
+
+
+def test_split_target_uses_the_correction_head_where_held_and_the_absolute_head_where_forgotten():
+    from training.models import N_OUT, SPLIT_RESIDUAL_SCALE, n_outputs
+
+    d = make_denoiser("dnn1", 2, target="split")
+    assert n_outputs("split") == 2 * N_OUT and d.residual_scale == SPLIT_RESIDUAL_SCALE
+    x = _window()  # opp1 held at (20, 5) at the last step, opp2..11 forgotten
+    out = torch.zeros(1, 2 * N_OUT)
+    out[0, 0], out[0, 1] = 1.0, -1.0  # correction head of opp1: +3 m, -3 m
+    out[0, N_OUT + 2], out[0, N_OUT + 3] = 0.5, 0.5  # absolute head of opp2: (26.25, 17) m
+    out[0, N_OUT + 0] = 9.0  # opp1's absolute head: ignored while it is held
+    pos = d.decode(x, out)
+    assert pos[0, :2].tolist() == pytest.approx([23.0, 2.0], abs=1e-4)
+    assert pos[0, 2:4].tolist() == pytest.approx([26.25, 17.0], abs=1e-4)
+
+
+def test_blend_pulls_held_opponents_towards_the_noisy_position_by_pos_count():
+    d = make_denoiser("dnn1", 2, target="split")
+    x = _window()  # opp1 held, pos_count 1 at the last step
+    with torch.no_grad():
+        bare = d(x)
+        d.set_blend([1.0, 0.0] + [1.0] * 29)  # pos_count 1: last-seen
+        served = d(x)
+    assert served[0, :2].tolist() == pytest.approx([20.0, 5.0], abs=1e-4)  # the noisy position
+    assert torch.allclose(served[0, 2:], bare[0, 2:])  # forgotten ones: the network's estimate
+    with pytest.raises(ValueError):
+        d.set_blend([1.0] * 5)

@@ -220,7 +220,6 @@ def _mirror_columns() -> tuple[list[int], list[int], list[int], list[int]]:
 
 
 _Y, _VY, _BODY, _FLAGS = _mirror_columns()
-_UNKNOWN_X = schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"]
 _UNKNOWN_V = schema.UNKNOWN_VELOCITY[0] / schema.SCALE["vx"]
 _UNKNOWN_BODY = schema.UNKNOWN_BODY / schema.SCALE["body"]
 
@@ -244,7 +243,9 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[
         return x, y
     x = x.clone()
     f = flip.view(-1, *([1] * (x.dim() - 1)))
-    pos_known = x[..., _FLAGS[:len(_Y)]] > _UNKNOWN_X + 1e-3
+    from training.models import UNKNOWN_X_SCALED
+
+    pos_known = x[..., _FLAGS[:len(_Y)]] > UNKNOWN_X_SCALED + 1e-3
     vel_known = x[..., _FLAGS[len(_Y):]] > _UNKNOWN_V + 1e-3
     body_known = x[..., _BODY] > _UNKNOWN_BODY + 1e-3
     for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
