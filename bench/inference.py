@@ -68,7 +68,8 @@ def main(argv=None) -> int:
         p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
     torch.set_num_threads(1)
     from training.export import check_onnx, export_onnx
-    from training.models import make_denoiser
+    from pipeline.features import feature_index
+    from training.models import N_BLEND, N_IN, UNKNOWN_X_SCALED, make_denoiser
     from training.train import TrainConfig
 
     if args.model:
@@ -79,12 +80,12 @@ def main(argv=None) -> int:
     else:
         d = {f.name: f.default for f in TrainConfig.__dataclass_fields__.values()}
         model, L = make_denoiser(d["model"], d["lookback"], target=d["target"]), d["lookback"]
-        model.set_blend(np.linspace(0.1, 1.0, 31))  # a served blend in the graph, as an exported model has
+        model.set_blend(np.linspace(0.1, 1.0, N_BLEND))  # a served blend in the graph, as an exported model has
         name = f"{d['model']} (default recipe, untrained)"
     model.eval()
     rng = np.random.default_rng(0)
-    windows = rng.uniform(-1.0, 1.0, size=(args.calls, 1, L, 184)).astype(np.float32)
-    windows[:, :, :, 96] = -2.0  # opponent 1 forgotten: both decoding branches run
+    windows = rng.uniform(-1.0, 1.0, size=(args.calls, 1, L, N_IN)).astype(np.float32)
+    windows[:, :, :, feature_index("opp1", "x")] = UNKNOWN_X_SCALED  # opponent 1 forgotten: both decoding branches run
     with tempfile.TemporaryDirectory() as tmp:
         path = export_onnx(model, L, Path(tmp) / "model.onnx")
         check = check_onnx(model, path, L)
@@ -96,7 +97,7 @@ def main(argv=None) -> int:
                 torch_t = time_calls(lambda w: model(torch.from_numpy(w)), windows, args.warmup)
             runs.append((ort_t, torch_t))
     ort_t, torch_t = min(runs, key=lambda r: r[0]["p99_us"])
-    print(f"model {name}, lookback {L}: one cycle = one window (1, {L}, 184) -> 11 opponents (22 numbers); "
+    print(f"model {name}, lookback {L}: one cycle = one window (1, {L}, {N_IN}) -> 11 opponents (22 numbers); "
           f"ONNX vs torch max diff {check['max_abs_diff']:.2g} m")
     print(f"{'runtime':<22} {'p50 us':>8} {'p99 us':>8} {'max us':>8}")
     for label, t in (("onnxruntime, 1 thread", ort_t), ("torch eager, 1 thread", torch_t)):

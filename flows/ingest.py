@@ -69,7 +69,8 @@ DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None, *,
                      workers: int | None = None, scene_every: int = archive.SCENE_EVERY,
-                     compression: str = lake.COMPRESSION) -> tuple[Path, str, Path]:
+                     compression: str = lake.COMPRESSION, max_file_bytes: int = MAX_FILE_BYTES
+                     ) -> tuple[Path, str, Path]:
     """(batch directory, batch id, warehouse root), resolved, or a ``UsageError`` naming the
     parameter, what is wrong and the fix. Runs before any work (the CLI calls it before Prefect)."""
     bdir = Path(batch_dir).expanduser().resolve()
@@ -84,6 +85,7 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
     root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
     options.WORKERS.check_optional(workers, label="workers (--workers)")
     options.SCENE_EVERY.check(scene_every, label="scene_every (--scene-every)")
+    options.FILE_BYTES.check(max_file_bytes, label="max_file_bytes (--max-file-mb x 10^6)")
     if compression not in lake.COMPRESSIONS:
         raise UsageError(f"compression {compression!r} is not one of {', '.join(lake.COMPRESSIONS)}")
     return bdir, bid, root
@@ -378,7 +380,10 @@ def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
                      bytes_out=0, message=f"{r['source_name']}: same content (sha256 {sha[:16]}...) as {first}, "
                                           f"stored once, under that name")
             changed.append(r)
-    manifest.upsert(con, changed)
+    for bad in manifest.upsert(con, changed):  # a row the manifest could not hold went in as failed
+        for r in changed:
+            if r["source_name"] == bad["source_name"]:
+                r.update(status="failed", reason=None, message=bad["message"])
     return redo
 
 
@@ -526,7 +531,8 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     """
     t0, c0 = time.perf_counter(), _cpu()
     bdir, bid, root_path = check_parameters(batch_dir, batch_id, warehouse_root, workers=workers,
-                                            scene_every=scene_every, compression=compression)
+                                            scene_every=scene_every, compression=compression,
+                                            max_file_bytes=max_file_bytes)
     root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()

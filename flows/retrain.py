@@ -29,13 +29,14 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
 from pipeline.paths import Warehouse
+from training.evaluate import CONFIDENCE
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 DECISIONS_TABLE = "model_decisions"
 #: a gain's lower bound must pass the bar by more than this (float noise of equal models' means)
 GAIN_TOLERANCE = 1e-6
 RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
-        "promoted when its 95 % paired-bootstrap interval over test games lies above min_improvement")
+        f"promoted when its {100 * CONFIDENCE:g} % paired-bootstrap interval over test games lies above min_improvement")
 
 
 @task(name="build_training_snapshot")
@@ -79,12 +80,16 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     for role, name in names.items():
         out[role] = {"name": name, "mean_pc_ge3": res.metric(name), "median_pc_ge3": res.metric(name, stat="median"),
                      "mean_known": res.metric(name, "known"), "mean_unknown": res.metric(name, "unknown")}
-    boot = bootstrap(res, list(names.values()) + ["last_seen"])
-    out["bootstrap"] = {"games": boot["games"], "slots": boot["slots"], "confidence": boot["confidence"]}
-    for role, name in names.items():
-        out[role]["interval_pc_ge3"] = boot["mean"][name].as_dict()
-    if "champion" in names:
-        out["gain"] = boot["gain"][(names["challenger"], names["champion"])].as_dict()
+    try:
+        boot = bootstrap(res, list(names.values()) + ["last_seen"])
+    except ValueError:  # no slot at pos_count >= 3 that every method answers: no intervals
+        boot = None
+    if boot is not None:
+        out["bootstrap"] = {"games": boot["games"], "slots": boot["slots"], "confidence": boot["confidence"]}
+        for role, name in names.items():
+            out[role]["interval_pc_ge3"] = boot["mean"][name].as_dict()
+        if "champion" in names:
+            out["gain"] = boot["gain"][(names["challenger"], names["champion"])].as_dict()
     out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
     out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
     for role in names:

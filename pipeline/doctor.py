@@ -76,11 +76,11 @@ def _files(wh: Warehouse) -> list[Path]:
 
 def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
     """Every problem of warehouse ``wh`` (raises ``FileNotFoundError`` without a database)."""
-    import duckdb
-
     if not wh.database.is_file():
         raise FileNotFoundError(f"no warehouse database at {wh.database}")
-    con = duckdb.connect(str(wh.database), read_only=True)
+    from pipeline import db
+
+    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     try:
         cur = con.execute(f"select * from {manifest.MANIFEST_TABLE} order by batch_id, source_name")
         names = [d[0] for d in cur.description]

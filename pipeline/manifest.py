@@ -9,6 +9,8 @@ from __future__ import annotations
 import datetime as dt
 from pathlib import Path
 
+from pipeline.errors import UsageError
+
 #: (name, DuckDB type) in table order.
 MANIFEST_COLUMNS: tuple[tuple[str, str], ...] = (
     ("batch_id", "varchar not null"),
@@ -108,15 +110,16 @@ def batches_ddl() -> str:
     return f"create table if not exists {BATCHES_TABLE} (\n    {cols}\n);"
 
 
-class BatchDirConflict(ValueError):
-    """A batch id already bound to another directory, and no ``replace_batch``."""
+class BatchDirConflict(UsageError):
+    """A batch id already bound to another directory, and no ``replace_batch`` (a user's mistake:
+    one line, exit code 2, wherever it is raised)."""
 
     def __init__(self, batch_id: str, bound_dir: str, batch_dir: str):
         self.batch_id, self.bound_dir, self.batch_dir = batch_id, bound_dir, batch_dir
         super().__init__(
-            f"batch id {batch_id!r} belongs to {bound_dir} (first ingested from there), not to {batch_dir}: "
-            f"give this directory its own id with --batch-id NAME, or pass --replace-batch to move batch "
-            f"{batch_id!r} to {batch_dir} (its games from {bound_dir} that {batch_dir} lacks are then removed)")
+            f"batch id {batch_id!r} belongs to {bound_dir} (first ingested from there), not to {batch_dir}",
+            fix=f"give this directory its own id with --batch-id NAME, or pass --replace-batch to move batch "
+                f"{batch_id!r} to {batch_dir} (its games from {bound_dir} that {batch_dir} lacks are then removed)")
 
 
 def stored_copies(con, shas: list[str], *, batch_id: str, exclude_names: list[str]) -> dict[str, dict]:

@@ -251,5 +251,6 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[
     for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
         v = x[..., cols]
         x[..., cols] = torch.where(f & known, -v, v)
-    y = torch.where(flip[:, None], y * torch.tensor([1.0, -1.0], dtype=y.dtype).repeat(y.shape[1] // 2), y)
+    sign = torch.tensor([1.0, -1.0], dtype=y.dtype, device=y.device).repeat(y.shape[1] // 2)
+    y = torch.where(flip[:, None], y * sign, y)
     return x, y

@@ -70,7 +70,8 @@ def run(args) -> int:
                   max_file_bytes=MAX_FILE_BYTES if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6),
                   dashboard=args.dashboard)
     check_parameters(params["batch_dir"], params["batch_id"], params["warehouse_root"], workers=params["workers"],
-                     scene_every=params["scene_every"], compression=params["compression"])
+                     scene_every=params["scene_every"], compression=params["compression"],
+                     max_file_bytes=params["max_file_bytes"])
     try:
         check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
     except BatchDirConflict as exc:

@@ -9,7 +9,7 @@ import sys
 from pipeline import options
 from pipeline.errors import UsageError
 from pipeline.paths import check_id
-from training.models import ARCHITECTURES, TARGETS
+from training.models import ARCHITECTURES, SPLIT_RESIDUAL_SCALE, TARGETS
 from training.train import BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, TrainConfig
 
 
@@ -102,7 +102,8 @@ def register(sub) -> None:
                    help=f"split: a correction head where held and an absolute head where forgotten (default "
                         f"{d['target']}); residual: one shared output; absolute: the position")
     p.add_argument("--residual-scale", type=options.NON_NEGATIVE.arg(), default=None,
-                   help="metres per unit of the correction output (default 3 for split; 0: the position scale)")
+                   help=f"metres per unit of the correction output (default {SPLIT_RESIDUAL_SCALE:g} for split, the "
+                        f"position scale 52.5 / 34 m for residual; 0: that default)")
     p.add_argument("--unknown-weight", type=options.NON_NEGATIVE.arg(), default=None,
                    help=f"loss weight of forgotten opponents' slots (default {d['unknown_weight']:g}: plain MSE)")
     p.add_argument("--no-mirror", dest="mirror", action="store_false", default=None,
@@ -114,16 +115,17 @@ def register(sub) -> None:
     p.add_argument("--schedule", default=None, choices=list(SCHEDULES),
                    help=f"learning rate over the budget or the epochs (default {d['schedule']})")
     p.add_argument("--epochs", type=options.COUNT.arg(), default=None, help=f"maximum epochs (default {d['epochs']})")
-    p.add_argument("--patience", type=options.NON_NEGATIVE_INT.arg(), default=None,
+    p.add_argument("--patience", type=options.COUNT.arg(), default=None,
                    help=f"early stopping: epochs without validation gain (default {d['patience']})")
     p.add_argument("--eval-batches", type=options.COUNT.arg(), default=None, help="batches per split in the loss estimate")
     p.add_argument("--val-windows", type=options.COUNT.arg(), default=None,
                    help=f"validation windows scored each epoch (default {d['val_windows']})")
     p.add_argument("--max-minutes", type=options.MINUTES.arg(), default=None, help="time budget (see --budget-clock)")
     p.add_argument("--budget-clock", default=None, choices=list(BUDGET_CLOCKS),
-                   help="wall-clock (default) or this process's CPU time")
+                   help=f"wall-clock or this process's CPU time (default {d['budget_clock']})")
     p.add_argument("--serve", default=None, choices=list(SERVE_MODES),
-                   help="blend (default): per pos_count blend with the noisy position fitted on validation; model: the network as is")
+                   help=f"blend: per pos_count blend with the noisy position fitted on validation; model: the network "
+                        f"as is (default {d['serve']})")
     p.add_argument("--seed", type=options.SEED.arg(), default=None)
     p.add_argument("--device", default=None, help="auto (CUDA when present), cpu, cuda, cuda:1 ...")
     p.add_argument("--threads", type=options.THREADS.arg(), default=None,

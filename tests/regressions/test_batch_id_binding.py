@@ -80,3 +80,12 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     # and now a is the other folder
     with pytest.raises(manifest.BatchDirConflict):
         ingest(a, root)
+
+
+def test_the_refusal_is_a_users_mistake_wherever_it_is_raised():
+    # the CLI's pre-check may be skipped (a busy or older warehouse): the flow's own refusal is
+    # then one line and exit code 2 too, through the one UsageError handler of flows.cli
+    from pipeline.errors import UsageError
+
+    err = manifest.BatchDirConflict("week1", "/a/week1", "/b/week1")
+    assert isinstance(err, UsageError) and "--replace-batch" in err.fix and "/a/week1" in str(err)
