@@ -64,7 +64,7 @@ class TrainConfig:
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 256
-    lr: float = 1e-3
+    lr: float = 2e-3
     schedule: str = "cosine"  # learning rate over the budget (or the epochs): "cosine" decay or "constant"
     weight_decay: float = 0.0
     epochs: int = 60
