@@ -89,7 +89,8 @@ def format_headline(out: dict) -> str:
                      f"{_m(r['opp5_mean_pc_ge3']):>10}")
     b = out.get("bootstrap")
     if b:
-        lines += ["", f"{100 * b['confidence']:.0f} % intervals, paired bootstrap over {b['games']} games:"]
+        lines += ["", f"{100 * b['confidence']:.0f} % intervals, paired bootstrap over {b['games']} games"
+                  + (" (one game: nothing to resample, the intervals are points):" if b["games"] < 2 else ":")]
         for m, i in b["mean_pc_ge3"].items():
             g = b["gain_over_last_seen"].get(m)
             lines.append(f"  {m:<24} mean pc>=3 {i['value']:.3f} m [{i['lo']:.3f}, {i['hi']:.3f}]"
