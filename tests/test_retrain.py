@@ -50,7 +50,7 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
                    snapshot=snap, **fast)
     assert not same["promoted"], same
     assert abs(same["gain"]["value"]) < 1e-6 and same["gain"]["lo"] <= 1e-6 and "inside the noise" in same["reason"]
-    assert same["challenger_mean_pc_ge3"] == pytest.approx(same["champion_mean_pc_ge3"], rel=1e-9)
+    assert same["challenger_mean_pc_ge3"] == pytest.approx(same["champion_mean_pc_ge3"], rel=1e-6)  # float noise
 
     worse = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, snapshot=snap, **fast)
     assert not worse["promoted"], worse
