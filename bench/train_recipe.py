@@ -66,7 +66,7 @@ class PlainLSTM(nn.Module):
 
 def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clock: str, out: Path, seed: int) -> dict:
     from training.data import WindowDataset
-    from training.evaluate import position_errors, predict_model
+    from training.evaluate import HEADLINE_POS_COUNT, position_errors, predict_model
     from training.train import resolve_snapshot
 
     torch.manual_seed(seed)
@@ -80,7 +80,7 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
     best, epochs, history = math.inf, 0, []
     rng = np.random.default_rng(seed)
     pc = va.windows.pos_count
-    ge3 = ~np.isnan(pc) & (np.nan_to_num(pc, nan=-1) >= 3)
+    ge3 = ~np.isnan(pc) & (np.nan_to_num(pc, nan=-1) >= HEADLINE_POS_COUNT)
     done = False
     while not done:
         order = rng.permutation(len(tr))

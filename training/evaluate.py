@@ -48,6 +48,8 @@ PAPER_OBSERVER = 9
 POS_COUNT_BINS = [(0, 1), (1, 2), (2, 3), (3, 4), (4, 5), (5, 6), (6, 8), (8, 10), (10, 15), (15, 20), (20, 30)]
 DISTANCE_EDGES = [0.0, 1.5, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, float("inf")]
 MIN_CELL_SAMPLES = 100
+#: the headline slice and the promotion rule: held opponents with pos_count >= HEADLINE_POS_COUNT
+HEADLINE_POS_COUNT = 3
 TABLE = "eval_metrics"
 
 METRICS_SCHEMA = pa.schema([
@@ -125,7 +127,7 @@ def slice_masks(windows: Windows, scope: str, observer: np.ndarray | None = None
     pcv = np.where(known, pc, -1)
     dbin = np.digitize(windows.dist, DISTANCE_EDGES[1:-1])  # 0 .. len-2
     out = [("overall", None, None, scope_mask), ("known", None, None, scope_mask & known),
-           ("unknown", None, None, scope_mask & ~known), ("pos_count_ge3", None, None, scope_mask & known & (pcv >= 3))]
+           ("unknown", None, None, scope_mask & ~known), ("pos_count_ge3", None, None, scope_mask & known & (pcv >= HEADLINE_POS_COUNT))]
     pc_masks = [(PC_LABELS[i], known & (pcv >= lo) & (pcv < hi)) for i, (lo, hi) in enumerate(POS_COUNT_BINS)]
     d_masks = [(DIST_LABELS[j], dbin == j) for j in range(len(DIST_LABELS))]
     out += [("pos_count", lab, None, scope_mask & m) for lab, m in pc_masks]

@@ -211,7 +211,7 @@ def validation_subset(n: int, limit: int, seed: int) -> np.ndarray:
 def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device) -> dict:
     """The quantities the model is selected on, in metres: mean error at pos_count >= 3 (held
     opponents), of the forgotten opponents, and of every held one."""
-    from training.evaluate import position_errors, predict_model
+    from training.evaluate import HEADLINE_POS_COUNT, position_errors, predict_model
 
     windows = ds.windows.subset(idx)
     was_training = model.training
@@ -220,7 +220,7 @@ def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.
     err = position_errors(pred, windows.targets)
     pc = windows.pos_count
     known = ~np.isnan(pc)
-    ge3 = known & (np.where(known, pc, -1) >= 3)
+    ge3 = known & (np.where(known, pc, -1) >= HEADLINE_POS_COUNT)
     mean = lambda m: float(err[m].mean()) if m.any() else None  # noqa: E731
     return {"pc_ge3": mean(ge3), "forgotten": mean(~known), "known": mean(known)}
 
