@@ -28,11 +28,17 @@ def show_last(args) -> int:
     wh = Warehouse.at(args.warehouse)
     if args.batch_id:
         check_id("batch id", args.batch_id)
+    import duckdb
+
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     where = "finished_at is not null" + (" and batch_id = ?" if args.batch_id else "")
-    row = con.execute(f"select report_json from {RUNS_TABLE} where {where} order by finished_at desc limit 1",
-                      [args.batch_id] if args.batch_id else []).fetchone()
-    con.close()
+    try:
+        row = con.execute(f"select report_json from {RUNS_TABLE} where {where} order by finished_at desc limit 1",
+                          [args.batch_id] if args.batch_id else []).fetchone()
+    except duckdb.CatalogException:  # a warehouse no ingest has written to yet
+        row = None
+    finally:
+        con.close()
     if row is None:
         print("no finished ingest run recorded" + (f" for batch {args.batch_id}" if args.batch_id else ""),
               file=sys.stderr)

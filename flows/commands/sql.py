@@ -195,6 +195,10 @@ def run(args) -> int:
             if args.file and not args.write and "read-only" in str(exc):
                 raise UsageError(f"{path} writes to the warehouse ({str(exc).splitlines()[0]})",
                                  fix="files run read-only; pass --write to let it write") from None
+            if args.file and isinstance(exc, (duckdb.ParserException, duckdb.CatalogException, duckdb.BinderException)):
+                # the user's own query: its mistake is one line, DuckDB's first
+                raise UsageError(f"{path}: {str(exc).splitlines()[0]}",
+                                 fix="fix the query (the warehouse's tables: docs/data-dictionary.md)") from None
             raise
         seconds = time.perf_counter() - t0
     finally:

@@ -67,3 +67,20 @@ def test_real_process_prints_no_traceback(places):
         assert p.returncode == 2, p.stderr
         assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert p.stdout == ""
+
+
+def test_a_users_own_query_and_an_empty_warehouse_are_one_line(tmp_path, capsys):
+    import duckdb
+
+    wh = tmp_path / "wh"
+    wh.mkdir()
+    duckdb.connect(str(wh / "ss2d.duckdb")).close()  # a warehouse database no ingest has written to
+    bad = tmp_path / "bad.sql"
+    for text, word in (("selec 1", "syntax error"), ("select * from no_such_table", "no_such_table")):
+        bad.write_text(text)
+        assert main(["sql", "--file", str(bad), "--no-refresh", "--warehouse", str(wh)]) == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and word in err and str(bad) in err and len(err.strip().splitlines()) == 1
+    assert main(["ingest", "--show-last", "--warehouse", str(wh)]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "no finished ingest run recorded" in err
