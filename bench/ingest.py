@@ -4,7 +4,7 @@ schema over the same files, in the same run.
     python bench/ingest.py BATCH_DIR [--workers 2] [--no-mcap] [--compression snappy] [--repeat 3]
     python bench/ingest.py BATCH_DIR --no-flow --interleave 5 [--no-mcap]   # the steadiest ratio
     python bench/ingest.py BATCH_DIR --no-flow --parquet-variants   # Parquet write options compared
-    python bench/ingest.py --make 30 --out /tmp/bench-batch     # a batch from the real files
+    python bench/ingest.py --make 30 --out /tmp/bench-batch --real DIR   # a batch from the real files in DIR
 
 Three measurements:
 
@@ -39,7 +39,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
 
-REAL = Path("/work/shared/data/real")
 #: The issue's goals: ingest CPU at most this many times the plain parse's.
 GOALS = {"mcap": 2.0, "no_mcap": 1.3}
 #: ``--scene-every`` (default ``pipeline.archive.SCENE_EVERY``), set by ``main``
@@ -51,12 +50,14 @@ def cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def make_batch(out: Path, n: int, seed: int = 0) -> Path:
+def make_batch(out: Path, n: int, real: Path, seed: int = 0) -> Path:
     """``n`` files: copies of the real Layout A files, each with a few rows dropped and one
-    value nudged, so that every sha256 differs (until ``ss2d simulate`` lands)."""
+    value nudged, so that every sha256 differs; ``real`` is the folder of real match CSV files."""
     rng = random.Random(seed)
     out.mkdir(parents=True, exist_ok=True)
-    sources = sorted(REAL.glob("*.csv"))
+    sources = sorted(real.glob("*.csv"))
+    if not sources:
+        raise SystemExit(f"--real {real}: no match CSV files there")
     texts = [s.read_text().splitlines() for s in sources]
     for i in range(n):
         lines = list(texts[i % len(texts)])
@@ -239,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("batch_dir", nargs="?", help="batch directory (default: --make into --out)")
     ap.add_argument("--make", type=int, default=0, help="generate a batch of N files from the real ones")
     ap.add_argument("--out", default=None, help="where --make writes (default a temporary directory)")
+    ap.add_argument("--real", type=Path, default=os.environ.get("SS2D_REAL_DATA"),
+                    help="folder of real match CSV files --make copies (default $SS2D_REAL_DATA)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-mcap", action="store_true")
     ap.add_argument("--compression", default=None, choices=["snappy", "zstd"])
@@ -263,7 +266,9 @@ def main(argv: list[str] | None = None) -> int:
         batch = Path(a.batch_dir)
     else:
         made = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="bench-batch-"))
-        batch = make_batch(made, a.make or 12)
+        if a.real is None:
+            ap.error("--make needs the real files: --real DIR (or $SS2D_REAL_DATA)")
+        batch = make_batch(made, a.make or 12, Path(a.real))
     files = sorted(p for p in batch.iterdir() if p.is_file())
     sample = files[: a.serial_files]
     print(f"batch {batch}: {len(files)} files, {sum(f.stat().st_size for f in files) / 1e6:.0f} MB; "

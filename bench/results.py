@@ -5,7 +5,7 @@ validation), scores every model and both baselines with ``training.evaluate`` on
 and writes the table to ``docs/results.md`` (and the full evaluation report to the warehouse).
 
     python bench/results.py --snapshot warehouse/snapshots/<id>         # e.g. a 200-game simulated batch
-    python bench/results.py --real /work/shared/data/real               # the three real matches
+    python bench/results.py --real DIR                                   # the three real matches in DIR
 
 ``--real`` builds a snapshot from the CSV files with each half of a match as its own pseudo-game:
 test = both halves of the last file (a held-out match), validation = the second half of the

@@ -4,12 +4,12 @@ Goal (issue 5): under 2 minutes and 4 GB of memory, output under 1.2x the featur
 prints the wide-table alternative (L x 184 floats copied per window) on a small sample, and the
 time of every ``sql/analysis`` query on the same warehouse.
 
-The lake is synthesized from the real games in ``/work/shared/data/real`` (perturbed copies:
+The lake is synthesized from the real games in ``--real DIR`` (perturbed copies:
 a per-game shift of every position, a few dropped rows so the gaps differ) written through
 ``pipeline.lake.write_frames`` into a temporary warehouse, with manifest rows. It is kept
 between runs (``--lake``) since writing 1000 partitions takes a while.
 
-    python bench/windows.py --games 1000 [--lake /tmp/ss2d-bench-1000] [--keep]
+    python bench/windows.py --games 1000 --real DIR [--lake /tmp/ss2d-bench-1000] [--keep]
 """
 
 from __future__ import annotations
@@ -38,7 +38,6 @@ from pipeline.gamefile import read_game  # noqa: E402
 from pipeline.lake import write_frames  # noqa: E402
 from pipeline.paths import Warehouse  # noqa: E402
 
-REAL = "/work/shared/data/real/*.csv"
 POSITION_FIELDS = ("x", "y")
 
 
@@ -62,7 +61,7 @@ def perturbed(table: pa.Table, rng: np.random.Generator) -> pa.Table:
     return t.filter(pa.array(keep))
 
 
-def synthesize_lake(root: Path, n_games: int, *, batches: int = 1, seed: int = 0, sources: str = REAL) -> Warehouse:
+def synthesize_lake(root: Path, n_games: int, *, sources: str, batches: int = 1, seed: int = 0) -> Warehouse:
     """A warehouse with ``n_games`` perturbed copies of the real games, spread over ``batches``."""
     wh = Warehouse(Path(root))
     games = [read_game(f) for f in sorted(glob.glob(sources))]
@@ -92,14 +91,14 @@ def synthesize_lake(root: Path, n_games: int, *, batches: int = 1, seed: int = 0
     return wh
 
 
-def ensure_lake(root: Path, n_games: int, batches: int) -> tuple[Warehouse, float]:
+def ensure_lake(root: Path, n_games: int, batches: int, real: Path) -> tuple[Warehouse, float]:
     marker = root / "bench-lake.json"
     want = {"games": n_games, "batches": batches}
     if marker.exists() and json.loads(marker.read_text()) == want:
         return Warehouse(root), 0.0
     shutil.rmtree(root, ignore_errors=True)
     t0 = time.perf_counter()
-    wh = synthesize_lake(root, n_games, batches=batches)
+    wh = synthesize_lake(root, n_games, batches=batches, sources=str(real / "*.csv"))
     marker.write_text(json.dumps(want))
     return wh, time.perf_counter() - t0
 
@@ -191,9 +190,13 @@ def main(argv=None) -> int:
     ap.add_argument("--batches", type=int, default=4)
     ap.add_argument("--lake", type=Path, help="lake root to (re)use (default /tmp/ss2d-bench-<games>)")
     ap.add_argument("--no-analysis", action="store_true", help="skip the analysis query timings")
+    ap.add_argument("--real", type=Path, default=os.environ.get("SS2D_REAL_DATA"),
+                    help="folder of real match CSV files the lake is synthesized from (default $SS2D_REAL_DATA)")
     args = ap.parse_args(argv)
+    if args.real is None:
+        ap.error("the lake is made from real games: --real DIR (or $SS2D_REAL_DATA)")
     root = args.lake or Path(f"/tmp/ss2d-bench-{args.games}")
-    wh, synth = ensure_lake(root, args.games, args.batches)
+    wh, synth = ensure_lake(root, args.games, args.batches, Path(args.real))
     lake_bytes = sum(p.stat().st_size for p in wh.frames.rglob("*.parquet"))
     print(f"lake: {args.games} games in {args.batches} batches, {lake_bytes / 1e9:.2f} GB Parquet "
           f"({'synthesized in %.0f s' % synth if synth else 'reused'}) at {root}")
