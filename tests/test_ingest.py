@@ -36,6 +36,15 @@ def run_flow(batch, root, address=None, **kw):
     return ingest(batch_dir=str(batch), warehouse_root=str(root), dask_address=address, **kw)
 
 
+def batch_rows(root: Path, batch_id: str) -> dict[str, dict]:
+    """The manifest rows of one batch, by file name."""
+    con = manifest.connect(Warehouse.at(root).database)
+    try:
+        return manifest.read_batch(con, batch_id)
+    finally:
+        con.close()
+
+
 def manifest_rows(root: Path) -> dict[str, dict]:
     con = manifest.connect(Warehouse.at(root).database)
     try:

@@ -24,7 +24,7 @@ def ingested(tmp_path_factory):
 
 
 def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
-    from flows.retrain import DECISIONS_TABLE, decide_rule, retrain
+    from flows.retrain import DECISIONS_TABLE, retrain
 
     root, split = ingested
     fast = dict(model="dnn1", lookback=5, epochs=4, max_minutes=1.0, split=split)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import sys
 
 from pipeline import options
 from pipeline.errors import UsageError

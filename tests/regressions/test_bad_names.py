@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 from pipeline import manifest
 from pipeline.paths import Warehouse
 from pipeline.problems import Reason
+from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files, good_name, good_variant
 
 BAD_NAMES = {
@@ -38,11 +39,7 @@ def test_bad_names_quarantine_their_file_and_the_batch_goes_on(ingest, tmp_path)
     for _ in range(2):  # and the same on a rerun: nothing failed, nothing retried forever
         report = ingest(batch, root)
         assert report["counts"]["failed"] == 0, report["problems"]
-        con = manifest.connect(Warehouse.at(root).database)
-        try:
-            rows = manifest.read_batch(con, "b")
-        finally:
-            con.close()
+        rows = batch_rows(root, "b")
         assert len(rows) == len(BAD_NAMES) + 3
         for name, why in BAD_NAMES.items():
             r = rows[name]

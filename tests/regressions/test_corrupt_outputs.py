@@ -13,15 +13,8 @@ import pyarrow.parquet as pq
 
 from pipeline import archive, integrity, manifest
 from pipeline.paths import Warehouse
+from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files, good_name, good_variant
-
-
-def _rows(root: Path) -> dict:
-    con = manifest.connect(Warehouse.at(root).database)
-    try:
-        return manifest.read_batch(con, "b")
-    finally:
-        con.close()
 
 
 def _doctor(root: Path, capsys) -> tuple[int, list[str]]:
@@ -40,7 +33,7 @@ def test_damaged_outputs_are_repaired_and_doctor_finds_them(ingest, tmp_path, ca
     bad_name, (_code, bad_data) = next((n, v) for n, v in bad_files().items() if n.endswith("_non_numeric.csv"))
     (batch / bad_name).write_bytes(bad_data)
     ingest(batch, root)
-    rows = _rows(root)
+    rows = batch_rows(root, "b")
     r0, r1, r2, r3 = (rows[good_name(i)] for i in range(4))
     assert r0["parquet_crc32"] == integrity.crc32_file(r0["parquet_path"])
     assert r0["mcap_crc32"] == integrity.crc32_file(r0["mcap_path"])
@@ -81,7 +74,7 @@ def test_damaged_outputs_are_repaired_and_doctor_finds_them(ingest, tmp_path, ca
     # re-ingest after removing the file repairs it
     assert c["repaired"] == 3 and c["unchanged"] == 1 and c["quarantined"] == 1, c
     assert {d["file"] for d in report["repaired"]} == {good_name(0), good_name(1), good_name(2), bad_name}
-    rows = _rows(root)
+    rows = batch_rows(root, "b")
     for i in range(2):
         r = rows[good_name(i)]
         assert r["status"] == "repaired"

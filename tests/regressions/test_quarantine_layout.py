@@ -11,6 +11,7 @@ from pathlib import Path
 
 from pipeline import manifest
 from pipeline.paths import LEGACY_REASON_SUFFIX, Warehouse
+from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files
 
 
@@ -24,11 +25,7 @@ def test_clashing_names_keep_their_copies_and_reasons_apart(ingest, tmp_path):
     report = ingest(batch, root)
     assert report["counts"]["quarantined"] == 3
     wh = Warehouse.at(root)
-    con = manifest.connect(wh.database)
-    try:
-        rows = manifest.read_batch(con, "b")
-    finally:
-        con.close()
+    rows = batch_rows(root, "b")
     for name, (code, _data) in zip(names, cases):
         q = Path(rows[name]["quarantine_path"])
         assert q == wh.quarantine_file("b", name)

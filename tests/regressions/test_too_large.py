@@ -10,10 +10,10 @@ import sys
 
 import pytest
 
-from pipeline import manifest
 from pipeline.gamefile import MAX_FILE_BYTES, read_game
 from pipeline.paths import REPO_ROOT, Warehouse
 from pipeline.problems import Reason
+from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import GOLDEN, good_name
 
 
@@ -39,11 +39,7 @@ def test_a_file_over_the_cap_is_quarantined_before_it_is_read(ingest, tmp_path):
     assert report["counts"]["ingested"] == 1 and report["counts"]["quarantined"] == 1
     assert report["quarantined_by_reason"] == {"too_large": 1}
     wh = Warehouse.at(root)
-    con = manifest.connect(wh.database)
-    try:
-        rows = manifest.read_batch(con, "b")
-    finally:
-        con.close()
+    rows = batch_rows(root, "b")
     r = rows[big]
     assert r["reason"] == Reason.TOO_LARGE.value and str(cap // 1000) in r["message"].replace(",", "")
     assert r["bytes"] == GOLDEN.stat().st_size and r["sha256"]
