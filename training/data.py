@@ -33,6 +33,7 @@ import pyarrow.compute as pc
 import torch
 
 from pipeline import schema
+from pipeline.features import feature_index
 from pipeline.snapshot import Snapshot
 
 SHAPES = ("sequence", "flat", "row")
@@ -211,15 +212,8 @@ def loader(ds: WindowDataset, batch_size: int, *, seed: int = 0, shuffle: bool =
     return torch.utils.data.DataLoader(ds, batch_sampler=sampler, collate_fn=lambda b: b, num_workers=num_workers)
 
 
-def _mirror_columns() -> tuple[list[int], list[int], list[int], list[int]]:
-    """Feature positions of every object's y, vy and body, and of its x and vx (the unknown flags)."""
-    from pipeline.features import feature_index
-
-    cols = {f: [feature_index(o, f) for o in schema.OBJECTS] for f in ("x", "y", "vx", "vy", "body")}
-    return cols["y"], cols["vy"], cols["body"], cols["x"] + cols["vx"]
-
-
-_Y, _VY, _BODY, _FLAGS = _mirror_columns()
+#: feature positions of every object's x, y, vx, vy and body (x and vx tell whether they are known)
+_X, _Y, _VX, _VY, _BODY = ([feature_index(o, f) for o in schema.OBJECTS] for f in ("x", "y", "vx", "vy", "body"))
 _UNKNOWN_V = schema.UNKNOWN_VELOCITY[0] / schema.SCALE["vx"]
 _UNKNOWN_BODY = schema.UNKNOWN_BODY / schema.SCALE["body"]
 
@@ -245,8 +239,8 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[
     f = flip.view(-1, *([1] * (x.dim() - 1)))
     from training.models import UNKNOWN_X_SCALED
 
-    pos_known = x[..., _FLAGS[:len(_Y)]] > UNKNOWN_X_SCALED + 1e-3
-    vel_known = x[..., _FLAGS[len(_Y):]] > _UNKNOWN_V + 1e-3
+    pos_known = x[..., _X] > UNKNOWN_X_SCALED + 1e-3
+    vel_known = x[..., _VX] > _UNKNOWN_V + 1e-3
     body_known = x[..., _BODY] > _UNKNOWN_BODY + 1e-3
     for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
         v = x[..., cols]

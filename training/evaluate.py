@@ -364,6 +364,24 @@ def bootstrap(result: EvalResult, methods: list[str], *, slice_: str = "pos_coun
     return out
 
 
+def noise_summary(result: EvalResult, models: list[str], reference: str = "last_seen") -> dict | None:
+    """What the report and ``ss2d evaluate`` say about noise, as plain data: each method's mean
+    error at pos_count >= 3 with its interval, each model's gain over ``reference`` with its
+    interval (and the first model's over the second), and per model the pos_count bins where it
+    is worse than ``reference``. None without models, without ``reference`` or without shared slots."""
+    if not models or reference not in result.errors:
+        return None
+    try:
+        boot = bootstrap(result, models + [reference])
+    except ValueError:
+        return None
+    return {"games": boot["games"], "confidence": boot["confidence"], "reference": reference,
+            "mean_pc_ge3": {m: boot["mean"][m].as_dict() for m in models + [reference]},
+            "gain_over_reference": {m: boot["gain"][(m, reference)].as_dict() for m in models},
+            "first_over_second": boot["gain"][(models[0], models[1])].as_dict() if len(models) >= 2 else None,
+            "worse_bins": {m: [r for r in never_worse(result, m, reference) if r["ok"] is False] for m in models}}
+
+
 def never_worse(result: EvalResult, method: str, reference: str = "last_seen", *, tolerance: float = 0.0) -> list[dict]:
     """Per pos_count bin (known opponents, scope ``all``): ``method``'s and ``reference``'s mean
     error and whether ``method`` is not worse (within ``tolerance`` metres)."""

@@ -10,7 +10,7 @@ import re
 from pathlib import Path
 
 from training import figures
-from training.evaluate import DIST_LABELS, PC_LABELS, EvalResult, bootstrap, headline, never_worse
+from training.evaluate import DIST_LABELS, PC_LABELS, EvalResult, headline, noise_summary
 
 
 def _f(v, digits=2):
@@ -69,25 +69,20 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
 
 def noise_section(result: EvalResult, models: list[str], reference: str = "last_seen") -> list[str]:
     """Bootstrap intervals over test games (each model, the reference, the gains) and, per model,
-    the pos_count bins where it is worse than ``reference``."""
-    if not models or reference not in result.errors:
+    the pos_count bins where it is worse than ``reference`` (``training.evaluate.noise_summary``)."""
+    n = noise_summary(result, models, reference)
+    if n is None:
         return []
-    try:
-        boot = bootstrap(result, models + [reference])
-    except ValueError:
-        return []
-    L = ["", f"## Noise: {100 * boot['confidence']:.0f} % intervals, paired bootstrap over {boot['games']} games", "",
+    L = ["", f"## Noise: {100 * n['confidence']:.0f} % intervals, paired bootstrap over {n['games']} games", "",
          "| method | mean pc>=3 | interval | gain over last-seen | interval |", "|---|---|---|---|---|"]
-    for m in models + [reference]:
-        i = boot["mean"][m]
-        g = boot["gain"].get((m, reference))
-        L.append(f"| {m} | {_f(i.value, 3)} | [{_f(i.lo, 3)}, {_f(i.hi, 3)}] | "
-                 + ("- | - |" if g is None else f"{100 * g.value:.1f} % | [{100 * g.lo:.1f}, {100 * g.hi:.1f}] % |"))
-    if len(models) >= 2:
-        g = boot["gain"][(models[0], models[1])]
-        L += ["", f"Gain of {models[0]} over {models[1]}: {100 * g.value:.1f} % [{100 * g.lo:.1f}, {100 * g.hi:.1f}]."]
-    for m in models:
-        worse = [r for r in never_worse(result, m, reference) if r["ok"] is False]
+    for m, i in n["mean_pc_ge3"].items():
+        g = n["gain_over_reference"].get(m)
+        L.append(f"| {m} | {_f(i['value'], 3)} | [{_f(i['lo'], 3)}, {_f(i['hi'], 3)}] | "
+                 + ("- | - |" if g is None else f"{100 * g['value']:.1f} % | [{100 * g['lo']:.1f}, {100 * g['hi']:.1f}] % |"))
+    g = n["first_over_second"]
+    if g is not None:
+        L += ["", f"Gain of {models[0]} over {models[1]}: {100 * g['value']:.1f} % [{100 * g['lo']:.1f}, {100 * g['hi']:.1f}]."]
+    for m, worse in n["worse_bins"].items():
         L += ["", f"{m} against {reference} per pos_count bin: " + (
             "not worse in any bin." if not worse else
             "worse in " + ", ".join(f"{r['pos_count_bin']} ({_f(r[m])} vs {_f(r[reference])} m)" for r in worse) + ".")]

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from pipeline import schema
-from training.data import Windows, gather
+from training.data import Windows
 from training.evaluate import POS_COUNT_BINS, PC_LABELS
 from training.models import N_BLEND, Denoiser
 
@@ -45,14 +45,11 @@ def fit_blend(model: Denoiser, features: np.ndarray, windows: Windows, *, device
     """Per pos_count bin weights fitted on ``windows`` (the validation games) for ``model``
     (served without a blend while fitting). Returns ``{"weights": [N_BLEND floats], "bins":
     [{bin, n, weight, model, last_seen, served}]}`` with the mean errors in metres."""
-    from training.baselines import last_seen
-    from training.evaluate import predict_model
+    from training.evaluate import predict_baseline, predict_model
 
     model.set_blend(None)
     pred = predict_model(model, features, windows, device=device, batch_size=batch_size).reshape(-1, N_OPP, 2)
-    noisy = np.concatenate([last_seen(gather(features, windows.end_rows[i:i + 8192], windows.lookback))
-                            for i in range(0, len(windows), 8192)]) if len(windows) else np.zeros((0, 2 * N_OPP))
-    noisy = noisy.reshape(-1, N_OPP, 2)
+    noisy = predict_baseline("last_seen", features, windows).reshape(-1, N_OPP, 2)
     truth = windows.targets.reshape(-1, N_OPP, 2).astype(np.float64)
     pc = windows.pos_count
     weights, bins = np.ones(N_BLEND), []

@@ -56,19 +56,14 @@ def run(args) -> int:
 
 def noise(res, models: list[str]) -> dict:
     """Bootstrap intervals over the scored games and each model's bins worse than last-seen."""
-    from training.evaluate import bootstrap, never_worse
+    from training.evaluate import noise_summary
 
-    if not models or "last_seen" not in res.errors:
+    n = noise_summary(res, models)
+    if n is None:
         return {}
-    try:
-        boot = bootstrap(res, models + ["last_seen"])
-    except ValueError:
-        return {}
-    return {"bootstrap": {"games": boot["games"], "confidence": boot["confidence"],
-                          "mean_pc_ge3": {k: v.as_dict() for k, v in boot["mean"].items()},
-                          "gain_over_last_seen": {m: boot["gain"][(m, "last_seen")].as_dict() for m in models}},
-            "worse_than_last_seen": {m: [r["pos_count_bin"] for r in never_worse(res, m) if r["ok"] is False]
-                                     for m in models}}
+    return {"bootstrap": {"games": n["games"], "confidence": n["confidence"], "mean_pc_ge3": n["mean_pc_ge3"],
+                          "gain_over_last_seen": n["gain_over_reference"]},
+            "worse_than_last_seen": {m: [r["pos_count_bin"] for r in rows] for m, rows in n["worse_bins"].items()}}
 
 
 def _m(v) -> str:

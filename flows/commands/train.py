@@ -12,10 +12,9 @@ from training.models import ARCHITECTURES, SPLIT_RESIDUAL_SCALE, TARGETS
 from training.train import BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, TrainConfig
 
 
-#: CLI option -> TrainConfig field; an option left out takes the TrainConfig default (the benchmarked recipe)
-TRAIN_OPTIONS = ("model", "lookback", "target", "dnn_window", "batch_size", "lr", "schedule", "residual_scale",
-                 "weight_decay", "unknown_weight", "mirror", "epochs", "patience", "eval_batches", "val_windows",
-                 "max_minutes", "budget_clock", "serve", "seed", "device", "run_id")
+#: the options that set a TrainConfig field of the same name (dest); one left out takes the
+#: TrainConfig default (the benchmarked recipe)
+TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig)) - {"snapshot", "warehouse"}
 
 
 def run_train(args) -> int:
@@ -40,7 +39,7 @@ def run_train(args) -> int:
         cfg.progress = not args.quiet
         cfg.num_threads = args.threads or cfg.num_threads
     else:
-        given = {k: getattr(args, k) for k in TRAIN_OPTIONS if getattr(args, k) is not None}
+        given = {k: v for k, v in vars(args).items() if k in TRAIN_FIELDS and v is not None}
         if given.get("residual_scale") == 0:
             given["residual_scale"] = None
         cfg = TrainConfig(snapshot=args.snapshot, warehouse=args.warehouse, num_threads=args.threads,
