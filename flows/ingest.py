@@ -192,7 +192,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
     """A file a killed run already finished keeps the status that run gave it, so that
     kill + re-run ends in the same manifest as one clean run."""
     if (result["status"] == "unchanged" and known and known.get("flow_run_id") in interrupted
-            and known.get("status") in ("ingested", "replaced", "repaired")):
+            and known.get("status") in manifest.WRITTEN_STATUSES):
         result["status"] = known["status"]
     return result
 
@@ -396,7 +396,7 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
     worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
     bytes_in = sum(r.get("bytes") or 0 for r in results)
     rows = sum(r.get("rows") or 0 for r in results if r["status"] in manifest.STORED_STATUSES)
-    processed = [r for r in results if r["status"] in ("ingested", "replaced", "repaired")]
+    processed = [r for r in results if r["status"] in manifest.WRITTEN_STATUSES]
     return {
         "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
         "files_seen": len(results), "counts": {s: counts.get(s, 0) for s in manifest.ALL_STATUSES},

@@ -47,6 +47,8 @@ MANIFEST_TABLE = "manifest"
 STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
 #: The statuses of a file whose game is in the lake (``sql/staging/stg_games.sql`` lists the same).
 STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
+#: the stored statuses of a run that wrote the file's outputs (not ``unchanged``)
+WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s != "unchanged")
 MANIFEST_KEY = ("batch_id", "source_name")
 
 
