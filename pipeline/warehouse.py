@@ -45,9 +45,9 @@ import pyarrow as pa
 from pipeline import db, manifest, schema
 from pipeline.errors import UsageError
 from pipeline.paths import SQL_DIR, SNAPSHOT_WINDOWS, Warehouse
+from pipeline.sqlfiles import PLACEHOLDER, render  # noqa: F401  (re-exported: W.render)
 
 LAYERS = ("staging", "intermediate")
-PLACEHOLDER = re.compile(r"\{\{\s*(\w+)\s*\}\}")
 MATERIALIZED = re.compile(r"^--\s*materialized:\s*(\w+)", re.M)
 GENERATED_NOTE = "-- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit."
 
@@ -66,15 +66,6 @@ CELLS_GAMES_PER_QUERY = 100
 def sql_type(t: pa.DataType) -> str:
     return {pa.int16(): "smallint", pa.int32(): "integer", pa.float32(): "float", pa.int8(): "tinyint",
             pa.int64(): "bigint", pa.string(): "varchar", pa.float64(): "double"}[t]
-
-
-def render(text: str, **params) -> str:
-    """Fill ``{{ name }}`` placeholders; a placeholder without a value is an error."""
-    def sub(m):
-        if m.group(1) not in params:
-            raise KeyError(f"SQL template needs a value for {{{{ {m.group(1)} }}}}")
-        return str(params[m.group(1)])
-    return PLACEHOLDER.sub(sub, text)
 
 
 def quote_path(p: str | Path) -> str:
