@@ -28,6 +28,10 @@ ENV_ROOT = "SS2D_WAREHOUSE"
 FRAMES_PARTITION = "lake/frames/batch_id={batch_id}/game_id={game_id}"
 FRAMES_FILE = "part-0.parquet"
 ARCHIVE_FILE = "archive/batch_id={batch_id}/{game_id}.mcap"
+#: A model's estimates of one game, for Foxglove beside the game's archive (issue 12). Kept in
+#: its own tree, not under ``archive/``: a re-ingest removes every file there that the manifest
+#: does not reference.
+PREDICTIONS_FILE = "predictions/model_id={model_id}/batch_id={batch_id}/{game_id}.mcap"
 QUARANTINE_DIR = "quarantine/batch_id={batch_id}"
 #: A rejected file's byte-for-byte copy, and (apart, so that no input name can clash with a
 #: reason: ``x.csv`` and ``x.csv.json`` may both be inputs) the JSON that says why.
@@ -143,6 +147,9 @@ class Warehouse:
     def archive_file(self, batch_id: str, game_id: str) -> Path:
         check_id("batch id", batch_id)
         return self.root / ARCHIVE_FILE.format(batch_id=batch_id, game_id=game_id)
+
+    def predictions_file(self, model_id: str, batch_id: str, game_id: str) -> Path:
+        return self.root / PREDICTIONS_FILE.format(model_id=model_id, batch_id=batch_id, game_id=game_id)
 
     def quarantine_dir(self, batch_id: str) -> Path:
         check_id("batch id", batch_id)
