@@ -174,6 +174,8 @@ class EvalResult:
     metrics: list[dict]
     methods: list[Method] = field(default_factory=list)
     seconds: float = 0.0
+    #: per method, the (n, 22) positions the errors were computed from (NaN = no answer)
+    predictions: dict[str, np.ndarray] = field(default_factory=dict)
 
     def metric(self, method: str, slice_: str = "pos_count_ge3", scope: str = "all", stat: str = "mean",
                pos_count_bin: str | None = None, distance_bin: str | None = None):
@@ -201,15 +203,21 @@ def default_methods(models: dict | None = None, *, baselines=("last_seen", "kine
     return out
 
 
-def evaluate_windows(features: np.ndarray, windows: Windows, methods: list[Method], *, device: str = "cpu") -> dict[str, np.ndarray]:
-    errors = {}
+def predict_windows(features: np.ndarray, windows: Windows, methods: list[Method], *, device: str = "cpu") -> dict[str, np.ndarray]:
+    """Per method, its (n, 22) positions on the windows."""
+    preds = {}
     for m in methods:
         if m.kind == "baseline":
-            pred = predict_baseline(m.name, features, windows)
+            preds[m.name] = predict_baseline(m.name, features, windows)
         else:
-            pred = predict_model(m.model, features, windows, lookback=m.lookback, device=device)
-        errors[m.name] = position_errors(pred, windows.targets)
-    return errors
+            preds[m.name] = predict_model(m.model, features, windows, lookback=m.lookback, device=device)
+    return preds
+
+
+def evaluate_windows(features: np.ndarray, windows: Windows, methods: list[Method], *, device: str = "cpu") -> dict[str, np.ndarray]:
+    """Per method, its (n, 11) errors on the windows."""
+    preds = predict_windows(features, windows, methods, device=device)
+    return {name: position_errors(p, windows.targets) for name, p in preds.items()}
 
 
 def evaluate_snapshot(snapshot: Snapshot, methods: list[Method], *, split: str = "test", lookback: int | None = None,
@@ -228,11 +236,12 @@ def evaluate_snapshot(snapshot: Snapshot, methods: list[Method], *, split: str =
     windows = load_windows(snapshot, split, lookback)
     if len(windows) == 0:
         raise ValueError(f"snapshot {snapshot.snapshot_id}: no {split} windows of lookback {lookback}")
-    errors = evaluate_windows(snapshot.features, windows, methods, device=device)
+    preds = predict_windows(snapshot.features, windows, methods, device=device)
+    errors = {name: position_errors(p, windows.targets) for name, p in preds.items()}
     observer = window_observers(snapshot, windows)
     return EvalResult("e" + uuid.uuid4().hex[:12], source_kind, source_id or snapshot.snapshot_id, snapshot.snapshot_id,
                       split, lookback, windows, errors, summarize(errors, windows, observer=observer), methods,
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0, preds)
 
 
 def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
@@ -276,13 +285,27 @@ def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
         con.close()
 
 
-def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=(5, 10, 15)) -> Path:
+#: the window sets of the snapshots built to score a batch or a game
+EVAL_LOOKBACKS = (5, 10, 15)
+
+
+def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=EVAL_LOOKBACKS) -> Path:
     """An evaluation snapshot of one ingested batch (every game of it in ``test``), built by the
     warehouse's snapshot builder (so it is recorded like any other snapshot)."""
     from pipeline.snapshot_build import build_snapshot
 
     res = build_snapshot(warehouse, batches=[batch_id], lookbacks=tuple(lookbacks),
                          split={"method": "batch", "test_batches": [batch_id]})
+    return res.path
+
+
+def game_snapshot(warehouse: Warehouse, game_id: str, *, lookbacks=EVAL_LOOKBACKS) -> Path:
+    """An evaluation snapshot of one ingested game (in ``test``), built like ``batch_snapshot``."""
+    from pipeline.snapshot_build import build_snapshot
+    from pipeline.splits import SplitSpec
+
+    res = build_snapshot(warehouse, games=[game_id], lookbacks=tuple(lookbacks),
+                         split=SplitSpec(method="games", test_games=(game_id,)))
     return res.path
 
 
