@@ -1,0 +1,314 @@
+"""A model's predictions of one game as an MCAP file that opens in Foxglove beside the game's archive.
+
+One file per (model, game): ``Warehouse.predictions_file(model_id, batch_id, game_id)``. The
+file holds one message per *scored cycle* (a cycle the evaluation scored: the last row of one of
+its windows) on each of three channels, named after the model (``topics``):
+
+``/denoised/<model>``
+    ``ss2d.World`` (the archive's world schema, ``pipeline.archive.world_descriptor``): the
+    model's estimate of every opponent in ``x`` and ``y``; every other value is NaN (unknown):
+    the model estimates the opponents' positions only, and the archive's ``/noisy`` and
+    ``/accurate`` already hold the rest of the game.
+``/scene/<model>``
+    ``foxglove.SceneUpdate`` (Foxglove's own descriptors, ``foxglove_schemas_protobuf``): one
+    entity ``opp<u>`` per opponent on the archive's noisy pitch, drawn the way the archive's
+    ``/scene`` draws it (x right, y down as rcssmonitor does, frame ``pitch``): the true
+    position (a white cube), the noisy/last-seen position (an orange sphere), the model's
+    estimate (a magenta sphere) and a line from the estimate to the truth coloured by the error
+    (``error_color``: green at 0 m to red at ``ERROR_SCALE_M`` and beyond). A forgotten
+    opponent (no noisy position) shows the estimate only. The entities live ``SCENE_LIFETIME_NS``
+    so that they vanish where scoring stops (stoppages, the first rows of a sequence).
+``/errors/<model>``
+    ``ss2d.Errors`` as JSON (``ERRORS_SCHEMA``): per opponent the error in metres and the
+    pos_count, and the mean error over the opponents the headline slice holds (pos_count >= the
+    evaluation's ``HEADLINE_POS_COUNT``), for Foxglove's Plot panel, e.g.
+    ``/errors/<model>.opponents[:]{unum==5}.error_m`` and ``/errors/<model>.headline_mean_m``.
+
+Log time is the archive's for the same cycle (``pipeline.archive.time_base_ns`` of the game's
+kick-off and first cycle, plus ``cycle * CYCLE_NS``), so the two files line up in Foxglove. A
+metadata record ``ss2d.predictions`` carries the provenance (model id, snapshot id, evaluation
+id, game, batch). This module lays the file out; what goes in it (the estimates and errors the
+evaluation scored) comes from ``training.predictions``.
+
+Examples
+--------
+>>> topics("r1")["scene"]
+'/scene/r1'
+>>> error_color(0.0)[:2], error_color(ERROR_SCALE_M)[:2]
+((0.0, 1.0), (1.0, 0.0))
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline import archive, schema
+from pipeline.atomic import atomic_path
+from pipeline.paths import REPO_ROOT, Warehouse
+
+N_OPP = schema.N_PLAYERS
+#: channel topics of a model's file; ``{model}`` is the model id (the registry's run id)
+TOPICS = {"denoised": "/denoised/{model}", "scene": "/scene/{model}", "errors": "/errors/{model}"}
+ERRORS_SCHEMA_NAME = "ss2d.Errors"
+#: the ``/errors/<model>`` message; a missing value (no estimate, no truth, no opponent in the
+#: headline slice) is null
+ERRORS_SCHEMA = {
+    "title": ERRORS_SCHEMA_NAME,
+    "type": "object",
+    "properties": {
+        "cycle": {"type": "integer"},
+        "opponents": {"type": "array", "items": {
+            "type": "object",
+            "properties": {"unum": {"type": "integer"},
+                           "error_m": {"type": ["number", "null"], "description": "estimate - truth, metres"},
+                           "pos_count": {"type": ["integer", "null"],
+                                         "description": "the observer's pos_count; null: forgotten"}}}},
+        "headline_mean_m": {"type": ["number", "null"],
+                            "description": "mean error of the opponents with pos_count >= headline_pos_count"},
+        "headline_n": {"type": "integer"},
+        "headline_pos_count": {"type": "integer"},
+    },
+}
+PROVENANCE_RECORD = "ss2d.predictions"
+#: an error of ERROR_SCALE_M metres or more draws the estimate-to-truth line fully red
+ERROR_SCALE_M = 10.0
+#: scene entities expire two cycles after their message, so none outlives the scored cycles
+SCENE_LIFETIME_NS = 2 * archive.CYCLE_NS
+#: colours (r, g, b, a) and sizes (metres) of the scene's primitives
+COLORS = {"truth": (1.0, 1.0, 1.0, 0.9), "noisy": (1.0, 0.55, 0.0, 0.8), "estimate": (1.0, 0.0, 1.0, 1.0)}
+SIZES = {"truth": 0.9, "noisy": 0.9, "estimate": 1.1, "line": 0.25}
+#: the Foxglove layout shipped in the repository; ``MODEL_PLACEHOLDER`` stands for the model in its topics
+LAYOUT_FILE = REPO_ROOT / "docs" / "foxglove" / "ss2d-layout.json"
+MODEL_PLACEHOLDER = "MODEL"
+
+
+def topics(model: str) -> dict[str, str]:
+    """The three topics of ``model``'s file."""
+    return {k: t.format(model=model) for k, t in TOPICS.items()}
+
+
+def error_color(error_m: float) -> tuple[float, float, float, float]:
+    """Green (0 m) through yellow to red (``ERROR_SCALE_M`` and beyond)."""
+    t = min(max(float(error_m) / ERROR_SCALE_M, 0.0), 1.0)
+    return (min(1.0, 2.0 * t), min(1.0, 2.0 * (1.0 - t)), 0.0, 1.0)
+
+
+@dataclass
+class GamePredictions:
+    """What a model made of one game, per scored cycle (``n`` cycles, increasing), in metres.
+
+    ``estimate``, ``truth`` and ``noisy`` are ``(n, 11, 2)`` (x, y) of opponents 1..11, NaN
+    where there is none (``noisy``: the last-seen position, NaN where forgotten); ``errors``
+    ``(n, 11)`` the evaluation's errors; ``pos_count`` ``(n, 11)``, NaN = forgotten;
+    ``headline_mean`` ``(n,)`` the mean error over the opponents with pos_count >=
+    ``headline_pos_count`` (NaN where none)."""
+
+    model: str
+    game_id: str
+    batch_id: str
+    cycles: np.ndarray
+    estimate: np.ndarray
+    truth: np.ndarray
+    noisy: np.ndarray
+    errors: np.ndarray
+    pos_count: np.ndarray
+    headline_mean: np.ndarray
+    headline_pos_count: int
+    provenance: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.cycles)
+        for name, shape in (("estimate", (n, N_OPP, 2)), ("truth", (n, N_OPP, 2)), ("noisy", (n, N_OPP, 2)),
+                            ("errors", (n, N_OPP)), ("pos_count", (n, N_OPP)), ("headline_mean", (n,))):
+            if np.shape(getattr(self, name)) != shape:
+                raise ValueError(f"{self.game_id}: {name} has shape {np.shape(getattr(self, name))}, not {shape}")
+        if n > 1 and not np.all(np.diff(self.cycles) > 0):
+            raise ValueError(f"{self.game_id}: scored cycles must increase")
+
+
+def game_time_base(warehouse: Warehouse, batch_id: str, game_id: str) -> int:
+    """The log time of cycle 0 in the game's archive: ``archive.time_base_ns`` of the kick-off
+    (the frames partition's provenance) and the first cycle of the frames, as ``write_archive``
+    computes it from the same table."""
+    import pyarrow.parquet as pq
+
+    from pipeline import lake
+    from pipeline.errors import UsageError
+
+    path = warehouse.frames_file(batch_id, game_id)
+    if not path.exists():
+        raise UsageError(f"game {game_id} of batch {batch_id} is not in the warehouse {warehouse.root} "
+                         f"(no {path.name} in its frames partition)", fix="ingest its batch first: ss2d ingest")
+    cycles = pq.read_table(path, columns=["cycle"]).column("cycle")
+    first = int(cycles[0].as_py()) if len(cycles) else 0
+    return archive.time_base_ns(lake.read_provenance(path).get("kickoff_time") or None, first)
+
+
+# ----------------------------------------------------------------------------------------
+# messages
+
+
+def world_messages(preds: GamePredictions) -> list[bytes]:
+    """One ``ss2d.World`` per scored cycle: the opponents' estimated x, y; NaN elsewhere."""
+    cls = archive.message_class(archive.WORLD_SCHEMA_NAME)
+    opp = [schema.OBJECTS.index(f"opp{u}") for u in range(1, N_OPP + 1)]
+    cube = np.full((len(preds.cycles), schema.N_OBJECTS, len(schema.FIELDS)), np.nan, dtype=np.float32)
+    cube[:, opp, schema.FIELDS.index("x")] = preds.estimate[..., 0]
+    cube[:, opp, schema.FIELDS.index("y")] = preds.estimate[..., 1]
+    out = []
+    for i, cycle in enumerate(preds.cycles):
+        m = cls(cycle=int(cycle))
+        for j, f in enumerate(schema.FIELDS):
+            getattr(m, f).extend(cube[i, :, j].tolist())
+        out.append(m.SerializeToString())
+    return out
+
+
+def _pose(pb, x: float, y: float):
+    # the archive's /scene convention: y down, as rcssmonitor draws the pitch
+    return pb["Pose"](position=pb["Vector3"](x=float(x), y=-float(y), z=0.0),
+                      orientation=pb["Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
+
+
+def _color(pb, rgba) -> object:
+    r, g, b, a = rgba
+    return pb["Color"](r=r, g=g, b=b, a=a)
+
+
+def _foxglove():
+    from foxglove_schemas_protobuf import (Color_pb2, CubePrimitive_pb2, KeyValuePair_pb2, LinePrimitive_pb2,
+                                           Point3_pb2, Pose_pb2, Quaternion_pb2, SceneEntity_pb2, SceneUpdate_pb2,
+                                           SpherePrimitive_pb2, Vector3_pb2)
+
+    return {"Color": Color_pb2.Color, "Cube": CubePrimitive_pb2.CubePrimitive, "KeyValue": KeyValuePair_pb2.KeyValuePair,
+            "Line": LinePrimitive_pb2.LinePrimitive, "Point3": Point3_pb2.Point3, "Pose": Pose_pb2.Pose,
+            "Quaternion": Quaternion_pb2.Quaternion, "Entity": SceneEntity_pb2.SceneEntity,
+            "SceneUpdate": SceneUpdate_pb2.SceneUpdate, "Sphere": SpherePrimitive_pb2.SpherePrimitive,
+            "Vector3": Vector3_pb2.Vector3}
+
+
+def _known(v) -> bool:
+    return bool(np.all(np.isfinite(v)))
+
+
+def scene_message(preds: GamePredictions, i: int, time_ns: int) -> bytes:
+    """The ``foxglove.SceneUpdate`` of scored cycle ``i``: one entity per opponent."""
+    pb = _foxglove()
+    sec, nsec = divmod(int(time_ns), 1_000_000_000)
+    update = pb["SceneUpdate"]()
+    for u in range(1, N_OPP + 1):
+        k = u - 1
+        est, truth, noisy = preds.estimate[i, k], preds.truth[i, k], preds.noisy[i, k]
+        forgotten = bool(np.isnan(preds.pos_count[i, k]))
+        err = float(preds.errors[i, k])
+        e = update.entities.add(frame_id=archive.FRAME_ID, id=f"opp{u}", frame_locked=False)
+        e.timestamp.seconds, e.timestamp.nanos = sec, nsec
+        e.lifetime.FromNanoseconds(SCENE_LIFETIME_NS)
+        e.metadata.append(pb["KeyValue"](key="error_m", value="" if np.isnan(err) else f"{err:.2f}"))
+        e.metadata.append(pb["KeyValue"](key="pos_count", value="" if forgotten else str(int(preds.pos_count[i, k]))))
+        if _known(est):
+            s = SIZES["estimate"]
+            e.spheres.append(pb["Sphere"](pose=_pose(pb, *est), size=pb["Vector3"](x=s, y=s, z=s),
+                                          color=_color(pb, COLORS["estimate"])))
+        if forgotten:
+            continue  # the estimate only
+        if _known(truth):
+            s = SIZES["truth"]
+            e.cubes.append(pb["Cube"](pose=_pose(pb, *truth), size=pb["Vector3"](x=s, y=s, z=s),
+                                      color=_color(pb, COLORS["truth"])))
+        if _known(noisy):
+            s = SIZES["noisy"]
+            e.spheres.append(pb["Sphere"](pose=_pose(pb, *noisy), size=pb["Vector3"](x=s, y=s, z=s),
+                                          color=_color(pb, COLORS["noisy"])))
+        if _known(est) and _known(truth) and not np.isnan(err):
+            a, b = _pose(pb, *est).position, _pose(pb, *truth).position
+            e.lines.append(pb["Line"](type=pb["Line"].LINE_STRIP, pose=_pose(pb, 0.0, 0.0), thickness=SIZES["line"],
+                                      scale_invariant=False, points=[pb["Point3"](x=a.x, y=a.y, z=0.0),
+                                                                     pb["Point3"](x=b.x, y=b.y, z=0.0)],
+                                      color=_color(pb, error_color(err))))
+    return update.SerializeToString()
+
+
+def _num(v):
+    return None if v is None or np.isnan(v) else float(v)
+
+
+def errors_message(preds: GamePredictions, i: int) -> bytes:
+    """The ``ss2d.Errors`` JSON of scored cycle ``i``."""
+    pc = preds.pos_count[i]
+    msg = {"cycle": int(preds.cycles[i]),
+           "opponents": [{"unum": u, "error_m": _num(preds.errors[i, u - 1]),
+                          "pos_count": None if np.isnan(pc[u - 1]) else int(pc[u - 1])} for u in range(1, N_OPP + 1)],
+           "headline_mean_m": _num(preds.headline_mean[i]),
+           "headline_n": int(np.sum(~np.isnan(pc) & (np.nan_to_num(pc, nan=-1) >= preds.headline_pos_count)
+                                    & ~np.isnan(preds.errors[i]))),
+           "headline_pos_count": int(preds.headline_pos_count)}
+    return json.dumps(msg, separators=(",", ":")).encode()
+
+
+def _file_descriptor_set(descriptor) -> bytes:
+    """A ``FileDescriptorSet`` of a message type's file and every file it imports."""
+    from google.protobuf import descriptor_pb2
+
+    fs, seen = descriptor_pb2.FileDescriptorSet(), set()
+
+    def add(fd) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        fd.CopyToProto(fs.file.add())
+
+    add(descriptor.file)
+    return fs.SerializeToString()
+
+
+# ----------------------------------------------------------------------------------------
+# the file
+
+
+def write_predictions(preds: GamePredictions, path: str | Path, *, time_base_ns: int) -> dict:
+    """Write ``preds`` to ``path`` atomically (``mcap``'s writer, zstd chunks). Returns
+    ``{"path", "bytes", "messages": {topic: n}}``."""
+    from mcap.writer import CompressionType, Writer
+
+    path = Path(path)
+    names = topics(preds.model)
+    times = [int(time_base_ns + int(c) * archive.CYCLE_NS) for c in preds.cycles]
+    worlds = world_messages(preds)
+    scene_type = _foxglove()["SceneUpdate"]
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library=f"ss2d-denoise {schema.PIPELINE_VERSION}")
+        world_schema = w.register_schema(archive.WORLD_SCHEMA_NAME, "protobuf", archive.world_descriptor())
+        scene_schema = w.register_schema(scene_type.DESCRIPTOR.full_name, "protobuf",
+                                         _file_descriptor_set(scene_type.DESCRIPTOR))
+        errors_schema = w.register_schema(ERRORS_SCHEMA_NAME, "jsonschema", json.dumps(ERRORS_SCHEMA).encode())
+        meta = {"model": preds.model, "game_id": preds.game_id}
+        ch = {"denoised": w.register_channel(names["denoised"], "protobuf", world_schema, {**meta, "world": "denoised"}),
+              "scene": w.register_channel(names["scene"], "protobuf", scene_schema, meta),
+              "errors": w.register_channel(names["errors"], "json", errors_schema,
+                                           {**meta, "headline_pos_count": str(preds.headline_pos_count)})}
+        for i, t in enumerate(times):
+            for key, data in (("denoised", worlds[i]), ("scene", scene_message(preds, i, t)),
+                              ("errors", errors_message(preds, i))):
+                w.add_message(ch[key], log_time=t, data=data, publish_time=t, sequence=i)
+        w.add_metadata(PROVENANCE_RECORD, {k: "" if v is None else str(v) for k, v in
+                                           {"model_id": preds.model, "game_id": preds.game_id,
+                                            "batch_id": preds.batch_id, "pipeline_version": schema.PIPELINE_VERSION,
+                                            **preds.provenance}.items()})
+        w.finish()
+    return {"path": str(path), "bytes": path.stat().st_size, "messages": {t: len(times) for t in names.values()}}
+
+
+def layout_for(model: str) -> dict:
+    """The repository's Foxglove layout (``LAYOUT_FILE``) with ``model``'s topics."""
+    text = LAYOUT_FILE.read_text()
+    for t in TOPICS.values():
+        text = text.replace(t.format(model=MODEL_PLACEHOLDER), t.format(model=model))
+    return json.loads(text)
