@@ -22,6 +22,7 @@ COMMANDS = [
     "flows.commands.inspect",
     "flows.commands.train",
     "flows.commands.evaluate",
+    "flows.commands.predict",
     "flows.commands.ingest",
     "flows.commands.server",
     "flows.commands.sql",

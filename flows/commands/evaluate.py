@@ -22,14 +22,13 @@ def run(args) -> int:
     reg = Registry(wh.root)
     refs = args.model or (["champion"] if reg.champion() else [])
     methods = [] if args.no_baselines else [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
-    for ref in refs:
-        model, cfg = reg.load(ref)
-        name = ref if ref not in ("champion", "latest") else f"{cfg['model']}:{cfg['run_id'][-6:]}"
-        methods.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
-                              model, int(cfg["lookback"]), cfg["run_id"]))
+    methods += model_methods(reg, refs)
     if not methods:
         raise UsageError("nothing to score (no --model, no champion, --no-baselines)",
                          fix="pass --model RUN or leave the baselines on")
+    if args.archive and not any(m.kind == "model" for m in methods):
+        raise UsageError("--archive writes a model's predictions, and no model is scored",
+                         fix="pass --model RUN (or promote a champion)")
     if args.batch:
         snap = open_snapshot(batch_snapshot(wh, args.batch))
         res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="batch",
@@ -47,11 +46,28 @@ def run(args) -> int:
                                                         "mean_pc_ge3": res.metric(m.name)}})
     out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
            "headline": headline(res), **noise(res, [m.name for m in methods if m.kind == "model"])}
+    if args.archive:
+        from training.predictions import write_game_predictions
+
+        out["predictions"] = [p["path"] for p in write_game_predictions(res, snap, wh, methods)]
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
         print(format_headline(out))
     return 0
+
+
+def model_methods(reg, refs: list[str]) -> list:
+    """A scored ``Method`` per model reference (run id, prefix, ``champion``, ``latest``)."""
+    from training.evaluate import Method
+
+    out = []
+    for ref in refs:
+        model, cfg = reg.load(ref)
+        name = ref if ref not in ("champion", "latest") else f"{cfg['model']}:{cfg['run_id'][-6:]}"
+        out.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
+                          model, int(cfg["lookback"]), cfg["run_id"]))
+    return out
 
 
 def noise(res, models: list[str]) -> dict:
@@ -94,6 +110,9 @@ def format_headline(out: dict) -> str:
         for m, bins in out["worse_than_last_seen"].items():
             lines.append(f"  {m}: " + ("not worse than last-seen in any pos_count bin" if not bins
                                        else "worse than last-seen at pos_count " + ", ".join(bins)))
+    if out.get("predictions"):
+        lines += ["", f"predictions for Foxglove ({len(out['predictions'])} files; docs/foxglove/ss2d-layout.json):"]
+        lines += [f"  {p}" for p in out["predictions"]]
     return "\n".join(lines)
 
 
@@ -108,5 +127,8 @@ def register(sub) -> None:
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--report", default=None, help="report folder (default warehouse/reports/<eval_id>)")
     p.add_argument("--warehouse", default=None)
+    p.add_argument("--archive", action="store_true",
+                   help="also write each model's predictions of every scored game as an MCAP file for Foxglove "
+                        "(warehouse/predictions/model_id=RUN/batch_id=B/GAME.mcap)")
     p.add_argument("--json", action="store_true", help="print the headline as JSON")
     p.set_defaults(func=run)

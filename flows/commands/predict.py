@@ -1,0 +1,72 @@
+"""``ss2d predict``: one model's predictions of one ingested game as an MCAP file for Foxglove,
+beside the game's archive (``pipeline.predictions``). The game is scored the way ``ss2d
+evaluate --batch`` scores a batch (a snapshot of the game, ``evaluate_snapshot``), so the file
+holds the very positions an evaluation scores; no metrics are stored."""
+
+from __future__ import annotations
+
+import json
+
+from pipeline import options
+from pipeline.errors import UsageError
+
+
+def game_batch(wh, game_id: str) -> str:
+    """The batch that holds ``game_id`` in the lake (the first, as the snapshot builder picks)."""
+    from pipeline import paths
+
+    paths.check_id("game id", game_id)
+    pattern = paths.FRAMES_PARTITION.format(batch_id="*", game_id=game_id)
+    hits = sorted(p for p in wh.root.glob(pattern) if (p / paths.FRAMES_FILE).exists())
+    if not hits:
+        raise UsageError(f"game {game_id!r} is not in the warehouse {wh.root}",
+                         fix="give a game id of an ingested game (see `ss2d sql` or the ingest report)")
+    return hits[0].parent.name.split("=", 1)[1]
+
+
+def run(args) -> int:
+    from pipeline.paths import Warehouse
+    from pipeline.predictions import layout_for, topics
+    from pipeline.snapshot import open_snapshot
+    from training.evaluate import Method, evaluate_snapshot, game_snapshot
+    from training.predictions import REFERENCE, write_game_predictions
+    from training.registry import Registry
+
+    from flows.commands.evaluate import model_methods
+
+    wh = Warehouse.at(args.warehouse)
+    game_batch(wh, args.game)
+    methods = [Method(REFERENCE, "baseline")] + model_methods(Registry(wh.root), [args.model])
+    snap = open_snapshot(game_snapshot(wh, args.game))
+    res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="game",
+                            source_id=args.game)
+    files = write_game_predictions(res, snap, wh, methods)
+    model = methods[-1]
+    out = {"model_id": model.run_id, "game_id": args.game, "snapshot_id": snap.snapshot_id, "lookback": res.lookback,
+           "topics": topics(model.run_id), "files": files}
+    if args.layout:
+        from pipeline.atomic import write_bytes_atomic
+
+        write_bytes_atomic(args.layout, (json.dumps(layout_for(model.run_id), indent=2) + "\n").encode())
+        out["layout"] = str(args.layout)
+    if args.json:
+        print(json.dumps(out, indent=2, default=str))
+    else:
+        for f in files:
+            print(f"{f['path']}: {f['messages'][out['topics']['denoised']]} scored cycles")
+        if args.layout:
+            print(f"Foxglove layout for {model.run_id}: {args.layout}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("predict", help="one model's predictions of one game as an MCAP file for Foxglove")
+    p.add_argument("--model", default="champion", help="run id, prefix, 'champion' (default) or 'latest'")
+    p.add_argument("--game", required=True, help="a game id in the warehouse")
+    p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=None,
+                   help="window set (default: the largest the model needs, >= 5, as ss2d evaluate)")
+    p.add_argument("--layout", default=None,
+                   help="also write docs/foxglove/ss2d-layout.json with this model's topics to this file")
+    p.add_argument("--warehouse", default=None)
+    p.add_argument("--json", action="store_true", help="print the files written as JSON")
+    p.set_defaults(func=run)
