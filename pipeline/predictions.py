@@ -104,8 +104,8 @@ class GamePredictions:
     ``estimate``, ``truth`` and ``noisy`` are ``(n, 11, 2)`` (x, y) of opponents 1..11, NaN
     where there is none (``noisy``: the last-seen position, NaN where forgotten); ``errors``
     ``(n, 11)`` the evaluation's errors; ``pos_count`` ``(n, 11)``, NaN = forgotten;
-    ``headline_mean`` ``(n,)`` the mean error over the opponents with pos_count >=
-    ``headline_pos_count`` (NaN where none)."""
+    ``headline_mean`` ``(n,)`` the mean error over the ``headline_n`` opponents with
+    pos_count >= ``headline_pos_count`` (NaN where none): the evaluation's headline slice."""
 
     model: str
     game_id: str
@@ -117,13 +117,14 @@ class GamePredictions:
     errors: np.ndarray
     pos_count: np.ndarray
     headline_mean: np.ndarray
+    headline_n: np.ndarray
     headline_pos_count: int
     provenance: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.cycles)
         for name, shape in (("estimate", (n, N_OPP, 2)), ("truth", (n, N_OPP, 2)), ("noisy", (n, N_OPP, 2)),
-                            ("errors", (n, N_OPP)), ("pos_count", (n, N_OPP)), ("headline_mean", (n,))):
+                            ("errors", (n, N_OPP)), ("pos_count", (n, N_OPP)), ("headline_mean", (n,)), ("headline_n", (n,))):
             if np.shape(getattr(self, name)) != shape:
                 raise ValueError(f"{self.game_id}: {name} has shape {np.shape(getattr(self, name))}, not {shape}")
         if n > 1 and not np.all(np.diff(self.cycles) > 0):
@@ -244,8 +245,7 @@ def errors_message(preds: GamePredictions, i: int) -> bytes:
            "opponents": [{"unum": u, "error_m": _num(preds.errors[i, u - 1]),
                           "pos_count": None if np.isnan(pc[u - 1]) else int(pc[u - 1])} for u in range(1, N_OPP + 1)],
            "headline_mean_m": _num(preds.headline_mean[i]),
-           "headline_n": int(np.sum(~np.isnan(pc) & (np.nan_to_num(pc, nan=-1) >= preds.headline_pos_count)
-                                    & ~np.isnan(preds.errors[i]))),
+           "headline_n": int(preds.headline_n[i]),
            "headline_pos_count": int(preds.headline_pos_count)}
     return json.dumps(msg, separators=(",", ":")).encode()
 

@@ -34,7 +34,7 @@ def game_predictions(result: EvalResult, method: Method, game_id: str, batch_id:
     return layout.GamePredictions(
         model=method.run_id, game_id=game_id, batch_id=batch_id, cycles=w.end_cycle[idx].astype(np.int64),
         estimate=pairs(result.predictions[method.name]), truth=pairs(w.targets), noisy=pairs(noisy),
-        errors=err, pos_count=pc, headline_mean=mean, headline_pos_count=HEADLINE_POS_COUNT,
+        errors=err, pos_count=pc, headline_mean=mean, headline_n=n_head, headline_pos_count=HEADLINE_POS_COUNT,
         provenance={"method": method.name, "snapshot_id": result.snapshot_id, "eval_id": result.eval_id,
                     "split": result.split, "lookback": result.lookback, "model_lookback": method.lookback})
 

@@ -11,17 +11,15 @@ from pipeline import options
 from pipeline.errors import UsageError
 
 
-def game_batch(wh, game_id: str) -> str:
-    """The batch that holds ``game_id`` in the lake (the first, as the snapshot builder picks)."""
+def check_game(wh, game_id: str) -> None:
+    """A ``UsageError`` unless ``game_id`` has a frames partition in the lake (of any batch)."""
     from pipeline import paths
 
     paths.check_id("game id", game_id)
-    pattern = paths.FRAMES_PARTITION.format(batch_id="*", game_id=game_id)
-    hits = sorted(p for p in wh.root.glob(pattern) if (p / paths.FRAMES_FILE).exists())
-    if not hits:
+    pattern = paths.FRAMES_PARTITION.format(batch_id="*", game_id=game_id) + "/" + paths.FRAMES_FILE
+    if not any(wh.root.glob(pattern)):
         raise UsageError(f"game {game_id!r} is not in the warehouse {wh.root}",
-                         fix="give a game id of an ingested game (see `ss2d sql` or the ingest report)")
-    return hits[0].parent.name.split("=", 1)[1]
+                         fix="give the game id of an ingested game (the ingest report lists them)")
 
 
 def run(args) -> int:
@@ -35,7 +33,7 @@ def run(args) -> int:
     from flows.commands.evaluate import model_methods
 
     wh = Warehouse.at(args.warehouse)
-    game_batch(wh, args.game)
+    check_game(wh, args.game)
     methods = [Method(REFERENCE, "baseline")] + model_methods(Registry(wh.root), [args.model])
     snap = open_snapshot(game_snapshot(wh, args.game))
     res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="game",
