@@ -2,7 +2,9 @@
 
 One file per (model, game): ``Warehouse.predictions_file(model_id, batch_id, game_id)``. The
 file holds one message per *scored cycle* (a cycle the evaluation scored: the last row of one of
-its windows) on each of three channels, named after the model (``topics``):
+its windows) on each of three channels, named after the model (``topics``; ``<model>`` is the
+registry's run id, the ``model_id`` of the path; the repository's Foxglove layout, ``LAYOUT_FILE``,
+writes ``MODEL_PLACEHOLDER`` there and ``layout_for`` fills it in):
 
 ``/denoised/<model>``
     ``ss2d.World`` (the archive's world schema, ``pipeline.archive.world_descriptor``): the
