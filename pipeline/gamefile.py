@@ -26,6 +26,7 @@ from pipeline import schema
 from pipeline.formats import LAYOUTS, Layout, ParseFailure, sniff
 from pipeline.formats.layout_c import CARRIED as C_CARRIED
 from pipeline.problems import Reason, Report, make_problem
+from pipeline.snapshot import sequence_ids
 from pipeline.validate import validate_table
 
 NAME_RE = re.compile(r"^(?P<ts>\d{4}-\d{2}-\d{2}-\d{2}-\d{2}-\d{2})_(?P<unum>\d{1,2})_E(?P<port>\d+)\.csv$")
@@ -243,7 +244,5 @@ def read_game(path: str | Path, *, use_threads: bool = False, max_bytes: int = M
 
 
 def playon_sequences(cycles: np.ndarray) -> int:
-    """Number of maximal runs of consecutive cycles."""
-    if len(cycles) == 0:
-        return 0
-    return int(np.count_nonzero(np.diff(cycles) != 1)) + 1
+    """Number of maximal runs of consecutive cycles (``pipeline.snapshot.sequence_ids``)."""
+    return int(sequence_ids(cycles)[-1]) + 1 if len(cycles) else 0

@@ -50,7 +50,8 @@ import pyarrow.parquet as pq
 from pipeline import options, paths, schema, warehouse as wh_mod
 from pipeline.features import UNKNOWN_VARIANTS, make_features_matrix
 from pipeline.paths import Warehouse, check_id
-from pipeline.snapshot import SPLITS, SnapshotGame, SnapshotManifest
+from pipeline.snapshot import (SPLITS, WINDOW_COLUMNS, SnapshotGame, SnapshotManifest, rows_schema,
+                               window_schema)
 from pipeline.splits import SplitSpec, assign_splits
 
 DEFAULT_LOOKBACKS = (5, 10, 15)
@@ -64,22 +65,7 @@ BUILD_GAMES_TABLE = "_snapshot_games_build"
 BUILD_TMP = "snapshot-{snapshot_id}-{pid}"
 OLD_SNAPSHOT = ".old-{snapshot_id}-{pid}"
 _LEFTOVER = re.compile(r"^(?:snapshot|\.old)-(?P<sid>.+)-(?P<pid>\d+)$")
-FLOAT_WINDOW_COLUMNS = [n for n, t in wh_mod.window_columns_sql() if t == "float"]
-
-
-def window_schema() -> pa.Schema:
-    types = {"varchar": pa.string(), "integer": pa.int32(), "smallint": pa.int16(), "bigint": pa.int64(),
-             "float": pa.float32()}
-    return pa.schema([pa.field(n, types[t]) for n, t in wh_mod.window_columns_sql()])
-
-
-def rows_schema(row_targets: bool) -> pa.Schema:
-    fields = [("row", pa.int64()), ("game_id", pa.string()), ("batch_id", pa.string()), ("cycle", pa.int32()),
-              ("sequence_id", pa.int32())]
-    if row_targets:
-        fields += [(c, pa.float32()) for c in schema.TARGET_COLUMNS]
-    fields += [("a_obs_x", pa.float32()), ("a_obs_y", pa.float32())]
-    return pa.schema(fields)
+FLOAT_WINDOW_COLUMNS = [n for n, t in WINDOW_COLUMNS if t == "float"]
 
 
 def default_snapshot_id(parameters: dict, sha256s: list[str], splits: dict[str, str] | None = None) -> str:

@@ -23,8 +23,7 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
 from pipeline.errors import UsageError
-
-SPLITS = ("train", "validation", "test")
+from pipeline.snapshot import SPLITS
 METHODS = ("hash", "batch", "games")
 DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
 DEFAULT_SALT = "ss2d"

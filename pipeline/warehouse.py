@@ -42,7 +42,7 @@ from pathlib import Path
 import duckdb
 import pyarrow as pa
 
-from pipeline import db, manifest, schema
+from pipeline import db, manifest, schema, snapshot
 from pipeline.errors import UsageError
 from pipeline.paths import SQL_DIR, SNAPSHOT_WINDOWS, Warehouse
 from pipeline.sqlfiles import PLACEHOLDER, render  # noqa: F401  (re-exported: W.render)
@@ -200,14 +200,9 @@ def gen_int_observation_cells() -> str:
 
 
 def window_columns_sql() -> list[tuple[str, str]]:
-    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows)."""
-    cols = [("snapshot_id", "varchar"), ("game_id", "varchar"), ("batch_id", "varchar"),
-            ("sequence_id", "integer"), ("lookback", "smallint"), ("end_cycle", "integer"),
-            ("end_row", "bigint"), ("split", "varchar")]
-    cols += [(c, "float") for c in schema.TARGET_COLUMNS]
-    cols += [(f"n_{o}_pos_count", "smallint") for o in schema.OPPONENTS]
-    cols += [(f"dist_{o}", "float") for o in schema.OPPONENTS]
-    return cols
+    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows), declared
+    by the snapshot's contract (``pipeline.snapshot.WINDOW_COLUMNS``)."""
+    return list(snapshot.WINDOW_COLUMNS)
 
 
 def gen_fct_windows() -> str:

@@ -36,10 +36,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from pipeline import paths
-from pipeline.errors import UsageError
-from pipeline.paths import Warehouse
-from pipeline.snapshot import Snapshot, open_snapshot
+from pipeline.snapshot import resolve_snapshot
 from training.data import WindowDataset, epoch_order, mirror_pitch
 from training.models import ARCHITECTURES, TARGETS, Denoiser, make_denoiser, n_parameters
 from training.registry import Registry, new_run_id
@@ -113,23 +110,6 @@ class TrainResult:
     history: list[dict] = field(default_factory=list)
     stopped: str = ""
     best_val_metrics: dict | None = None
-
-
-def resolve_snapshot(ref: str, warehouse: str | None = None) -> Snapshot:
-    """A snapshot from its directory or its id (under the warehouse's ``snapshots/``); a reference
-    that names neither is a ``UsageError``."""
-    p = Path(ref)
-    if not (p / paths.SNAPSHOT_MANIFEST).exists():
-        wh = Warehouse.at(warehouse)
-        if not paths.is_id(ref):
-            raise UsageError(f"snapshot {ref!r}: no snapshot directory ({paths.SNAPSHOT_MANIFEST}) there, "
-                             f"and not a snapshot id ({paths.ID_PATTERN})",
-                             fix=f"give a snapshot id under {wh.snapshots} or a snapshot's directory")
-        p = wh.snapshot_dir(ref)
-        if not (p / paths.SNAPSHOT_MANIFEST).exists():
-            raise UsageError(f"snapshot {ref!r}: no {paths.SNAPSHOT_MANIFEST} at {ref} or {p}",
-                             fix="build one with `ss2d build-training`, or give a snapshot's directory")
-    return open_snapshot(p)
 
 
 def pick_device(name: str) -> torch.device:

@@ -8,15 +8,15 @@ import json
 
 from pipeline import options
 from pipeline.errors import UsageError
+from pipeline.snapshot import SPLITS
 
 
 def run(args) -> int:
     from pipeline.paths import Warehouse
-    from pipeline.snapshot import open_snapshot
+    from pipeline.snapshot import open_snapshot, resolve_snapshot
     from training.evaluate import Method, batch_snapshot, evaluate_snapshot, headline, store_metrics
     from training.registry import Registry
     from training.report import write_report
-    from training.train import resolve_snapshot
 
     wh = Warehouse.at(args.warehouse)
     reg = Registry(wh.root)
@@ -103,7 +103,7 @@ def register(sub) -> None:
     p.add_argument("--batch", help="an ingested batch id: every game of it is scored")
     p.add_argument("--model", action="append", help="run id, prefix, 'champion' or 'latest' (repeatable; "
                                                       "default: the champion)")
-    p.add_argument("--split", default="test", choices=["train", "validation", "test"])
+    p.add_argument("--split", default="test", choices=list(SPLITS))
     p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=None, help="window set (default: the largest a model needs, >= 5)")
     p.add_argument("--no-baselines", action="store_true")
     p.add_argument("--report", default=None, help="report folder (default warehouse/reports/<eval_id>)")

@@ -18,7 +18,8 @@ TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig)) - {"sn
 
 
 def run_train(args) -> int:
-    from training.train import TrainConfig, resolve_snapshot, train
+    from pipeline.snapshot import resolve_snapshot
+    from training.train import TrainConfig, train
 
     if args.run_id is not None:
         check_id("run id", args.run_id, fix="pass a --run-id that matches it")
