@@ -1,33 +1,22 @@
 """Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
 
-1. refresh the SQL layers (staging views over the lake, ``int_playon_sequences``);
-2. choose the games (current manifest rows whose partition is in the lake; optionally some
-   batches or games only), order them by game id and give each its split (``pipeline.splits``);
-3. stream the features game by game into one contiguous float32 file (bounded memory), with
-   ``rows.parquet`` beside it;
-4. render ``sql/marts/fct_windows.sql`` for the snapshot and stream its rows into
-   ``windows.parquet``;
-5. write ``manifest.json`` (games per split, parameters, the source manifest rows, so that a
-   model traces back to CSV checksums), move the directory into place atomically and record the
-   snapshot in ``dim_snapshots`` / ``dim_snapshot_games`` (one transaction; while it builds, the
-   games are in a temporary table of the builder's connection).
-
-A build killed at any point leaves at most a temporary folder (``.tmp/snapshot-<id>-<pid>``) and,
-from builds before this rule, games without a snapshot; ``clean_dead_builds`` (run first by every
-build, callable by a repair command) removes what dead builds left. The feature workers exit
-with the build (``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
-
-Examples
---------
->>> default_snapshot_id({"lookbacks": [5]}, ["abc"])
-'s72b2bfcae6ad'
+``build_snapshot`` holds one connection (the database's lock) through three steps: **plan**
+(``refresh``, ``clean_dead_builds``, then ``pipeline.snapshot_plan.plan_build``: games, splits,
+rows and sequences as the warehouse has them, the id); **write** (``write_snapshot`` into
+``.tmp/snapshot-<id>-<pid>``: ``write_features`` game by game, each checked against its plan,
+beside ``write_windows``, the window mart streamed into ``windows.parquet``; then the manifest);
+**publish** (``publish``: the folder moved into place, the snapshot and its games recorded in one
+transaction, the ``fct_windows`` view renewed). While it builds, its games are in a temporary
+table of the connection, so a build killed at any point leaves at most its temporary folder,
+which ``clean_dead_builds`` (run first by every build) removes; the feature workers exit with
+the build (``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
 """
 
 from __future__ import annotations
 
-import datetime as dt
-import hashlib
+import itertools
 import json
+import multiprocessing
 import os
 import re
 import shutil
@@ -36,8 +25,6 @@ import sys
 import threading
 import time
 from collections import deque
-import itertools
-import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,14 +35,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import options, paths, schema, warehouse as wh_mod
-from pipeline.features import UNKNOWN_VARIANTS, make_features_matrix
+from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
-from pipeline.snapshot import (SPLITS, WINDOW_COLUMNS, SnapshotGame, SnapshotManifest, rows_schema,
-                               window_schema)
-from pipeline.splits import SplitSpec, assign_splits
+from pipeline.snapshot import (SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
+                               rows_schema, window_schema)
+from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_options, plan_build
+from pipeline.splits import SplitSpec
+from pipeline.sqlfiles import statement
 
-DEFAULT_LOOKBACKS = (5, 10, 15)
-BUILDER = "pipeline.snapshot_build"
 WINDOW_ROWS_PER_GROUP = 256 * 1024
 WINDOW_GAMES_PER_QUERY = 50
 #: the temporary table (of the builder's connection) that holds the games while a snapshot builds
@@ -66,14 +53,6 @@ BUILD_TMP = "snapshot-{snapshot_id}-{pid}"
 OLD_SNAPSHOT = ".old-{snapshot_id}-{pid}"
 _LEFTOVER = re.compile(r"^(?:snapshot|\.old)-(?P<sid>.+)-(?P<pid>\d+)$")
 FLOAT_WINDOW_COLUMNS = [n for n, t in WINDOW_COLUMNS if t == "float"]
-
-
-def default_snapshot_id(parameters: dict, sha256s: list[str], splits: dict[str, str] | None = None) -> str:
-    """Content id: the same parameters over the same files, split the same way, give the same
-    snapshot id (a changed split rule can never rebuild a snapshot in place under its old id)."""
-    key = [parameters, sorted(sha256s)] + ([sorted(splits.items())] if splits else [])
-    h = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode())
-    return "s" + h.hexdigest()[:12]
 
 
 @dataclass
@@ -87,78 +66,38 @@ class BuildResult:
     def snapshot_id(self) -> str:
         return self.manifest.snapshot_id
 
-
-def _check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec]:
-    lbs = tuple(sorted({options.LOOKBACK.check(L, label="lookbacks") for L in lookbacks}))
-    if not lbs:
-        raise ValueError(f"lookbacks needs at least one window length, got {lookbacks!r}")
-    if unknown not in UNKNOWN_VARIANTS:
-        raise ValueError(f"unknown must be one of {UNKNOWN_VARIANTS}, got {unknown!r}")
-    if split is None:
-        split = SplitSpec()
-    elif isinstance(split, dict):
-        split = SplitSpec.from_dict(split)
-    return lbs, split
+    def summary(self) -> dict:
+        """What ``ss2d build-training`` and the flow report (JSON-able)."""
+        m = self.manifest
+        return {"snapshot_id": m.snapshot_id, "path": str(self.path), "n_rows": m.n_rows,
+                "games": {s: len(m.games_in(s)) for s in SPLITS}, "windows": m.windows,
+                "seconds": {k: round(v, 2) for k, v in self.seconds.items()}, "bytes": self.bytes}
 
 
-def select_games(con, *, batches=None, games=None) -> list[dict]:
-    """Current manifest rows of the games in the lake, one per game id (first batch wins),
-    ordered by game id. Raises when the manifest's row count disagrees with the lake's."""
-    q = """
-        select g.*, lake.lake_rows
-        from stg_games as g
-        join (select batch_id, game_id, sum(length) as lake_rows
-              from int_playon_sequences group by batch_id, game_id) as lake
-            using (batch_id, game_id)
-        order by g.game_id, g.batch_id
-    """
-    rel = con.execute(q)
-    cols = [d[0] for d in rel.description]
-    rows = [dict(zip(cols, r)) for r in rel.fetchall()]
-    if batches is not None:
-        bs = set(batches)
-        rows = [r for r in rows if r["batch_id"] in bs]
-    if games is not None:
-        gs = set(games)
-        rows = [r for r in rows if r["game_id"] in gs]
-        missing = gs - {r["game_id"] for r in rows}
-        if missing:
-            raise ValueError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}")
-    seen, out = set(), []
-    for r in rows:
-        if r["game_id"] in seen:
-            continue
-        seen.add(r["game_id"])
-        if r["rows"] is not None and int(r["rows"]) != int(r["lake_rows"]):
-            raise ValueError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
-                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}")
-        out.append(r)
-    return out
-
-
-def _game_arrays(wh: Warehouse, g: dict, unknown: str, row_targets: bool) -> tuple[np.ndarray, pa.Table]:
-    """Features and ``rows`` columns of one game, rows in cycle order. (polars reads the 185
-    columns of a partition in ~40 % of the CPU pyarrow takes, NULL coming back as NaN.)"""
-    obs = g["observer_unum"]
+def _game_arrays(wh: Warehouse, game: GamePlan, unknown: str, row_targets: bool) -> tuple[np.ndarray, pa.Table]:
+    """Features and ``rows`` columns of one game, rows in cycle order, checked against its plan.
+    (polars reads the 185 columns of a partition in ~40 % of the CPU pyarrow takes, NULL coming
+    back as NaN.)"""
+    obs = game.observer_unum
     obs_cols = [f"a_tm{obs}_x", f"a_tm{obs}_y"] if obs else []
     extra = [*(schema.TARGET_COLUMNS if row_targets else ()), *obs_cols]
     cols = list(dict.fromkeys(["cycle", *schema.FEATURE_COLUMNS, *extra]))
-    df = pl.read_parquet(wh.frames_file(g["batch_id"], g["game_id"]), columns=cols)
+    df = pl.read_parquet(wh.frames_file(game.batch_id, game.game_id), columns=cols)
     cycles = df.get_column("cycle").to_numpy()
     if len(cycles) > 1 and not np.all(np.diff(cycles) > 0):
         df = df.sort("cycle")
         cycles = df.get_column("cycle").to_numpy()
         if np.any(np.diff(cycles) == 0):
             dup = int(cycles[np.flatnonzero(np.diff(cycles) == 0)[0]])
-            raise ValueError(f"game {g['game_id']} (batch {g['batch_id']}): cycle {dup} appears twice in the lake")
+            raise ValueError(f"game {game.game_id} (batch {game.batch_id}): cycle {dup} appears twice in the lake")
+    seq = game.check_rows(cycles)
     n = df.height
     noisy = df.select(pl.col(list(schema.FEATURE_COLUMNS)).cast(pl.Float32)).to_numpy()
     feats = make_features_matrix(noisy, unknown=unknown)
-    seq = np.concatenate([[0], np.cumsum(np.diff(cycles) != 1)]) if n else np.zeros(0)
-    arrays = {"row": pa.array(np.arange(g["row_start"], g["row_start"] + n, dtype=np.int64)),
-              "game_id": pa.array([g["game_id"]] * n, pa.string()),
-              "batch_id": pa.array([g["batch_id"]] * n, pa.string()),
-              "cycle": pa.array(cycles.astype(np.int32)), "sequence_id": pa.array(seq.astype(np.int32))}
+    arrays = {"row": pa.array(np.arange(game.row_start, game.row_start + n, dtype=np.int64)),
+              "game_id": pa.array([game.game_id] * n, pa.string()),
+              "batch_id": pa.array([game.batch_id] * n, pa.string()),
+              "cycle": pa.array(cycles.astype(np.int32)), "sequence_id": pa.array(seq)}
     if row_targets:
         for c in schema.TARGET_COLUMNS:
             arrays[c] = df.get_column(c).to_arrow().cast(pa.float32())
@@ -226,9 +165,7 @@ def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None)
     con = con or wh_mod.connect(wh)
     try:
         con.execute(wh_mod.SNAPSHOT_DDL)
-        ids = [r[0] for r in con.execute(
-            "select distinct snapshot_id from dim_snapshot_games "
-            "where snapshot_id not in (select snapshot_id from dim_snapshots) order by 1").fetchall()]
+        ids = sorted(r[0] for r in con.execute(statement("snapshot/unrecorded_snapshots")).fetchall())
         if ids:
             con.execute("delete from dim_snapshot_games where snapshot_id not in "
                         "(select snapshot_id from dim_snapshots)")
@@ -239,17 +176,32 @@ def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None)
     return removed
 
 
-def _game_to_file(wh_root: str, g: dict, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
+class _RowGroups:
+    """Tables appended to a Parquet writer in row groups of ``WINDOW_ROWS_PER_GROUP`` rows."""
+
+    def __init__(self, writer: pq.ParquetWriter) -> None:
+        self.writer, self.pending, self.rows = writer, [], 0
+
+    def add(self, table: pa.Table) -> None:
+        self.pending.append(table)
+        self.rows += table.num_rows
+        if self.rows >= WINDOW_ROWS_PER_GROUP:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            self.writer.write_table(pa.concat_tables(self.pending), row_group_size=WINDOW_ROWS_PER_GROUP)
+            self.pending, self.rows = [], 0
+
+
+def _game_to_file(wh_root: str, game: GamePlan, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
     """Worker: one game's features written in place (at its row_start) into the feature file;
     returns its ``rows`` table (small)."""
-    feats, rows = _game_arrays(Warehouse(Path(wh_root)), g, unknown, row_targets)
-    if feats.shape[0] != g["rows_in_snapshot"]:
-        raise ValueError(f"game {g['game_id']}: the lake partition changed while the snapshot was built "
-                         f"({feats.shape[0]} rows, expected {g['rows_in_snapshot']})")
+    feats, rows = _game_arrays(Warehouse(Path(wh_root)), game, unknown, row_targets)
     data = np.ascontiguousarray(feats, dtype=np.float32).tobytes()
     fd = os.open(feat_path, os.O_WRONLY)
     try:
-        offset = g["row_start"] * len(schema.FEATURE_COLUMNS) * 4
+        offset = feature_offset(game.row_start)
         done = 0
         while done < len(data):
             done += os.pwrite(fd, data[done:], offset + done)
@@ -258,42 +210,28 @@ def _game_to_file(wh_root: str, g: dict, unknown: str, row_targets: bool, feat_p
     return rows
 
 
-def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str, row_targets: bool,
-                   workers: int = 2) -> dict:
+def write_features(wh: Warehouse, plan: BuildPlan, out: Path, *, workers: int = 2) -> dict:
     """Every game's features into ``features.f32`` (pre-sized; each worker process writes its
     games in place, so no array crosses a process and memory stays at a few games per worker)
     and its rows into ``rows.parquet`` (in game order). ``workers=1`` runs in this process."""
     feat_path, rows_path = out / paths.SNAPSHOT_FEATURES, out / paths.SNAPSHOT_ROWS
-    n_rows = sum(g["rows_in_snapshot"] for g in games)
     with open(feat_path, "wb") as f:
-        f.truncate(n_rows * len(schema.FEATURE_COLUMNS) * 4)
-    small = [{k: g[k] for k in ("game_id", "batch_id", "observer_unum", "row_start", "rows_in_snapshot")}
-             for g in games]
-    args = (str(wh.root), unknown, row_targets, str(feat_path))
-    with pq.ParquetWriter(rows_path, rows_schema(row_targets), compression="zstd",
+        f.truncate(feature_offset(plan.n_rows))
+    args = (str(wh.root), plan.unknown, plan.row_targets, str(feat_path))
+    with pq.ParquetWriter(rows_path, rows_schema(plan.row_targets), compression="zstd",
                           use_dictionary=["game_id", "batch_id"],
                           use_byte_stream_split=["a_obs_x", "a_obs_y",
-                                                 *(schema.TARGET_COLUMNS if row_targets else ())]) as writer:
-        batch: list[pa.Table] = []
-        batch_rows = 0
-
-        def take(rows: pa.Table) -> None:
-            nonlocal batch, batch_rows
-            batch.append(rows)
-            batch_rows += rows.num_rows
-            if batch_rows >= WINDOW_ROWS_PER_GROUP:
-                writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
-                batch, batch_rows = [], 0
-
-        if workers <= 1 or len(games) < 4:
-            for g in small:
-                take(_game_to_file(args[0], g, *args[1:]))
+                                                 *(schema.TARGET_COLUMNS if plan.row_targets else ())]) as writer:
+        take = _RowGroups(writer)
+        if workers <= 1 or len(plan.games) < 4:
+            for g in plan.games:
+                take.add(_game_to_file(args[0], g, *args[1:]))
         else:
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
                                      initargs=(os.getpid(),)) as pool:
                 futs: deque = deque()
-                it = iter(small)
+                it = iter(plan.games)
                 for g in itertools.islice(it, 4 * workers):
                     futs.append(pool.submit(_game_to_file, args[0], g, *args[1:]))
                 while futs:
@@ -301,52 +239,43 @@ def write_features(wh: Warehouse, games: list[dict], out: Path, *, unknown: str,
                     g = next(it, None)
                     if g is not None:
                         futs.append(pool.submit(_game_to_file, args[0], g, *args[1:]))
-                    take(rows)
-        if batch:
-            writer.write_table(pa.concat_tables(batch), row_group_size=WINDOW_ROWS_PER_GROUP)
+                    take.add(rows)
+        take.flush()
     with open(feat_path, "rb+") as f:
         os.fsync(f.fileno())
-    return {"n_rows": n_rows}
+    return {"n_rows": plan.n_rows}
 
 
 def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tuple[str, str]] | None = None, *,
                   games_table: str = "dim_snapshot_games") -> str:
-    """The window mart of one snapshot (optionally of some of its games), in file order; its
-    games from ``games_table`` (the builder's temporary table while it builds)."""
-    text = (paths.SQL_DIR / "marts" / "fct_windows.sql").read_text()
-    q = wh_mod.render(text, snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
-                      snapshot_games=games_table,
-                      games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
+    """The window mart of one snapshot (optionally of some of its games), in file order
+    (``WINDOWS_ORDER``); its games from ``games_table`` (the builder's temporary table while it
+    builds)."""
+    q = statement("marts/fct_windows", snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
+                  snapshot_games=games_table,
+                  games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
     # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
     # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).
-    return f"select * from (\n{q}\n) order by game_id, sequence_id, lookback, end_row"
+    return f"select * from (\n{q}\n) order by {', '.join(WINDOWS_ORDER)}"
 
 
-def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path, games: list[dict], *,
-                  games_per_query: int = WINDOW_GAMES_PER_QUERY) -> dict:
+def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WINDOW_GAMES_PER_QUERY) -> dict:
     """Stream the window mart of one snapshot into ``windows.parquet``, a few dozen games per
     query (a sort of the whole mart would cost ~5x more); counts per (L, split)."""
     sch = window_schema()
-    counts = {str(L): {s: 0 for s in SPLITS} for L in lookbacks}
+    counts = {str(L): {s: 0 for s in SPLITS} for L in plan.lookbacks}
     path = out / paths.SNAPSHOT_WINDOWS
-    keys = [(g["batch_id"], g["game_id"]) for g in games]
+    keys = [(g.batch_id, g.game_id) for g in plan.games]
     with pq.ParquetWriter(path, sch, compression="zstd",
                           use_dictionary=["snapshot_id", "game_id", "batch_id", "split", "lookback"],
                           use_byte_stream_split=FLOAT_WINDOW_COLUMNS) as writer:
-        pending: list[pa.Table] = []
-        pending_rows = 0
+        take = _RowGroups(writer)
         for i in range(0, len(keys), games_per_query):
-            reader = con.sql(windows_query(snapshot_id, lookbacks, keys[i:i + games_per_query],
-                                           games_table=BUILD_GAMES_TABLE)).to_arrow_reader(
-                WINDOW_ROWS_PER_GROUP)
-            for b in reader:
-                pending.append(pa.Table.from_batches([b]).cast(sch))
-                pending_rows += b.num_rows
-                if pending_rows >= WINDOW_ROWS_PER_GROUP:
-                    writer.write_table(pa.concat_tables(pending), row_group_size=WINDOW_ROWS_PER_GROUP)
-                    pending, pending_rows = [], 0
-        if pending:
-            writer.write_table(pa.concat_tables(pending), row_group_size=WINDOW_ROWS_PER_GROUP)
+            q = windows_query(plan.snapshot_id, plan.lookbacks, keys[i:i + games_per_query],
+                              games_table=BUILD_GAMES_TABLE)
+            for b in con.sql(q).to_arrow_reader(WINDOW_ROWS_PER_GROUP):
+                take.add(pa.Table.from_batches([b]).cast(sch))
+        take.flush()
     summary = con.execute(f"select lookback, split, count(*) from read_parquet({wh_mod.quote_path(path)}) "
                           "group by all").fetchall()
     for L, s, n in summary:
@@ -354,36 +283,10 @@ def write_windows(con, snapshot_id: str, lookbacks: tuple[int, ...], out: Path, 
     return counts
 
 
-def _record(con, manifest: SnapshotManifest, path: Path, games: list[dict]) -> None:
-    """The snapshot and its games into ``dim_snapshots`` / ``dim_snapshot_games``, in one transaction."""
-    sid = manifest.snapshot_id
-    con.execute("begin")
-    try:
-        con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
-        con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
-                    [sid, manifest.created_at, str(path), manifest.n_rows, len(games),
-                     json.dumps(manifest.parameters, default=str)])
-        con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
-        con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")
-        con.execute("commit")
-    except Exception:
-        con.execute("rollback")
-        raise
-    con.execute(f"drop table if exists {BUILD_GAMES_TABLE}")
-
-
-def _register_games(con, snapshot_id: str, games: list[dict]) -> None:
+def _register_games(con, plan: BuildPlan) -> None:
     """The games of the snapshot being built into the connection's temporary table (the window
-    mart reads it); ``_record`` copies them into ``dim_snapshot_games`` when the build is done."""
-    t = pa.table({
-        "snapshot_id": [snapshot_id] * len(games),
-        "game_id": [g["game_id"] for g in games], "batch_id": [g["batch_id"] for g in games],
-        "sha256": [g["sha256"] for g in games], "source_name": [g["source_name"] for g in games],
-        "observer_unum": pa.array([g["observer_unum"] for g in games], pa.int8()),
-        "split": [g["split"] for g in games],
-        "rows": pa.array([g["rows_in_snapshot"] for g in games], pa.int64()),
-        "row_start": pa.array([g["row_start"] for g in games], pa.int64())})
-    con.register("_snapshot_games_in", t)
+    mart reads it); ``publish`` copies them into ``dim_snapshot_games`` when the build is done."""
+    con.register("_snapshot_games_in", plan.games_table())
     try:
         con.execute(f"create or replace temp table {BUILD_GAMES_TABLE} as "
                     "select * from dim_snapshot_games limit 0")
@@ -392,10 +295,60 @@ def _register_games(con, snapshot_id: str, games: list[dict]) -> None:
         con.unregister("_snapshot_games_in")
 
 
-def _source_row(g: dict) -> dict:
-    keep = ("batch_id", "source_name", "game_id", "sha256", "layout", "rows", "cycle_min", "cycle_max",
-            "observer_unum", "kickoff_time", "server_port", "status", "parquet_path", "flow_run_id", "updated_at")
-    return {k: (g[k].isoformat() if isinstance(g.get(k), (dt.datetime, dt.date)) else g.get(k)) for k in keep}
+def write_snapshot(con, wh: Warehouse, plan: BuildPlan, out: Path, *, workers: int, overlap: bool,
+                   seconds: dict) -> SnapshotManifest:
+    """The snapshot's files into the empty folder ``out``: features and rows, windows (beside the
+    features when ``overlap``), then the manifest. Adds the phases' times to ``seconds``."""
+    _register_games(con, plan)
+    t1 = time.perf_counter()
+
+    def windows_job() -> tuple[dict, float]:
+        counts = write_windows(con, plan, out)
+        return counts, time.perf_counter() - t1
+
+    # The window mart (DuckDB threads) runs beside the feature workers: each phase waits on
+    # disk part of the time, so together they take less than one after the other.
+    with ThreadPoolExecutor(max_workers=1) as side:
+        wfut = side.submit(windows_job) if overlap else None
+        write_features(wh, plan, out, workers=workers)
+        seconds["features"] = time.perf_counter() - t1
+        counts, seconds["windows"] = wfut.result() if overlap else windows_job()
+    if not overlap:
+        seconds["windows"] -= seconds["features"]
+    manifest = plan.manifest(counts)
+    (out / paths.SNAPSHOT_MANIFEST).write_text(manifest.to_json())
+    return manifest
+
+
+def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path:
+    """Move the finished folder ``built`` into place (replacing an older build of the same id),
+    record it and its games in ``dim_snapshots`` / ``dim_snapshot_games`` in one transaction, and
+    re-create the ``fct_windows`` view. Returns the snapshot's directory."""
+    sid = manifest.snapshot_id
+    dest = wh.snapshot_dir(sid)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    if dest.exists():
+        old = dest.with_name(OLD_SNAPSHOT.format(snapshot_id=sid, pid=os.getpid()))
+        os.replace(dest, old)
+        os.replace(built, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(built, dest)
+    con.execute("begin")
+    try:
+        con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
+        con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
+                    [sid, manifest.created_at, str(dest), manifest.n_rows, len(manifest.games),
+                     json.dumps(manifest.parameters, default=str)])
+        con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
+        con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")
+        con.execute("commit")
+    except Exception:
+        con.execute("rollback")
+        raise
+    con.execute(f"drop table if exists {BUILD_GAMES_TABLE}")
+    wh_mod.create_windows_view(con, wh)
+    return dest
 
 
 def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
@@ -419,7 +372,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
 
     Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
     """
-    lbs, spec = _check_options(lookbacks, unknown, split)
+    lbs, spec = check_options(lookbacks, unknown, split)
     if snapshot_id is not None:
         check_id("snapshot id", snapshot_id, fix="pass a --snapshot-id (snapshot_id=) that matches it")
     options.WORKERS.check(workers, label="workers")
@@ -432,63 +385,16 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         wh_mod.refresh(con, wh, analysis=False)
         clean_dead_builds(wh, con)
         t["refresh"] = time.perf_counter() - t0
-        chosen = select_games(con, batches=batches, games=games)
-        if not chosen:
-            raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
-        split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), spec)
-        row = 0
-        for g in chosen:
-            g["split"] = split_of[g["game_id"]]
-            g["row_start"] = row
-            g["rows_in_snapshot"] = int(g["lake_rows"])
-            row += g["rows_in_snapshot"]
-        parameters = {"lookbacks": list(lbs), "unknown": unknown, "split": spec.to_dict(),
-                      "batches": sorted(batches) if batches is not None else None,
-                      "games": sorted(games) if games is not None else None, "row_targets": row_targets,
-                      "builder": BUILDER, "pipeline_version": schema.PIPELINE_VERSION}
-        sid = snapshot_id or default_snapshot_id(parameters, [g["sha256"] or g["game_id"] for g in chosen], split_of)
-        tmp = wh.root / ".tmp" / BUILD_TMP.format(snapshot_id=sid, pid=os.getpid())
+        plan = plan_build(con, wh, lookbacks=lbs, split=spec, unknown=unknown, batches=batches, games=games,
+                          snapshot_id=snapshot_id, row_targets=row_targets)
+        tmp = wh.root / ".tmp" / BUILD_TMP.format(snapshot_id=plan.snapshot_id, pid=os.getpid())
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         try:
-            _register_games(con, sid, chosen)
-            t1 = time.perf_counter()
-
-            def windows_job() -> tuple[dict, float]:
-                counts = write_windows(con, sid, lbs, tmp, chosen)
-                return counts, time.perf_counter() - t1
-
-            # The window mart (DuckDB threads) runs beside the feature workers: each phase waits on
-            # disk part of the time, so together they take less than one after the other.
-            with ThreadPoolExecutor(max_workers=1) as side:
-                wfut = side.submit(windows_job) if overlap else None
-                n_rows = write_features(wh, chosen, tmp, unknown=unknown, row_targets=row_targets,
-                                        workers=workers)["n_rows"]
-                t["features"] = time.perf_counter() - t1
-                counts, t["windows"] = wfut.result() if overlap else windows_job()
-            if not overlap:
-                t["windows"] -= t["features"]
-            manifest = SnapshotManifest(
-                snapshot_id=sid, created_at=dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-                n_rows=n_rows, n_features=len(schema.FEATURE_COLUMNS), feature_columns=list(schema.FEATURE_COLUMNS),
-                lookbacks=list(lbs), parameters=parameters,
-                games=[SnapshotGame(g["game_id"], g["batch_id"], g["sha256"], g["source_name"], g["split"],
-                                    g["rows_in_snapshot"], g["row_start"]) for g in chosen],
-                windows=counts, sources=[_source_row(g) for g in chosen])
-            (tmp / paths.SNAPSHOT_MANIFEST).write_text(manifest.to_json())
-            dest = wh.snapshot_dir(sid)
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            if dest.exists():
-                old = dest.with_name(OLD_SNAPSHOT.format(snapshot_id=sid, pid=os.getpid()))
-                os.replace(dest, old)
-                os.replace(tmp, dest)
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                os.replace(tmp, dest)
+            manifest = write_snapshot(con, wh, plan, tmp, workers=workers, overlap=overlap, seconds=t)
+            dest = publish(con, wh, manifest, tmp)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-        _record(con, manifest, dest, chosen)
-        con.execute(f"create or replace view fct_windows as select * from {wh_mod.windows_source(wh, con)}")
         t["total"] = time.perf_counter() - t0
         sizes = {p.name: p.stat().st_size for p in dest.iterdir()}
         return BuildResult(dest, manifest, t, sizes)

@@ -365,6 +365,12 @@ def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) 
     return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"
 
 
+def create_windows_view(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
+    """(Re)create the ``fct_windows`` view over the recorded snapshots' window files (the one
+    place it is made: by ``refresh``, and by the snapshot builder once it records a snapshot)."""
+    con.execute(f"create or replace view fct_windows as select * from {windows_source(wh, con)}")
+
+
 def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
     """'view', 'table' or None for a name in the main schema."""
     row = con.execute("select 'view' from duckdb_views() where view_name = ? and schema_name = 'main' "
@@ -452,7 +458,7 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
             else:
                 con.execute(f"create or replace table {name} as\n{query}")
             objects[name] = kind
-    con.execute(f"create or replace view fct_windows as select * from {windows_source(warehouse, con)}")
+    create_windows_view(con, warehouse)
     objects["fct_windows"] = "view"
     return RefreshResult(objects, time.perf_counter() - t0)
 
