@@ -13,8 +13,9 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
 from pipeline import warehouse as W
-from pipeline.snapshot_build import DEFAULT_LOOKBACKS, build_snapshot
-from pipeline.splits import SplitSpec
+from pipeline.snapshot_build import build_snapshot
+from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
+from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, SplitSpec
 
 
 @task(name="check-warehouse")
@@ -35,11 +36,7 @@ def check_warehouse(warehouse_root: str | None) -> list[dict]:
 
 @task(name="build-snapshot")
 def build(warehouse_root: str | None, parameters: dict) -> dict:
-    res = build_snapshot(warehouse_root, **parameters)
-    m = res.manifest
-    games = {s: len(m.games_in(s)) for s in ("train", "validation", "test")}
-    return {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows, "games": games,
-            "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()}, "bytes": res.bytes}
+    return build_snapshot(warehouse_root, **parameters).summary()
 
 
 @task(name="publish")
@@ -56,7 +53,8 @@ def publish(summary: dict) -> None:
 
 @flow(name="build-training", log_prints=True)
 def build_training(warehouse_root: str | None = None, lookbacks: list[int] = list(DEFAULT_LOOKBACKS),
-                   split_method: str = "hash", fractions: list[float] = [0.8, 0.1, 0.1], salt: str = "ss2d",
+                   split_method: str = "hash", fractions: list[float] = list(DEFAULT_FRACTIONS),
+                   salt: str = DEFAULT_SALT,
                    validation_batches: list[str] = [], test_batches: list[str] = [],
                    validation_games: list[str] = [], test_games: list[str] = [],
                    unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,

@@ -10,7 +10,8 @@ import sys
 
 from pipeline import options
 from pipeline.paths import ID_PATTERN, Warehouse, check_id
-from pipeline.splits import check_fractions
+from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
+from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, METHODS, check_fractions
 
 
 def _list(v: str | None) -> list[str]:
@@ -39,12 +40,8 @@ def run(args) -> int:
         spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
                          **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
                                                               "validation_games", "test_games")})
-        res = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")), **params)
-        m = res.manifest
-        summary = {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows,
-                   "games": {s: len(m.games_in(s)) for s in ("train", "validation", "test")},
-                   "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
-                   "bytes": res.bytes}
+        summary = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")),
+                                 **params).summary()
     else:
         from flows.build_training import build_training
 
@@ -66,13 +63,14 @@ def run(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("build-training", help="materialize a training snapshot (features, windows, split manifest)")
     p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
-    p.add_argument("--lookbacks", type=options.LOOKBACK.list_arg(), default=[5, 10, 15],
-                   help=f"window lengths, comma separated, each {options.LOOKBACK.describe()} (default 5,10,15)")
-    p.add_argument("--split", choices=["hash", "batch", "games"], help="split method (default: hash, or batch/games "
+    p.add_argument("--lookbacks", type=options.LOOKBACK.list_arg(), default=list(DEFAULT_LOOKBACKS),
+                   help=f"window lengths, comma separated, each {options.LOOKBACK.describe()} "
+                        f"(default {','.join(map(str, DEFAULT_LOOKBACKS))})")
+    p.add_argument("--split", choices=list(METHODS), help="split method (default: hash, or batch/games "
                    "when hold-out lists are given)")
-    p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=[0.8, 0.1, 0.1],
+    p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=list(DEFAULT_FRACTIONS),
                    help="train,validation,test fractions of the hash split (each 0 to 1, summing to 1)")
-    p.add_argument("--salt", default="ss2d", help="salt of the hash split")
+    p.add_argument("--salt", default=DEFAULT_SALT, help="salt of the hash split")
     p.add_argument("--validation-batches", help="batches held out for validation (comma separated)")
     p.add_argument("--test-batches", help="batches held out for test (comma separated)")
     p.add_argument("--validation-games", help="game ids for validation (comma separated)")
