@@ -19,7 +19,8 @@ Examples
 's72b2bfcae6ad'
 >>> g = GamePlan("g1", "b1", None, "f.csv", 9, "train", row_start=0, rows=5,
 ...              sequence_starts=(10, 20), sequence_lengths=(3, 2))
->>> g.check_rows(np.array([10, 11, 12, 20, 21]))
+>>> g.check_rows(np.array([10, 11, 12, 20, 21])).tolist()
+[0, 0, 0, 1, 1]
 >>> g.check_rows(np.array([10, 11, 12, 13, 20]))
 Traceback (most recent call last):
 ...
