@@ -1,15 +1,13 @@
 """Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
 
 ``build_snapshot`` holds one connection (the database's lock) through three steps: **plan**
-(``refresh``, ``clean_dead_builds``, then ``pipeline.snapshot_plan.plan_build``: games, splits,
-rows and sequences as the warehouse has them, the id); **write** (``write_snapshot`` into
-``.tmp/snapshot-<id>-<pid>``: ``write_features`` game by game, each checked against its plan,
-beside ``write_windows``, the window mart streamed into ``windows.parquet``; then the manifest);
-**publish** (``publish``: the folder moved into place, the snapshot and its games recorded in one
-transaction, the ``fct_windows`` view renewed). While it builds, its games are in a temporary
-table of the connection, so a build killed at any point leaves at most its temporary folder,
-which ``clean_dead_builds`` (run first by every build) removes; the feature workers exit with
-the build (``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
+(``refresh``, ``clean_dead_builds``, ``pipeline.snapshot_plan.plan_build``); **write**
+(``write_snapshot`` into ``.tmp/snapshot-<id>-<pid>``: ``write_features``, each game checked
+against its plan, beside ``write_windows``, then the manifest); **publish** (``publish``: moved
+into place, recorded with its games in one transaction, ``fct_windows`` renewed). Until then its
+games are in a temporary table of the connection: a killed build leaves at most its folder, which
+the next build's ``clean_dead_builds`` removes; the feature workers exit with the build
+(``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
 """
 
 from __future__ import annotations
@@ -52,7 +50,6 @@ BUILD_GAMES_TABLE = "_snapshot_games_build"
 BUILD_TMP = "snapshot-{snapshot_id}-{pid}"
 OLD_SNAPSHOT = ".old-{snapshot_id}-{pid}"
 _LEFTOVER = re.compile(r"^(?:snapshot|\.old)-(?P<sid>.+)-(?P<pid>\d+)$")
-FLOAT_WINDOW_COLUMNS = [n for n, t in WINDOW_COLUMNS if t == "float"]
 
 
 @dataclass
@@ -75,9 +72,8 @@ class BuildResult:
 
 
 def _game_arrays(wh: Warehouse, game: GamePlan, unknown: str, row_targets: bool) -> tuple[np.ndarray, pa.Table]:
-    """Features and ``rows`` columns of one game, rows in cycle order, checked against its plan.
-    (polars reads the 185 columns of a partition in ~40 % of the CPU pyarrow takes, NULL coming
-    back as NaN.)"""
+    """Features and ``rows`` columns of one game, rows in cycle order, checked against its plan
+    (polars reads a partition's 185 columns in ~40 % of pyarrow's CPU, NULL coming back as NaN)."""
     obs = game.observer_unum
     obs_cols = [f"a_tm{obs}_x", f"a_tm{obs}_y"] if obs else []
     extra = [*(schema.TARGET_COLUMNS if row_targets else ()), *obs_cols]
@@ -268,7 +264,7 @@ def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WIN
     keys = [(g.batch_id, g.game_id) for g in plan.games]
     with pq.ParquetWriter(path, sch, compression="zstd",
                           use_dictionary=["snapshot_id", "game_id", "batch_id", "split", "lookback"],
-                          use_byte_stream_split=FLOAT_WINDOW_COLUMNS) as writer:
+                          use_byte_stream_split=[n for n, t in WINDOW_COLUMNS if t == "float"]) as writer:
         take = _RowGroups(writer)
         for i in range(0, len(keys), games_per_query):
             q = windows_query(plan.snapshot_id, plan.lookbacks, keys[i:i + games_per_query],
@@ -284,8 +280,7 @@ def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WIN
 
 
 def _register_games(con, plan: BuildPlan) -> None:
-    """The games of the snapshot being built into the connection's temporary table (the window
-    mart reads it); ``publish`` copies them into ``dim_snapshot_games`` when the build is done."""
+    """The games being built into the connection's temporary table (the window mart reads it)."""
     con.register("_snapshot_games_in", plan.games_table())
     try:
         con.execute(f"create or replace temp table {BUILD_GAMES_TABLE} as "

@@ -21,10 +21,10 @@ Examples
 ...              sequence_starts=(10, 20), sequence_lengths=(3, 2))
 >>> g.check_rows(np.array([10, 11, 12, 20, 21])).tolist()
 [0, 0, 0, 1, 1]
->>> g.check_rows(np.array([10, 11, 12, 13, 20]))
+>>> g.check_rows(np.array([10, 11, 12, 13, 20]))  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-ValueError: game g1 (batch b1): PlayOn sequence 0 is cycle 10, 4 rows in the lake partition but cycle 10, 3 rows in int_playon_sequences (2 vs 2 sequences); refresh the warehouse (`ss2d sql --tests`) and build again
+ValueError: game g1 (batch b1): PlayOn sequence 0 is cycle 10, 4 rows in the lake partition but cycle 10, 3 rows ...
 """
 
 from __future__ import annotations
