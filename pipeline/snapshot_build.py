@@ -35,7 +35,7 @@ import pyarrow.parquet as pq
 from pipeline import options, paths, schema, warehouse as wh_mod
 from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
-from pipeline.snapshot import (SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
+from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
 from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_options, plan_build
 from pipeline.splits import SplitSpec
@@ -194,7 +194,7 @@ def _game_to_file(wh_root: str, game: GamePlan, unknown: str, row_targets: bool,
     """Worker: one game's features written in place (at its row_start) into the feature file;
     returns its ``rows`` table (small)."""
     feats, rows = _game_arrays(Warehouse(Path(wh_root)), game, unknown, row_targets)
-    data = np.ascontiguousarray(feats, dtype=np.float32).tobytes()
+    data = np.ascontiguousarray(feats, dtype=FEATURE_DTYPE).tobytes()
     fd = os.open(feat_path, os.O_WRONLY)
     try:
         offset = feature_offset(game.row_start)
