@@ -42,7 +42,7 @@ from pathlib import Path
 import duckdb
 import pyarrow as pa
 
-from pipeline import db, manifest, schema
+from pipeline import db, manifest, schema, snapshot
 from pipeline.errors import UsageError
 from pipeline.paths import SQL_DIR, SNAPSHOT_WINDOWS, Warehouse
 from pipeline.sqlfiles import PLACEHOLDER, render  # noqa: F401  (re-exported: W.render)
@@ -200,14 +200,9 @@ def gen_int_observation_cells() -> str:
 
 
 def window_columns_sql() -> list[tuple[str, str]]:
-    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows)."""
-    cols = [("snapshot_id", "varchar"), ("game_id", "varchar"), ("batch_id", "varchar"),
-            ("sequence_id", "integer"), ("lookback", "smallint"), ("end_cycle", "integer"),
-            ("end_row", "bigint"), ("split", "varchar")]
-    cols += [(c, "float") for c in schema.TARGET_COLUMNS]
-    cols += [(f"n_{o}_pos_count", "smallint") for o in schema.OPPONENTS]
-    cols += [(f"dist_{o}", "float") for o in schema.OPPONENTS]
-    return cols
+    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows), declared
+    by the snapshot's contract (``pipeline.snapshot.WINDOW_COLUMNS``)."""
+    return list(snapshot.WINDOW_COLUMNS)
 
 
 def gen_fct_windows() -> str:
@@ -370,6 +365,12 @@ def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) 
     return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"
 
 
+def create_windows_view(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
+    """(Re)create the ``fct_windows`` view over the recorded snapshots' window files (the one
+    place it is made: by ``refresh``, and by the snapshot builder once it records a snapshot)."""
+    con.execute(f"create or replace view fct_windows as select * from {windows_source(wh, con)}")
+
+
 def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
     """'view', 'table' or None for a name in the main schema."""
     row = con.execute("select 'view' from duckdb_views() where view_name = ? and schema_name = 'main' "
@@ -457,7 +458,7 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
             else:
                 con.execute(f"create or replace table {name} as\n{query}")
             objects[name] = kind
-    con.execute(f"create or replace view fct_windows as select * from {windows_source(warehouse, con)}")
+    create_windows_view(con, warehouse)
     objects["fct_windows"] = "view"
     return RefreshResult(objects, time.perf_counter() - t0)
 
