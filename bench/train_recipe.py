@@ -67,7 +67,7 @@ class PlainLSTM(nn.Module):
 def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clock: str, out: Path, seed: int) -> dict:
     from training.data import WindowDataset
     from training.evaluate import HEADLINE_POS_COUNT, position_errors, predict_model
-    from training.train import resolve_snapshot
+    from pipeline.snapshot import resolve_snapshot
 
     torch.manual_seed(seed)
     snap = resolve_snapshot(snapshot, warehouse)
@@ -142,7 +142,7 @@ def parse_overrides(items: list[str]) -> dict:
 def score(args, out: Path, rec: dict, plain: dict) -> dict:
     from training.evaluate import Method, bootstrap, evaluate_snapshot, headline, never_worse
     from training.registry import Registry
-    from training.train import resolve_snapshot
+    from pipeline.snapshot import resolve_snapshot
 
     snap = resolve_snapshot(args.snapshot, args.warehouse)
     reg = Registry(args.warehouse)

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline import manifest, paths, schema  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
-from pipeline.snapshot_build import rows_schema, window_schema  # noqa: E402
+from pipeline.snapshot import rows_schema, window_schema  # noqa: E402
 
 OUT = paths.REPO_ROOT / "docs" / "data-dictionary.md"
 
