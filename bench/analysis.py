@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from pipeline import db  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
 
 LONG_VIEW_QUESTION = ("select n_pos_count, count(*) as samples, avg(error) as mean_error "
@@ -24,7 +25,7 @@ LONG_VIEW_QUESTION = ("select n_pos_count, count(*) as samples, avg(error) as me
 
 def time_analyses(root: Path, *, cold: bool = True) -> dict:
     wh = W.as_warehouse(root)
-    con = W.connect(wh)
+    con = db.connect(wh)
     out = {}
     if cold:
         con.execute("drop table if exists int_observation_cells")

@@ -42,7 +42,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
     before, train = the other three halves."""
     import datetime as dt
 
-    from pipeline import manifest, schema
+    from pipeline import db, manifest, schema
     from pipeline.gamefile import format_name, parse_name
     from pipeline.ingest_worker import ingest_file
     from pipeline.snapshot_build import build_snapshot
@@ -64,7 +64,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
             (csv_dir / name).write_bytes(b"".join(part))
             halves.append((i, h, csv_dir / name))
     rows = [ingest_file(str(p), "real3", str(wh), mcap=False) for _, _, p in halves]
-    con = manifest.connect(wh / "ss2d.duckdb")
+    con = db.connect(wh / "ss2d.duckdb")
     try:
         manifest.upsert(con, rows)
     finally:

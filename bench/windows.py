@@ -33,7 +33,7 @@ import pyarrow.compute as pc
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import manifest, schema, warehouse as W  # noqa: E402
+from pipeline import db, schema  # noqa: E402
 from pipeline.gamefile import read_game  # noqa: E402
 from pipeline.lake import write_frames  # noqa: E402
 from pipeline.paths import Warehouse  # noqa: E402
@@ -68,8 +68,7 @@ def synthesize_lake(root: Path, n_games: int, *, sources: str, batches: int = 1,
     if not games:
         raise FileNotFoundError(f"no real games at {sources}")
     rng = np.random.default_rng(seed)
-    con = W.connect(wh)
-    con.execute(manifest.manifest_ddl())
+    con = db.connect(wh)
     rows = []
     now = dt.datetime.now()
     for i in range(n_games):

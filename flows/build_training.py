@@ -12,6 +12,7 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
+from pipeline import db
 from pipeline import warehouse as W
 from pipeline.snapshot_build import DEFAULT_LOOKBACKS, build_snapshot
 from pipeline.splits import SplitSpec
@@ -20,7 +21,7 @@ from pipeline.splits import SplitSpec
 @task(name="check-warehouse")
 def check_warehouse(warehouse_root: str | None) -> list[dict]:
     wh = W.as_warehouse(warehouse_root)
-    con = W.connect(wh)
+    con = db.connect(wh)
     try:
         W.refresh(con, wh, analysis=False)
         results = W.run_sql_tests(con)

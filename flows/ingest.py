@@ -39,7 +39,7 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
-from pipeline import archive, lake, manifest, options
+from pipeline import archive, db, lake, manifest, options
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
 from pipeline.errors import UsageError
@@ -95,7 +95,6 @@ def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | No
     """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
     directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
     Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
-    from pipeline import db
 
     bdir = Path(batch_dir).expanduser().resolve()
     wh = Warehouse.at(warehouse_root)
@@ -137,7 +136,7 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
     stale temporaries of this batch, list its files, read what the manifest knows."""
     wh = Warehouse.at(warehouse_root)
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
         stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
@@ -222,7 +221,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         # lock is held only meanwhile, so another ingest or a query can take its turn
         nonlocal last_flush
         if pending:
-            con = manifest.connect(wh.database)
+            con = db.connect(wh.database)
             try:
                 bad_rows = manifest.upsert(con, pending)
             finally:
@@ -238,7 +237,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     try:
         names = [Path(f).name for f in files]
         # a known duplicate whose stored copy is gone is processed again in full
-        con = manifest.connect(wh.database)
+        con = db.connect(wh.database)
         try:
             known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
                          (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
@@ -290,7 +289,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         flush()
         # the same content twice (in this run, or stored before): stored once, the others
         # recorded as duplicates of the first copy
-        con = manifest.connect(wh.database)
+        con = db.connect(wh.database)
         try:
             redo = resolve_duplicates(results, con, batch_id)
         finally:
@@ -310,7 +309,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             pending.append(res)
         flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
-        con = manifest.connect(wh.database)
+        con = db.connect(wh.database)
         try:
             known_now = manifest.read_batch(con, batch_id)
         finally:
@@ -481,7 +480,7 @@ def _artifact_key(batch_id: str) -> str:
 def publish_report(report: dict, warehouse_root: str) -> str:
     """Mark the run finished in the warehouse and publish the report as Prefect artifacts."""
     wh = Warehouse.at(warehouse_root)
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         manifest.finish_run(con, report["flow_run_id"], report)
     finally:

@@ -13,7 +13,10 @@ read-only. So:
 - Writers hold the lock briefly (the ingest flow opens a connection per manifest flush), so
   two ingests, or a query during an ingest, take turns.
 
-A missing database is created by a writer; a reader is told how to make one.
+A missing database is created by a writer; a reader is told how to make one. Every connection
+gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root), and one that may
+write has every table of ``pipeline.tables`` created and migrated (``tables.ensure``): this is
+the one way to open the warehouse database, for every module, flow, command and test.
 """
 
 from __future__ import annotations
@@ -29,8 +32,12 @@ from typing import Callable
 
 import duckdb
 
+from pipeline import tables
 from pipeline.errors import UsageError, WarehouseBusy
-from pipeline.paths import Warehouse
+from pipeline.paths import DATABASE_FILE, Warehouse
+
+#: DuckDB memory cap for the big statements (window mart copies); spills to temp files beyond.
+DEFAULT_MEMORY_LIMIT = "2GB"
 
 #: seconds a connection waits for another process's lock (``$SS2D_LOCK_WAIT_S`` overrides)
 LOCK_WAIT_S = 120.0
@@ -66,20 +73,59 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def connect(database: str | Path, *, read_only: bool = False, wait_s: float | None = None,
-            copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr
+def database_of(where: Warehouse | str | Path | None) -> Path:
+    """The database file of a warehouse: a ``Warehouse``, its root, or the ``.duckdb`` file itself
+    (None: the default root)."""
+    if isinstance(where, Warehouse):
+        return Warehouse(Path(where.root)).database
+    if where is not None and Path(where).suffix == Path(DATABASE_FILE).suffix:
+        return Path(where)
+    return Warehouse.at(where).database
+
+
+def quote_path(p: str | Path) -> str:
+    return "'" + str(p).replace("'", "''") + "'"
+
+
+def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = False, wait_s: float | None = None,
+            copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr,
+            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None
             ) -> duckdb.DuckDBPyConnection:
-    """A connection to ``database`` (``<root>/ss2d.duckdb``), waiting for another process's lock.
+    """A connection to the warehouse database (``<root>/ss2d.duckdb``), waiting for another
+    process's lock; a writer's has every table of ``pipeline.tables`` (created, migrated).
 
     Parameters
     ----------
+    where : a ``Warehouse``, its root, or the ``.duckdb`` file (``database_of``).
     read_only : open read-only (the file must exist).
     wait_s : the longest wait for the lock (default ``lock_wait_s()``, for a reader that may read
         a copy at most ``READER_WAIT_S``); 0 tries once.
     copy_when_busy : (read-only only) after the wait, read a consistent copy instead of failing.
     notify : called once with a line when the wait starts (None: silent).
+    memory_limit, threads : DuckDB settings (None: DuckDB's default); spill files go to
+        ``<root>/.duckdb_tmp``.
     """
-    database = Path(database)
+    database = database_of(where)
+    con = _open(database, read_only=read_only, wait_s=wait_s, copy_when_busy=copy_when_busy,
+                notify=notify)
+    try:
+        con.execute("set enable_progress_bar = false")
+        if memory_limit:
+            con.execute(f"set memory_limit = '{memory_limit}'")
+        if threads:
+            con.execute(f"set threads = {int(threads)}")
+        con.execute(f"set temp_directory = {quote_path(database.parent / '.duckdb_tmp')}")
+        if not read_only:
+            tables.ensure(con)
+    except BaseException:
+        con.close()
+        raise
+    return con
+
+
+def _open(database: Path, *, read_only: bool, wait_s: float | None, copy_when_busy: bool,
+          notify: Callable[[str], None] | None) -> duckdb.DuckDBPyConnection:
+    """``duckdb.connect`` with the lock wait (and, for a reader, the copy) described above."""
     Warehouse(database.parent).check_root()
     if read_only and not database.exists():
         raise UsageError(f"no warehouse database at {database}",

@@ -1,47 +1,21 @@
 """The ingest manifest: one row per input file, in the embedded DuckDB warehouse.
 
-Only the flow process writes here (workers return small dicts). Columns are declared once
-in ``MANIFEST_COLUMNS``; the DDL derives from them.
+Only the flow process writes here (workers return small dicts). The tables (``manifest``,
+``ingest_runs``, ``batches``) are declared in ``pipeline.tables`` and created by
+``pipeline.db.connect``; this module holds what is written to them and read back.
 """
 
 from __future__ import annotations
 
 import datetime as dt
-from pathlib import Path
 
+from pipeline import tables
 from pipeline.errors import UsageError
+from pipeline.sqlfiles import statement
 
-#: (name, DuckDB type) in table order.
-MANIFEST_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("batch_id", "varchar not null"),
-    ("source_name", "varchar not null"),
-    ("game_id", "varchar"),
-    ("sha256", "varchar"),
-    ("bytes", "bigint"),
-    ("layout", "varchar"),
-    ("rows", "bigint"),
-    ("cycle_min", "integer"),
-    ("cycle_max", "integer"),
-    ("observer_unum", "tinyint"),
-    ("kickoff_time", "timestamp"),
-    ("server_port", "integer"),
-    ("status", "varchar not null"),  # see ALL_STATUSES
-    ("reason", "varchar"),
-    ("message", "varchar"),
-    ("parquet_path", "varchar"),
-    ("parquet_bytes", "bigint"),
-    ("parquet_crc32", "bigint"),
-    ("mcap_path", "varchar"),
-    ("mcap_bytes", "bigint"),
-    ("mcap_crc32", "bigint"),
-    ("mcap_messages", "bigint"),
-    ("quarantine_path", "varchar"),
-    ("duplicate_of", "varchar"),  # status duplicate: '<batch_id>/<source_name>' of the stored copy
-    ("flow_run_id", "varchar"),
-    ("first_seen_at", "timestamp"),
-    ("updated_at", "timestamp"),
-)
-MANIFEST_TABLE = "manifest"
+#: (name, DuckDB type) in table order (declared in ``pipeline.tables``).
+MANIFEST_COLUMNS = tables.MANIFEST.columns
+MANIFEST_TABLE = tables.MANIFEST.name
 #: ``repaired``: same bytes as before, but an output was missing or damaged and was rewritten.
 #: ``duplicate``: the same content (sha256) as a file stored before (``duplicate_of``); not stored again.
 STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
@@ -49,67 +23,25 @@ STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "dup
 STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
 #: the stored statuses of a run that wrote the file's outputs (not ``unchanged``)
 WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s != "unchanged")
-MANIFEST_KEY = ("batch_id", "source_name")
-
-
-def manifest_ddl() -> str:
-    cols = ",\n    ".join(f"{n} {t}" for n, t in MANIFEST_COLUMNS)
-    key = ", ".join(MANIFEST_KEY)
-    return f"create table if not exists {MANIFEST_TABLE} (\n    {cols},\n    primary key ({key})\n);"
+MANIFEST_KEY = tables.MANIFEST.key
 
 
 # ----------------------------------------------------------------------------------------
 # Runs: one row per ingest flow run, so that a re-run knows which rows a killed run wrote.
 
-RUNS_TABLE = "ingest_runs"
-RUNS_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("flow_run_id", "varchar primary key"),
-    ("batch_id", "varchar not null"),
-    ("batch_dir", "varchar"),
-    ("started_at", "timestamp"),
-    ("finished_at", "timestamp"),  # NULL while running, or when the run was killed
-    ("files_seen", "integer"),
-    ("ingested", "integer"),
-    ("unchanged", "integer"),
-    ("replaced", "integer"),
-    ("quarantined", "integer"),
-    ("failed", "integer"),
-    ("repaired", "integer"),
-    ("duplicate", "integer"),
-    ("skipped", "integer"),  # entries of the batch directory that are not read (see the report)
-    ("rows", "bigint"),
-    ("bytes_in", "bigint"),
-    ("bytes_out", "bigint"),
-    ("wall_s", "double"),
-    ("report_json", "varchar"),
-)
+RUNS_TABLE = tables.INGEST_RUNS.name
+RUNS_COLUMNS = tables.INGEST_RUNS.columns
 #: ``failed``: an IO error that persisted after retries; the row holds no sha256, so the next
 #: run tries the file again.
 ALL_STATUSES = STATUSES + ("failed",)
-MANIFEST_NAMES = tuple(n for n, _ in MANIFEST_COLUMNS)
-
-
-def runs_ddl() -> str:
-    cols = ",\n    ".join(f"{n} {t}" for n, t in RUNS_COLUMNS)
-    return f"create table if not exists {RUNS_TABLE} (\n    {cols}\n);"
+MANIFEST_NAMES = tables.MANIFEST.names
 
 
 # ----------------------------------------------------------------------------------------
 # Batches: a batch id is bound to the directory it was first ingested from, so that another
 # folder of the same name (the default id) cannot replace the first folder's games.
 
-BATCHES_TABLE = "batches"
-BATCHES_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("batch_id", "varchar primary key"),
-    ("batch_dir", "varchar not null"),  # absolute, resolved
-    ("bound_at", "timestamp"),
-    ("flow_run_id", "varchar"),  # the run that bound (or moved) it
-)
-
-
-def batches_ddl() -> str:
-    cols = ",\n    ".join(f"{n} {t}" for n, t in BATCHES_COLUMNS)
-    return f"create table if not exists {BATCHES_TABLE} (\n    {cols}\n);"
+BATCHES_TABLE = tables.BATCHES.name
 
 
 class BatchDirConflict(UsageError):
@@ -130,10 +62,8 @@ def stored_copies(con, shas: list[str], *, batch_id: str, exclude_names: list[st
     the earliest ``first_seen_at`` winning (then batch id, file name)."""
     if not shas:
         return {}
-    rows = con.execute(
-        f"select sha256, batch_id, source_name from {MANIFEST_TABLE} where list_contains(?, sha256) "
-        f"and list_contains(?, status) and not (batch_id = ? and list_contains(?, source_name)) "
-        f"order by first_seen_at, batch_id, source_name", [shas, list(STORED_STATUSES), batch_id, exclude_names]).fetchall()
+    rows = con.execute(statement("manifest/stored_copies"),
+                       [shas, list(STORED_STATUSES), batch_id, exclude_names]).fetchall()
     out: dict[str, dict] = {}
     for sha, b, name in rows:
         out.setdefault(sha, {"key": f"{b}/{name}"})
@@ -183,34 +113,6 @@ def drop_missing(con, batch_id: str, names: list[str]) -> list[str]:
         con.execute(f"delete from {MANIFEST_TABLE} where batch_id = ? and list_contains(?, source_name)",
                     [batch_id, gone])
     return gone
-
-
-def migrate(con) -> None:
-    """Bring a warehouse written by an older version up to date (idempotent, cheap): columns
-    added since are added (NULL in old rows), batches are bound from their runs."""
-    for table, columns in ((MANIFEST_TABLE, MANIFEST_COLUMNS), (RUNS_TABLE, RUNS_COLUMNS)):
-        have = {r[0] for r in con.execute(f"select column_name from information_schema.columns "
-                                          f"where table_name = ? and table_schema = current_schema()", [table]).fetchall()}
-        for name, typ in columns:
-            if have and name not in have:
-                con.execute(f"alter table {table} add column if not exists {name} {typ.replace(' not null', '')}")
-    con.execute(batches_ddl())
-    # a batch ingested before batches were bound belongs to the directory of its latest run
-    latest = "coalesce(started_at, timestamp '1970-01-01')"
-    con.execute(f"insert into {BATCHES_TABLE} select batch_id, arg_max(batch_dir, {latest}), min(started_at), "
-                f"arg_max(flow_run_id, {latest}) from {RUNS_TABLE} where batch_dir is not null and batch_id not in "
-                f"(select batch_id from {BATCHES_TABLE}) group by batch_id")
-
-
-def connect(database: str | Path):
-    """Open the warehouse database (creating the manifest tables). Only the flow process calls this."""
-    from pipeline import db
-
-    con = db.connect(database)
-    con.execute(manifest_ddl())
-    con.execute(runs_ddl())
-    migrate(con)
-    return con
 
 
 def read_batch(con, batch_id: str) -> dict[str, dict]:
@@ -338,10 +240,11 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
 
     now = dt.datetime.now(dt.timezone.utc).replace(tzinfo=None)
     c = report["counts"]
-    con.execute(f"update {RUNS_TABLE} set finished_at = ?, files_seen = ?, ingested = ?, unchanged = ?, "
-                f"replaced = ?, quarantined = ?, failed = ?, repaired = ?, duplicate = ?, skipped = ?, rows = ?, "
-                f"bytes_in = ?, bytes_out = ?, wall_s = ?, report_json = ? where flow_run_id = ?",
-                [now, report["files_seen"], c.get("ingested", 0), c.get("unchanged", 0), c.get("replaced", 0),
-                 c.get("quarantined", 0), c.get("failed", 0), c.get("repaired", 0), c.get("duplicate", 0),
-                 len(report.get("skipped") or []), report["rows"], report["bytes_in"],
-                 report["bytes_out"], report["wall_s"], json.dumps(report, default=str), flow_run_id])
+    values = {"finished_at": now, "files_seen": report["files_seen"],
+              **{s: c.get(s, 0) for s in ("ingested", "unchanged", "replaced", "quarantined", "failed", "repaired",
+                                          "duplicate")},
+              "skipped": len(report.get("skipped") or []), "rows": report["rows"], "bytes_in": report["bytes_in"],
+              "bytes_out": report["bytes_out"], "wall_s": report["wall_s"],
+              "report_json": json.dumps(report, default=str)}
+    sets = ", ".join(f"{n} = ?" for n in values)
+    con.execute(f"update {RUNS_TABLE} set {sets} where flow_run_id = ?", [*values.values(), flow_run_id])

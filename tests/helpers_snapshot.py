@@ -49,13 +49,13 @@ def golden_pieces(folder: str | Path, n: int = 4) -> list[Path]:
 
 def ingest_files(files, warehouse_root: str | Path, batch_id: str = "b1") -> list[dict]:
     """Ingest files without Prefect (the ingest flow's worker + manifest upsert); returns rows."""
-    from pipeline import manifest
+    from pipeline import db, manifest
     from pipeline.ingest_worker import ingest_file
     from pipeline.paths import Warehouse
 
     wh = Warehouse.at(warehouse_root)
     rows = [ingest_file(str(f), batch_id, str(wh.root), mcap=False) for f in files]
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         manifest.upsert(con, rows)
     finally:

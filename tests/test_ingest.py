@@ -15,7 +15,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import archive, manifest
+from pipeline import archive, db, manifest
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.test_ingest_batches import good_name, good_variant, make_mixed_batch
 
@@ -38,7 +38,7 @@ def run_flow(batch, root, address=None, **kw):
 
 def batch_rows(root: Path, batch_id: str) -> dict[str, dict]:
     """The manifest rows of one batch, by file name."""
-    con = manifest.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse.at(root).database)
     try:
         return manifest.read_batch(con, batch_id)
     finally:
@@ -46,7 +46,7 @@ def batch_rows(root: Path, batch_id: str) -> dict[str, dict]:
 
 
 def manifest_rows(root: Path) -> dict[str, dict]:
-    con = manifest.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse.at(root).database)
     try:
         rows = {}
         for b in [r[0] for r in con.execute("select distinct batch_id from manifest").fetchall()]:
@@ -122,7 +122,7 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
     assert report["quarantined_by_reason"]["not_text"] == 2
     assert not list(root.rglob(".tmp-*"))
     # the run is recorded as finished, with its report
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         fin = con.execute("select finished_at, ingested from ingest_runs where flow_run_id = ?",
                           [report["flow_run_id"]]).fetchone()

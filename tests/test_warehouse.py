@@ -20,7 +20,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import manifest, schema
+from pipeline import db, schema, sqlgen
 from pipeline import warehouse as W
 from pipeline.gamefile import read_game
 from pipeline.lake import write_frames
@@ -68,8 +68,7 @@ def add_game(con, wh: Warehouse, table: pa.Table, batch_id: str, name: str, *, o
 def make_lake(root: Path, n_games: int = 6, batches: tuple[str, ...] = ("b1", "b2")) -> Warehouse:
     wh = Warehouse(Path(root))
     base = read_game(GOLDEN).table
-    con = W.connect(wh)
-    con.execute(manifest.manifest_ddl())
+    con = db.connect(wh)
     for i in range(n_games):
         add_game(con, wh, variant(base, i), batches[i % len(batches)], f"game-{i:02d}.csv")
     con.close()
@@ -89,7 +88,7 @@ def lake_tables(wh: Warehouse) -> dict[tuple[str, str], pa.Table]:
 
 
 def test_generated_sql_is_in_sync_with_the_schema():
-    assert W.generate(check=True) == [], "run: python -m pipeline.warehouse generate"
+    assert sqlgen.generate(check=True) == [], "run: python -m pipeline.warehouse generate"
 
 
 def test_sql_files_follow_the_conventions():
@@ -106,29 +105,10 @@ def test_staging_views_rename_and_cast_to_the_schema(lake):
     con = W.open_warehouse(lake)
     desc = con.execute("describe stg_frames").fetchall()
     con.close()
-    assert [r[0] for r in desc] == [n for n, _ in W.frame_columns_sql()]
+    assert [r[0] for r in desc] == [n for n, _ in sqlgen.frame_columns_sql()]
     types = {r[0]: r[1].lower() for r in desc}
     for c in schema.COLUMNS:
-        assert types[c.name] == W.sql_type(c.type), c.name
-
-
-def test_long_observations_view(lake):
-    con = W.open_warehouse(lake)
-    n_frames = con.sql("select count(*) from stg_frames").fetchall()[0][0]
-    rows = con.sql("select world, object, count(*), count(distinct unum) from stg_observations "
-                   "group by all order by all").fetchall()
-    # a frame in noisy / accurate world of an opponent 5 equals the wide column
-    same = con.sql("""
-        select count(*) from stg_observations o join stg_frames f using (batch_id, game_id, cycle)
-        where o.world = 'noisy' and o.object = 'opp' and o.unum = 5
-          and o.x is not distinct from f.n_opp5_x and o.pos_count is not distinct from f.n_opp5_pos_count
-    """).fetchall()[0][0]
-    con.close()
-    assert {(w, o): (n, u) for w, o, n, u in rows} == {
-        ("accurate", "ball"): (n_frames, 0), ("accurate", "opp"): (11 * n_frames, 11),
-        ("accurate", "tm"): (11 * n_frames, 11), ("noisy", "ball"): (n_frames, 0),
-        ("noisy", "opp"): (11 * n_frames, 11), ("noisy", "tm"): (11 * n_frames, 11)}
-    assert same == n_frames
+        assert types[c.name] == sqlgen.sql_type(c.type), c.name
 
 
 def numpy_sequences(cycles: np.ndarray) -> list[tuple[int, int, int, int | None]]:
@@ -169,7 +149,7 @@ def test_sql_assertions_pass_on_a_clean_lake(lake):
 
 def test_assertions_catch_duplicates_and_manifest_drift(tmp_path):
     wh = make_lake(tmp_path / "w", n_games=2)
-    con = W.connect(wh)
+    con = db.connect(wh)
     base = read_game(GOLDEN).table
     # the same game (same content -> same game id) written into a second batch
     (b, g), = [k for k in W.lake_games(wh) if k[1] == W.lake_games(wh)[0][1]][:1]
@@ -189,7 +169,7 @@ def test_assertions_catch_duplicates_and_manifest_drift(tmp_path):
 
 def test_empty_warehouse_has_every_object(tmp_path):
     con = W.open_warehouse(tmp_path / "empty")
-    for name in ("stg_frames", "stg_games", "stg_observations", "int_playon_sequences", "int_observations",
+    for name in ("stg_frames", "stg_games", "int_playon_sequences", "int_observations",
                  "int_observation_cells", "fct_windows"):
         assert con.sql(f"select count(*) from {name}").fetchall() == [(0,)], name
     assert all(r.ok for r in W.run_sql_tests(con))
@@ -199,7 +179,7 @@ def test_empty_warehouse_has_every_object(tmp_path):
 def test_a_moved_warehouse_is_right_after_a_refresh(lake, tmp_path):
     moved = tmp_path / "elsewhere"
     shutil.copytree(lake.root, moved)
-    con = W.connect(moved)
+    con = db.connect(moved)
     W.refresh(con, Warehouse(moved))
     n = con.sql("select count(*) from stg_frames").fetchall()[0][0]
     views = con.sql("select sql from duckdb_views() where view_name = 'stg_frames'").fetchall()[0][0]

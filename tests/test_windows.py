@@ -12,7 +12,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import schema
+from pipeline import db, schema, sqlgen
 from pipeline import warehouse as W
 from pipeline.features import make_features
 from pipeline.snapshot import open_snapshot
@@ -73,7 +73,7 @@ def test_window_counts_and_targets_equal_numpy(lake, built):
             for o in schema.OPPONENTS:
                 np.testing.assert_array_equal(_f(mine, f"n_{o}_pos_count"), ref[f"n_{o}_pos_count"])
                 np.testing.assert_allclose(mine.column(f"dist_{o}").to_numpy(), ref[f"dist_{o}"],
-                                           atol=W.DIST_STEP / 2 + 1e-4)
+                                           atol=sqlgen.DIST_STEP / 2 + 1e-4)
             assert set(mine.column("split").to_pylist()) == {g.split}
     total = {str(L): sum(snap.manifest.windows[str(L)].values()) for L in LOOKBACKS}
     assert total == {str(L): int(pc.sum(pc.equal(w.column("lookback"), L)).as_py()) for L in LOOKBACKS}
@@ -219,6 +219,6 @@ def test_a_failed_build_leaves_nothing_behind(lake, monkeypatch):
         B.build_snapshot(lake, lookbacks=(5,), snapshot_id="never")
     assert not lake.snapshot_dir("never").exists()
     assert not list((lake.root / ".tmp").glob("snapshot-never-*"))
-    con = W.connect(lake)
+    con = db.connect(lake)
     assert con.sql("select count(*) from dim_snapshot_games where snapshot_id = 'never'").fetchall() == [(0,)]
     con.close()

@@ -165,7 +165,7 @@ def run(args) -> int:
         # the refresh writes (views, the incremental tables): a writer's turn, a short wait (without
         # it the query reads the last committed state)
         try:
-            con = W.connect(wh, wait_s=None if args.write else min(db.lock_wait_s(), db.READER_WAIT_S))
+            con = db.connect(wh, wait_s=None if args.write else min(db.lock_wait_s(), db.READER_WAIT_S))
         except WarehouseBusy as exc:
             if args.write:
                 raise
@@ -178,7 +178,7 @@ def run(args) -> int:
                 con.close()
     # queries read: read-only (a copy of the last committed state while another process writes),
     # unless --write was asked for a --file
-    con = W.connect(wh) if args.write else W.connect(wh, read_only=True, copy_when_busy=True,
+    con = db.connect(wh) if args.write else db.connect(wh, read_only=True, copy_when_busy=True,
                                                      wait_s=0 if busy else None)
     try:
         if args.tests:

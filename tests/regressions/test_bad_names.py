@@ -11,7 +11,7 @@ import datetime as dt
 
 import pyarrow.parquet as pq
 
-from pipeline import manifest
+from pipeline import db, manifest
 from pipeline.paths import Warehouse
 from pipeline.problems import Reason
 from tests.test_ingest import batch_rows
@@ -56,7 +56,7 @@ def test_bad_names_quarantine_their_file_and_the_batch_goes_on(ingest, tmp_path)
 
 
 def test_a_row_the_manifest_cannot_hold_never_fails_the_others(tmp_path):
-    con = manifest.connect(tmp_path / "ss2d.duckdb")
+    con = db.connect(tmp_path / "ss2d.duckdb")
     try:
         good = {"batch_id": "b", "source_name": "a.csv", "status": "ingested", "server_port": 6000,
                 "kickoff_time": dt.datetime(2026, 1, 1)}

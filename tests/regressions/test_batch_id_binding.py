@@ -10,7 +10,7 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from pipeline import manifest
+from pipeline import db, manifest
 from pipeline.paths import Warehouse
 from tests.test_ingest import normalized_state
 from tests.test_ingest_batches import good_name, good_variant
@@ -55,7 +55,7 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     # an id of its own: both folders' games are kept
     report = ingest(b, root, batch_id="week1-b")
     assert report["counts"]["ingested"] == 1
-    con = manifest.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse.at(root).database)
     try:
         assert len(manifest.read_batch(con, "week1")) == 2 and len(manifest.read_batch(con, "week1-b")) == 1
     finally:
@@ -65,7 +65,7 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     report = ingest(b, root, replace_batch=True)
     assert report["moved_from"] == str(a.resolve()) and report["dropped"] == [good_name(1)]
     assert report["counts"]["duplicate"] == 1
-    con = manifest.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse.at(root).database)
     try:
         week1 = manifest.read_batch(con, "week1")
         assert manifest.bound_dir(con, "week1") == str(b.resolve())

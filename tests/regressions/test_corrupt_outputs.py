@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline import archive, integrity, manifest
+from pipeline import archive, db, integrity, manifest
 from pipeline.paths import Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files, good_name, good_variant
@@ -115,7 +115,7 @@ def test_a_warehouse_from_before_opens_and_gains_the_columns(tmp_path):
     con.execute("insert into manifest (batch_id, source_name, status, sha256) values ('b', 'x.csv', 'ingested', 'ab')")
     con.execute("insert into ingest_runs (flow_run_id, batch_id, batch_dir) values ('r', 'b', '/data/b')")
     con.close()
-    con = manifest.connect(db)
+    con = db.connect(db)
     try:
         assert manifest.read_batch(con, "b")["x.csv"]["parquet_crc32"] is None
         assert manifest.bound_dir(con, "b") == "/data/b"

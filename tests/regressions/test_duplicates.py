@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pyarrow.parquet as pq
 
-from pipeline import archive, manifest
+from pipeline import archive, db, manifest
 from pipeline.lake import read_provenance
 from pipeline.paths import Warehouse
 from tests.test_ingest import normalized_state
@@ -32,7 +32,7 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     assert report["counts"]["ingested"] == 2 and report["counts"]["duplicate"] == 1
     assert report["duplicates"] == [{"file": second, "duplicate_of": f"b1/{first}"}]
     assert report["rows"] == good_variant(0).count(b"\n") + good_variant(1).count(b"\n")
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         rows = _batch(con, "b1")
     finally:
@@ -62,7 +62,7 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     report = ingest(b2, root)
     assert report["counts"]["ingested"] == 1 and report["counts"]["duplicate"] == 1
     assert report["duplicates"] == [{"file": good_name(8), "duplicate_of": f"b1/{other}"}]
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         rows2 = _batch(con, "b2")
         stored = con.execute("select count(*), count(distinct sha256) from manifest where list_contains(?, status)",

@@ -17,6 +17,7 @@ import time
 import psutil
 import pytest
 
+from pipeline import db
 from pipeline import warehouse as W
 from pipeline.paths import REPO_ROOT, Warehouse
 from pipeline.snapshot_build import build_snapshot
@@ -36,7 +37,7 @@ def lakes(tmp_path_factory):
 
 
 def _games_rows(root):
-    con = W.connect(root, read_only=True)
+    con = db.connect(root, read_only=True)
     try:
         return con.execute("select * exclude (snapshot_id) from dim_snapshot_games order by game_id").fetchall(), \
             con.execute("select snapshot_id, n_rows, n_games from dim_snapshots").fetchall()

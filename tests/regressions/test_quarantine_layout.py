@@ -9,7 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
-from pipeline import manifest
+from pipeline import db
 from pipeline.paths import LEGACY_REASON_SUFFIX, Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files
@@ -38,7 +38,7 @@ def test_clashing_names_keep_their_copies_and_reasons_apart(ingest, tmp_path):
     old = wh.quarantine_dir("b") / "x.csv"
     shutil.move(rows["x.csv"]["quarantine_path"], old)
     shutil.move(wh.quarantine_reason("b", "x.csv"), str(old) + LEGACY_REASON_SUFFIX)
-    con = manifest.connect(wh.database)
+    con = db.connect(wh.database)
     try:
         con.execute("update manifest set quarantine_path = ? where source_name = 'x.csv'", [str(old)])
     finally:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from flows.cli import main
+from pipeline import db
 from pipeline import warehouse as W
 
 
@@ -19,7 +20,7 @@ def wh(tmp_path):
 
 
 def _tables(root) -> set[str]:
-    con = W.connect(root, read_only=True)
+    con = db.connect(root, read_only=True)
     try:
         return {r[0] for r in con.execute("select table_name from duckdb_tables()").fetchall()}
     finally:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import manifest
+from pipeline import db
 from pipeline import warehouse as W
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
@@ -137,7 +137,7 @@ def test_two_ingests_on_one_warehouse(prefect_harness, tmp_path):
         assert p.returncode == 0, err[-3000:]
         assert "Traceback" not in err
         assert "waiting up to" in err
-    con = manifest.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse.at(root).database)
     try:
         got = con.execute("select batch_id, count(*) from manifest where status = 'ingested' group by 1 "
                           "order by 1").fetchall()

@@ -1,0 +1,223 @@
+"""Every table of ``ss2d.duckdb`` that Python writes: its columns, types and key, declared once,
+and the migrations that bring an older warehouse up to them.
+
+This module owns the DDL; ``pipeline.db.connect`` runs ``ensure`` on every connection that may
+write, so a table exists (in its current shape) before any module reads or writes it. The
+modules that write a table import its ``Table`` here and hold only the statements that fill it:
+
+- ``manifest``, ``ingest_runs``, ``batches``: ``pipeline.manifest`` (the ingest flow)
+- ``dim_snapshots``, ``dim_snapshot_games``: ``pipeline.snapshot_build``
+- ``eval_metrics``: ``training.evaluate.store_metrics``
+- ``model_decisions``: ``flows.retrain``
+
+The SQL models (``sql/staging``, ``sql/intermediate``, the ``fct_windows`` view) are not declared
+here: their SQL is their declaration, and ``pipeline.warehouse.refresh`` builds them.
+
+Examples
+--------
+>>> print(BATCHES.ddl())
+create table if not exists batches (
+    batch_id varchar,
+    batch_dir varchar not null,
+    bound_at timestamp,
+    flow_run_id varchar,
+    primary key (batch_id)
+);
+>>> arrow_schema(EVAL_METRICS).field("lookback").type
+DataType(int32)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pyarrow as pa
+
+from pipeline.sqlfiles import statement
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table: ``columns`` as (name, DuckDB type, ``not null`` where required) in table order,
+    its primary ``key``, the module that ``writer`` writes it and what one row is (``doc``)."""
+
+    name: str
+    columns: tuple[tuple[str, str], ...]
+    key: tuple[str, ...] = ()
+    writer: str = ""
+    doc: str = ""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.columns)
+
+    def ddl(self) -> str:
+        cols = [f"{n} {t}" for n, t in self.columns]
+        if self.key:
+            cols.append(f"primary key ({', '.join(self.key)})")
+        return f"create table if not exists {self.name} (\n    " + ",\n    ".join(cols) + "\n);"
+
+
+MANIFEST = Table("manifest", (
+    ("batch_id", "varchar not null"),
+    ("source_name", "varchar not null"),
+    ("game_id", "varchar"),
+    ("sha256", "varchar"),
+    ("bytes", "bigint"),
+    ("layout", "varchar"),
+    ("rows", "bigint"),
+    ("cycle_min", "integer"),
+    ("cycle_max", "integer"),
+    ("observer_unum", "tinyint"),
+    ("kickoff_time", "timestamp"),
+    ("server_port", "integer"),
+    ("status", "varchar not null"),  # see pipeline.manifest.ALL_STATUSES
+    ("reason", "varchar"),
+    ("message", "varchar"),
+    ("parquet_path", "varchar"),
+    ("parquet_bytes", "bigint"),
+    ("parquet_crc32", "bigint"),
+    ("mcap_path", "varchar"),
+    ("mcap_bytes", "bigint"),
+    ("mcap_crc32", "bigint"),
+    ("mcap_messages", "bigint"),
+    ("quarantine_path", "varchar"),
+    ("duplicate_of", "varchar"),  # status duplicate: '<batch_id>/<source_name>' of the stored copy
+    ("flow_run_id", "varchar"),
+    ("first_seen_at", "timestamp"),
+    ("updated_at", "timestamp"),
+), key=("batch_id", "source_name"), writer="pipeline.manifest (the ingest flow)",
+    doc="one row per input file and batch")
+
+#: one row per ingest flow run, so that a re-run knows which rows a killed run wrote
+INGEST_RUNS = Table("ingest_runs", (
+    ("flow_run_id", "varchar"),
+    ("batch_id", "varchar not null"),
+    ("batch_dir", "varchar"),
+    ("started_at", "timestamp"),
+    ("finished_at", "timestamp"),  # NULL while running, or when the run was killed
+    ("files_seen", "integer"),
+    ("ingested", "integer"),
+    ("unchanged", "integer"),
+    ("replaced", "integer"),
+    ("quarantined", "integer"),
+    ("failed", "integer"),
+    ("repaired", "integer"),
+    ("duplicate", "integer"),
+    ("skipped", "integer"),  # entries of the batch directory that are not read (see the report)
+    ("rows", "bigint"),
+    ("bytes_in", "bigint"),
+    ("bytes_out", "bigint"),
+    ("wall_s", "double"),
+    ("report_json", "varchar"),
+), key=("flow_run_id",), writer="pipeline.manifest (the ingest flow)",
+    doc="one row per ingest flow run (finished_at NULL while it runs or when it was killed), its counts and report")
+
+#: a batch id is bound to the directory it was first ingested from, so that another folder of
+#: the same name (the default id) cannot replace the first folder's games
+BATCHES = Table("batches", (
+    ("batch_id", "varchar"),
+    ("batch_dir", "varchar not null"),  # absolute, resolved
+    ("bound_at", "timestamp"),
+    ("flow_run_id", "varchar"),  # the run that bound (or moved) it
+), key=("batch_id",), writer="pipeline.manifest (the ingest flow)",
+    doc="each batch id and the directory it is bound to: a batch id reused by another directory is refused")
+
+DIM_SNAPSHOTS = Table("dim_snapshots", (
+    ("snapshot_id", "varchar"),
+    ("created_at", "timestamp"),
+    ("path", "varchar"),
+    ("n_rows", "bigint"),
+    ("n_games", "integer"),
+    ("parameters", "json"),
+), key=("snapshot_id",), writer="pipeline.snapshot_build", doc="one row per training snapshot built")
+
+DIM_SNAPSHOT_GAMES = Table("dim_snapshot_games", (
+    ("snapshot_id", "varchar not null"),
+    ("game_id", "varchar not null"),
+    ("batch_id", "varchar not null"),
+    ("sha256", "varchar"),
+    ("source_name", "varchar"),
+    ("observer_unum", "tinyint"),
+    ("split", "varchar not null"),
+    ("rows", "bigint not null"),
+    ("row_start", "bigint not null"),
+), key=("snapshot_id", "game_id"), writer="pipeline.snapshot_build",
+    doc="the games of each snapshot with their frozen split and their first row in the feature array")
+
+#: (the types an earlier version inferred from its Arrow table: old tables match them)
+EVAL_METRICS = Table("eval_metrics", (
+    ("eval_id", "varchar"),
+    ("created_at", "varchar"),  # ISO 8601, UTC, seconds
+    ("source_kind", "varchar"),
+    ("source_id", "varchar"),
+    ("snapshot_id", "varchar"),
+    ("split", "varchar"),
+    ("lookback", "integer"),
+    ("method", "varchar"),
+    ("method_kind", "varchar"),  # baseline | model
+    ("run_id", "varchar"),
+    ("scope", "varchar"),  # all | opp5
+    ("slice", "varchar"),
+    ("pos_count_bin", "varchar"),
+    ("distance_bin", "varchar"),
+    ("n", "bigint"),
+    ("coverage", "double"),
+    ("mean", "double"),  # metres
+    ("median", "double"),
+    ("p90", "double"),
+), writer="training.evaluate (ss2d evaluate, the retrain flow)",
+    doc="one row per (evaluation, method, scope, slice, bin): position error statistics in metres")
+
+MODEL_DECISIONS = Table("model_decisions", (
+    ("decided_at", "timestamp"),
+    ("flow_run_id", "varchar"),
+    ("snapshot_id", "varchar"),
+    ("challenger", "varchar"),
+    ("champion_before", "varchar"),
+    ("champion_after", "varchar"),
+    ("promoted", "boolean"),
+    ("reason", "varchar"),
+    ("challenger_mean_pc_ge3", "double"),
+    ("champion_mean_pc_ge3", "double"),
+    ("eval_id", "varchar"),
+    ("detail", "json"),
+), writer="flows.retrain", doc="one row per retrain decision: challenger against champion, promoted or not, why")
+
+#: every table, in creation order
+TABLES: tuple[Table, ...] = (MANIFEST, INGEST_RUNS, BATCHES, DIM_SNAPSHOTS, DIM_SNAPSHOT_GAMES, EVAL_METRICS,
+                             MODEL_DECISIONS)
+BY_NAME = {t.name: t for t in TABLES}
+
+_ARROW = {"varchar": pa.string(), "integer": pa.int32(), "bigint": pa.int64(), "double": pa.float64(),
+          "smallint": pa.int16(), "tinyint": pa.int8(), "boolean": pa.bool_(), "timestamp": pa.timestamp("us")}
+
+
+def arrow_schema(table: Table) -> pa.Schema:
+    """The Arrow schema of a table's rows (for writers that insert an Arrow table by name)."""
+    return pa.schema([(n, _ARROW[t.split()[0]]) for n, t in table.columns])
+
+
+def ddl(*tables: Table) -> str:
+    return "\n".join(t.ddl() for t in tables)
+
+
+def ensure(con) -> None:
+    """Create the tables that are missing and migrate those an older version wrote (idempotent,
+    cheap: run on every connection that may write)."""
+    con.execute(ddl(*TABLES))
+    migrate(con)
+
+
+def migrate(con) -> None:
+    """Columns added since a table was created are added (NULL in old rows); batches ingested
+    before batch ids were bound are bound to the directory of their latest run."""
+    have: dict[str, set[str]] = {}
+    for table, column in con.execute("select table_name, column_name from information_schema.columns "
+                                     "where table_schema = current_schema()").fetchall():
+        have.setdefault(table, set()).add(column)
+    for t in TABLES:
+        for name, typ in t.columns:
+            if t.name in have and name not in have[t.name]:
+                con.execute(f"alter table {t.name} add column if not exists {name} {typ.replace(' not null', '')}")
+    con.execute(statement("migrations/bind_batches_from_runs"))
