@@ -28,11 +28,12 @@ from pathlib import Path
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
+from pipeline import tables
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
-DECISIONS_TABLE = "model_decisions"
+DECISIONS_TABLE = tables.MODEL_DECISIONS.name
 #: a gain's lower bound must pass the bar by more than this (float noise of equal models' means)
 GAIN_TOLERANCE = 1e-6
 RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
@@ -118,17 +119,13 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
 def _record_decision_table(database: Path, decision: dict) -> None:
     from pipeline import db
 
-    con = db.connect(database)
+    con = db.connect(database)  # creates the table (pipeline.tables.MODEL_DECISIONS)
     try:
-        con.execute(f"create table if not exists {DECISIONS_TABLE} (decided_at timestamp, flow_run_id varchar, "
-                    "snapshot_id varchar, challenger varchar, champion_before varchar, champion_after varchar, "
-                    "promoted boolean, reason varchar, challenger_mean_pc_ge3 double, champion_mean_pc_ge3 double, "
-                    "eval_id varchar, detail json)")
-        con.execute(f"insert into {DECISIONS_TABLE} values (current_timestamp, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    [decision.get("flow_run_id"), decision["snapshot_id"], decision["challenger"],
-                     decision["champion_before"], decision["champion_after"], decision["promoted"], decision["reason"],
-                     decision["challenger_mean_pc_ge3"], decision["champion_mean_pc_ge3"], decision["eval_id"],
-                     json.dumps(decision, default=str)])
+        row = {n: decision.get(n) for n in tables.MODEL_DECISIONS.names if n not in ("decided_at", "detail")}
+        row["detail"] = json.dumps(decision, default=str)
+        cols = ", ".join(row)
+        con.execute(f"insert into {DECISIONS_TABLE} (decided_at, {cols}) values (current_timestamp"
+                    f"{', ?' * len(row)})", list(row.values()))
     finally:
         con.close()
 

@@ -35,7 +35,7 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from pipeline import schema
+from pipeline import schema, tables
 from pipeline.paths import Warehouse
 from pipeline.snapshot import Snapshot
 from training.baselines import BASELINES
@@ -50,15 +50,9 @@ DISTANCE_EDGES = [0.0, 1.5, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, float("inf"
 MIN_CELL_SAMPLES = 100
 #: the headline slice and the promotion rule: held opponents with pos_count >= HEADLINE_POS_COUNT
 HEADLINE_POS_COUNT = 3
-TABLE = "eval_metrics"
-
-METRICS_SCHEMA = pa.schema([
-    ("eval_id", pa.string()), ("created_at", pa.string()), ("source_kind", pa.string()), ("source_id", pa.string()),
-    ("snapshot_id", pa.string()), ("split", pa.string()), ("lookback", pa.int32()), ("method", pa.string()),
-    ("method_kind", pa.string()), ("run_id", pa.string()), ("scope", pa.string()), ("slice", pa.string()),
-    ("pos_count_bin", pa.string()), ("distance_bin", pa.string()), ("n", pa.int64()), ("coverage", pa.float64()),
-    ("mean", pa.float64()), ("median", pa.float64()), ("p90", pa.float64()),
-])
+#: the warehouse table of the metrics, and its rows' schema (declared in ``pipeline.tables``)
+TABLE = tables.EVAL_METRICS.name
+METRICS_SCHEMA = tables.arrow_schema(tables.EVAL_METRICS)
 
 
 def pc_label(lo: int, hi: int) -> str:
@@ -250,15 +244,14 @@ def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
 # warehouse
 
 def store_metrics(result: EvalResult, database: str | Path) -> int:
-    """Append the metrics to ``eval_metrics`` in the DuckDB file (created if missing); returns rows.
+    """Append the metrics to ``eval_metrics`` in the warehouse database (created if missing); returns rows.
     A busy database (another process writing) is waited for (``pipeline.db.connect``)."""
     from pipeline import db
 
     t = result.table()
-    con = db.connect(database)
+    con = db.connect(database)  # creates the table (pipeline.tables.EVAL_METRICS)
     try:
         con.register("new_metrics", t)
-        con.execute(f"create table if not exists {TABLE} as select * from new_metrics limit 0")
         con.execute(f"insert into {TABLE} by name select * from new_metrics")
         return t.num_rows
     finally:
