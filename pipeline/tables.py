@@ -86,8 +86,8 @@ MANIFEST = Table("manifest", (
     ("flow_run_id", "varchar"),
     ("first_seen_at", "timestamp"),
     ("updated_at", "timestamp"),
-), key=("batch_id", "source_name"), writer="pipeline.manifest (the ingest flow)",
-    doc="one row per input file and batch")
+), key=("batch_id", "source_name"), writer="pipeline.manifest",
+    doc="one row per input file and batch, written by the ingest flow")
 
 #: one row per ingest flow run, so that a re-run knows which rows a killed run wrote
 INGEST_RUNS = Table("ingest_runs", (
@@ -110,7 +110,7 @@ INGEST_RUNS = Table("ingest_runs", (
     ("bytes_out", "bigint"),
     ("wall_s", "double"),
     ("report_json", "varchar"),
-), key=("flow_run_id",), writer="pipeline.manifest (the ingest flow)",
+), key=("flow_run_id",), writer="pipeline.manifest",
     doc="one row per ingest flow run (finished_at NULL while it runs or when it was killed), its counts and report")
 
 #: a batch id is bound to the directory it was first ingested from, so that another folder of
@@ -120,7 +120,7 @@ BATCHES = Table("batches", (
     ("batch_dir", "varchar not null"),  # absolute, resolved
     ("bound_at", "timestamp"),
     ("flow_run_id", "varchar"),  # the run that bound (or moved) it
-), key=("batch_id",), writer="pipeline.manifest (the ingest flow)",
+), key=("batch_id",), writer="pipeline.manifest",
     doc="each batch id and the directory it is bound to: a batch id reused by another directory is refused")
 
 DIM_SNAPSHOTS = Table("dim_snapshots", (
@@ -166,8 +166,9 @@ EVAL_METRICS = Table("eval_metrics", (
     ("mean", "double"),  # metres
     ("median", "double"),
     ("p90", "double"),
-), writer="training.evaluate (ss2d evaluate, the retrain flow)",
-    doc="one row per (evaluation, method, scope, slice, bin): position error statistics in metres")
+), writer="training.evaluate",
+    doc="one row per (evaluation, method, scope, slice, bin): position error statistics in metres, written by "
+        "`ss2d evaluate` and the retrain flow")
 
 MODEL_DECISIONS = Table("model_decisions", (
     ("decided_at", "timestamp"),

@@ -1,7 +1,7 @@
 """Write docs/data-dictionary.md: every table, view and file of the warehouse, every column, units.
 
-Generated from ``pipeline.schema`` (the frame columns, the feature order), ``pipeline.manifest``
-(the ingest manifest), the SQL files' header comments and ``describe`` of every object in a
+Generated from ``pipeline.schema`` (the frame columns, the feature order), ``pipeline.tables``
+(every table Python writes, and which module writes it), the SQL files' header comments and ``describe`` of every object in a
 freshly refreshed empty warehouse (so the types are the ones DuckDB really has), plus the column
 notes below for the columns that are not frame columns.
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import manifest, paths, schema, sqlgen  # noqa: E402
+from pipeline import manifest, paths, schema, sqlgen, tables  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
 from pipeline.snapshot_build import rows_schema, window_schema  # noqa: E402
 
@@ -107,7 +107,42 @@ NOTES = {
 
 TABLE_NOTES = {
     ("int_observation_cells", "pos_count"): ("cycles", "noisy pos_count of the cell"),
+    ("ingest_runs", "rows"): ("rows", "PlayOn rows stored by the run"),
+    ("ingest_runs", "flow_run_id"): ("", "Prefect flow run of the ingest"),
+    ("eval_metrics", "created_at"): ("UTC", "when the evaluation ran (ISO 8601 text)"),
+    ("eval_metrics", "lookback"): ("rows", "window length L the methods were scored on"),
+    ("eval_metrics", "split"): ("", "the snapshot split scored (test by default)"),
+    ("eval_metrics", "run_id"): ("", "registry run of a model; NULL for a baseline"),
+    ("eval_metrics", "n"): ("slots", "(window, opponent) slots the method answers in the slice"),
+    ("model_decisions", "flow_run_id"): ("", "Prefect flow run of the retrain"),
 }
+#: columns of the tables in pipeline.tables that no other table shares
+NOTES.update({
+    "batch_dir": NOTES["batch_dir"],
+    "started_at": ("UTC", "when the run started"), "finished_at": ("UTC", "when the run finished; NULL while it "
+                                                                   "runs or when it was killed"),
+    "files_seen": ("files", "CSV files of the batch directory"),
+    **{s: ("files", f"files whose status is {s}") for s in manifest.ALL_STATUSES},
+    "skipped": ("entries", "entries of the batch directory that are not read"),
+    "bytes_in": ("bytes", "CSV bytes read"), "bytes_out": ("bytes", "Parquet and MCAP bytes written"),
+    "wall_s": ("s", "wall time of the run"), "report_json": ("json", "the run's report"),
+    "eval_id": ("", "one evaluation (`ss2d evaluate` or a retrain's score)"),
+    "source_kind": ("", "what was scored: snapshot | batch"), "source_id": ("", "its id"),
+    "method": ("", "baseline name or model label"), "method_kind": ("", "baseline | model"),
+    "scope": ("", "all (every opponent) | opp5 (the paper's case)"),
+    "slice": ("", "overall | known | unknown | pos_count_ge3 | pos_count | distance | cell"),
+    "pos_count_bin": ("", "pos_count bin of a pos_count or cell slice"),
+    "distance_bin": ("m", "observer distance bin of a distance or cell slice"),
+    "coverage": ("", "share of the slice's slots the method answers"),
+    "mean": ("m", "mean position error"), "median": ("m", "median position error"),
+    "p90": ("m", "90th percentile of the position error"),
+    "decided_at": ("UTC", "when the decision was recorded"), "challenger": ("", "registry run of the challenger"),
+    "champion_before": ("", "champion run before the decision"), "champion_after": ("", "champion run after it"),
+    "promoted": ("", "whether the challenger became champion"), "reason": NOTES["reason"],
+    "challenger_mean_pc_ge3": ("m", "challenger's mean error at pos_count >= 3 on the test games"),
+    "champion_mean_pc_ge3": ("m", "champion's mean error at pos_count >= 3 on the test games"),
+    "detail": ("json", "the whole decision record (intervals, rule, report)"),
+})
 
 
 def describe_column(name: str, table: str | None = None) -> tuple[str, str]:
@@ -154,15 +189,28 @@ def table_md(cols: list[tuple[str, str]], *, frame_summary: bool = False, table:
     return out
 
 
-def objects_of_empty_warehouse() -> dict[str, list[tuple[str, str]]]:
+def objects_of_empty_warehouse() -> tuple[dict[str, list[tuple[str, str]]], dict[str, str]]:
+    """(columns by object, 'table' | 'view' by object) of a freshly refreshed empty warehouse."""
     with tempfile.TemporaryDirectory() as d:
         con = W.open_warehouse(Path(d) / "wh")
         names = [r[0] for r in con.sql("select table_name from duckdb_tables() where schema_name = 'main' "
                                        "union all select view_name from duckdb_views() where schema_name = 'main' "
                                        "and not internal order by 1").fetchall()]
         out = {n: [(r[0], r[1]) for r in con.execute(f"describe {n}").fetchall()] for n in names}
+        kinds = {n: W.object_kind(con, n) for n in names}
         con.close()
-    return out
+    return out, kinds
+
+
+def writer_of(name: str, kind: str) -> str:
+    """The module that writes an object: its ``pipeline.tables`` declaration's, else the runner's."""
+    if name in tables.BY_NAME:
+        return f"`{tables.BY_NAME[name].writer}`"
+    if name == "fct_windows":
+        return "`pipeline.warehouse.refresh` (view); its files: `pipeline.snapshot_build`"
+    f = sql_file_of(name)
+    how = W.materialization(f.read_text(), f.parent.name) if f else kind
+    return "`pipeline.warehouse.refresh`" + (" (per game)" if how == "incremental" else "")
 
 
 def sql_file_of(name: str) -> Path | None:
@@ -171,9 +219,9 @@ def sql_file_of(name: str) -> Path | None:
 
 
 def render() -> str:
-    objs = objects_of_empty_warehouse()
+    objs, kinds = objects_of_empty_warehouse()
     L = ["# Data dictionary", "",
-         "Generated by `python scripts/gen_data_dictionary.py` from `pipeline/schema.py`, `pipeline/manifest.py`,",
+         "Generated by `python scripts/gen_data_dictionary.py` from `pipeline/schema.py`, `pipeline/tables.py`,",
          "the `sql/` files and the objects of a refreshed warehouse; do not edit by hand.", "",
          "Units: metres (m), metres per cycle, degrees (deg), counts in cycles. Coordinates are in the observer's",
          "team frame (the observer's team attacks +x). Unknown values are NULL in storage (never sentinels);",
@@ -213,27 +261,30 @@ def render() -> str:
         for o in schema.OBJECTS:
             L.append(f"- {schema.WORLD_LABELS[w]} {o}: " + ", ".join(f"`{c}`" for c in schema.object_columns(w, o)))
     L += ["", "## DuckDB objects (warehouse/ss2d.duckdb)", "",
-          "Created by `pipeline.warehouse.refresh` (run by `ss2d sql`, `ss2d build-training`,",
+          "The tables Python writes are declared in `pipeline/tables.py` (columns, types, keys) and created and",
+          "migrated by `pipeline.db.connect`, the one way to open the file. The SQL models are created by",
+          "`pipeline.warehouse.refresh` (run by `ss2d sql`, `ss2d build-training`,",
           "`python -m pipeline.warehouse refresh`). Staging objects are views over the lake; `fct_windows` is a",
           "view over every snapshot's `windows.parquet`.", ""]
-    extra = {
-        manifest.MANIFEST_TABLE: "The ingest manifest (`pipeline/manifest.py`, written by the ingest flow): one row "
-                                 "per input file and batch, key (batch_id, source_name).",
-        manifest.BATCHES_TABLE: "Each batch id and the directory it is bound to (`pipeline/manifest.py`, written "
-                                "by the ingest flow): a batch id reused by another directory is refused.",
-        "dim_snapshots": "One row per training snapshot built (written by `pipeline.snapshot_build`).",
-        "dim_snapshot_games": "The games of each snapshot with their frozen split and their first row in the "
-                              "feature array.",
-        "fct_windows": "View over `snapshots/*/windows.parquet`: " + header_comment(paths.SQL_DIR / "marts" / "fct_windows.sql"),
-    }
-    order = ["manifest", "batches", "stg_frames", "stg_games", "stg_observations", "int_playon_sequences", "int_observations",
-             "int_observation_cells", "dim_snapshots", "dim_snapshot_games", "fct_windows"]
+    extra = {t.name: t.doc[0].upper() + t.doc[1:] + (f", key ({', '.join(t.key)})" if t.key else "") + "."
+             for t in tables.TABLES}
+    extra["fct_windows"] = ("View over `snapshots/*/windows.parquet`: "
+                            + header_comment(paths.SQL_DIR / "marts" / "fct_windows.sql"))
+    order = [t.name for t in tables.TABLES[:3]] + ["stg_frames", "stg_games", "int_playon_sequences",
+                                                   "int_observations", "int_observation_cells"] + \
+        [t.name for t in tables.TABLES[3:5]] + ["fct_windows"] + [t.name for t in tables.TABLES[5:]]
     names = [n for n in order if n in objs] + sorted(set(objs) - set(order))
+    L += ["| object | kind | declared in | written by |", "|---|---|---|---|"]
     for n in names:
-        f = sql_file_of(n)
+        f = sql_file_of(n) if n not in tables.BY_NAME else None
+        where = "`pipeline/tables.py`" if n in tables.BY_NAME else f"`sql/{f.relative_to(paths.SQL_DIR)}`" if f else ""
+        L.append(f"| [{n}](#{n}) | {kinds[n]} | {where} | {writer_of(n, kinds[n])} |")
+    L.append("")
+    for n in names:
+        f = sql_file_of(n) if n not in tables.BY_NAME else None
         desc = extra.get(n) or (header_comment(f) if f else "")
-        kind = "view" if n.startswith("stg_") or n in ("int_observations", "fct_windows") else "table"
-        L += [f"### {n}", "", f"*{kind}*" + (f", `sql/{f.relative_to(paths.SQL_DIR)}`" if f else "") + ". " + desc, ""]
+        L += [f"### {n}", "", f"*{kinds[n]}*" + (f", `sql/{f.relative_to(paths.SQL_DIR)}`" if f else "")
+              + f", written by {writer_of(n, kinds[n])}. " + desc, ""]
         L += table_md(objs[n], frame_summary=(n == "stg_frames"), table=n)
         L.append("")
     L += ["## Training snapshot files", "",
