@@ -108,14 +108,14 @@ OLD_RUNS = ("flow_run_id varchar primary key, batch_id varchar not null, batch_d
 def test_a_warehouse_from_before_opens_and_gains_the_columns(tmp_path):
     import duckdb
 
-    db = tmp_path / "ss2d.duckdb"
-    con = duckdb.connect(str(db))
+    database = tmp_path / "ss2d.duckdb"
+    con = duckdb.connect(str(database))
     con.execute(f"create table manifest ({OLD_MANIFEST})")
     con.execute(f"create table ingest_runs ({OLD_RUNS})")
     con.execute("insert into manifest (batch_id, source_name, status, sha256) values ('b', 'x.csv', 'ingested', 'ab')")
     con.execute("insert into ingest_runs (flow_run_id, batch_id, batch_dir) values ('r', 'b', '/data/b')")
     con.close()
-    con = db.connect(db)
+    con = db.connect(database)
     try:
         assert manifest.read_batch(con, "b")["x.csv"]["parquet_crc32"] is None
         assert manifest.bound_dir(con, "b") == "/data/b"
