@@ -1,6 +1,7 @@
 """The SQL generated from ``pipeline.schema``: the model files that would otherwise list the 369
-frame columns by hand (``sql/staging/stg_frames.sql``, ``sql/intermediate/int_observations.sql``,
-the window mart ``sql/marts/fct_windows.sql``) and the column lists of the relations they read.
+frame columns or the 23 objects by hand (``sql/staging/stg_frames.sql``, the per-object
+``sql/intermediate/int_observations.sql`` and its summary ``int_observation_cells.sql``, the
+window mart ``sql/marts/fct_windows.sql``) and the column lists of the relations they read.
 
 ``python -m pipeline.warehouse generate`` writes them (``check`` lists those out of sync); the
 files are checked in, and a test keeps them equal to what this module writes. Everything else
@@ -10,8 +11,8 @@ Examples
 --------
 >>> sql_type(schema.COLUMN_BY_NAME["n_opp5_pos_count"].type)
 'smallint'
->>> sorted(GENERATED)[0]
-'intermediate/int_observations.sql'
+>>> "intermediate/int_observation_cells.sql" in GENERATED
+True
 """
 
 from __future__ import annotations
@@ -97,13 +98,13 @@ def _observed_unnest() -> str:
             "from frames\nleft join games using (batch_id, game_id)")
 
 
-def _slot_columns() -> str:
+def _object_columns() -> str:
+    """The object of a ``slot`` (0 ball, 1-11 teammates, 12-22 opponents): its names and class."""
     p = schema.N_PLAYERS
     return (f"    case when slot = 0 then 'ball' when slot <= {p} then 'tm' else 'opp' end as object,\n"
             f"    (case when slot = 0 then null when slot <= {p} then slot else slot - {p} end)::tinyint as unum,\n"
             "    case when slot = 0 then 'ball' else 'player' end as object_class,\n"
-            f"    case when slot = 0 then null when slot <= {p} then 'teammate' else 'opponent' end as team,\n"
-            f"    coalesce(slot between 1 and {p} and slot = observer_unum, false) as is_observer,\n")
+            f"    case when slot = 0 then null when slot <= {p} then 'teammate' else 'opponent' end as team,\n")
 
 
 def gen_int_observations() -> str:
@@ -112,14 +113,37 @@ def gen_int_observations() -> str:
               + GENERATED_NOTE)
     measured = ("select\n    *,\n    sqrt((a_x - obs_x) ** 2 + (a_y - obs_y) ** 2) as distance,\n"
                 "    sqrt((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as error\nfrom observed")
-    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n" + _slot_columns()
-             + "    n_x is null as is_unknown,\n"
+    final = ("select\n    batch_id,\n    game_id,\n    cycle,\n"
+             "    -- 0 ball, 1-11 teammates, 12-22 opponents (what summaries group by; the names follow)\n"
+             "    slot,\n" + _object_columns()
+             + f"    coalesce(slot between 1 and {schema.N_PLAYERS} and slot = observer_unum, false) as is_observer,\n"
+             "    n_x is null as is_unknown,\n"
              "    n_x,\n    n_y,\n    n_pos_count,\n    a_x,\n    a_y,\n    distance,\n"
              f"    {_band_case('distance')} as distance_band,\n"
              "    error\nfrom measured")
     return _model(header, [("frames", "select * from stg_frames"),
                            ("games", "select batch_id, game_id, observer_unum from stg_games"),
                            ("observed", _observed_unnest()), ("measured", measured), ("final", final)])
+
+
+def gen_int_observation_cells() -> str:
+    header = ("-- int_observation_cells: the observations of int_observations counted per (batch, game, object,\n"
+              "-- noisy pos_count, 1 m observer distance bin): samples and error sums (metres), so that the\n"
+              "-- analyses over a 1000-game lake answer in seconds. Built per game, incrementally: refresh\n"
+              "-- adds the games new to the lake and drops those that left it.\n"
+              "-- materialized: incremental\n" + GENERATED_NOTE)
+    observations = ("-- the refresh renders constant game filters here (DuckDB then opens only those partitions)\n"
+                    "select * from int_observations\nwhere {{ games_filter }}")
+    cells = ("-- grouped by the integer slot: the object's names are made once per cell (final)\n"
+             "select\n    batch_id,\n    game_id,\n    slot,\n    is_observer,\n    is_unknown,\n    n_pos_count,\n"
+             "    floor(distance)::smallint as distance_m,\n    count(*) as samples,\n"
+             "    sum(error) as sum_error,\n    sum((n_x - a_x) ** 2 + (n_y - a_y) ** 2) as sum_error_sq\n"
+             "from observations\ngroup by all")
+    final = ("select\n    batch_id,\n    game_id,\n" + _object_columns()
+             + "    is_observer,\n    is_unknown,\n    n_pos_count::smallint as pos_count,\n"
+             "    -- accurate observer distance, whole metres (floor)\n    distance_m,\n"
+             "    samples::bigint as samples,\n    sum_error,\n    sum_error_sq\nfrom cells")
+    return _model(header, [("observations", observations), ("cells", cells), ("final", final)])
 
 
 def window_columns_sql() -> list[tuple[str, str]]:
@@ -185,6 +209,7 @@ def gen_fct_windows() -> str:
 GENERATED = {
     "staging/stg_frames.sql": gen_stg_frames,
     "intermediate/int_observations.sql": gen_int_observations,
+    "intermediate/int_observation_cells.sql": gen_int_observation_cells,
     "marts/fct_windows.sql": gen_fct_windows,
 }
 

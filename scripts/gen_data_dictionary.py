@@ -69,6 +69,7 @@ NOTES = {
     "flow_run_id": ("", "Prefect flow run that wrote the row"),
     "first_seen_at": ("UTC", "first ingest of the file"), "updated_at": ("UTC", "last change of the row"),
     "world": ("", "noisy (observer's world model) | accurate (server full state)"),
+    "slot": ("", "object slot: 0 ball, 1-11 teammates, 12-22 opponents"),
     "object": ("", "ball | tm (teammate) | opp (opponent)"),
     "unum": ("", "uniform number 1-11; NULL for the ball"),
     "object_class": ("", "ball | player"),

@@ -52,6 +52,8 @@ final as (
         batch_id,
         game_id,
         cycle,
+        -- 0 ball, 1-11 teammates, 12-22 opponents (what summaries group by; the names follow)
+        slot,
         case when slot = 0 then 'ball' when slot <= 11 then 'tm' else 'opp' end as object,
         (case when slot = 0 then null when slot <= 11 then slot else slot - 11 end)::tinyint as unum,
         case when slot = 0 then 'ball' else 'player' end as object_class,
