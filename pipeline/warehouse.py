@@ -50,8 +50,8 @@ from pipeline.sqlfiles import render, statement
 
 # Re-exported for pipeline.snapshot_build (it reads them here): the gateway and its settings,
 # the snapshot tables' DDL (declared in pipeline.tables) and the window file's columns.
-from pipeline.db import DEFAULT_MEMORY_LIMIT, connect, quote_path  # noqa: E402,F401
-from pipeline.sqlgen import window_columns_sql  # noqa: E402,F401
+from pipeline.db import DEFAULT_MEMORY_LIMIT, connect, quote_path  # noqa: F401
+from pipeline.sqlgen import window_columns_sql  # noqa: F401
 
 SNAPSHOT_DDL = tables.ddl(tables.DIM_SNAPSHOTS, tables.DIM_SNAPSHOT_GAMES)
 

@@ -179,7 +179,7 @@ def run(args) -> int:
     # queries read: read-only (a copy of the last committed state while another process writes),
     # unless --write was asked for a --file
     con = db.connect(wh) if args.write else db.connect(wh, read_only=True, copy_when_busy=True,
-                                                     wait_s=0 if busy else None)
+                                                       wait_s=0 if busy else None)
     try:
         if args.tests:
             results = W.run_sql_tests(con)
