@@ -40,7 +40,11 @@ def test_the_gateway_takes_a_warehouse_its_root_or_its_file(tmp_path):
     con.close()
     con = db.connect(wh.database, read_only=True)
     try:
-        assert con.execute("select current_setting('memory_limit')").fetchone()[0].replace(" ", "").startswith("1.8")
+        ref = duckdb.connect()
+        ref.execute(f"set memory_limit = '{db.DEFAULT_MEMORY_LIMIT}'")
+        want = ref.execute("select current_setting('memory_limit')").fetchone()
+        ref.close()
+        assert con.execute("select current_setting('memory_limit')").fetchone() == want
         with pytest.raises(duckdb.Error):
             con.execute("create table x (a int)")
     finally:
