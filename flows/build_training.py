@@ -12,6 +12,7 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
+from pipeline import db
 from pipeline import warehouse as W
 from pipeline.snapshot_build import build_snapshot
 from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
@@ -21,7 +22,7 @@ from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, SplitSpec
 @task(name="check-warehouse")
 def check_warehouse(warehouse_root: str | None) -> list[dict]:
     wh = W.as_warehouse(warehouse_root)
-    con = W.connect(wh)
+    con = db.connect(wh)
     try:
         W.refresh(con, wh, analysis=False)
         results = W.run_sql_tests(con)

@@ -32,7 +32,7 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline import options, paths, schema, warehouse as wh_mod
+from pipeline import db, options, paths, schema, tables, warehouse as wh_mod
 from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
@@ -158,9 +158,9 @@ def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None)
             shutil.rmtree(p, ignore_errors=True)
             removed[kind].append(p.name)
     own = con is None
-    con = con or wh_mod.connect(wh)
+    con = con or db.connect(wh)
     try:
-        con.execute(wh_mod.SNAPSHOT_DDL)
+        tables.ensure(con)
         ids = sorted(r[0] for r in con.execute(statement("snapshot/unrecorded_snapshots")).fetchall())
         if ids:
             con.execute("delete from dim_snapshot_games where snapshot_id not in "
@@ -272,7 +272,7 @@ def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WIN
             for b in con.sql(q).to_arrow_reader(WINDOW_ROWS_PER_GROUP):
                 take.add(pa.Table.from_batches([b]).cast(sch))
         take.flush()
-    summary = con.execute(f"select lookback, split, count(*) from read_parquet({wh_mod.quote_path(path)}) "
+    summary = con.execute(f"select lookback, split, count(*) from read_parquet({db.quote_path(path)}) "
                           "group by all").fetchall()
     for L, s, n in summary:
         counts[str(L)][s] = int(n)
@@ -349,7 +349,7 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
 def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                    lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
                    batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
-                   workers: int = min(2, os.cpu_count() or 1), memory_limit: str | None = wh_mod.DEFAULT_MEMORY_LIMIT,
+                   workers: int = min(2, os.cpu_count() or 1), memory_limit: str | None = db.DEFAULT_MEMORY_LIMIT,
                    overlap: bool = True, con=None) -> BuildResult:
     """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``.
 
@@ -373,7 +373,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
     options.WORKERS.check(workers, label="workers")
     wh = wh_mod.as_warehouse(warehouse)
     own = con is None
-    con = con or wh_mod.connect(wh, memory_limit=memory_limit)
+    con = con or db.connect(wh, memory_limit=memory_limit)
     t = {}
     try:
         t0 = time.perf_counter()

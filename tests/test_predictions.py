@@ -11,7 +11,7 @@ import pytest
 import torch
 from mcap.reader import make_reader
 
-from pipeline import archive, schema
+from pipeline import archive, db, schema
 from pipeline import predictions as P
 from pipeline.paths import Warehouse
 
@@ -36,7 +36,7 @@ def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pred")
     wh = Warehouse.at(tmp / "wh")
     rows = [ingest_file(str(f), BATCH, str(wh.root), mcap=True) for f in golden_pieces(tmp / "csv", 4)]
-    con = manifest.connect(wh.database)
+    con = db.connect(wh)
     try:
         manifest.upsert(con, rows)
     finally:

@@ -13,7 +13,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import paths
+from pipeline import db, paths
 from pipeline import snapshot as S
 from pipeline import warehouse as W
 from pipeline.errors import UsageError
@@ -61,7 +61,7 @@ def test_python_sequence_ids_equal_the_warehouse(lake):
 
 def test_rows_file_takes_the_sequences_of_the_warehouse(lake, built):
     rows = pq.read_table(built.path / paths.SNAPSHOT_ROWS)
-    con = W.connect(lake, read_only=True)
+    con = db.connect(lake, read_only=True)
     want = _sql_sequences(con)
     con.close()
     assert rows.schema.equals(S.rows_schema(False))
@@ -75,7 +75,7 @@ def test_rows_file_takes_the_sequences_of_the_warehouse(lake, built):
 
 def test_writer_refuses_rows_that_disagree_with_the_plan(tmp_path):
     wh = make_lake(tmp_path / "warehouse", n_games=2)
-    con = W.connect(wh)
+    con = db.connect(wh)
     try:
         W.refresh(con, wh, analysis=False)
         plan = plan_build(con, wh, lookbacks=(5,), split=SplitSpec(method="games"), unknown="paper")
@@ -111,7 +111,7 @@ def test_game_plan_is_frozen_and_checks_itself():
 
 
 def test_window_mart_yields_the_declared_columns(lake, built):
-    con = W.connect(lake, read_only=True)
+    con = db.connect(lake, read_only=True)
     try:
         rel = con.sql(windows_query(built.snapshot_id, (5,)))
         names, types = rel.columns, [str(t).lower() for t in rel.types]
@@ -124,7 +124,7 @@ def test_window_mart_yields_the_declared_columns(lake, built):
 
 def test_fct_windows_follows_a_build_without_a_refresh(lake, built):
     res = build_snapshot(lake, lookbacks=(3,), workers=1, snapshot_id="contract-2")
-    con = W.connect(lake, read_only=True)  # no refresh: the view the build left
+    con = db.connect(lake, read_only=True)  # no refresh: the view the build left
     try:
         got = dict(con.execute("select snapshot_id, count(*) from fct_windows group by all").fetchall())
     finally:
