@@ -220,3 +220,20 @@ def test_cli_scene_every_must_be_positive(capsys):
     with pytest.raises(SystemExit) as e:
         main(["ingest", "somewhere", "--scene-every", "0"])
     assert e.value.code == 2 and "must be an integer from 1" in capsys.readouterr().err
+
+
+def test_read_world_refuses_json_archives(tmp_path):
+    """Archives from before the protobuf encoding (JSON messages) are not read as if they
+    were protobuf: the error names the file and says how to rewrite it."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("ss2d.World", "jsonschema", b"{}")
+        cid = w.register_channel(archive.TOPICS["n"], "json", sid)
+        w.add_message(cid, log_time=0, publish_time=0, data=b'{"cycle": 1, "objects": []}')
+        w.finish()
+    with pytest.raises(ValueError, match="old.mcap.*json messages.*ingest its batch again"):
+        archive.read_world(path, "n")

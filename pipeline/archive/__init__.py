@@ -186,19 +186,13 @@ def archive_summary(path: str | Path) -> dict:
 def read_world(path: str | Path, world: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a world topic back by iterating its messages: ``(cycles, log_times, cube)``,
     cube ``(rows, 23, 8)`` float32 with NaN for unknown."""
-    times, datas, encoding = [], [], "protobuf"
+    times, datas = [], []
     with open(path, "rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages(topics=[TOPICS[world]]):
+            if channel.message_encoding != "protobuf":
+                raise ValueError(f"{path}: {channel.topic} holds {channel.message_encoding} messages (an archive "
+                                 "from before the protobuf encoding): ingest its batch again to rewrite it")
             times.append(message.log_time)
             datas.append(message.data)
-            encoding = channel.message_encoding
-    if encoding == "json":  # archives written before the protobuf encoding
-        import json
-
-        objs = [json.loads(d) for d in datas]
-        cycles = np.array([d["cycle"] for d in objs], dtype=np.int64)
-        cube = np.array([[[np.nan if v is None else v for v in o] for o in d["objects"]] for d in objs],
-                        dtype=np.float32).reshape(len(objs), schema.N_OBJECTS, len(schema.FIELDS))
-    else:
-        cycles, cube = decode_worlds(datas)
+    cycles, cube = decode_worlds(datas)
     return cycles, np.array(times, dtype=np.int64), cube
