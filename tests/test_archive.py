@@ -145,6 +145,51 @@ def test_scene_messages_are_scene_updates(tmp_path, golden_path):
     assert [scene.FromString(b) for b in own] == [d for _t, d in frames[:5]]
 
 
+def test_scene_bytes_parse_as_foxgloves_own_scene_update(tmp_path, golden_path):
+    """The packer's ``/scene`` bytes, parsed with Foxglove's own ``SceneUpdate`` class
+    (``foxglove_schemas_protobuf``), equal a message built field by field with those classes;
+    the file's scene schema record is Foxglove's descriptor set."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from google.protobuf import descriptor_pb2
+
+    gf, path, _ = _write(tmp_path, golden_path, scene_every=1)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        record = next(s for s in reader.get_summary().schemas.values() if s.name == archive.SCENE_SCHEMA_NAME)
+        msgs = [m for _s, _c, m in reader.iter_messages(topics=[archive.SCENE_TOPIC])]
+    names = [fd.name for fd in descriptor_pb2.FileDescriptorSet.FromString(record.data).file]
+    assert names[-1] == "foxglove/SceneUpdate.proto" and "google/protobuf/timestamp.proto" in names
+    cube_n, cube_a = archive.world_cube(gf.table, "n"), archive.world_cube(gf.table, "a")
+    classes = [schema.object_class(o) for o in schema.OBJECTS]
+    for r in (0, 1, 5, len(msgs) - 1):
+        m = msgs[r]
+        sec, nsec = divmod(m.log_time, 10**9)
+        want = SceneUpdate()
+        for ident, cube, dx in (("noisy", cube_n, 0.0), ("accurate", cube_a, archive.SCENE_OFFSET_X)):
+            e = want.entities.add(frame_id=archive.FRAME_ID, id=ident)
+            e.timestamp.seconds, e.timestamp.nanos = sec, nsec
+            e.lifetime.SetInParent()
+            for i, cls in enumerate(classes):
+                x, y, pos_count = (float(v) for v in cube[r, i, :3])
+                known = not np.isnan(x)
+                if ident == "noisy":
+                    alpha = (1.0 if i == 0 else min(1.0, max(0.25, 1.0 - pos_count / schema.FORGET_COUNT))) \
+                        if known else 0.0
+                else:
+                    alpha = 1.0
+                sp = e.spheres.add()
+                sp.pose.position.x = x + dx if known else 0.0
+                sp.pose.position.y = -y if known else 0.0
+                sp.pose.orientation.w = 1.0
+                sp.size.x = sp.size.y = sp.size.z = archive.SIZES[cls]
+                sp.color.r, sp.color.g, sp.color.b = archive.COLORS[cls]
+                sp.color.a = alpha
+        got = SceneUpdate.FromString(m.data)
+        assert got == want, r
+        # and Foxglove's own encoding of it is the same message again
+        assert SceneUpdate.FromString(want.SerializeToString()) == got
+
+
 def test_without_scene(tmp_path, golden_path):
     gf, path, _ = _write(tmp_path, golden_path, scene=False)
     assert set(archive.archive_summary(path)["messages"]) == {"/noisy", "/accurate"}
