@@ -161,7 +161,9 @@ def test_scene_bytes_parse_as_foxgloves_own_scene_update(tmp_path, golden_path):
     assert names[-1] == "foxglove/SceneUpdate.proto" and "google/protobuf/timestamp.proto" in names
     cube_n, cube_a = archive.world_cube(gf.table, "n"), archive.world_cube(gf.table, "a")
     classes = [schema.object_class(o) for o in schema.OBJECTS]
-    for r in (0, 1, 5, len(msgs) - 1):
+    unknown = np.flatnonzero(np.isnan(cube_n[:, :, 0]).any(axis=1))
+    assert len(unknown)  # rows with an object the observer does not know: drawn transparent
+    for r in sorted({0, 1, 5, len(msgs) - 1, int(unknown[0]), int(unknown[-1])}):
         m = msgs[r]
         sec, nsec = divmod(m.log_time, 10**9)
         want = SceneUpdate()
@@ -179,7 +181,7 @@ def test_scene_bytes_parse_as_foxgloves_own_scene_update(tmp_path, golden_path):
                     alpha = 1.0
                 sp = e.spheres.add()
                 sp.pose.position.x = x + dx if known else 0.0
-                sp.pose.position.y = -y if known else 0.0
+                sp.pose.position.y = -y if known else -0.0  # the packer negates the centre spot's 0
                 sp.pose.orientation.w = 1.0
                 sp.size.x = sp.size.y = sp.size.z = archive.SIZES[cls]
                 sp.color.r, sp.color.g, sp.color.b = archive.COLORS[cls]

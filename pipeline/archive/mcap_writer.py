@@ -7,9 +7,13 @@ one array, a chunk's rows at a time, and writes their message indexes from the r
 no Python per message.
 
 Kept hand-written by measurement (``bench/archive_writers.py``; docs/performance.md,
-"Archive writer: hand-written against maintained"): for a game's messages, same chunk size
-and zstd level, foxglove-sdk's writer (Rust, a Python call per message) costs ~2x the CPU of
-this one and the ``mcap`` library's Writer ~4x.
+"Archive writer: hand-written against maintained"). Given the same message bytes and 1 MB
+chunks, foxglove-sdk's ``MCAPWriter`` (Rust) is as fast as ``add_messages`` at the same zstd
+level (0.99x at level 1), but it takes levels from 1 up (1.14x this writer at the archive's
+-3) and one Python call and one ``bytes`` per message: the archive written that way from the
+table costs 1.6x ``write_archive``'s CPU (~0.065 against ~0.041 CPU-s a game), which the
+ingest goal (2x a plain parse, met by ~2 %) cannot carry; its sequence numbers also start at
+1. The ``mcap`` library's ``Writer`` costs 2.3-2.6x.
 
 Examples
 --------

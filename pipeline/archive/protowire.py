@@ -6,11 +6,12 @@ or a ``Block`` of equal items with a few varying doubles. ``Packer`` lays the co
 out once as a template row and then, per range of rows, copies the columns and the blocks'
 fields in: one strided assignment per field, no Python per message.
 
-Kept hand-written by measurement (``bench/archive_writers.py``, docs/performance.md,
-"Archive writer: hand-written against maintained"): building the same messages as
-``foxglove_schemas_protobuf`` objects and ``SerializeToString`` costs ~50x the CPU of this
-packer for a game's ``/noisy``, ``/accurate`` and ``/scene`` messages. The bytes are the same
-message: ``tests/test_archive.py`` parses them with Foxglove's own classes.
+Kept hand-written by measurement (``bench/archive_writers.py``; docs/performance.md,
+"Archive writer: hand-written against maintained"): building a game's ``/noisy``,
+``/accurate`` and ``/scene`` messages as protobuf objects (``foxglove_schemas_protobuf`` for
+the scene) and ``SerializeToString`` costs ~24x the CPU of this packer (0.42 against 0.018
+CPU-s a game), more than the whole ingest of the file. The bytes are the same messages:
+``tests/test_archive.py`` parses them with Foxglove's own classes.
 
 Examples
 --------
