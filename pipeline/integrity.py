@@ -23,7 +23,7 @@ from pathlib import Path
 
 from isal.isal_zlib import crc32  # zlib's CRC-32, ~7x faster (CLMUL): ~0.3 ms for a 3 MB partition
 
-from pipeline.archive.mcap_writer import MCAP_MAGIC
+from pipeline.archive import MCAP_MAGIC
 
 PARQUET_MAGIC = b"PAR1"
 #: magic bytes at the start and the end of each output kind (None: a copy of the input, no magic)
