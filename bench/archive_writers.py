@@ -85,15 +85,10 @@ class Game:
 
     def topics(self) -> dict[int, tuple[str, str, dict]]:
         """channel id -> (topic, schema name, metadata), as ``write_archive`` writes them."""
-        n, a = archive.TOPICS["n"], archive.TOPICS["a"]
-        return {archive.CHANNEL_IDS[n]: (n, archive.WORLD_SCHEMA_NAME, {"world": schema.WORLD_LABELS["n"]}),
-                archive.CHANNEL_IDS[a]: (a, archive.WORLD_SCHEMA_NAME, {"world": schema.WORLD_LABELS["a"]}),
-                archive.CHANNEL_IDS[archive.SCENE_TOPIC]: (archive.SCENE_TOPIC, archive.SCENE_SCHEMA_NAME,
-                                                          {"every_rows": str(self.every)}),
-                archive.CHANNEL_IDS[archive.FIELD_TOPIC]: (archive.FIELD_TOPIC, archive.SCENE_SCHEMA_NAME, {})}
+        return {cid: (topic, sname, meta) for cid, topic, sname, meta in archive.channels(every=self.every)}
 
 
-DESCRIPTORS = {archive.WORLD_SCHEMA_NAME: archive.world_descriptor, archive.SCENE_SCHEMA_NAME: archive.scene_descriptor}
+DESCRIPTORS = archive.DESCRIPTORS
 LIBRARY = f"ss2d-denoise {schema.PIPELINE_VERSION}"
 
 
@@ -173,9 +168,9 @@ def write_lean(g: Game, path: Path, level: int) -> int:
     with open(path, "wb") as f:
         w = archive.LeanMcapWriter(f, chunk_size=archive.CHUNK_SIZE, level=level, library=LIBRARY)
         for name, sid in archive.SCHEMA_IDS.items():
-            w.schema(sid, name, "protobuf", DESCRIPTORS[name]())
+            w.schema(sid, name, archive.ENCODING, DESCRIPTORS[name]())
         for cid, (topic, sname, meta) in g.topics().items():
-            w.channel(cid, archive.SCHEMA_IDS[sname], topic, "protobuf", meta)
+            w.channel(cid, archive.SCHEMA_IDS[sname], topic, archive.ENCODING, meta)
         w.add_messages(g.channels, g.sequences, g.log_times, g.datas)
         w.metadata(archive.PROVENANCE_RECORD, {"bench": "lean"})
         w.finish()
@@ -190,9 +185,9 @@ def write_foxglove(g: Game, path: Path, level: int, datas: list[bytes] | None = 
     opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=archive.CHUNK_SIZE,
                             compression_level=level, compression_threads=0, profile="")
     w = foxglove.open_mcap(path, allow_overwrite=True, context=ctx, writer_options=opts)
-    schemas = {name: foxglove.Schema(name=name, encoding="protobuf", data=DESCRIPTORS[name]())
+    schemas = {name: foxglove.Schema(name=name, encoding=archive.ENCODING, data=DESCRIPTORS[name]())
                for name in archive.SCHEMA_IDS}
-    logs = {cid: foxglove.Channel(topic, schema=schemas[sname], message_encoding="protobuf", context=ctx,
+    logs = {cid: foxglove.Channel(topic, schema=schemas[sname], message_encoding=archive.ENCODING, context=ctx,
                                   metadata=meta).base.log
             for cid, (topic, sname, meta) in g.topics().items()}
     for ch, t, d in zip(g.channels, g.log_times, g.datas if datas is None else datas):
@@ -209,8 +204,8 @@ def write_mcap_library(g: Game, path: Path, level: int) -> int:
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=archive.CHUNK_SIZE, compression=CompressionType.ZSTD)
         w.start(library=LIBRARY)
-        sids = {name: w.register_schema(name, "protobuf", DESCRIPTORS[name]()) for name in archive.SCHEMA_IDS}
-        cids = {cid: w.register_channel(topic, "protobuf", sids[sname], meta)
+        sids = {name: w.register_schema(name, archive.ENCODING, DESCRIPTORS[name]()) for name in archive.SCHEMA_IDS}
+        cids = {cid: w.register_channel(topic, archive.ENCODING, sids[sname], meta)
                 for cid, (topic, sname, meta) in g.topics().items()}
         add = w.add_message
         for ch, seq, t, d in g.messages:

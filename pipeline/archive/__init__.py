@@ -46,15 +46,17 @@ from pipeline.archive.mcap_writer import (CHUNK_SIZE, COMPRESSION, MCAP_MAGIC, M
                                           LeanMcapWriter, Op, message_header_parts)
 from pipeline.archive.scene import (COLORS, FRAME_ID, SCENE_OFFSET_X, SIZES, field_message, scene_messages,
                                     scene_parts, stamp_widths)
-from pipeline.archive.schemas import (SCENE_SCHEMA_NAME, WORLD_SCHEMA_NAME, message_class, scene_descriptor,
-                                      world_descriptor)
+from pipeline.archive.schemas import (DESCRIPTORS, ENCODING, SCENE_SCHEMA_NAME, WORLD_SCHEMA_NAME, message_class,
+                                      scene_descriptor, world_descriptor)
 from pipeline.archive.world import WORLD_BYTES, decode_worlds, world_cube, world_messages, world_parts
 from pipeline.atomic import atomic_path
 
 __all__ = [
-    "CHANNEL_IDS", "CHUNK_SIZE", "COLORS", "COMPRESSION", "CYCLE_NS", "FIELD_TOPIC", "FRAME_ID", "MCAP_MAGIC",
+    "CHANNEL_IDS", "CHUNK_SIZE", "COLORS", "COMPRESSION", "CYCLE_NS", "DESCRIPTORS", "ENCODING", "FIELD_TOPIC",
+    "FRAME_ID", "MCAP_MAGIC",
     "Op", "PROVENANCE_RECORD", "SCENE_EVERY", "SCENE_OFFSET_X", "SCENE_SCHEMA_NAME", "SCENE_TOPIC", "SCHEMA_IDS",
-    "SIZES", "TOPICS", "WORLD_SCHEMA_NAME", "ZSTD_LEVEL", "LeanMcapWriter", "archive_summary", "decode_worlds",
+    "SIZES", "TOPICS", "WORLD_SCHEMA_NAME", "ZSTD_LEVEL", "LeanMcapWriter", "archive_summary", "channels",
+    "decode_worlds",
     "field_message", "message_class", "read_world", "scene_descriptor", "scene_messages", "time_base_ns",
     "world_cube", "world_descriptor", "world_messages", "write_archive",
 ]
@@ -157,17 +159,24 @@ def write_archive(table: pa.Table, path: str | Path, provenance: dict, *, kickof
     return {"path": str(path), "bytes": path.stat().st_size, "messages": rows, "crc32": w.crc}
 
 
+def channels(*, scene: bool = True, every: int = SCENE_EVERY) -> list[tuple[int, str, str, dict[str, str]]]:
+    """``(channel id, topic, schema name, metadata)`` of each channel an archive has."""
+    out = [(CHANNEL_IDS[TOPICS[w]], TOPICS[w], WORLD_SCHEMA_NAME, {"world": schema.WORLD_LABELS[w]})
+           for w in schema.WORLDS]
+    if scene:
+        out += [(CHANNEL_IDS[SCENE_TOPIC], SCENE_TOPIC, SCENE_SCHEMA_NAME, {"every_rows": str(every)}),
+                (CHANNEL_IDS[FIELD_TOPIC], FIELD_TOPIC, SCENE_SCHEMA_NAME, {})]
+    return out
+
+
 def _records(w: LeanMcapWriter, *, with_scene: bool, every: int) -> None:
-    """The schema and channel records of an archive."""
-    w.schema(SCHEMA_IDS[WORLD_SCHEMA_NAME], WORLD_SCHEMA_NAME, "protobuf", world_descriptor())
-    for wd in schema.WORLDS:
-        w.channel(CHANNEL_IDS[TOPICS[wd]], SCHEMA_IDS[WORLD_SCHEMA_NAME], TOPICS[wd], "protobuf",
-                  {"world": schema.WORLD_LABELS[wd]})
-    if with_scene:
-        w.schema(SCHEMA_IDS[SCENE_SCHEMA_NAME], SCENE_SCHEMA_NAME, "protobuf", scene_descriptor())
-        w.channel(CHANNEL_IDS[SCENE_TOPIC], SCHEMA_IDS[SCENE_SCHEMA_NAME], SCENE_TOPIC, "protobuf",
-                  {"every_rows": str(every)})
-        w.channel(CHANNEL_IDS[FIELD_TOPIC], SCHEMA_IDS[SCENE_SCHEMA_NAME], FIELD_TOPIC, "protobuf")
+    """The schema and channel records of an archive, each schema just before its first channel."""
+    written: set[str] = set()
+    for cid, topic, schema_name, metadata in channels(scene=with_scene, every=every):
+        if schema_name not in written:
+            w.schema(SCHEMA_IDS[schema_name], schema_name, ENCODING, DESCRIPTORS[schema_name]())
+            written.add(schema_name)
+        w.channel(cid, SCHEMA_IDS[schema_name], topic, ENCODING, metadata or None)
 
 
 def archive_summary(path: str | Path) -> dict:
@@ -189,7 +198,7 @@ def read_world(path: str | Path, world: str) -> tuple[np.ndarray, np.ndarray, np
     times, datas = [], []
     with open(path, "rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages(topics=[TOPICS[world]]):
-            if channel.message_encoding != "protobuf":
+            if channel.message_encoding != ENCODING:
                 raise ValueError(f"{path}: {channel.topic} holds {channel.message_encoding} messages (an archive "
                                  "from before the protobuf encoding): ingest its batch again to rewrite it")
             times.append(message.log_time)

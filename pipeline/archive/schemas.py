@@ -20,6 +20,8 @@ from functools import lru_cache
 
 from pipeline import schema
 
+#: the encoding of the schema records and the messages (MCAP's names)
+ENCODING = "protobuf"
 WORLD_SCHEMA_NAME = "ss2d.World"
 SCENE_SCHEMA_NAME = "foxglove.SceneUpdate"
 #: field number of ``cycle`` in ``ss2d.World``; ``schema.FIELDS[j]`` is number
