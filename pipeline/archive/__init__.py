@@ -53,12 +53,11 @@ from pipeline.atomic import atomic_path
 
 __all__ = [
     "CHANNEL_IDS", "CHUNK_SIZE", "COLORS", "COMPRESSION", "CYCLE_NS", "DESCRIPTORS", "ENCODING", "FIELD_TOPIC",
-    "FRAME_ID", "MCAP_MAGIC",
-    "Op", "PROVENANCE_RECORD", "SCENE_EVERY", "SCENE_OFFSET_X", "SCENE_SCHEMA_NAME", "SCENE_TOPIC", "SCHEMA_IDS",
-    "SIZES", "TOPICS", "WORLD_SCHEMA_NAME", "ZSTD_LEVEL", "LeanMcapWriter", "archive_summary", "channels",
-    "decode_worlds",
-    "field_message", "message_class", "read_world", "scene_descriptor", "scene_messages", "time_base_ns",
-    "world_cube", "world_descriptor", "world_messages", "write_archive",
+    "FRAME_ID", "MCAP_MAGIC", "Op", "PROVENANCE_RECORD", "SCENE_EVERY", "SCENE_OFFSET_X", "SCENE_SCHEMA_NAME",
+    "SCENE_TOPIC", "SCHEMA_IDS", "SIZES", "TOPICS", "WORLD_SCHEMA_NAME", "ZSTD_LEVEL", "LeanMcapWriter",
+    "archive_summary", "channels", "decode_worlds", "field_message", "message_class", "read_world",
+    "scene_descriptor", "scene_messages", "time_base_ns", "world_cube", "world_descriptor", "world_messages",
+    "write_archive",
 ]
 
 CYCLE_NS = 100_000_000  # one rcssserver cycle is 100 ms
