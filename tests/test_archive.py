@@ -145,6 +145,53 @@ def test_scene_messages_are_scene_updates(tmp_path, golden_path):
     assert [scene.FromString(b) for b in own] == [d for _t, d in frames[:5]]
 
 
+def test_scene_bytes_parse_as_foxgloves_own_scene_update(tmp_path, golden_path):
+    """The packer's ``/scene`` bytes, parsed with Foxglove's own ``SceneUpdate`` class
+    (``foxglove_schemas_protobuf``), equal a message built field by field with those classes;
+    the file's scene schema record is Foxglove's descriptor set."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from google.protobuf import descriptor_pb2
+
+    gf, path, _ = _write(tmp_path, golden_path, scene_every=1)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        record = next(s for s in reader.get_summary().schemas.values() if s.name == archive.SCENE_SCHEMA_NAME)
+        msgs = [m for _s, _c, m in reader.iter_messages(topics=[archive.SCENE_TOPIC])]
+    names = [fd.name for fd in descriptor_pb2.FileDescriptorSet.FromString(record.data).file]
+    assert names[-1] == "foxglove/SceneUpdate.proto" and "google/protobuf/timestamp.proto" in names
+    cube_n, cube_a = archive.world_cube(gf.table, "n"), archive.world_cube(gf.table, "a")
+    classes = [schema.object_class(o) for o in schema.OBJECTS]
+    unknown = np.flatnonzero(np.isnan(cube_n[:, :, 0]).any(axis=1))
+    assert len(unknown)  # rows with an object the observer does not know: drawn transparent
+    for r in sorted({0, 1, 5, len(msgs) - 1, int(unknown[0]), int(unknown[-1])}):
+        m = msgs[r]
+        sec, nsec = divmod(m.log_time, 10**9)
+        want = SceneUpdate()
+        for ident, cube, dx in (("noisy", cube_n, 0.0), ("accurate", cube_a, archive.SCENE_OFFSET_X)):
+            e = want.entities.add(frame_id=archive.FRAME_ID, id=ident)
+            e.timestamp.seconds, e.timestamp.nanos = sec, nsec
+            e.lifetime.SetInParent()
+            for i, cls in enumerate(classes):
+                x, y, pos_count = (float(v) for v in cube[r, i, :3])
+                known = not np.isnan(x)
+                if ident == "noisy":
+                    alpha = (1.0 if i == 0 else min(1.0, max(0.25, 1.0 - pos_count / schema.FORGET_COUNT))) \
+                        if known else 0.0
+                else:
+                    alpha = 1.0
+                sp = e.spheres.add()
+                sp.pose.position.x = x + dx if known else 0.0
+                sp.pose.position.y = -y if known else -0.0  # the packer negates the centre spot's 0
+                sp.pose.orientation.w = 1.0
+                sp.size.x = sp.size.y = sp.size.z = archive.SIZES[cls]
+                sp.color.r, sp.color.g, sp.color.b = archive.COLORS[cls]
+                sp.color.a = alpha
+        got = SceneUpdate.FromString(m.data)
+        assert got == want, r
+        # and Foxglove's own encoding of it is the same message again
+        assert SceneUpdate.FromString(want.SerializeToString()) == got
+
+
 def test_without_scene(tmp_path, golden_path):
     gf, path, _ = _write(tmp_path, golden_path, scene=False)
     assert set(archive.archive_summary(path)["messages"]) == {"/noisy", "/accurate"}
@@ -220,3 +267,20 @@ def test_cli_scene_every_must_be_positive(capsys):
     with pytest.raises(SystemExit) as e:
         main(["ingest", "somewhere", "--scene-every", "0"])
     assert e.value.code == 2 and "must be an integer from 1" in capsys.readouterr().err
+
+
+def test_read_world_refuses_json_archives(tmp_path):
+    """Archives from before the protobuf encoding (JSON messages) are not read as if they
+    were protobuf: the error names the file and says how to rewrite it."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("ss2d.World", "jsonschema", b"{}")
+        cid = w.register_channel(archive.TOPICS["n"], "json", sid)
+        w.add_message(cid, log_time=0, publish_time=0, data=b'{"cycle": 1, "objects": []}')
+        w.finish()
+    with pytest.raises(ValueError, match="old.mcap.*json messages.*ingest its batch again"):
+        archive.read_world(path, "n")
