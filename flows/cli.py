@@ -27,6 +27,7 @@ COMMANDS = [
     "flows.commands.sql",
     "flows.commands.build_training",
     "flows.commands.simulate",
+    "flows.commands.replay",
     "flows.commands.doctor",
 ]
 

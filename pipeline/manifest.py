@@ -345,3 +345,11 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
                  c.get("quarantined", 0), c.get("failed", 0), c.get("repaired", 0), c.get("duplicate", 0),
                  len(report.get("skipped") or []), report["rows"], report["bytes_in"],
                  report["bytes_out"], report["wall_s"], json.dumps(report, default=str), flow_run_id])
+
+
+def stored_game(con, game_id: str) -> list[dict]:
+    """The stored files of game ``game_id`` (usually one; a game in several batches, one per
+    batch): ``{"batch_id", "source_name", "mcap_path"}``, by batch id."""
+    rows = con.execute(f"select batch_id, source_name, mcap_path from {MANIFEST_TABLE} where game_id = ? and "
+                       f"list_contains(?, status) order by batch_id", [game_id, list(STORED_STATUSES)]).fetchall()
+    return [{"batch_id": b, "source_name": s, "mcap_path": m} for b, s, m in rows]

@@ -118,6 +118,48 @@ def check_files(paths: list[str | Path]) -> list[Path]:
     return out
 
 
+def game_files(game: str, *, model: str | None = None, warehouse_root: str | Path | None = None) -> list[Path]:
+    """The files to replay for ``game``: its archive (``Warehouse.archive_file``, the batch from
+    the manifest), then, with ``model``, that model's predictions of it
+    (``Warehouse.predictions_file``). ``game`` may also be the path of an ``.mcap`` file (then
+    without ``model``). Anything missing is a ``UsageError`` naming it and the fix."""
+    from pipeline import db, manifest
+    from pipeline.paths import Warehouse, check_id
+
+    path = Path(game).expanduser()
+    if game.endswith(".mcap") or path.is_file():
+        if model is not None:
+            raise UsageError(f"--model needs a game id, not a file ({game})",
+                             fix="give the game's id (ss2d inspect FILE prints it)")
+        return check_files([path])
+    wh = Warehouse.at(warehouse_root)
+    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
+    try:
+        rows = manifest.stored_game(con, game)
+    finally:
+        con.close()
+    if not rows:
+        raise UsageError(f"no game {game!r} in the warehouse {wh.root}",
+                         fix="give a game id of an ingested file (ss2d inspect FILE prints it), or an .mcap path")
+    if len(rows) > 1:
+        raise UsageError(f"game {game} is stored in {len(rows)} batches ({', '.join(r['batch_id'] for r in rows)})",
+                         fix="replay one of its archives by path: " + str(wh.archive_file(rows[0]["batch_id"], game)))
+    batch_id = rows[0]["batch_id"]
+    archive = wh.archive_file(batch_id, game)
+    if not rows[0]["mcap_path"] or not archive.is_file():
+        raise UsageError(f"game {game} of batch {batch_id} has no archive ({archive})",
+                         fix="ingest the batch again with its MCAP archive (without --no-mcap)")
+    files = [archive]
+    if model is not None:
+        check_id("model id", model)
+        predictions = wh.predictions_file(model, batch_id, game)
+        if not predictions.is_file():
+            raise UsageError(f"no predictions of model {model} for game {game} ({predictions})",
+                             fix="write them first (ss2d evaluate with --archive), or replay without --model")
+        files.append(predictions)
+    return check_files(files)
+
+
 class Replay:
     """The files' channels on a Foxglove WebSocket server; ``run`` publishes the messages.
 
@@ -283,7 +325,7 @@ class Replay:
                     start, first = clock(), log_time
                 due = pace_due(start, log_time - first, speed)
                 now = clock()
-                if due > now and stop.wait(due - now):
+                if stop.wait(due - now) if due > now else stop.is_set():
                     break
                 lag = clock() - due
                 if lag > 0:

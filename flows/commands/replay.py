@@ -1,0 +1,55 @@
+"""``ss2d replay GAME [--model M] [--speed 2] [--port 8765] [--loop] [--wait]``: serve a game's
+archive (and a model's predictions of it) over the Foxglove WebSocket protocol on 127.0.0.1
+(``pipeline.replay``); connect Foxglove to the ``ws://`` address it prints.
+
+GAME is a game id (its batch from the manifest) or the path of an ``.mcap`` file. Ctrl-C
+(SIGINT) or SIGTERM stops the server: one line, exit 0. An unknown game, a model without
+predictions of it, a port in use or a bad speed: one line, exit 2.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+
+def run(args) -> int:
+    from pipeline import replay
+
+    files = replay.game_files(args.game, model=args.model, warehouse_root=args.warehouse)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def ready(r: replay.Replay) -> None:
+        skipped = "".join(f"; {topic} of {f} skipped (served from the first file)" for f, topic in r.skipped)
+        print(f"ss2d replay: serving {', '.join(str(f) for f in files)} on {r.url} at {r.speed:g}x "
+              f"({len(r.topics)} topics{', looping' if args.loop else ''}"
+              f"{', waiting for a client' if args.wait else ''}){skipped}; Ctrl-C stops", file=sys.stderr, flush=True)
+
+    try:
+        stats = replay.serve(files, host=replay.DEFAULT_HOST, port=args.port, speed=args.speed, loop=args.loop,
+                             stop=stop, wait_for_subscriber=args.wait, on_ready=ready)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    how = "stopped" if stats.stopped else "done"
+    print(f"ss2d replay: {how}, server closed: {stats.total} messages, {stats.cycles} cycles in {stats.wall_s:.1f} s "
+          f"(largest lag {1000 * stats.max_lag_s:.0f} ms)", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    from pipeline import options, replay
+
+    p = sub.add_parser("replay", help="serve a game's archive (and a model's predictions) to Foxglove over WebSocket")
+    p.add_argument("game", metavar="GAME", help="game id (looked up in the manifest) or path of an .mcap file")
+    p.add_argument("--model", help="also serve this model's predictions of the game (its run id)")
+    p.add_argument("--speed", type=replay.SPEED.arg(), default=replay.DEFAULT_SPEED,
+                   help=f"playback speed, a factor of the game's pace ({replay.SPEED.describe()}; default %(default)g)")
+    p.add_argument("--port", type=options.PORT.arg(), default=replay.DEFAULT_PORT,
+                   help="port on 127.0.0.1 (default %(default)s)")
+    p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
+    p.add_argument("--wait", action="store_true", help="begin when a client subscribes")
+    p.add_argument("--warehouse", help="warehouse root (default $SS2D_WAREHOUSE or <repo>/warehouse)")
+    p.set_defaults(func=run)
