@@ -21,16 +21,19 @@ def ingest_deployment():
 def retrain_deployment():
     """``retrain/nightly``: snapshot the ingested batches, train a challenger (the default recipe),
     promote it only if the interval of its gain over the champion on the frozen test games lies
-    above ``min_improvement`` (cron from ``SS2D_RETRAIN_CRON``, default nightly)."""
+    above ``min_improvement`` (cron from ``SS2D_RETRAIN_CRON``, default nightly; and when an
+    ingest stores new or replaced games; one run at a time, see ``flows.retrain``)."""
     import os
 
-    from flows.retrain import DEFAULT_CRON, retrain
+    from flows.retrain import DEFAULT_CRON, retrain, retrain_concurrency, retrain_triggers
 
     return retrain.to_deployment(
         name="nightly",
         description="Retrain: snapshot -> challenger -> compare with the champion -> promote or keep.",
         tags=["ss2d", "retrain"],
         cron=os.environ.get("SS2D_RETRAIN_CRON", DEFAULT_CRON),
+        triggers=retrain_triggers(),
+        concurrency_limit=retrain_concurrency(),
     )
 
 

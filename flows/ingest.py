@@ -39,6 +39,7 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
+from flows.events import ingest_completed
 from pipeline import archive, lake, manifest, options
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
@@ -547,6 +548,7 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
                           dropped=plan["dropped"], skipped=plan["skipped"])
     publish_report(report, root)
+    ingest_completed(report, root)  # new or replaced games: the event that triggers ``retrain``
     c = report["counts"]
     logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed, %d repaired, %d duplicate", bid,
                 c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"], c["repaired"], c["duplicate"])

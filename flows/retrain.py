@@ -16,8 +16,12 @@ test games, its interval a paired bootstrap over whole test games
 games happen to be in the test split does not replace the champion. The decision record holds
 both means with their intervals and the gain's.
 
-Served as the deployment ``retrain/nightly`` (cron, nightly by default) in
-``flows/deployments.py``.
+Served as the deployment ``retrain/nightly`` in ``flows/deployments.py``: on a cron (nightly by
+default), and on every ``ss2d.ingest.completed`` event (``flows.events``: an ingest stored new or
+replaced games), with the event's warehouse (``retrain_triggers``). One run at a time: the
+deployment's concurrency limit is 1 with ``CANCEL_NEW`` (``retrain_concurrency``), so a run that
+would start while another is going is cancelled by the server, not queued; the games that
+triggered it are in the next run's snapshot (the next ingest's, or the nightly one).
 """
 
 from __future__ import annotations
@@ -37,6 +41,25 @@ DECISIONS_TABLE = "model_decisions"
 GAIN_TOLERANCE = 1e-6
 RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
         f"promoted when its {100 * CONFIDENCE:g} % paired-bootstrap interval over test games lies above min_improvement")
+
+
+def retrain_triggers() -> list:
+    """The deployment triggers of ``retrain``: an ingest that stored new or replaced games
+    (``flows.events.INGEST_COMPLETED``, any batch) starts a run on that ingest's warehouse."""
+    from prefect.events import DeploymentEventTrigger
+
+    from flows.events import BATCH_RESOURCE, INGEST_COMPLETED
+
+    return [DeploymentEventTrigger(name="retrain on new games", expect={INGEST_COMPLETED},
+                                   match={"prefect.resource.id": BATCH_RESOURCE + "*"},
+                                   parameters={"warehouse_root": "{{ event.payload.warehouse_root }}"})]
+
+
+def retrain_concurrency():
+    """At most one run of the deployment at a time; one that would start beside it is cancelled."""
+    from prefect.client.schemas.objects import ConcurrencyLimitConfig, ConcurrencyLimitStrategy
+
+    return ConcurrencyLimitConfig(limit=1, collision_strategy=ConcurrencyLimitStrategy.CANCEL_NEW)
 
 
 @task(name="build_training_snapshot")

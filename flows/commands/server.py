@@ -81,7 +81,7 @@ def wait_healthy(url: str, timeout: float, proc: subprocess.Popen | None = None)
 
 
 #: deployments ``serve --detach`` waits for before it returns
-SERVED_NAMES = ("ingest/batch",)
+SERVED_NAMES = ("ingest/batch", "retrain/nightly")
 
 
 def wait_deployments(url: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:
