@@ -29,7 +29,7 @@ from __future__ import annotations
 import heapq
 import threading
 import time
-from contextlib import ExitStack
+from contextlib import ExitStack, closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
@@ -317,31 +317,32 @@ class Replay:
             if on_pass is not None:
                 on_pass(stats.passes)
             start, first, last_time = None, None, None
-            for log_time, i, cid, data in self.messages():
-                ch = channels[(i, cid)]
-                if ch is None:
-                    continue
-                if start is None:
-                    start, first = clock(), log_time
-                due = pace_due(start, log_time - first, speed)
-                now = clock()
-                if stop.wait(due - now) if due > now else stop.is_set():
-                    break
-                lag = clock() - due
-                if lag > 0:
-                    stats.total_lag_s += lag
-                    stats.max_lag_s = max(stats.max_lag_s, lag)
-                    if lag > stats.late_after_s:
-                        stats.late += 1
-                if log_time != last_time:
-                    server.broadcast_time(log_time)
-                    stats.cycles += 1
-                    last_time = log_time
-                ch.log(data, log_time=log_time)
-                stats.messages[ch.topic()] += 1
-                if stats.first_log_time is None:
-                    stats.first_log_time = log_time
-                stats.last_log_time = log_time
+            with closing(self.messages()) as messages:  # its files, also when stopped before the end
+                for log_time, i, cid, data in messages:
+                    ch = channels[(i, cid)]
+                    if ch is None:
+                        continue
+                    if start is None:
+                        start, first = clock(), log_time
+                    due = pace_due(start, log_time - first, speed)
+                    now = clock()
+                    if stop.wait(due - now) if due > now else stop.is_set():
+                        break
+                    lag = clock() - due
+                    if lag > 0:
+                        stats.total_lag_s += lag
+                        stats.max_lag_s = max(stats.max_lag_s, lag)
+                        if lag > stats.late_after_s:
+                            stats.late += 1
+                    if log_time != last_time:
+                        server.broadcast_time(log_time)
+                        stats.cycles += 1
+                        last_time = log_time
+                    ch.log(data, log_time=log_time)
+                    stats.messages[ch.topic()] += 1
+                    if stats.first_log_time is None:
+                        stats.first_log_time = log_time
+                    stats.last_log_time = log_time
             if not loop:
                 break
         stats.stopped = stop.is_set()
