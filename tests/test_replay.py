@@ -258,15 +258,18 @@ def test_cli_mistakes_are_one_line_and_exit_2(game, capsys):
 
 
 def test_sigint_stops_the_server_and_exits_0(game):
-    root, game_id, _archive = game
+    root, game_id, archive = game
     port = _free_port()
     env = {**os.environ, "SS2D_WAREHOUSE": str(root)}
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "replay", game_id, "--port", str(port), "--loop"],
+    t_first = min(t for v in _file_messages([archive]).values() for t, _d in v)
+    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "replay", game_id, "--port", str(port), "--loop",
+                             "--wait"],
                             cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = proc.stderr.readline()  # the line the command prints once the server listens
         assert f"on ws://127.0.0.1:{port}" in first, first + proc.stderr.read()
-        asyncio.run(_client(f"ws://127.0.0.1:{port}", 4, expect=1))  # it serves
+        got = asyncio.run(_client(f"ws://127.0.0.1:{port}", 4, expect=1))
+        assert got[0][1] == t_first  # --wait: playback began once the client subscribed
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
     finally:
