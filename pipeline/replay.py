@@ -155,7 +155,7 @@ def game_files(game: str, *, model: str | None = None, warehouse_root: str | Pat
         predictions = wh.predictions_file(model, batch_id, game)
         if not predictions.is_file():
             raise UsageError(f"no predictions of model {model} for game {game} ({predictions})",
-                             fix="write them first (ss2d evaluate with --archive), or replay without --model")
+                             fix=f"write them first (ss2d predict --model {model} --game {game}), or replay without --model")
         files.append(predictions)
     return check_files(files)
 

@@ -38,8 +38,10 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def game(tmp_path_factory, golden_path):
     """The golden file ingested by the project's worker (Parquet + MCAP archive + manifest row),
-    and a predictions file of model ``m1`` at ``Warehouse.predictions_file``."""
+    two registered runs (``m1`` with a predictions file written by ``pipeline.predictions``,
+    ``other`` without), as ``ss2d predict`` leaves them."""
     from pipeline.ingest_worker import ingest_file
+    from training.registry import Registry
 
     root = tmp_path_factory.mktemp("wh")
     row = ingest_file(str(golden_path), "b1", str(root))
@@ -51,36 +53,34 @@ def game(tmp_path_factory, golden_path):
     wh = Warehouse(root)
     archive = wh.archive_file("b1", row["game_id"])
     assert archive.is_file()
-    _write_predictions(archive, wh.predictions_file(MODEL, "b1", row["game_id"]))
+    _write_predictions(wh, "b1", row["game_id"])
+    for run in (MODEL, "other"):
+        Registry(root).create_run(run, {"model": "dnn1"})
     return root, row["game_id"], archive
 
 
-def _write_predictions(archive: Path, out: Path) -> None:
-    """A stand-in for a model's predictions file: ``/denoised/m1`` (the archive's world schema,
-    its ``/noisy`` messages), ``/errors/m1`` (JSON) at every other world log time, and a ``/field``
-    that the archive already serves (skipped by the replay)."""
-    from mcap.writer import Writer
+def _write_predictions(wh: Warehouse, batch_id: str, game_id: str) -> None:
+    """Model ``m1``'s predictions of every other cycle of the game, written by the project's
+    writer (``pipeline.predictions``) at the archive's log times (estimates: noise around the truth)."""
+    import numpy as np
+    import pyarrow.parquet as pq
 
-    with open(archive, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        world = next(s for s in summary.schemas.values() if s.name == "ss2d.World")
-        noisy = [(m.log_time, m.data) for _s, _c, m in reader.iter_messages(topics=["/noisy"])]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "wb") as f:
-        w = Writer(f)
-        w.start()
-        sid = w.register_schema(world.name, world.encoding, world.data)
-        jid = w.register_schema("ss2d.Errors", "jsonschema", json.dumps({"type": "object"}).encode())
-        den = w.register_channel(f"/denoised/{MODEL}", "protobuf", sid)
-        err = w.register_channel(f"/errors/{MODEL}", "json", jid)
-        fld = w.register_channel("/field", "json", jid)
-        w.add_message(fld, log_time=noisy[0][0], data=b"{}", publish_time=noisy[0][0])
-        for i, (t, data) in enumerate(noisy):
-            w.add_message(den, log_time=t, data=data, publish_time=t)
-            if i % 2 == 0:
-                w.add_message(err, log_time=t, data=json.dumps({"mean": i}).encode(), publish_time=t)
-        w.finish()
+    from pipeline import predictions, schema
+
+    t = pq.read_table(wh.frames_file(batch_id, game_id))
+    cycles = t.column("cycle").to_numpy()[::2]
+    truth = np.stack([np.stack([t.column(f"a_{o}_{k}").to_numpy(zero_copy_only=False)[::2] for k in "xy"], -1)
+                      for o in schema.OPPONENTS], 1).astype(float)
+    rng = np.random.default_rng(0)
+    estimate = truth + rng.normal(0, 1, truth.shape)
+    errors = np.hypot(*(estimate - truth).transpose(2, 0, 1))
+    n = len(cycles)
+    preds = predictions.GamePredictions(
+        model=MODEL, game_id=game_id, batch_id=batch_id, cycles=cycles, estimate=estimate, truth=truth,
+        noisy=truth.copy(), errors=errors, pos_count=np.zeros((n, schema.N_PLAYERS)),
+        headline_mean=errors.mean(1), headline_n=np.full(n, schema.N_PLAYERS), headline_pos_count=3)
+    predictions.write_predictions(preds, wh.predictions_file(MODEL, batch_id, game_id),
+                                  time_base_ns=predictions.game_time_base(wh, batch_id, game_id))
 
 
 def _file_messages(paths, skip=()) -> dict[str, list[tuple[int, bytes]]]:
@@ -171,13 +171,23 @@ def test_model_predictions_are_merged_by_log_time(game):
     files = replay.game_files(game_id, model=MODEL, warehouse_root=root)
     assert files == [archive, Warehouse(root).predictions_file(MODEL, "b1", game_id)]
     got, stats, r = _serve_to_client(files, speed=200)
-    assert r.skipped == [(str(files[1]), "/field")]  # the archive's /field is served, not the copy
-    assert stats.messages[f"/denoised/{MODEL}"] == 400 and stats.messages[f"/errors/{MODEL}"] == 200
-    assert stats.messages["/field"] == 1
-    _check_received(got, files, skip=set(r.skipped))
-    # equal log times: the archive's message before the predictions'
+    assert not r.skipped
+    assert {stats.messages[f"/{k}/{MODEL}"] for k in ("denoised", "scene", "errors")} == {200}  # every other cycle
+    _check_received(got, files)
+    # equal log times: the archive's messages before the predictions'
     first = [topic for topic, t, _d in got if t == got[0][1]]
     assert first.index("/noisy") < first.index(f"/denoised/{MODEL}")
+
+
+def test_a_topic_an_earlier_file_serves_is_skipped(game, tmp_path):
+    import shutil
+
+    _root, _game_id, archive = game
+    copy = shutil.copy(archive, tmp_path / "copy.mcap")
+    got, stats, r = _serve_to_client([archive, copy], speed=200)
+    assert {f for f, _topic in r.skipped} == {str(copy)}
+    assert sorted(topic for _f, topic in r.skipped) == sorted(r.topics) == sorted(stats.messages)
+    _check_received(got, [archive])  # one copy of each message
 
 
 def test_pacing_follows_log_time_and_never_sleeps_when_behind(game):
@@ -245,6 +255,8 @@ def test_cli_mistakes_are_one_line_and_exit_2(game, capsys):
     assert rc == 2 and len(err) == 1 and err[0].startswith("ss2d replay: no game 'gnope'")
     rc, err = _cli(["replay", game_id, "--model", "other", *wh], capsys)
     assert rc == 2 and len(err) == 1 and "no predictions of model other" in err[0]
+    rc, err = _cli(["replay", game_id, "--model", "nosuch", *wh], capsys)
+    assert rc == 2 and len(err) == 1 and "model 'nosuch': not found" in err[0]
     with pytest.raises(SystemExit) as exc:  # argparse's type check: before any IO
         _cli(["replay", game_id, "--speed", "-1", *wh], capsys)
     err = [line for line in capsys.readouterr().err.splitlines() if line]

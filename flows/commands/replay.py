@@ -2,7 +2,8 @@
 archive (and a model's predictions of it) over the Foxglove WebSocket protocol on 127.0.0.1
 (``pipeline.replay``); connect Foxglove to the ``ws://`` address it prints.
 
-GAME is a game id (its batch from the manifest) or the path of an ``.mcap`` file. Ctrl-C
+GAME is a game id (its batch from the manifest) or the path of an ``.mcap`` file; ``--model``
+takes what ``ss2d predict`` takes (a run id, a unique prefix, ``champion``, ``latest``). Ctrl-C
 (SIGINT) or SIGTERM stops the server: one line, exit 0. An unknown game, a model without
 predictions of it, a port in use or a bad speed: one line, exit 2.
 """
@@ -17,7 +18,12 @@ import threading
 def run(args) -> int:
     from pipeline import replay
 
-    files = replay.game_files(args.game, model=args.model, warehouse_root=args.warehouse)
+    model = None
+    if args.model is not None:  # a run id, a unique prefix, champion or latest, as ss2d predict takes
+        from training.registry import Registry
+
+        model = Registry(args.warehouse).resolve(args.model)
+    files = replay.game_files(args.game, model=model, warehouse_root=args.warehouse)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
 
@@ -44,7 +50,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("replay", help="serve a game's archive (and a model's predictions) to Foxglove over WebSocket")
     p.add_argument("game", metavar="GAME", help="game id (looked up in the manifest) or path of an .mcap file")
-    p.add_argument("--model", help="also serve this model's predictions of the game (its run id)")
+    p.add_argument("--model", help="also serve this model's predictions of the game (written by ss2d predict): "
+                                   "run id, prefix, 'champion' or 'latest'")
     p.add_argument("--speed", type=replay.SPEED.arg(), default=replay.DEFAULT_SPEED,
                    help=f"playback speed, a factor of the game's pace ({replay.SPEED.describe()}; default %(default)g)")
     p.add_argument("--port", type=options.PORT.arg(), default=replay.DEFAULT_PORT,
