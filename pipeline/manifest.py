@@ -248,3 +248,11 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
               "report_json": json.dumps(report, default=str)}
     sets = ", ".join(f"{n} = ?" for n in values)
     con.execute(f"update {RUNS_TABLE} set {sets} where flow_run_id = ?", [*values.values(), flow_run_id])
+
+
+def stored_game(con, game_id: str) -> list[dict]:
+    """The stored files of game ``game_id`` (usually one; a game in several batches, one per
+    batch): ``{"batch_id", "source_name", "mcap_path"}``, by batch id."""
+    rows = con.execute(f"select batch_id, source_name, mcap_path from {MANIFEST_TABLE} where game_id = ? and "
+                       f"list_contains(?, status) order by batch_id", [game_id, list(STORED_STATUSES)]).fetchall()
+    return [{"batch_id": b, "source_name": s, "mcap_path": m} for b, s, m in rows]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import sys
 
-import pyarrow.compute as pc
 
 from pipeline import schema
 from pipeline.gamefile import playon_sequences, read_game
