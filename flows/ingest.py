@@ -17,14 +17,14 @@ during an ingest take turns.
 
 Every parameter is checked before any work (``check_parameters``): the batch id, the default
 being the directory's name, must already match ``pipeline.paths.ID_PATTERN`` (it is refused,
-never rewritten), and the numeric ones are in their ``pipeline.options`` ranges.
+never rewritten), and the options make one ``pipeline.ingest_options.IngestOptions``, which
+checks them (the ranges of ``pipeline.options``) and is what the tasks and workers take.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import resource
 import sys
 import time
 import uuid
@@ -39,12 +39,12 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
-from pipeline import archive, lake, manifest, options
+from pipeline import archive, manifest
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
 from pipeline.errors import UsageError
-from pipeline.gamefile import MAX_FILE_BYTES
-from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
+from pipeline.ingest_options import DEFAULTS, IngestOptions
+from pipeline.ingest_worker import cpu_seconds, ingest_files, sweep_batch, worker_error_row
 from pipeline.paths import Warehouse, check_id
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -67,12 +67,13 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
 DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 
-def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None, *,
-                     workers: int | None = None, scene_every: int = archive.SCENE_EVERY,
-                     compression: str = lake.COMPRESSION, max_file_bytes: int = MAX_FILE_BYTES
-                     ) -> tuple[Path, str, Path]:
-    """(batch directory, batch id, warehouse root), resolved, or a ``UsageError`` naming the
-    parameter, what is wrong and the fix. Runs before any work (the CLI calls it before Prefect)."""
+def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None,
+                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Path, IngestOptions]:
+    """(batch directory, batch id, warehouse root, options), resolved and checked, or a
+    ``UsageError`` naming the parameter, what is wrong and the fix. ``options``: the fields of
+    ``IngestOptions`` by name, when ``opts`` is not given. Runs before any work (the CLI calls it
+    before Prefect)."""
+    opts = IngestOptions(**options) if opts is None else opts
     bdir = Path(batch_dir).expanduser().resolve()
     if not bdir.is_dir():
         what = "is not a directory" if bdir.exists() else "does not exist"
@@ -83,12 +84,7 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
     else:
         bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
     root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
-    options.WORKERS.check_optional(workers, label="workers (--workers)")
-    options.SCENE_EVERY.check(scene_every, label="scene_every (--scene-every)")
-    options.FILE_BYTES.check(max_file_bytes, label="max_file_bytes (--max-file-mb x 10^6)")
-    if compression not in lake.COMPRESSIONS:
-        raise UsageError(f"compression {compression!r} is not one of {', '.join(lake.COMPRESSIONS)}")
-    return bdir, bid, root
+    return bdir, bid, root, opts
 
 
 def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
@@ -111,11 +107,6 @@ def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | No
         return
     finally:
         con.close()
-
-
-def _cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def _io_error_only(task, task_run, state) -> bool:
@@ -198,10 +189,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 
 
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
-def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
-                  dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-                  scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-                  progress: bool = False, max_file_bytes: int = MAX_FILE_BYTES, dashboard: bool = False) -> list[dict]:
+def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, opts: IngestOptions) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -210,8 +198,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     results: list[dict] = []
     if not files:
         return results
-    client, cluster = _open_client(dask_address, workers, dashboard=dashboard)
-    if dashboard and cluster is not None:
+    client, cluster = _open_client(opts.dask_address, opts.workers, dashboard=opts.dashboard)
+    if opts.dashboard and cluster is not None:
         get_run_logger().info("Dask dashboard (this machine only): %s", client.dashboard_link)
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     pending: list[dict] = []
@@ -251,13 +239,12 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         size = group_size(len(files), n_workers)
         groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
         run_key = uuid.uuid4().hex[:12]
-        opts = dict(flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                    compression=compression, max_file_bytes=max_file_bytes, pure=False)
+        worker_kw = dict(flow_run_id=flow_run_id, options=opts, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
-                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **opts)
+                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **worker_kw)
         by_key = {f.key: g for f, g in zip(futures, groups)}
-        bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=len(files), unit="file", disable=not opts.progress, file=sys.stderr, dynamic_ncols=True)
         done = as_completed(futures)
         for fut in done:
             group = by_key.pop(fut.key)
@@ -269,7 +256,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                     # the group again, one file a task: only the file that kills its worker fails
                     for i in group:
                         single = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [known.get(names[i])],
-                                               key=f"ingest-{run_key}-f{i}", **opts)
+                                               key=f"ingest-{run_key}-f{i}", **worker_kw)
                         by_key[single.key] = [i]
                         done.add(single)
                     continue
@@ -299,7 +286,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             i = names.index(name)
             try:
                 res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
-                                    key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+                                    key=f"ingest-{run_key}-d{i}", **worker_kw).result()[0]
             except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
                 get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
                 continue
@@ -501,11 +488,16 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 
 @flow(name="ingest", log_prints=True)
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
-           dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-           scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False, replace_batch: bool = False, max_file_bytes: int = MAX_FILE_BYTES,
-           dashboard: bool = False) -> dict:
+           dask_address: str | None = DEFAULTS.dask_address, workers: int | None = DEFAULTS.workers,
+           mcap: bool = DEFAULTS.mcap, scene: bool = DEFAULTS.scene, scene_every: int = DEFAULTS.scene_every,
+           compression: str = DEFAULTS.compression, progress: bool = DEFAULTS.progress,
+           replace_batch: bool = DEFAULTS.replace_batch, max_file_bytes: int = DEFAULTS.max_file_bytes,
+           dashboard: bool = DEFAULTS.dashboard) -> dict:
     """Ingest one AutoTest batch directory.
+
+    The parameters after ``warehouse_root`` are the fields of ``pipeline.ingest_options.IngestOptions``
+    (a deployment takes them by name: ``--param scene_every=1``), defaults and all; they are
+    checked, into one ``IngestOptions``, before any work.
 
     Parameters
     ----------
@@ -529,21 +521,17 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
 
     Returns the batch report (see ``build_report``).
     """
-    t0, c0 = time.perf_counter(), _cpu()
-    bdir, bid, root_path = check_parameters(batch_dir, batch_id, warehouse_root, workers=workers,
-                                            scene_every=scene_every, compression=compression,
-                                            max_file_bytes=max_file_bytes)
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    bdir, bid, root_path, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
     root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
-    plan = plan_batch(str(bdir), bid, root, run_id, replace_batch)
+    plan = plan_batch(str(bdir), bid, root, run_id, opts.replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
-    results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, scene_every=scene_every, compression=compression, progress=progress,
-                            max_file_bytes=max_file_bytes, dashboard=dashboard)
+    results = process_files(plan, bid, root, run_id, opts)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
-                          wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
+                          wall_s=time.perf_counter() - t0, orchestration_cpu_s=cpu_seconds() - c0,
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
                           dropped=plan["dropped"], skipped=plan["skipped"])
     publish_report(report, root)

@@ -24,6 +24,7 @@ Examples
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import functools
 import hashlib
 import json
@@ -36,7 +37,8 @@ from pathlib import Path
 from pipeline import archive, integrity, lake, schema
 from pipeline.atomic import TMP_MARK, atomic_path, write_bytes_atomic
 from pipeline.batchdir import TooLarge, open_regular, read_regular
-from pipeline.gamefile import MAX_FILE_BYTES, GameFile, game_id_for, read_game_bytes
+from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
+from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
 from pipeline.problems import Reason
 
@@ -49,10 +51,6 @@ IO_BACKOFF_S = 0.2
 #: is the same; a worker's RSS just stays at its peak between files.
 MALLOC_MMAP_THRESHOLD = 32 << 20
 MALLOC_TRIM_THRESHOLD = 512 << 20
-
-
-class PersistentIOError(OSError):
-    pass
 
 
 def _retry_io(fn, *args, attempts: int = IO_RETRIES):
@@ -157,21 +155,24 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _cpu() -> float:
+def cpu_seconds() -> float:
+    """CPU seconds (user + system) this process has used."""
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 
 
 def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | None = None, *,
-                flow_run_id: str | None = None, mcap: bool = True, scene: bool = True,
-                scene_every: int = archive.SCENE_EVERY,
-                compression: str = lake.COMPRESSION, max_file_bytes: int = MAX_FILE_BYTES) -> dict:
-    """Ingest one file. Returns a manifest-shaped dict (see ``pipeline.manifest``) plus
-    ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and ``bytes_out``. A file over
-    ``max_file_bytes`` is quarantined (``too_large``) without being read into memory; a
-    symbolic link or anything but a regular file is not read (``failed``, io_error)."""
+                flow_run_id: str | None = None, options: IngestOptions = DEFAULTS, **changes) -> dict:
+    """Ingest one file with ``options`` (``pipeline.ingest_options``; ``changes``: some of its
+    fields given by name instead, e.g. ``mcap=False``). Returns a manifest-shaped dict (see
+    ``pipeline.manifest``) plus ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and
+    ``bytes_out``. A file over ``options.max_file_bytes`` is quarantined (``too_large``) without
+    being read into memory; a symbolic link or anything but a regular file is not read
+    (``failed``, io_error)."""
     tune_malloc()
-    t0, c0 = time.perf_counter(), _cpu()
+    if changes:
+        options = dataclasses.replace(options, **changes)
+    t0, c0 = time.perf_counter(), cpu_seconds()
     wh = Warehouse.at(warehouse_root)
     p = Path(path)
     name = p.name
@@ -182,11 +183,11 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
 
     def done(**kw) -> dict:
         out.update(kw)
-        out.update(cpu_s=_cpu() - c0, wall_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), pid=os.getpid())
+        out.update(cpu_s=cpu_seconds() - c0, wall_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), pid=os.getpid())
         return out
 
     try:
-        data, tries = _retry_io(read_regular, p, max_file_bytes)
+        data, tries = _retry_io(read_regular, p, options.max_file_bytes)
     except TooLarge as exc:
         try:
             return done(**_quarantine_too_large(p, exc, known, wh, batch_id, flow_run_id))
@@ -233,9 +234,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
             status = "repaired"
     try:
         if gf.ok:
-            written = _write_outputs(gf, md, wh, batch_id, flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                                     compression=compression)
-            out.update(written)
+            out.update(_write_outputs(gf, md, wh, batch_id, flow_run_id, options))
         else:
             out.update(_quarantine(data, gf, md, wh, batch_id, name, flow_run_id))
             out["game_id"] = md["game_id"] if md["sha256"] else None
@@ -266,22 +265,20 @@ def worker_error_row(batch_id: str, name: str, exc: BaseException, flow_run_id: 
             "bytes": None, "bytes_out": 0}
 
 
-def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None, *, mcap: bool,
-                   scene: bool, scene_every: int, compression: str) -> dict:
-    prov = {"source_name": md["source_name"], "sha256": md["sha256"], "layout": md["layout"],
-            "flow_run_id": flow_run_id, "observer_unum": md["observer_unum"], "kickoff_time": md["kickoff_time"],
-            "server_port": md["server_port"]}
-    res, _ = _retry_io(lambda: lake.write_frames(gf.table, wh, batch_id, gf.game_id, prov, compression=compression))
+def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None,
+                   options: IngestOptions) -> dict:
+    prov = lake.provenance(md, batch_id=batch_id, game_id=gf.game_id, flow_run_id=flow_run_id)
+    res, _ = _retry_io(lambda: lake.write_frames(gf.table, wh, batch_id, gf.game_id, prov,
+                                                 compression=options.compression))
     # the CRC-32 of the file just written, from the page cache (~1 ms a game; the MCAP writer
     # keeps its own as it writes)
     out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"],
            "parquet_crc32": integrity.crc32_file(res["path"])}
-    if mcap:
-        full = {**prov, "game_id": gf.game_id, "batch_id": batch_id, "pipeline_version": schema.PIPELINE_VERSION,
-                "rows": str(gf.table.num_rows)}
+    if options.mcap:
         dest = wh.archive_file(batch_id, gf.game_id)
-        a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, full, kickoff_time=md["kickoff_time"],
-                                                        scene=scene, scene_every=scene_every))
+        a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, {**prov, "rows": str(gf.table.num_rows)},
+                                                        kickoff_time=md["kickoff_time"], scene=options.scene,
+                                                        scene_every=options.scene_every))
         out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"], mcap_crc32=a["crc32"])
         out["bytes_out"] += a["bytes"]
     return out

@@ -8,8 +8,6 @@ Examples
 
 from __future__ import annotations
 
-import json
-import shutil
 from pathlib import Path
 
 import pyarrow as pa
@@ -38,6 +36,25 @@ ROW_GROUP_SIZE = 8192
 STATISTICS_COLUMNS = ["cycle"]
 
 
+def placement(batch_id: str, game_id: str) -> dict:
+    """The provenance keys a partition's place decides (and the code that wrote it)."""
+    return {"pipeline_version": schema.PIPELINE_VERSION, "game_id": game_id, "batch_id": batch_id}
+
+
+def provenance(source: dict, *, batch_id: str, game_id: str, flow_run_id: str | None) -> dict:
+    """The provenance of one game's outputs, every one of ``PROVENANCE_KEYS`` in that order: the
+    source file's (``GameFile.metadata()``: name, sha256, layout, observer, kickoff time, port),
+    the run's, and the partition's. The Parquet partition and the MCAP archive carry this dict.
+
+    >>> p = provenance({"source_name": "a.csv", "sha256": "ab"}, batch_id="b1", game_id="g1", flow_run_id="r")
+    >>> list(p) == list(PROVENANCE_KEYS), p["batch_id"], p["layout"]
+    (True, 'b1', None)
+    """
+    full = {k: source.get(k) for k in PROVENANCE_KEYS}
+    full.update(flow_run_id=flow_run_id, **placement(batch_id, game_id))
+    return full
+
+
 def provenance_metadata(provenance: dict) -> dict[bytes, bytes]:
     unknown = set(provenance) - set(PROVENANCE_KEYS)
     if unknown:
@@ -60,8 +77,7 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
     if not table.schema.equals(schema.FRAME_SCHEMA, check_metadata=False):
         table = table.cast(schema.FRAME_SCHEMA)
     md = dict(schema.FRAME_SCHEMA.metadata or {})
-    md.update(provenance_metadata({**provenance, "game_id": game_id, "batch_id": batch_id,
-                                   "pipeline_version": schema.PIPELINE_VERSION}))
+    md.update(provenance_metadata({**provenance, **placement(batch_id, game_id)}))
     table = table.replace_schema_metadata(md)
     dest = warehouse.frames_file(batch_id, game_id)
     with atomic_path(dest) as tmp:
@@ -71,14 +87,3 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
                        write_statistics=STATISTICS_COLUMNS)
     return {"path": str(dest), "rows": table.num_rows, "bytes": dest.stat().st_size}
 
-
-def remove_partition(warehouse: Warehouse, batch_id: str, game_id: str) -> None:
-    shutil.rmtree(warehouse.frames_partition(batch_id, game_id), ignore_errors=True)
-
-
-def read_frames(path: str | Path) -> pa.Table:
-    return pq.read_table(path, schema=schema.FRAME_SCHEMA)
-
-
-def provenance_json(provenance: dict) -> str:
-    return json.dumps(provenance, sort_keys=True, default=str)

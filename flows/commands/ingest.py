@@ -63,21 +63,15 @@ def run(args) -> int:
 
     from flows.commands.server import ensure_api
     from flows.ingest import check_binding, check_parameters, format_report, ingest
-    from pipeline import archive
-    from pipeline.gamefile import MAX_FILE_BYTES
+    from pipeline.ingest_options import IngestOptions
     from pipeline.manifest import BatchDirConflict
 
-    params = dict(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
-                  dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
-                  scene=not args.no_scene,
-                  scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
-                  compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
-                  replace_batch=args.replace_batch,
-                  max_file_bytes=MAX_FILE_BYTES if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6),
-                  dashboard=args.dashboard)
-    check_parameters(params["batch_dir"], params["batch_id"], params["warehouse_root"], workers=params["workers"],
-                     scene_every=params["scene_every"], compression=params["compression"],
-                     max_file_bytes=params["max_file_bytes"])
+    given = dict(scene_every=args.scene_every, compression=args.compression,
+                 max_file_bytes=None if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
+    opts = IngestOptions(dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
+                         scene=not args.no_scene, progress=not args.no_progress, replace_batch=args.replace_batch,
+                         dashboard=args.dashboard, **{k: v for k, v in given.items() if v is not None})
+    check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
     try:
         check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
     except BatchDirConflict as exc:
@@ -87,7 +81,8 @@ def run(args) -> int:
     if kind == "project":
         print(f"ss2d ingest: recording the run on the project's Prefect server at {url}", file=sys.stderr)
     with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
-        report = ingest(**params)
+        report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
+                        **opts.parameters())
     if args.json:
         json.dump(report, sys.stdout, indent=2, default=str)
         print()
