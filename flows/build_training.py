@@ -1,7 +1,9 @@
 """The ``build-training`` flow: a warehouse -> one training snapshot (features + window index +
 split manifest), see ``pipeline.snapshot_build``.
 
-Three coarse tasks on the default runner: ``check_warehouse`` (refresh the SQL layers, run the
+Three coarse tasks on the default runner, each a function of ``pipeline.build_training`` or
+``pipeline.snapshot_build`` (which ``ss2d build-training --no-flow`` calls the same way):
+``check_warehouse`` (refresh the SQL layers, run the
 ``sql/tests`` assertions: a snapshot is not built over a lake that breaks them), ``build``
 (the whole snapshot in this process: DuckDB for the window mart, numpy for the feature file) and
 ``publish`` (a markdown artifact with the games and windows per split, the sizes and the times).
@@ -12,34 +14,19 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline import warehouse as W
+from pipeline import build_training as job
 from pipeline.snapshot_build import DEFAULT_LOOKBACKS, build_snapshot
 from pipeline.splits import SplitSpec
 
 
 @task(name="check-warehouse")
 def check_warehouse(warehouse_root: str | None) -> list[dict]:
-    wh = W.as_warehouse(warehouse_root)
-    con = W.connect(wh)
-    try:
-        W.refresh(con, wh, analysis=False)
-        results = W.run_sql_tests(con)
-    finally:
-        con.close()
-    failed = [r for r in results if not r.ok]
-    if failed:
-        raise ValueError("warehouse assertions failed: " + "; ".join(
-            f"{r.name}: {r.failures} rows, e.g. {r.sample[:2]}" for r in failed))
-    return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
+    return job.check_warehouse(warehouse_root)
 
 
 @task(name="build-snapshot")
 def build(warehouse_root: str | None, parameters: dict) -> dict:
-    res = build_snapshot(warehouse_root, **parameters)
-    m = res.manifest
-    games = {s: len(m.games_in(s)) for s in ("train", "validation", "test")}
-    return {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows, "games": games,
-            "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()}, "bytes": res.bytes}
+    return job.summary(build_snapshot(warehouse_root, **parameters))
 
 
 @task(name="publish")

@@ -1,6 +1,7 @@
 """``ss2d build-training``: materialize a training snapshot of the warehouse.
 
-Runs the ``build-training`` Prefect flow (``--no-flow``: the plain builder, no Prefect server).
+Runs the ``build-training`` Prefect flow (``--no-flow``: the same steps of ``pipeline.build_training``
+in this process, no Prefect server: the ``sql/tests`` check unless ``--no-check``, then the builder).
 """
 
 from __future__ import annotations
@@ -33,18 +34,17 @@ def run(args) -> int:
     method = args.split or ("batch" if params["validation_batches"] or params["test_batches"] else
                             "games" if params["validation_games"] or params["test_games"] else "hash")
     if args.no_flow:
+        from pipeline import build_training as job
         from pipeline.snapshot_build import build_snapshot
         from pipeline.splits import SplitSpec
 
         spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
                          **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
                                                               "validation_games", "test_games")})
-        res = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")), **params)
-        m = res.manifest
-        summary = {"snapshot_id": m.snapshot_id, "path": str(res.path), "n_rows": m.n_rows,
-                   "games": {s: len(m.games_in(s)) for s in ("train", "validation", "test")},
-                   "windows": m.windows, "seconds": {k: round(v, 2) for k, v in res.seconds.items()},
-                   "bytes": res.bytes}
+        if not args.no_check:  # as the flow does: no snapshot over a lake that breaks sql/tests
+            job.check_warehouse(args.warehouse)
+        summary = job.summary(build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")),
+                                             **params))
     else:
         from flows.build_training import build_training
 
