@@ -39,6 +39,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
+from pipeline.features import held  # noqa: E402
+
 
 # ---------------------------------------------------------------------------------------------
 # the plain loop (reference)
@@ -48,11 +50,10 @@ class PlainLSTM(nn.Module):
 
     def __init__(self):
         super().__init__()
-        from training.models import OPP_XY_INDEX, TARGET_SCALE, UNKNOWN_X_SCALED
+        from training.models import OPP_XY_INDEX, TARGET_SCALE
 
         self.register_buffer("xy", torch.tensor(OPP_XY_INDEX))
         self.register_buffer("scale", torch.tensor(TARGET_SCALE))  # (52.5, 34) m per opponent
-        self.unknown_x = UNKNOWN_X_SCALED
         self.lstm = nn.LSTM(184, 256, batch_first=True)
         self.head = nn.Sequential(nn.Linear(256, 128), nn.ReLU(), nn.Linear(128, 44))
 
@@ -60,8 +61,8 @@ class PlainLSTM(nn.Module):
         h, _ = self.lstm(x)
         out = self.head(h[:, -1])
         noisy = x[:, -1].index_select(1, self.xy)
-        held = (noisy[:, 0::2] > self.unknown_x + 1e-3).float().repeat_interleave(2, dim=1)
-        return held * (noisy * self.scale + 3.0 * out[:, :22]) + (1 - held) * self.scale * out[:, 22:]
+        h = held(noisy[:, 0::2]).float().repeat_interleave(2, dim=1)
+        return h * (noisy * self.scale + 3.0 * out[:, :22]) + (1 - h) * self.scale * out[:, 22:]
 
 
 def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clock: str, out: Path, seed: int) -> dict:

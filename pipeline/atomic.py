@@ -54,11 +54,6 @@ def write_bytes_atomic(path: str | Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def copy_atomic(src: str | Path, dst: str | Path) -> None:
-    with atomic_path(dst) as tmp:
-        shutil.copyfile(src, tmp)
-
-
 def remove_stale_temporaries(root: str | Path) -> int:
     """Delete temporaries a killed run left behind; returns how many."""
     n = 0

@@ -59,11 +59,26 @@ def feature_index(obj: str, field: str) -> int:
     return schema.OBJECTS.index(obj) * len(schema.FIELDS) + _FIELD_INDEX[field]
 
 
-def unscale(features: np.ndarray, obj: str, field: str) -> np.ndarray:
-    """A feature column back in raw units (sentinels come back as their raw sentinel)."""
-    return features[..., feature_index(obj, field)] * schema.SCALE[field]
+#: The scaled sentinel an unknown field is imputed with: x for a position (both variants use
+#: x = -105, so -2), vx for a velocity, body for a body angle.
+UNKNOWN_SCALED = {"x": schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"],
+                  "vx": schema.UNKNOWN_VELOCITY[0] / schema.SCALE["vx"],
+                  "body": schema.UNKNOWN_BODY / schema.SCALE["body"]}
+UNKNOWN_X_SCALED = UNKNOWN_SCALED["x"]
+#: a held value lies this far above the sentinel at least (features are float32)
+_HELD_MARGIN = 1e-3
 
 
-def is_unknown(features: np.ndarray, obj: str) -> np.ndarray:
-    """True where the object was imputed (not held by the world model)."""
-    return features[..., feature_index(obj, "x")] == np.float32(schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"])
+def held(values, field: str = "x"):
+    """True where scaled features of ``field`` (``"x"``: the position, ``"vx"``: the velocity,
+    ``"body"``: the body angle) are held by the world model, False where they are the sentinel
+    of an unknown. The one test of "unknown" in feature space, for numpy arrays and torch
+    tensors alike.
+
+    >>> m = np.full((1, len(schema.FEATURE_COLUMNS)), np.nan); i = feature_index("opp1", "x")
+    >>> m[0, i:i + 2] = [3.0, 1.0]  # opp1 held at (3, 1), opp2 unknown
+    >>> f = make_features_matrix(m)
+    >>> bool(held(f[0, feature_index("opp1", "x")])), bool(held(f[0, feature_index("opp2", "x")]))
+    (True, False)
+    """
+    return values > UNKNOWN_SCALED[field] + _HELD_MARGIN

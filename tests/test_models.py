@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from pipeline.features import feature_index, make_features_matrix
-from training.models import ARCHITECTURES, DNN, LSTM, Denoiser, build_model, make_denoiser, n_parameters
+from training.models import ARCHITECTURES, DNN, LSTM, Denoiser, build_network, make_denoiser, n_parameters
 
 torch.set_num_threads(1)
 
@@ -19,18 +19,18 @@ PAPER = {"dnn1": (128, 64), "dnn2": (256, 128), "dnn3": (512, 256), "dnn4": (256
 def test_paper_table_exactly():
     for name, hidden in PAPER.items():
         assert ARCHITECTURES[name][1] == hidden
-    m = build_model("dnn4", 1)
+    m = build_network("dnn4", 1)
     sizes = [l.out_features for l in m.net if isinstance(l, torch.nn.Linear)]
     assert sizes == [256, 128, 64, 32, 22] and m.net[0].in_features == 184
     assert sum(isinstance(l, torch.nn.ReLU) for l in m.net) == 4
-    lstm = build_model("lstm9", 5)
+    lstm = build_network("lstm9", 5)
     assert [l.hidden_size for l in lstm.layers] == [512, 256, 128, 32] and lstm.layers[0].input_size == 184
 
 
 @pytest.mark.parametrize("name", sorted(ARCHITECTURES))
 @pytest.mark.parametrize("lookback", [1, 5])
 def test_forward_shapes(name, lookback):
-    m = build_model(name, lookback)
+    m = build_network(name, lookback)
     out = m(torch.zeros(3, lookback, 184))
     assert out.shape == (3, 22)
     assert make_denoiser(name, lookback)(torch.zeros(3, lookback, 184)).shape == (3, 22)
@@ -54,14 +54,14 @@ def _window():
 
 @pytest.mark.parametrize("target", ["residual", "absolute"])
 def test_target_coding_round_trip(target):
-    d = Denoiser(build_model("dnn1", 2), target=target)
+    d = Denoiser(build_network("dnn1", 2), target=target)
     x = _window()
     y = torch.arange(22, dtype=torch.float32)[None]
     assert torch.allclose(d.decode(x, d.encode(x, y)), y, atol=1e-4)
 
 
 def test_residual_is_the_correction_where_held():
-    d = Denoiser(build_model("dnn1", 2), target="residual")
+    d = Denoiser(build_network("dnn1", 2), target="residual")
     x = _window()
     y = torch.zeros(1, 22)
     y[0, 0], y[0, 1] = 21.0, 6.7
@@ -79,11 +79,11 @@ def test_residual_is_the_correction_where_held():
 
 def test_unknown_model_name():
     with pytest.raises(ValueError, match="unknown model"):
-        build_model("dnn7", 5)
+        build_network("dnn7", 5)
 
 
 def test_residual_scale_in_metres():
-    d = Denoiser(build_model("dnn1", 2), target="residual", residual_scale=1.0)
+    d = Denoiser(build_network("dnn1", 2), target="residual", residual_scale=1.0)
     x = _window()
     y = torch.zeros(1, 22)
     y[0, 0], y[0, 1] = 21.0, 6.7

@@ -11,7 +11,7 @@ import torch
 
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
-from training.data import EpochBatchSampler, WindowDataset, epoch_order, gather, load_windows, loader
+from training.data import WindowDataset, epoch_order, gather, load_windows
 from training.registry import Registry
 from training.train import TrainConfig, train
 
@@ -34,16 +34,12 @@ def test_windows_gather_the_right_rows_inside_one_sequence(snap):
         assert seq[e - 4] == seq[e]
 
 
-def test_dataset_shapes_and_loader(snap):
+def test_dataset_shapes(snap):
     for shape, want in (("sequence", (5, 184)), ("flat", (5 * 184,)), ("row", (184,))):
         ds = WindowDataset.from_snapshot(snap, "train", 5, shape=shape)
         x, y = ds[3]
         assert tuple(x.shape) == want and tuple(y.shape) == (22,)
     ds = WindowDataset.from_snapshot(snap, "train", 5)
-    batches = list(loader(ds, 64, seed=1))
-    assert sum(len(b[0]) for b in batches) == len(ds) and batches[0][0].shape == (64, 5, 184)
-    order = epoch_order(len(ds), 1, 0)
-    assert torch.equal(batches[0][0], ds.batch(order[:64])[0])
     # the features stay memory-mapped: the dataset holds the snapshot's memmap itself
     assert isinstance(ds.features, np.memmap)
 
@@ -52,9 +48,7 @@ def test_epoch_order_is_a_pure_function_of_seed_and_epoch():
     assert np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 3, 2))
     assert not np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 3, 3))
     assert not np.array_equal(epoch_order(100, 3, 2), epoch_order(100, 4, 2))
-    s = EpochBatchSampler(10, 4, seed=0)
-    s.set_epoch(5)
-    assert sum(list(s), []) == epoch_order(10, 0, 5).tolist() and len(s) == 3
+    assert sorted(epoch_order(100, 3, 2).tolist()) == list(range(100))
 
 
 def _cfg(snap, tmp_path, **kw):

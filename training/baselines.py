@@ -33,10 +33,9 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline import schema
-from pipeline.features import feature_index
+from pipeline.features import feature_index, held
 
 N_OPP = schema.N_PLAYERS
-_EPS = 1e-3
 
 
 def _opp(x: np.ndarray, u: int, field: str) -> np.ndarray:
@@ -48,7 +47,7 @@ def last_seen(x: np.ndarray) -> np.ndarray:
     out = np.full((x.shape[0], 2 * N_OPP), np.nan)
     for u in range(1, N_OPP + 1):
         sx, sy = _opp(x[:, -1], u, "x"), _opp(x[:, -1], u, "y")
-        known = sx > schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"] + _EPS
+        known = held(sx)
         out[known, 2 * u - 2] = sx[known] * schema.SCALE["x"]
         out[known, 2 * u - 1] = sy[known] * schema.SCALE["y"]
     return out
@@ -64,10 +63,9 @@ def kinematic(x: np.ndarray, *, decay: float = schema.PLAYER_DECAY) -> np.ndarra
     n, L, _ = x.shape
     out = last_seen(x)
     steps = np.arange(L)
-    unknown_x = schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"] + _EPS
     for u in range(1, N_OPP + 1):
         sx = _opp(x, u, "x")
-        known = sx > unknown_x
+        known = held(sx)
         pc = _opp(x, u, "pos_count") * schema.SCALE["pos_count"]
         seen = known & (pc < 0.5)
         has = seen.any(axis=1)

@@ -33,7 +33,7 @@ import pyarrow.compute as pc
 import torch
 
 from pipeline import schema
-from pipeline.features import feature_index
+from pipeline.features import feature_index, held
 from pipeline.snapshot import Snapshot
 
 SHAPES = ("sequence", "flat", "row")
@@ -61,12 +61,6 @@ class Windows:
     def subset(self, idx: np.ndarray) -> "Windows":
         return Windows(self.end_rows[idx], self.lookback, self.targets[idx], self.pos_count[idx], self.dist[idx],
                        self.game_id[idx], self.end_cycle[idx])
-
-    def with_lookback(self, lookback: int) -> "Windows":
-        """The same windows read with a shorter lookback (the last ``lookback`` rows)."""
-        if lookback > self.lookback:
-            raise ValueError(f"windows of lookback {self.lookback} cannot be read with lookback {lookback}")
-        return Windows(self.end_rows, lookback, self.targets, self.pos_count, self.dist, self.game_id, self.end_cycle)
 
 
 def _np(col: pa.ChunkedArray, dtype) -> np.ndarray:
@@ -185,37 +179,8 @@ class WindowDataset(torch.utils.data.Dataset):
         return x[0], y[0]
 
 
-class EpochBatchSampler(torch.utils.data.Sampler):
-    """Batches of indices in the (seed, epoch) order; call ``set_epoch`` before each epoch."""
-
-    def __init__(self, n: int, batch_size: int, *, seed: int = 0, shuffle: bool = True, drop_last: bool = False):
-        self.n, self.batch_size, self.seed, self.shuffle, self.drop_last, self.epoch = n, batch_size, seed, shuffle, drop_last, 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __iter__(self):
-        order = epoch_order(self.n, self.seed, self.epoch) if self.shuffle else np.arange(self.n)
-        for i in range(0, self.n, self.batch_size):
-            b = order[i:i + self.batch_size]
-            if self.drop_last and len(b) < self.batch_size:
-                return
-            yield b.tolist()
-
-    def __len__(self) -> int:
-        return self.n // self.batch_size if self.drop_last else -(-self.n // self.batch_size)
-
-
-def loader(ds: WindowDataset, batch_size: int, *, seed: int = 0, shuffle: bool = True, num_workers: int = 0):
-    """A DataLoader whose batches are gathered whole (``collate_fn`` passes them through)."""
-    sampler = EpochBatchSampler(len(ds), batch_size, seed=seed, shuffle=shuffle)
-    return torch.utils.data.DataLoader(ds, batch_sampler=sampler, collate_fn=lambda b: b, num_workers=num_workers)
-
-
 #: feature positions of every object's x, y, vx, vy and body (x and vx tell whether they are known)
 _X, _Y, _VX, _VY, _BODY = ([feature_index(o, f) for o in schema.OBJECTS] for f in ("x", "y", "vx", "vy", "body"))
-_UNKNOWN_V = schema.UNKNOWN_VELOCITY[0] / schema.SCALE["vx"]
-_UNKNOWN_BODY = schema.UNKNOWN_BODY / schema.SCALE["body"]
 
 
 def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -237,11 +202,7 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[
         return x, y
     x = x.clone()
     f = flip.view(-1, *([1] * (x.dim() - 1)))
-    from training.models import UNKNOWN_X_SCALED
-
-    pos_known = x[..., _X] > UNKNOWN_X_SCALED + 1e-3
-    vel_known = x[..., _VX] > _UNKNOWN_V + 1e-3
-    body_known = x[..., _BODY] > _UNKNOWN_BODY + 1e-3
+    pos_known, vel_known, body_known = held(x[..., _X]), held(x[..., _VX], "vx"), held(x[..., _BODY], "body")
     for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
         v = x[..., cols]
         x[..., cols] = torch.where(f & known, -v, v)

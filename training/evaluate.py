@@ -193,14 +193,6 @@ class EvalResult:
         return pa.Table.from_pylist(recs, schema=METRICS_SCHEMA)
 
 
-def default_methods(models: dict | None = None, *, baselines=("last_seen", "kinematic")) -> list[Method]:
-    """Methods from ``{name: (Denoiser, config)}`` plus the named baselines."""
-    out = [Method(b, "baseline") for b in baselines]
-    for name, (m, cfg) in (models or {}).items():
-        out.append(Method(name, "model", m, int(cfg["lookback"]), cfg.get("run_id")))
-    return out
-
-
 def evaluate_windows(features: np.ndarray, windows: Windows, methods: list[Method], *, device: str = "cpu") -> dict[str, np.ndarray]:
     errors = {}
     for m in methods:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from pipeline.features import UNKNOWN_X_SCALED, feature_index
 from training.registry import Registry
 
 
@@ -50,7 +51,7 @@ def check_onnx(model, path: str | Path, lookback: int, *, n: int = 8, seed: int 
     """Max absolute difference (metres) between torch and ONNX on random scaled windows."""
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1.0, 1.0, size=(n, lookback, 184)).astype(np.float32)
-    x[:, :, 96] = -2.0  # one unknown opponent (opp1 x sentinel) so the decoding's both branches run
+    x[:, :, feature_index("opp1", "x")] = UNKNOWN_X_SCALED  # one unknown opponent: both decoding branches run
     with torch.no_grad():
         want = model.eval()(torch.from_numpy(x)).numpy()
     got, runtime = onnx_outputs(path, x)

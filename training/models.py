@@ -15,7 +15,7 @@ last-seen where the network is not better.
 Examples
 --------
 >>> import torch
->>> m = build_model("lstm7", lookback=5)
+>>> m = build_network("lstm7", lookback=5)
 >>> m(torch.zeros(2, 5, 184)).shape
 torch.Size([2, 22])
 >>> sorted(ARCHITECTURES)[:3]
@@ -28,7 +28,7 @@ import torch
 from torch import nn
 
 from pipeline import schema
-from pipeline.features import feature_index
+from pipeline.features import UNKNOWN_X_SCALED, feature_index, held
 
 N_IN = len(schema.FEATURE_COLUMNS)  # 184
 N_OUT = len(schema.TARGET_COLUMNS)  # 22
@@ -55,8 +55,6 @@ OPP_XY_INDEX = [feature_index(o, f) for o in schema.OPPONENTS for f in ("x", "y"
 OPP_X_INDEX = [feature_index(o, "x") for o in schema.OPPONENTS]
 TARGET_SCALE = [schema.SCALE[f] for _ in schema.OPPONENTS for f in ("x", "y")]
 OPP_PC_INDEX = [feature_index(o, "pos_count") for o in schema.OPPONENTS]
-#: scaled x of an unknown slot is -2 (both sentinel variants use x = -105)
-UNKNOWN_X_SCALED = schema.UNKNOWN_POSITION["paper"][0] / schema.SCALE["x"]
 #: blend weights are indexed by pos_count 0 .. UNKNOWN_COUNT (the features cap the count there)
 N_BLEND = schema.UNKNOWN_COUNT + 1
 
@@ -121,6 +119,7 @@ class Transformer(nn.Module):
 
 
 def build_network(name: str, lookback: int, *, dnn_window: str = "flat", n_out: int = N_OUT) -> nn.Module:
+    """The bare network by name (output in the scaled target space)."""
     if name not in ARCHITECTURES:
         raise ValueError(f"unknown model {name!r}; choose one of {', '.join(ARCHITECTURES)}")
     kind, hidden = ARCHITECTURES[name]
@@ -129,15 +128,6 @@ def build_network(name: str, lookback: int, *, dnn_window: str = "flat", n_out: 
     if kind == "lstm":
         return LSTM(hidden, n_out=n_out)
     return Transformer(lookback, d_model=hidden[0], n_out=n_out)
-
-
-def build_model(name: str, lookback: int, *, dnn_window: str = "flat", n_out: int = N_OUT) -> nn.Module:
-    """The bare network by name (output in the scaled target space)."""
-    return build_network(name, lookback, dnn_window=dnn_window, n_out=n_out)
-
-
-def model_kind(name: str) -> str:
-    return ARCHITECTURES[name][0]
 
 
 class Denoiser(nn.Module):
@@ -171,7 +161,7 @@ class Denoiser(nn.Module):
         """(noisy x, y of the opponents at the last step in metres, 1.0 where held else 0.0), (B, 22) each."""
         last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
         noisy = last.index_select(1, self.xy_index)
-        known = (noisy[:, 0::2] > UNKNOWN_X_SCALED + 1e-3).to(noisy.dtype).repeat_interleave(2, dim=1)
+        known = held(noisy[:, 0::2]).to(noisy.dtype).repeat_interleave(2, dim=1)
         return noisy * self.scale * known, known
 
     def encode(self, x: torch.Tensor, y_metres: torch.Tensor) -> torch.Tensor:

@@ -194,8 +194,3 @@ def from_columns(arrays: dict[str, np.ndarray], n_rows: int) -> pa.Table:
 def format_rows(matrix: np.ndarray, fmt: str) -> bytes:
     """Format every row of ``matrix`` with the printf-style row format ``fmt``."""
     return "".join([fmt % tuple(r) for r in matrix.tolist()]).encode("ascii")
-
-
-def select_canonical(table: pa.Table) -> pa.Table:
-    """Order and type the columns as the canonical schema."""
-    return table.select(list(schema.FRAME_COLUMNS)).cast(schema.FRAME_SCHEMA)
