@@ -27,6 +27,7 @@ sys.path.insert(0, str(REPO))
 
 import torch  # noqa: E402
 
+from pipeline.paths import Warehouse  # noqa: E402
 from pipeline.snapshot import open_snapshot  # noqa: E402
 from training.evaluate import Method, evaluate_snapshot, headline, store_metrics  # noqa: E402
 from training.registry import Registry  # noqa: E402
@@ -64,7 +65,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
             (csv_dir / name).write_bytes(b"".join(part))
             halves.append((i, h, csv_dir / name))
     rows = [ingest_file(str(p), "real3", str(wh), mcap=False) for _, _, p in halves]
-    con = manifest.connect(wh / "ss2d.duckdb")
+    con = manifest.connect(Warehouse(wh).database)
     try:
         manifest.upsert(con, rows)
     finally:
@@ -105,7 +106,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     wh = Path(args.warehouse)
     if args.real:
-        snap_path = real_snapshot(Path(args.real), wh / "snapshots" / "real3", lookbacks=sorted({args.lookback, 5, 10}))
+        snap_path = real_snapshot(Path(args.real), Warehouse(wh).snapshot_dir("real3"), lookbacks=sorted({args.lookback, 5, 10}))
         label = args.label or ("3 real rcssserver matches (helios-base vs helios-base), each half a pseudo-game; "
                                "train 3 halves (1.5 matches), validation 1 half, test 1 held-out match")
     else:
@@ -135,9 +136,9 @@ def main(argv=None) -> int:
                      "stopped": r.stopped, "train_s": round(secs, 1), "best_val_loss": r.best_val_loss})
         print(f"trained {label_m}: {r.epochs_run} epochs in {secs:.0f} s, stopped by {r.stopped}", flush=True)
     res = evaluate_snapshot(snap, methods, split="test")
-    store_metrics(res, wh / "ss2d.duckdb")
+    store_metrics(res, Warehouse(wh).database)
     from training.report import write_report
-    report = write_report(res, wh / "reports" / res.eval_id)
+    report = write_report(res, Warehouse(wh).reports / res.eval_id)
     head = {h["method"]: h for h in headline(res)}
     ls = head["last_seen"]["mean_pc_ge3"]
     kin = head["kinematic"]["mean_pc_ge3"]

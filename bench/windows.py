@@ -146,7 +146,7 @@ def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
     and the largest worker process; workers run two at a time)."""
     from pipeline.snapshot_build import build_snapshot
 
-    for d in (root / "snapshots").glob("*"):
+    for d in Warehouse(root).snapshots.glob("*"):
         shutil.rmtree(d, ignore_errors=True)
     r0s, r0c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()

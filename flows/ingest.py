@@ -131,8 +131,7 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     con = manifest.connect(wh.database)
     try:
         moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
-        stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
-                                                           wh.root / "archive" / f"batch_id={batch_id}",
+        stale = sum(remove_stale_temporaries(d) for d in (wh.frames_batch(batch_id), wh.archive_batch(batch_id),
                                                            wh.quarantine_dir(batch_id)))
         listed, skipped = scan_batch(batch_dir)
         files = [str(p) for p in listed]

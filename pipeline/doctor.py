@@ -68,7 +68,7 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
 
 def _files(wh: Warehouse) -> list[Path]:
     out = []
-    for top in (wh.frames, wh.root / "archive", wh.root / "quarantine"):
+    for top in (wh.frames, wh.archive, wh.quarantine):
         if top.is_dir():
             out += [p for p in top.rglob("*") if not p.is_dir()]
     return sorted(out)

@@ -111,13 +111,13 @@ def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> li
     two files with the same content (one partition) safe and makes a killed run's leftovers
     go away on the next run."""
     removed: list[str] = []
-    frames = warehouse.frames / f"batch_id={batch_id}"
+    frames = warehouse.frames_batch(batch_id)
     if frames.is_dir():
         for part in frames.iterdir():
             if part.is_dir() and str(part / FRAMES_FILE) not in referenced:
                 shutil.rmtree(part, ignore_errors=True)
                 removed.append(str(part))
-    arch = warehouse.archive_file(batch_id, "x").parent
+    arch = warehouse.archive_batch(batch_id)
     if arch.is_dir():
         for f in arch.glob("*.mcap"):
             if str(f) not in referenced:

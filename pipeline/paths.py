@@ -25,14 +25,20 @@ SQL_DIR = REPO_ROOT / "sql"
 DEFAULT_ROOT = REPO_ROOT / "warehouse"
 ENV_ROOT = "SS2D_WAREHOUSE"
 
-FRAMES_PARTITION = "lake/frames/batch_id={batch_id}/game_id={game_id}"
+LAKE_DIR = "lake"
+FRAMES_DIR = LAKE_DIR + "/frames"
+FRAMES_BATCH = FRAMES_DIR + "/batch_id={batch_id}"
+FRAMES_PARTITION = FRAMES_BATCH + "/game_id={game_id}"
 FRAMES_FILE = "part-0.parquet"
-ARCHIVE_FILE = "archive/batch_id={batch_id}/{game_id}.mcap"
+ARCHIVE_DIR = "archive"
+ARCHIVE_BATCH = ARCHIVE_DIR + "/batch_id={batch_id}"
+ARCHIVE_FILE = ARCHIVE_BATCH + "/{game_id}.mcap"
 #: A model's estimates of one game, for Foxglove beside the game's archive (issue 12). Kept in
 #: its own tree, not under ``archive/``: a re-ingest removes every file there that the manifest
 #: does not reference.
 PREDICTIONS_FILE = "predictions/model_id={model_id}/batch_id={batch_id}/{game_id}.mcap"
-QUARANTINE_DIR = "quarantine/batch_id={batch_id}"
+QUARANTINE_ROOT = "quarantine"
+QUARANTINE_DIR = QUARANTINE_ROOT + "/batch_id={batch_id}"
 #: A rejected file's byte-for-byte copy, and (apart, so that no input name can clash with a
 #: reason: ``x.csv`` and ``x.csv.json`` may both be inputs) the JSON that says why.
 QUARANTINE_FILES, QUARANTINE_REASONS = "files", "reasons"
@@ -45,7 +51,8 @@ LEGACY_REASON_SUFFIX = ".reason.json"
 #: Longest file name (bytes) of common file systems (ext4, xfs, btrfs, tmpfs).
 NAME_MAX = 255
 DATABASE_FILE = "ss2d.duckdb"
-SNAPSHOT_DIR = "snapshots/{snapshot_id}"
+SNAPSHOTS_DIR = "snapshots"
+SNAPSHOT_DIR = SNAPSHOTS_DIR + "/{snapshot_id}"
 MODELS_DIR = "models"
 REPORTS_DIR = "reports"
 #: Files inside a training snapshot (see pipeline/snapshot.py).
@@ -127,11 +134,16 @@ class Warehouse:
 
     @property
     def lake(self) -> Path:
-        return self.root / "lake"
+        return self.root / LAKE_DIR
 
     @property
     def frames(self) -> Path:
-        return self.root / "lake" / "frames"
+        return self.root / FRAMES_DIR
+
+    def frames_batch(self, batch_id: str) -> Path:
+        """The partitions of one batch."""
+        check_id("batch id", batch_id)
+        return self.root / FRAMES_BATCH.format(batch_id=batch_id)
 
     @property
     def frames_glob(self) -> str:
@@ -144,12 +156,25 @@ class Warehouse:
     def frames_file(self, batch_id: str, game_id: str) -> Path:
         return self.frames_partition(batch_id, game_id) / FRAMES_FILE
 
+    @property
+    def archive(self) -> Path:
+        return self.root / ARCHIVE_DIR
+
+    def archive_batch(self, batch_id: str) -> Path:
+        """The archives of one batch."""
+        check_id("batch id", batch_id)
+        return self.root / ARCHIVE_BATCH.format(batch_id=batch_id)
+
     def archive_file(self, batch_id: str, game_id: str) -> Path:
         check_id("batch id", batch_id)
         return self.root / ARCHIVE_FILE.format(batch_id=batch_id, game_id=game_id)
 
     def predictions_file(self, model_id: str, batch_id: str, game_id: str) -> Path:
         return self.root / PREDICTIONS_FILE.format(model_id=model_id, batch_id=batch_id, game_id=game_id)
+
+    @property
+    def quarantine(self) -> Path:
+        return self.root / QUARANTINE_ROOT
 
     def quarantine_dir(self, batch_id: str) -> Path:
         check_id("batch id", batch_id)
@@ -178,7 +203,7 @@ class Warehouse:
 
     @property
     def snapshots(self) -> Path:
-        return self.root / "snapshots"
+        return self.root / SNAPSHOTS_DIR
 
     @property
     def models(self) -> Path:
