@@ -29,6 +29,7 @@ import sys
 import time
 import uuid
 from collections import Counter
+from contextlib import closing
 from pathlib import Path
 
 # at import, not per run: importing distributed costs ~1 CPU-s, once per process (a served
@@ -128,8 +129,7 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
     stale temporaries of this batch, list its files, read what the manifest knows."""
     wh = Warehouse.at(warehouse_root)
-    con = manifest.connect(wh.database)
-    try:
+    with closing(manifest.connect(wh.database)) as con:
         moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
         stale = sum(remove_stale_temporaries(d) for d in (wh.frames_batch(batch_id), wh.archive_batch(batch_id),
                                                            wh.quarantine_dir(batch_id)))
@@ -140,8 +140,6 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
         known = manifest.read_batch(con, batch_id)
         interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
         manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
-    finally:
-        con.close()
     return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale,
             "moved_from": moved_from, "dropped": dropped, "skipped": [e.to_dict() for e in skipped]}
 
@@ -209,11 +207,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         # lock is held only meanwhile, so another ingest or a query can take its turn
         nonlocal last_flush
         if pending:
-            con = manifest.connect(wh.database)
-            try:
+            with closing(manifest.connect(wh.database)) as con:
                 bad_rows = manifest.upsert(con, pending)
-            finally:
-                con.close()
             for bad in bad_rows:
                 # a row the manifest could not hold went in as failed: the report says so too
                 for r in pending:
@@ -225,13 +220,10 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     try:
         names = [Path(f).name for f in files]
         # a known duplicate whose stored copy is gone is processed again in full
-        con = manifest.connect(wh.database)
-        try:
+        with closing(manifest.connect(wh.database)) as con:
             known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
                          (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
                      for n, k in known.items()}
-        finally:
-            con.close()
         # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
         # distributed versions)
         n_workers = len(client.nthreads()) or 1
@@ -276,11 +268,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         flush()
         # the same content twice (in this run, or stored before): stored once, the others
         # recorded as duplicates of the first copy
-        con = manifest.connect(wh.database)
-        try:
+        with closing(manifest.connect(wh.database)) as con:
             redo = resolve_duplicates(results, con, batch_id)
-        finally:
-            con.close()
         for name in redo:  # an original whose stored copy another file wrote, or that has none
             i = names.index(name)
             try:
@@ -296,11 +285,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             pending.append(res)
         flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
-        con = manifest.connect(wh.database)
-        try:
+        with closing(manifest.connect(wh.database)) as con:
             known_now = manifest.read_batch(con, batch_id)
-        finally:
-            con.close()
         referenced = {v for r in known_now.values() for k, v in r.items() if k.endswith("_path") and v}
         swept = sweep_batch(wh, batch_id, referenced)
         if swept:
@@ -467,11 +453,8 @@ def _artifact_key(batch_id: str) -> str:
 def publish_report(report: dict, warehouse_root: str) -> str:
     """Mark the run finished in the warehouse and publish the report as Prefect artifacts."""
     wh = Warehouse.at(warehouse_root)
-    con = manifest.connect(wh.database)
-    try:
+    with closing(manifest.connect(wh.database)) as con:
         manifest.finish_run(con, report["flow_run_id"], report)
-    finally:
-        con.close()
     md = format_report(report)
     key = _artifact_key(report["batch_id"])
     create_markdown_artifact(key=key, markdown=md, description=f"ingest report of batch {report['batch_id']}")

@@ -17,10 +17,20 @@ from pipeline.errors import UsageError
 from pipeline.paths import ID_PATTERN
 
 
+def _print(report: dict, *, as_json: bool) -> None:
+    """A batch report on stdout: as JSON, or as ``flows.ingest.format_report`` gives it."""
+    from flows.ingest import format_report
+
+    if as_json:
+        json.dump(report, sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print(format_report(report))
+
+
 def show_last(args) -> int:
     """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
     that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
-    from flows.ingest import format_report
     from pipeline import db
     from pipeline.manifest import RUNS_TABLE
     from pipeline.paths import Warehouse, check_id
@@ -44,11 +54,7 @@ def show_last(args) -> int:
               file=sys.stderr)
         return 1
     report = json.loads(row[0])
-    if args.json:
-        json.dump(report, sys.stdout, indent=2, default=str)
-        print()
-    else:
-        print(format_report(report))
+    _print(report, as_json=args.json)
     return 0
 
 
@@ -62,7 +68,7 @@ def run(args) -> int:
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     from flows.commands.server import ensure_api
-    from flows.ingest import check_binding, check_parameters, format_report, ingest
+    from flows.ingest import check_binding, check_parameters, ingest
     from pipeline.ingest_options import IngestOptions
     from pipeline.manifest import BatchDirConflict
 
@@ -83,11 +89,7 @@ def run(args) -> int:
     with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
         report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                         **opts.parameters())
-    if args.json:
-        json.dump(report, sys.stdout, indent=2, default=str)
-        print()
-    else:
-        print(format_report(report))
+    _print(report, as_json=args.json)
     return 1 if report["counts"]["failed"] else 0
 
 

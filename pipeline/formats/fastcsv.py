@@ -111,14 +111,12 @@ def _digits_value(w, k):  # pragma: no cover - compiled
 
 
 @njit(inline="always", boundscheck=False)
-def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
-    """Mantissa digits of a token at ``pos`` (after the sign), byte by byte: the path for
-    long tokens and the end of the buffer. Returns ``(status, pos, m, e10, too_long)``."""
-    m = 0
-    nd = 0
+def _digit_run(buf, pos, n, m, nd, digits, too_long, fraction):  # pragma: no cover - compiled
+    """The digits from ``pos`` taken into the mantissa ``m`` (``nd`` significant digits, at most
+    18; one more sets ``too_long``), counted in ``digits``. Returns ``(pos, m, nd, digits,
+    too_long, e10)``: ``e10`` is minus the digits taken after the point (``fraction``), leading
+    zeros included."""
     e10 = 0
-    digits = 0
-    too_long = False
     while pos < n:
         c = buf[_u(pos)]
         if c < 48 or c > 57:
@@ -128,28 +126,25 @@ def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
             if nd < 18:
                 m = m * 10 + (c - 48)
                 nd += 1
+                if fraction:
+                    e10 -= 1
             else:
                 too_long = True
+        elif fraction:
+            e10 -= 1
         pos += 1
+    return pos, m, nd, digits, too_long, e10
+
+
+@njit(inline="always", boundscheck=False)
+def _number_bytewise(buf, pos, n, is_float):  # pragma: no cover - compiled
+    """Mantissa digits of a token at ``pos`` (after the sign), byte by byte: the path for
+    long tokens and the end of the buffer. Returns ``(status, pos, m, e10, too_long)``."""
+    pos, m, nd, digits, too_long, e10 = _digit_run(buf, pos, n, 0, 0, 0, False, False)
     if pos < n and buf[_u(pos)] == 46:
         if not is_float:
             return BAD_INT, pos, m, e10, too_long
-        pos += 1
-        while pos < n:
-            c = buf[_u(pos)]
-            if c < 48 or c > 57:
-                break
-            digits += 1
-            if m != 0 or c != 48:
-                if nd < 18:
-                    m = m * 10 + (c - 48)
-                    nd += 1
-                    e10 -= 1
-                else:
-                    too_long = True
-            else:
-                e10 -= 1
-            pos += 1
+        pos, m, nd, digits, too_long, e10 = _digit_run(buf, pos + 1, n, m, nd, digits, too_long, True)
     if digits == 0:
         return BAD_BYTE, pos, m, e10, too_long
     return OK, pos, m, e10, too_long
