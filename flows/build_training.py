@@ -1,7 +1,9 @@
 """The ``build-training`` flow: a warehouse -> one training snapshot (features + window index +
 split manifest), see ``pipeline.snapshot_build``.
 
-Three coarse tasks on the default runner: ``check_warehouse`` (refresh the SQL layers, run the
+Three coarse tasks on the default runner, each a function of ``pipeline.warehouse`` or
+``pipeline.snapshot_build`` (which ``ss2d build-training --no-flow`` calls the same way):
+``check_warehouse`` (refresh the SQL layers, run the
 ``sql/tests`` assertions: a snapshot is not built over a lake that breaks them), ``build``
 (the whole snapshot in this process: DuckDB for the window mart, numpy for the feature file) and
 ``publish`` (a markdown artifact with the games and windows per split, the sizes and the times).
@@ -12,7 +14,6 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline import db
 from pipeline import warehouse as W
 from pipeline.snapshot_build import build_snapshot
 from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
@@ -21,18 +22,7 @@ from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, SplitSpec
 
 @task(name="check-warehouse")
 def check_warehouse(warehouse_root: str | None) -> list[dict]:
-    wh = W.as_warehouse(warehouse_root)
-    con = db.connect(wh)
-    try:
-        W.refresh(con, wh, analysis=False)
-        results = W.run_sql_tests(con)
-    finally:
-        con.close()
-    failed = [r for r in results if not r.ok]
-    if failed:
-        raise ValueError("warehouse assertions failed: " + "; ".join(
-            f"{r.name}: {r.failures} rows, e.g. {r.sample[:2]}" for r in failed))
-    return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
+    return W.check_warehouse(warehouse_root)
 
 
 @task(name="build-snapshot")

@@ -17,18 +17,19 @@ during an ingest take turns.
 
 Every parameter is checked before any work (``check_parameters``): the batch id, the default
 being the directory's name, must already match ``pipeline.paths.ID_PATTERN`` (it is refused,
-never rewritten), and the numeric ones are in their ``pipeline.options`` ranges.
+never rewritten), and the options make one ``pipeline.ingest_options.IngestOptions``, which
+checks them (the ranges of ``pipeline.options``) and is what the tasks and workers take.
 """
 
 from __future__ import annotations
 
 import os
 import re
-import resource
 import sys
 import time
 import uuid
 from collections import Counter
+from contextlib import closing
 from pathlib import Path
 
 # at import, not per run: importing distributed costs ~1 CPU-s, once per process (a served
@@ -40,12 +41,12 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
-from pipeline import archive, db, lake, manifest, options
+from pipeline import archive, db, manifest
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
 from pipeline.errors import UsageError
-from pipeline.gamefile import MAX_FILE_BYTES
-from pipeline.ingest_worker import ingest_files, sweep_batch, worker_error_row
+from pipeline.ingest_options import DEFAULTS, IngestOptions
+from pipeline.ingest_worker import cpu_seconds, ingest_files, sweep_batch, worker_error_row
 from pipeline.paths import Warehouse, check_id
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -68,12 +69,13 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
 DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 
-def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None, *,
-                     workers: int | None = None, scene_every: int = archive.SCENE_EVERY,
-                     compression: str = lake.COMPRESSION, max_file_bytes: int = MAX_FILE_BYTES
-                     ) -> tuple[Path, str, Path]:
-    """(batch directory, batch id, warehouse root), resolved, or a ``UsageError`` naming the
-    parameter, what is wrong and the fix. Runs before any work (the CLI calls it before Prefect)."""
+def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None,
+                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Path, IngestOptions]:
+    """(batch directory, batch id, warehouse root, options), resolved and checked, or a
+    ``UsageError`` naming the parameter, what is wrong and the fix. ``options``: the fields of
+    ``IngestOptions`` by name, when ``opts`` is not given. Runs before any work (the CLI calls it
+    before Prefect)."""
+    opts = IngestOptions(**options) if opts is None else opts
     bdir = Path(batch_dir).expanduser().resolve()
     if not bdir.is_dir():
         what = "is not a directory" if bdir.exists() else "does not exist"
@@ -84,12 +86,7 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
     else:
         bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
     root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
-    options.WORKERS.check_optional(workers, label="workers (--workers)")
-    options.SCENE_EVERY.check(scene_every, label="scene_every (--scene-every)")
-    options.FILE_BYTES.check(max_file_bytes, label="max_file_bytes (--max-file-mb x 10^6)")
-    if compression not in lake.COMPRESSIONS:
-        raise UsageError(f"compression {compression!r} is not one of {', '.join(lake.COMPRESSIONS)}")
-    return bdir, bid, root
+    return bdir, bid, root, opts
 
 
 def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
@@ -113,11 +110,6 @@ def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | No
         con.close()
 
 
-def _cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
 def _io_error_only(task, task_run, state) -> bool:
     """Retry condition: only an IO error (e.g. the database or the batch directory
     momentarily unavailable) is retried; anything else fails the task at once."""
@@ -137,11 +129,9 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
     """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
     stale temporaries of this batch, list its files, read what the manifest knows."""
     wh = Warehouse.at(warehouse_root)
-    con = db.connect(wh.database)
-    try:
+    with closing(db.connect(wh)) as con:
         moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
-        stale = sum(remove_stale_temporaries(d) for d in (wh.frames / f"batch_id={batch_id}",
-                                                           wh.root / "archive" / f"batch_id={batch_id}",
+        stale = sum(remove_stale_temporaries(d) for d in (wh.frames_batch(batch_id), wh.archive_batch(batch_id),
                                                            wh.quarantine_dir(batch_id)))
         listed, skipped = scan_batch(batch_dir)
         files = [str(p) for p in listed]
@@ -150,8 +140,6 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
         known = manifest.read_batch(con, batch_id)
         interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
         manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
-    finally:
-        con.close()
     return {"files": files, "known": known, "interrupted": sorted(interrupted), "stale_temporaries": stale,
             "moved_from": moved_from, "dropped": dropped, "skipped": [e.to_dict() for e in skipped]}
 
@@ -198,10 +186,7 @@ def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
 
 
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
-def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, *,
-                  dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-                  scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-                  progress: bool = False, max_file_bytes: int = MAX_FILE_BYTES, dashboard: bool = False) -> list[dict]:
+def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, opts: IngestOptions) -> list[dict]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
@@ -210,8 +195,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     results: list[dict] = []
     if not files:
         return results
-    client, cluster = _open_client(dask_address, workers, dashboard=dashboard)
-    if dashboard and cluster is not None:
+    client, cluster = _open_client(opts.dask_address, opts.workers, dashboard=opts.dashboard)
+    if opts.dashboard and cluster is not None:
         get_run_logger().info("Dask dashboard (this machine only): %s", client.dashboard_link)
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     pending: list[dict] = []
@@ -222,11 +207,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         # lock is held only meanwhile, so another ingest or a query can take its turn
         nonlocal last_flush
         if pending:
-            con = db.connect(wh.database)
-            try:
+            with closing(db.connect(wh)) as con:
                 bad_rows = manifest.upsert(con, pending)
-            finally:
-                con.close()
             for bad in bad_rows:
                 # a row the manifest could not hold went in as failed: the report says so too
                 for r in pending:
@@ -238,26 +220,22 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     try:
         names = [Path(f).name for f in files]
         # a known duplicate whose stored copy is gone is processed again in full
-        con = db.connect(wh.database)
-        try:
+        with closing(db.connect(wh)) as con:
             known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
                          (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
                      for n, k in known.items()}
-        finally:
-            con.close()
         # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
         # distributed versions)
         n_workers = len(client.nthreads()) or 1
         size = group_size(len(files), n_workers)
         groups = [list(range(i, min(i + size, len(files)))) for i in range(0, len(files), size)]
         run_key = uuid.uuid4().hex[:12]
-        opts = dict(flow_run_id=flow_run_id, mcap=mcap, scene=scene, scene_every=scene_every,
-                    compression=compression, max_file_bytes=max_file_bytes, pure=False)
+        worker_kw = dict(flow_run_id=flow_run_id, options=opts, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
                              [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
-                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **opts)
+                             key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **worker_kw)
         by_key = {f.key: g for f, g in zip(futures, groups)}
-        bar = tqdm(total=len(files), unit="file", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+        bar = tqdm(total=len(files), unit="file", disable=not opts.progress, file=sys.stderr, dynamic_ncols=True)
         done = as_completed(futures)
         for fut in done:
             group = by_key.pop(fut.key)
@@ -269,7 +247,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                     # the group again, one file a task: only the file that kills its worker fails
                     for i in group:
                         single = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [known.get(names[i])],
-                                               key=f"ingest-{run_key}-f{i}", **opts)
+                                               key=f"ingest-{run_key}-f{i}", **worker_kw)
                         by_key[single.key] = [i]
                         done.add(single)
                     continue
@@ -290,16 +268,13 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         flush()
         # the same content twice (in this run, or stored before): stored once, the others
         # recorded as duplicates of the first copy
-        con = db.connect(wh.database)
-        try:
+        with closing(db.connect(wh)) as con:
             redo = resolve_duplicates(results, con, batch_id)
-        finally:
-            con.close()
         for name in redo:  # an original whose stored copy another file wrote, or that has none
             i = names.index(name)
             try:
                 res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
-                                    key=f"ingest-{run_key}-d{i}", **opts).result()[0]
+                                    key=f"ingest-{run_key}-d{i}", **worker_kw).result()[0]
             except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
                 get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
                 continue
@@ -310,11 +285,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             pending.append(res)
         flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
-        con = db.connect(wh.database)
-        try:
+        with closing(db.connect(wh)) as con:
             known_now = manifest.read_batch(con, batch_id)
-        finally:
-            con.close()
         referenced = {v for r in known_now.values() for k, v in r.items() if k.endswith("_path") and v}
         swept = sweep_batch(wh, batch_id, referenced)
         if swept:
@@ -481,11 +453,8 @@ def _artifact_key(batch_id: str) -> str:
 def publish_report(report: dict, warehouse_root: str) -> str:
     """Mark the run finished in the warehouse and publish the report as Prefect artifacts."""
     wh = Warehouse.at(warehouse_root)
-    con = db.connect(wh.database)
-    try:
+    with closing(db.connect(wh)) as con:
         manifest.finish_run(con, report["flow_run_id"], report)
-    finally:
-        con.close()
     md = format_report(report)
     key = _artifact_key(report["batch_id"])
     create_markdown_artifact(key=key, markdown=md, description=f"ingest report of batch {report['batch_id']}")
@@ -501,11 +470,16 @@ def publish_report(report: dict, warehouse_root: str) -> str:
 
 @flow(name="ingest", log_prints=True)
 def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | None = None,
-           dask_address: str | None = None, workers: int | None = None, mcap: bool = True,
-           scene: bool = True, scene_every: int = archive.SCENE_EVERY, compression: str = lake.COMPRESSION,
-           progress: bool = False, replace_batch: bool = False, max_file_bytes: int = MAX_FILE_BYTES,
-           dashboard: bool = False) -> dict:
+           dask_address: str | None = DEFAULTS.dask_address, workers: int | None = DEFAULTS.workers,
+           mcap: bool = DEFAULTS.mcap, scene: bool = DEFAULTS.scene, scene_every: int = DEFAULTS.scene_every,
+           compression: str = DEFAULTS.compression, progress: bool = DEFAULTS.progress,
+           replace_batch: bool = DEFAULTS.replace_batch, max_file_bytes: int = DEFAULTS.max_file_bytes,
+           dashboard: bool = DEFAULTS.dashboard) -> dict:
     """Ingest one AutoTest batch directory.
+
+    The parameters after ``warehouse_root`` are the fields of ``pipeline.ingest_options.IngestOptions``
+    (a deployment takes them by name: ``--param scene_every=1``), defaults and all; they are
+    checked, into one ``IngestOptions``, before any work.
 
     Parameters
     ----------
@@ -529,21 +503,17 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
 
     Returns the batch report (see ``build_report``).
     """
-    t0, c0 = time.perf_counter(), _cpu()
-    bdir, bid, root_path = check_parameters(batch_dir, batch_id, warehouse_root, workers=workers,
-                                            scene_every=scene_every, compression=compression,
-                                            max_file_bytes=max_file_bytes)
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    bdir, bid, root_path, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
     root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
-    plan = plan_batch(str(bdir), bid, root, run_id, replace_batch)
+    plan = plan_batch(str(bdir), bid, root, run_id, opts.replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
-    results = process_files(plan, bid, root, run_id, dask_address=dask_address, workers=workers, mcap=mcap,
-                            scene=scene, scene_every=scene_every, compression=compression, progress=progress,
-                            max_file_bytes=max_file_bytes, dashboard=dashboard)
+    results = process_files(plan, bid, root, run_id, opts)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
-                          wall_s=time.perf_counter() - t0, orchestration_cpu_s=_cpu() - c0,
+                          wall_s=time.perf_counter() - t0, orchestration_cpu_s=cpu_seconds() - c0,
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
                           dropped=plan["dropped"], skipped=plan["skipped"])
     publish_report(report, root)

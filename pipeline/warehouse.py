@@ -233,6 +233,25 @@ def run_sql_tests(con: duckdb.DuckDBPyConnection, *, sql_dir: Path = SQL_DIR,
     return out
 
 
+
+def check_warehouse(warehouse: Warehouse | str | Path | None) -> list[dict]:
+    """Refresh the SQL layers and run the ``sql/tests`` assertions: their names and times, or a
+    ``ValueError`` naming each failed one with a sample of its rows. The ``build-training`` flow
+    and ``ss2d build-training --no-flow`` both call it, so neither builds over a broken lake."""
+    wh = as_warehouse(warehouse)
+    con = db.connect(wh)
+    try:
+        refresh(con, wh, analysis=False)
+        results = run_sql_tests(con)
+    finally:
+        con.close()
+    failed = [r for r in results if not r.ok]
+    if failed:
+        raise ValueError("warehouse assertions failed: " + "; ".join(
+            f"{r.name}: {r.failures} rows, e.g. {r.sample[:2]}" for r in failed))
+    return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
+
+
 def analysis_path(name: str, sql_dir: Path = SQL_DIR) -> Path:
     """The file of analysis ``name``, one of ``analysis_names()`` (a name, never a path)."""
     names = analysis_names(sql_dir)

@@ -1,6 +1,7 @@
 """``ss2d build-training``: materialize a training snapshot of the warehouse.
 
-Runs the ``build-training`` Prefect flow (``--no-flow``: the plain builder, no Prefect server).
+Runs the ``build-training`` Prefect flow (``--no-flow``: the same steps of ``pipeline.build_training``
+in this process, no Prefect server: the ``sql/tests`` check unless ``--no-check``, then the builder).
 """
 
 from __future__ import annotations
@@ -34,12 +35,15 @@ def run(args) -> int:
     method = args.split or ("batch" if params["validation_batches"] or params["test_batches"] else
                             "games" if params["validation_games"] or params["test_games"] else "hash")
     if args.no_flow:
+        from pipeline import warehouse as W
         from pipeline.snapshot_build import build_snapshot
         from pipeline.splits import SplitSpec
 
         spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
                          **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
                                                               "validation_games", "test_games")})
+        if not args.no_check:  # as the flow does: no snapshot over a lake that breaks sql/tests
+            W.check_warehouse(args.warehouse)
         summary = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")),
                                  **params).summary()
     else:

@@ -17,10 +17,20 @@ from pipeline.errors import UsageError
 from pipeline.paths import ID_PATTERN
 
 
+def _print(report: dict, *, as_json: bool) -> None:
+    """A batch report on stdout: as JSON, or as ``flows.ingest.format_report`` gives it."""
+    from flows.ingest import format_report
+
+    if as_json:
+        json.dump(report, sys.stdout, indent=2, default=str)
+        print()
+    else:
+        print(format_report(report))
+
+
 def show_last(args) -> int:
     """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
     that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
-    from flows.ingest import format_report
     from pipeline import db
     from pipeline.manifest import RUNS_TABLE
     from pipeline.paths import Warehouse, check_id
@@ -44,11 +54,7 @@ def show_last(args) -> int:
               file=sys.stderr)
         return 1
     report = json.loads(row[0])
-    if args.json:
-        json.dump(report, sys.stdout, indent=2, default=str)
-        print()
-    else:
-        print(format_report(report))
+    _print(report, as_json=args.json)
     return 0
 
 
@@ -62,22 +68,16 @@ def run(args) -> int:
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     from flows.commands.server import ensure_api
-    from flows.ingest import check_binding, check_parameters, format_report, ingest
-    from pipeline import archive
-    from pipeline.gamefile import MAX_FILE_BYTES
+    from flows.ingest import check_binding, check_parameters, ingest
+    from pipeline.ingest_options import IngestOptions
     from pipeline.manifest import BatchDirConflict
 
-    params = dict(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
-                  dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
-                  scene=not args.no_scene,
-                  scene_every=archive.SCENE_EVERY if args.scene_every is None else args.scene_every,
-                  compression=args.compression or lake.COMPRESSION, progress=not args.no_progress,
-                  replace_batch=args.replace_batch,
-                  max_file_bytes=MAX_FILE_BYTES if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6),
-                  dashboard=args.dashboard)
-    check_parameters(params["batch_dir"], params["batch_id"], params["warehouse_root"], workers=params["workers"],
-                     scene_every=params["scene_every"], compression=params["compression"],
-                     max_file_bytes=params["max_file_bytes"])
+    given = dict(scene_every=args.scene_every, compression=args.compression,
+                 max_file_bytes=None if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
+    opts = IngestOptions(dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
+                         scene=not args.no_scene, progress=not args.no_progress, replace_batch=args.replace_batch,
+                         dashboard=args.dashboard, **{k: v for k, v in given.items() if v is not None})
+    check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
     try:
         check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
     except BatchDirConflict as exc:
@@ -87,12 +87,9 @@ def run(args) -> int:
     if kind == "project":
         print(f"ss2d ingest: recording the run on the project's Prefect server at {url}", file=sys.stderr)
     with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
-        report = ingest(**params)
-    if args.json:
-        json.dump(report, sys.stdout, indent=2, default=str)
-        print()
-    else:
-        print(format_report(report))
+        report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
+                        **opts.parameters())
+    _print(report, as_json=args.json)
     return 1 if report["counts"]["failed"] else 0
 
 
