@@ -90,9 +90,18 @@ def test_every_name_of_a_walk_exists(n):
 
 
 def _walk1(tmp: Path):
-    from tests.helpers_snapshot import golden_pieces, ingest_files
+    from pipeline import db, manifest
+    from pipeline.ingest_worker import ingest_file
+    from pipeline.paths import Warehouse
+    from tests.helpers_snapshot import golden_pieces
 
-    ingest_files(golden_pieces(tmp / "csv", 1), tmp / "wh", "b1", mcap=True)
+    wh = Warehouse.at(tmp / "wh")
+    rows = [ingest_file(str(p), "b1", str(wh.root)) for p in golden_pieces(tmp / "csv", 1)]
+    con = db.connect(wh)
+    try:
+        manifest.upsert(con, rows)
+    finally:
+        con.close()
 
 
 def _walk2(tmp: Path):
@@ -106,8 +115,8 @@ def _walk3(tmp: Path):
     from training.train import TrainConfig, train
 
     snap = golden_snapshot(tmp / "snap")
-    train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, batch_size=64, threads=1,
-                      out_dir=str(tmp / "models"), val_windows=64, mirror=True))
+    train(TrainConfig(snapshot=str(snap), lookback=5, epochs=1, max_steps_per_epoch=2, batch_size=32, num_threads=1,
+                      val_windows=64, eval_batches=1, warehouse=str(tmp / "snap" / "warehouse"), progress=False))
 
 
 DRIVERS = {1: _walk1, 2: _walk2, 3: _walk3}
