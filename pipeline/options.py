@@ -122,3 +122,5 @@ NON_NEGATIVE_INT = Range("value", 0, 10**9)
 THREADS = Range("threads", 1, 1024)
 MEGABYTES = Range("MB", 0, 10**6, integer=False, lo_open=True)
 FILE_BYTES = Range("bytes", 1, 10**12)
+#: A replay's speed: a factor of the game's pace (``ss2d replay --speed``).
+SPEED = Range("speed", 0, 10_000, integer=False, lo_open=True)

@@ -35,13 +35,12 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 from pipeline.errors import UsageError
-from pipeline.options import Range
+from pipeline.options import SPEED
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
+#: playback speed (``options.SPEED``): a factor of the log's own pace (10 = ten times faster than the game)
 DEFAULT_SPEED = 1.0
-#: playback speed: a factor of the log's own pace (10 = ten times faster than the game)
-SPEED = Range("speed", 0, 10_000, integer=False, lo_open=True)
 #: the name the server gives itself to clients
 SERVER_NAME = "ss2d replay"
 #: a message this far behind its due time counts as late (s): one cycle of the game at 10x

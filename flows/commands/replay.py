@@ -52,8 +52,8 @@ def register(sub) -> None:
     p.add_argument("game", metavar="GAME", help="game id (looked up in the manifest) or path of an .mcap file")
     p.add_argument("--model", help="also serve this model's predictions of the game (written by ss2d predict): "
                                    "run id, prefix, 'champion' or 'latest'")
-    p.add_argument("--speed", type=replay.SPEED.arg(), default=replay.DEFAULT_SPEED,
-                   help=f"playback speed, a factor of the game's pace ({replay.SPEED.describe()}; default %(default)g)")
+    p.add_argument("--speed", type=options.SPEED.arg(), default=replay.DEFAULT_SPEED,
+                   help=f"playback speed, a factor of the game's pace ({options.SPEED.describe()}; default %(default)g)")
     p.add_argument("--port", type=options.PORT.arg(), default=replay.DEFAULT_PORT,
                    help="port on 127.0.0.1 (default %(default)s)")
     p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
