@@ -5,6 +5,12 @@ right unum 1..11) and the ball, in the server's global frame (the left team atta
 per-cycle work is vectorised over players; only the ball holder's decision is scalar code.
 The result is a :class:`Trajectory`: the exact state of every cycle and whether it is PlayOn.
 
+Why one file of ~580 lines: ``Match`` is one state machine (the referee's play modes, the
+holder's decision, the players' targets and the physics) over one set of arrays, each method a
+step of a cycle; split into modules, every step would pass that state around, and the
+simulator's output (byte-identical for a seed, which docs/simulator.md and tests rely on) is
+easiest to keep so in one place.
+
 Examples
 --------
 >>> import numpy as np
