@@ -27,7 +27,7 @@ import torch  # noqa: E402
 from pipeline.snapshot import open_snapshot  # noqa: E402
 from training.data import WindowDataset, epoch_order  # noqa: E402
 from training.models import make_denoiser  # noqa: E402
-from training.train import get_batch  # noqa: E402
+from training.train import compute_loss, get_batch  # noqa: E402
 
 GOAL = 0.10
 
@@ -55,7 +55,7 @@ def measure_ds(ds: WindowDataset, model_name: str, lookback: int, batch: int, st
             j = (i + 1) % n_batches
             ds.prefetch(order[j * batch:(j + 1) * batch])
         t1 = time.perf_counter()
-        loss = torch.nn.functional.mse_loss(model.raw(x), model.encode(x, y))
+        loss = compute_loss(model, x, y)  # the trainer's loss, whatever the target
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -9,7 +9,7 @@ a per-game shift of every position, a few dropped rows so the gaps differ) writt
 ``pipeline.lake.write_frames`` into a temporary warehouse, with manifest rows. It is kept
 between runs (``--lake``) since writing 1000 partitions takes a while.
 
-    python bench/windows.py --games 1000 --real DIR [--lake /tmp/ss2d-bench-1000] [--keep]
+    python bench/windows.py --games 1000 --real DIR [--lake /tmp/ss2d-bench-1000]
 """
 
 from __future__ import annotations
