@@ -229,7 +229,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     from pipeline import options
     from pipeline.paths import check_id
     from training.registry import Registry
-    from training.train import TrainConfig
+    from training.config import TrainConfig
 
     given = {"model": model, "lookback": lookback, "target": target, "epochs": epochs}
     defaults = {k: TrainConfig.__dataclass_fields__[k].default for k in given}

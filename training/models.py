@@ -29,27 +29,10 @@ from torch import nn
 
 from pipeline import schema
 from pipeline.features import feature_index, held
+from training.config import ARCHITECTURES, SPLIT_RESIDUAL_SCALE, TARGETS  # noqa: F401  (the models' names)
 
 N_IN = len(schema.FEATURE_COLUMNS)  # 184
 N_OUT = len(schema.TARGET_COLUMNS)  # 22
-TARGETS = ("absolute", "residual", "split")
-#: metres per unit of the correction head of the split target (the trainer's default)
-SPLIT_RESIDUAL_SCALE = 3.0
-
-#: name -> (kind, hidden sizes). The paper's table (FORMATS.md section 5), plus a Transformer.
-ARCHITECTURES: dict[str, tuple[str, tuple[int, ...]]] = {
-    "dnn1": ("dnn", (128, 64)),
-    "dnn2": ("dnn", (256, 128)),
-    "dnn3": ("dnn", (512, 256)),
-    "dnn4": ("dnn", (256, 128, 64, 32)),
-    "dnn5": ("dnn", (512, 256, 128, 64, 32)),
-    "lstm6": ("lstm", (256, 128)),
-    "lstm7": ("lstm", (512, 256)),
-    "lstm8": ("lstm", (128, 64, 32)),
-    "lstm9": ("lstm", (512, 256, 128, 32)),
-    "transformer": ("transformer", (64,)),
-}
-
 #: feature positions of the opponents' noisy x, y (22) and the scale of each target column
 OPP_XY_INDEX = [feature_index(o, f) for o in schema.OPPONENTS for f in ("x", "y")]
 OPP_X_INDEX = [feature_index(o, "x") for o in schema.OPPONENTS]

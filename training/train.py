@@ -4,7 +4,7 @@ pos_count >= 3 on the validation games, forgotten opponents second); early stopp
 checkpoint with the full config, the snapshot id and the served blend; deterministic by seed;
 resumable.
 
-Read top to bottom (after nanoGPT): ``TrainConfig`` -> ``get_batch`` -> ``compute_loss`` ->
+Read top to bottom (after nanoGPT): ``TrainConfig`` (in ``training.config``, without torch) -> ``get_batch`` -> ``compute_loss`` ->
 ``validate`` -> ``train``. The loss is also estimated over a fixed number of batches of train
 and validation (the same batches every epoch), for the history.
 
@@ -22,7 +22,6 @@ Examples
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -38,67 +37,9 @@ from tqdm.auto import tqdm
 
 from pipeline.snapshot import resolve_snapshot
 from training.data import WindowDataset, epoch_order, mirror_pitch
-from training.models import ARCHITECTURES, TARGETS, Denoiser, make_denoiser, n_parameters
+from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
+from training.models import Denoiser, make_denoiser, n_parameters
 from training.registry import Registry, new_run_id
-
-SCHEDULES = ("cosine", "constant")
-BUDGET_CLOCKS = ("wall", "cpu")
-SERVE_MODES = ("blend", "model")
-
-
-@dataclass
-class TrainConfig:
-    """Everything a run depends on (stored in every checkpoint). The defaults are the recipe
-    that won ``bench/train_recipe.py`` (docs/results.md)."""
-
-    snapshot: str  # snapshot directory or id (resolved under the warehouse's snapshots/)
-    model: str = "lstm6"
-    lookback: int = 10
-    target: str = "split"  # "split": correction where held, absolute where forgotten (two heads)
-    residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
-    unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
-    mirror: bool = True  # mirror the pitch (y -> -y) for a random half of every training batch
-    prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
-    dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
-    batch_size: int = 256
-    lr: float = 2e-3
-    schedule: str = "cosine"  # learning rate over the budget (or the epochs): "cosine" decay or "constant"
-    weight_decay: float = 0.0
-    epochs: int = 60
-    patience: int = 10  # epochs without validation improvement before stopping
-    min_delta: float = 0.0  # relative gain of the validation error that counts as an improvement
-    eval_batches: int = 50  # batches per split in estimate_loss (the history's losses)
-    val_windows: int = 20000  # validation windows scored each epoch (all when fewer)
-    max_steps_per_epoch: int | None = None
-    max_minutes: float | None = None  # budget (checked between steps), on ``budget_clock``
-    budget_clock: str = "wall"  # "wall" or "cpu" (this process's CPU time)
-    serve: str = "blend"  # "blend": per pos_count blend with the noisy position fitted on validation; "model"
-    seed: int = 0
-    device: str = "auto"  # "auto": CUDA when present, else CPU
-    num_threads: int | None = None  # None: default_threads()
-    warehouse: str | None = None
-    run_id: str | None = None
-    snapshot_id: str | None = None  # filled in from the snapshot
-    progress: bool = True
-
-    def __post_init__(self) -> None:
-        if self.model not in ARCHITECTURES:
-            raise ValueError(f"unknown model {self.model!r}; choose one of {', '.join(ARCHITECTURES)}")
-        if self.target not in TARGETS:
-            raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
-        for name, allowed in (("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if self.lookback < 1 or self.batch_size < 1 or self.epochs < 0 or self.eval_batches < 1 or self.val_windows < 1:
-            raise ValueError("lookback, batch_size, eval_batches, val_windows must be >= 1 and epochs >= 0")
-        if self.num_threads is not None and self.num_threads < 1:
-            raise ValueError(f"num_threads must be >= 1, got {self.num_threads}")
-        if self.max_minutes is not None and self.max_minutes <= 0:
-            raise ValueError(f"max_minutes must be > 0, got {self.max_minutes}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 @dataclass
 class TrainResult:

@@ -8,8 +8,7 @@ import json
 from pipeline import options
 from pipeline.errors import UsageError
 from pipeline.paths import check_id
-from training.models import ARCHITECTURES, SPLIT_RESIDUAL_SCALE, TARGETS
-from training.train import BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, TrainConfig
+from training.config import ARCHITECTURES, BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, SPLIT_RESIDUAL_SCALE, TARGETS, TrainConfig
 
 
 #: the options that set a TrainConfig field of the same name (dest); one left out takes the
