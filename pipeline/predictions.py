@@ -156,19 +156,13 @@ def game_time_base(warehouse: Warehouse, batch_id: str, game_id: str) -> int:
 
 
 def world_messages(preds: GamePredictions) -> list[bytes]:
-    """One ``ss2d.World`` per scored cycle: the opponents' estimated x, y; NaN elsewhere."""
-    cls = archive.message_class(archive.WORLD_SCHEMA_NAME)
+    """One ``ss2d.World`` per scored cycle (the archive's encoder, ``archive.world_messages``):
+    the opponents' estimated x, y; NaN elsewhere."""
     opp = [schema.OBJECTS.index(f"opp{u}") for u in range(1, N_OPP + 1)]
     cube = np.full((len(preds.cycles), schema.N_OBJECTS, len(schema.FIELDS)), np.nan, dtype=np.float32)
     cube[:, opp, schema.FIELDS.index("x")] = preds.estimate[..., 0]
     cube[:, opp, schema.FIELDS.index("y")] = preds.estimate[..., 1]
-    out = []
-    for i, cycle in enumerate(preds.cycles):
-        m = cls(cycle=int(cycle))
-        for j, f in enumerate(schema.FIELDS):
-            getattr(m, f).extend(cube[i, :, j].tolist())
-        out.append(m.SerializeToString())
-    return out
+    return archive.world_messages(cube, preds.cycles)
 
 
 def _pose(pb, x: float, y: float):
