@@ -12,14 +12,20 @@ from pipeline.errors import UsageError
 
 
 def check_game(wh, game_id: str) -> None:
-    """A ``UsageError`` unless ``game_id`` has a frames partition in the lake (of any batch)."""
-    from pipeline import paths
+    """A ``UsageError`` unless the manifest stores ``game_id`` (in any batch): the lookup
+    ``ss2d replay`` makes (``manifest.stored_game``)."""
+    from pipeline import db, manifest, paths
 
     paths.check_id("game id", game_id)
-    pattern = paths.FRAMES_PARTITION.format(batch_id="*", game_id=game_id) + "/" + paths.FRAMES_FILE
-    if not any(wh.root.glob(pattern)):
-        raise UsageError(f"game {game_id!r} is not in the warehouse {wh.root}",
-                         fix="give the game id of an ingested game (the ingest report lists them)")
+    if wh.database.is_file():
+        con = db.connect(wh, read_only=True, copy_when_busy=True)
+        try:
+            if manifest.stored_game(con, game_id):
+                return
+        finally:
+            con.close()
+    raise UsageError(f"game {game_id!r} is not in the warehouse {wh.root}",
+                     fix="give the game id of an ingested game (the ingest report lists them)")
 
 
 def run(args) -> int:
