@@ -37,6 +37,11 @@ ARCHIVE_FILE = ARCHIVE_BATCH + "/{game_id}.mcap"
 #: its own tree, not under ``archive/``: a re-ingest removes every file there that the manifest
 #: does not reference.
 PREDICTIONS_FILE = "predictions/model_id={model_id}/batch_id={batch_id}/{game_id}.mcap"
+#: The Foxglove layout that goes with a model's predictions files (issue 18): the repository's
+#: template (``pipeline.predictions.LAYOUT_TEMPLATE``) with the model's topics, beside them; and
+#: the layout comparing two models, written when an evaluation scores two.
+PREDICTIONS_LAYOUT = "predictions/model_id={model_id}/foxglove-layout.json"
+COMPARISON_LAYOUT = "predictions/comparison/{model_a}_vs_{model_b}/foxglove-layout.json"
 QUARANTINE_ROOT = "quarantine"
 QUARANTINE_DIR = QUARANTINE_ROOT + "/batch_id={batch_id}"
 #: A rejected file's byte-for-byte copy, and (apart, so that no input name can clash with a
@@ -171,6 +176,15 @@ class Warehouse:
 
     def predictions_file(self, model_id: str, batch_id: str, game_id: str) -> Path:
         return self.root / PREDICTIONS_FILE.format(model_id=model_id, batch_id=batch_id, game_id=game_id)
+
+    def predictions_layout(self, model_id: str) -> Path:
+        check_id("model id", model_id)
+        return self.root / PREDICTIONS_LAYOUT.format(model_id=model_id)
+
+    def comparison_layout(self, model_a: str, model_b: str) -> Path:
+        check_id("model id", model_a)
+        check_id("model id", model_b)
+        return self.root / COMPARISON_LAYOUT.format(model_a=model_a, model_b=model_b)
 
     @property
     def quarantine(self) -> Path:

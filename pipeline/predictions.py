@@ -3,8 +3,8 @@
 One file per (model, game): ``Warehouse.predictions_file(model_id, batch_id, game_id)``. The
 file holds one message per *scored cycle* (a cycle the evaluation scored: the last row of one of
 its windows) on each of three channels, named after the model (``topics``; ``<model>`` is the
-registry's run id, the ``model_id`` of the path; the repository's Foxglove layout, ``LAYOUT_FILE``,
-writes ``MODEL_PLACEHOLDER`` there and ``layout_for`` fills it in):
+registry's run id, the ``model_id`` of the path; the repository's Foxglove layout template,
+``LAYOUT_TEMPLATE``, writes ``MODEL_PLACEHOLDER`` there and ``layout_for`` fills it in):
 
 ``/denoised/<model>``
     ``ss2d.World`` (the archive's world schema, ``pipeline.archive.world_descriptor``): the
@@ -22,9 +22,13 @@ writes ``MODEL_PLACEHOLDER`` there and ``layout_for`` fills it in):
     so that they vanish where scoring stops (stoppages, the first rows of a sequence).
 ``/errors/<model>``
     ``ss2d.Errors`` as JSON (``ERRORS_SCHEMA``): per opponent the error in metres and the
-    pos_count, and the mean error over the opponents the headline slice holds (pos_count >= the
-    evaluation's ``HEADLINE_POS_COUNT``), for Foxglove's Plot panel, e.g.
-    ``/errors/<model>.opponents[:]{unum==5}.error_m`` and ``/errors/<model>.headline_mean_m``.
+    pos_count; ``mean_m``, the mean error over the ``n_scored`` opponents the message scores
+    (every opponent with an estimate and a truth: all 11 for a model), a number in every message,
+    which the layout's Plot panel draws (``/errors/<model>.mean_m`` beside
+    ``/errors/<model>.opponents[:]{unum==5}.error_m``); and ``headline_mean_m``, the mean over
+    the opponents the headline slice holds (pos_count >= the evaluation's
+    ``HEADLINE_POS_COUNT``), null in a cycle where it holds none (about a fifth of the cycles),
+    so it is shown in Raw Messages, not plotted.
 
 Log time is the archive's for the same cycle (``pipeline.archive.time_base_ns`` of the game's
 kick-off and first cycle, plus ``cycle * CYCLE_NS``), so the two files line up in Foxglove. A
@@ -69,6 +73,9 @@ ERRORS_SCHEMA = {
                            "error_m": {"type": ["number", "null"], "description": "estimate - truth, metres"},
                            "pos_count": {"type": ["integer", "null"],
                                          "description": "the observer's pos_count; null: forgotten"}}}},
+        "mean_m": {"type": ["number", "null"],
+                   "description": "mean error of the opponents with an error (n_scored); null only if none"},
+        "n_scored": {"type": "integer"},
         "headline_mean_m": {"type": ["number", "null"],
                             "description": "mean error of the opponents with pos_count >= headline_pos_count"},
         "headline_n": {"type": "integer"},
@@ -83,8 +90,10 @@ SCENE_LIFETIME_NS = 2 * archive.CYCLE_NS
 #: colours (r, g, b, a) and sizes (metres) of the scene's primitives
 COLORS = {"truth": (1.0, 1.0, 1.0, 0.9), "noisy": (1.0, 0.55, 0.0, 0.8), "estimate": (1.0, 0.0, 1.0, 1.0)}
 SIZES = {"truth": 0.9, "noisy": 0.9, "estimate": 1.1, "line": 0.25}
-#: the Foxglove layout shipped in the repository; ``MODEL_PLACEHOLDER`` stands for the model in its topics
-LAYOUT_FILE = REPO_ROOT / "docs" / "foxglove" / "ss2d-layout.json"
+#: the Foxglove layout template shipped in the repository: ``MODEL_PLACEHOLDER`` stands for the
+#: model in its topics, so it opens empty as it is; ``layout_for`` fills it in, and ``ss2d evaluate
+#: --archive`` / ``ss2d predict`` write the filled-in copies (``write_layout``)
+LAYOUT_TEMPLATE = REPO_ROOT / "docs" / "foxglove" / "ss2d-layout.template.json"
 MODEL_PLACEHOLDER = "MODEL"
 
 
@@ -236,10 +245,13 @@ def _num(v):
 
 def errors_message(preds: GamePredictions, i: int) -> bytes:
     """The ``ss2d.Errors`` JSON of scored cycle ``i``."""
-    pc = preds.pos_count[i]
+    pc, err = preds.pos_count[i], preds.errors[i]
+    n_scored = int(np.count_nonzero(~np.isnan(err)))
     msg = {"cycle": int(preds.cycles[i]),
            "opponents": [{"unum": u, "error_m": _num(preds.errors[i, u - 1]),
                           "pos_count": None if np.isnan(pc[u - 1]) else int(pc[u - 1])} for u in range(1, N_OPP + 1)],
+           "mean_m": _num(np.nanmean(err)) if n_scored else None,
+           "n_scored": n_scored,
            "headline_mean_m": _num(preds.headline_mean[i]),
            "headline_n": int(preds.headline_n[i]),
            "headline_pos_count": int(preds.headline_pos_count)}
@@ -302,9 +314,69 @@ def write_predictions(preds: GamePredictions, path: str | Path, *, time_base_ns:
     return {"path": str(path), "bytes": path.stat().st_size, "messages": {t: len(times) for t in names.values()}}
 
 
-def layout_for(model: str) -> dict:
-    """The repository's Foxglove layout (``LAYOUT_FILE``) with ``model``'s topics."""
-    text = LAYOUT_FILE.read_text()
-    for t in TOPICS.values():
-        text = text.replace(t.format(model=MODEL_PLACEHOLDER), t.format(model=model))
-    return json.loads(text)
+def layout_for(models: str | list[str]) -> dict:
+    """The repository's layout template (``LAYOUT_TEMPLATE``) with the topics of ``models``: one
+    model, every ``MODEL`` topic becomes that model's; two or more (a comparison), the 3D panel
+    shows each model's scene, the Plot panel draws each model's lines (labelled with the model)
+    and the Raw Messages panel shows the first model's errors, with the second's as its diff topic.
+
+    >>> lay = layout_for("r1")
+    >>> sorted(layout_topics(lay))
+    ['/errors/r1', '/field', '/scene', '/scene/r1']
+    >>> sorted(layout_topics(layout_for(["r1", "r2"])))
+    ['/errors/r1', '/errors/r2', '/field', '/scene', '/scene/r1', '/scene/r2']
+    """
+    models = [models] if isinstance(models, str) else list(models)
+    if not models:
+        raise ValueError("layout_for needs a model")
+    layout = json.loads(LAYOUT_TEMPLATE.read_text())
+    mark = f"/{MODEL_PLACEHOLDER}"
+
+    def fill(text: str, model: str) -> str:
+        for t in TOPICS.values():
+            text = text.replace(t.format(model=MODEL_PLACEHOLDER), t.format(model=model))
+        return text
+
+    for pid, cfg in layout["configById"].items():
+        if pid.startswith("3D!"):
+            cfg["topics"] = {fill(t, m): v for t, v in cfg.get("topics", {}).items()
+                             for m in (models if mark in t else models[:1])}
+        elif pid.startswith("Plot!"):
+            paths = []
+            for p in cfg.get("paths", []):
+                for m in (models if mark in p["value"] else models[:1]):
+                    label = p.get("label", "") + (f" ({m})" if len(models) > 1 and mark in p["value"] else "")
+                    paths.append({**p, "value": fill(p["value"], m), "label": label})
+            cfg["paths"] = paths
+        elif pid.startswith("RawMessages!"):
+            cfg["topicPath"] = fill(cfg["topicPath"], models[0])
+            if len(models) > 1:  # shown beside it when the panel's diff is switched on
+                cfg["diffTopicPath"] = TOPICS["errors"].format(model=models[1])
+    text = json.dumps(layout)
+    if mark in text:  # a topic the template names in a panel this function does not fill
+        raise ValueError(f"{LAYOUT_TEMPLATE.name}: {MODEL_PLACEHOLDER} left in the layout after filling it in")
+    return layout
+
+
+def layout_topics(layout: dict) -> set[str]:
+    """The topics a Foxglove layout names, as ``tools/foxglove-check`` reads them: the 3D
+    panels' topics, the Plot panels' paths and the Raw Messages panels' topic (and diff topic)
+    paths, a message path being its topic up to the first ``.``."""
+    out: set[str] = set()
+    for pid, cfg in layout.get("configById", {}).items():
+        if pid.startswith("3D!"):
+            out |= set(cfg.get("topics", {}))
+        elif pid.startswith("Plot!"):
+            out |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
+        elif pid.startswith("RawMessages!"):
+            out |= {cfg[k].split(".")[0] for k in ("topicPath", "diffTopicPath") if cfg.get(k)}
+    return out
+
+
+def write_layout(path: str | Path, models: str | list[str]) -> Path:
+    """Write ``layout_for(models)`` to ``path`` atomically (what Foxglove's *Import from file* reads)."""
+    from pipeline.atomic import write_bytes_atomic
+
+    path = Path(path)
+    write_bytes_atomic(path, (json.dumps(layout_for(models), indent=2) + "\n").encode())
+    return path

@@ -46,14 +46,17 @@ def trained(tmp_path_factory):
                           lookbacks=(1, 5, 10), workers=1, overlap=False).path
     run = train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, eval_batches=2,
                             warehouse=str(wh.root), progress=False, num_threads=1))
+    # a second model, so that the evaluation writes the two-model comparison layout too
+    other = train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, eval_batches=2, seed=1,
+                              warehouse=str(wh.root), progress=False, num_threads=1))
     import contextlib
     import io
 
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
-        assert main(["evaluate", "--batch", BATCH, "--model", run.run_id, "--warehouse", str(wh.root),
-                     "--archive", "--json"]) == 0
-    return {"wh": wh, "run_id": run.run_id, "games": ids, "out": json.loads(buf.getvalue())}
+        assert main(["evaluate", "--batch", BATCH, "--model", run.run_id, "--model", other.run_id,
+                     "--warehouse", str(wh.root), "--archive", "--json"]) == 0
+    return {"wh": wh, "run_id": run.run_id, "other": other.run_id, "games": ids, "out": json.loads(buf.getvalue())}
 
 
 def read(path, topic):
@@ -83,7 +86,8 @@ def test_denoised_positions_equal_what_evaluate_scored(trained):
     wh, run_id = trained["wh"], trained["run_id"]
     res, model = evaluation(wh, run_id)
     files = trained["out"]["predictions"]
-    assert sorted(files) == sorted(str(wh.predictions_file(run_id, BATCH, g)) for g in trained["games"])
+    assert sorted(files) == sorted(str(wh.predictions_file(m, BATCH, g)) for g in trained["games"]
+                                   for m in (run_id, trained["other"]))
     t = P.topics(run_id)
     for game in trained["games"]:
         idx = np.flatnonzero(res.windows.game_id == game)
@@ -249,3 +253,137 @@ def test_usage_errors_are_one_line_and_exit_2(trained, capsys):
     assert main(["evaluate", "--batch", BATCH, "--archive", "--warehouse", str(trained["wh"].root / "empty")]) == 2
     err = capsys.readouterr().err
     assert "--archive" in err and "no model" in err and len(err.strip().splitlines()) == 1
+
+
+# ----------------------------------------------------------------------------------------
+# the layouts ss2d writes (issue 18): filled in, each topic they name in the files they go with,
+# and no gap in what the Plot panel draws
+
+
+def named_topics(layout: dict) -> set[str]:
+    """The topics a layout names, read as ``tools/foxglove-check/check.mjs`` reads them (3D
+    panel topics, the topic of each Plot path and of the Raw Messages topic and diff paths);
+    written apart from ``pipeline.predictions.layout_topics`` so that one does not check itself."""
+    out = set()
+    for pid, cfg in layout["configById"].items():
+        kind = pid.split("!")[0]
+        if kind == "3D":
+            out |= set(cfg["topics"])
+        elif kind == "Plot":
+            out |= {p["value"].split(".")[0] for p in cfg["paths"]}
+        elif kind == "RawMessages":
+            out |= {cfg[k].split(".")[0] for k in ("topicPath", "diffTopicPath") if cfg.get(k)}
+    return out
+
+
+def file_topics(*paths) -> set[str]:
+    """The topics with at least one message in the files, from each file's summary (mcap reader)."""
+    have = set()
+    for path in paths:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        counts = summary.statistics.channel_message_counts
+        have |= {c.topic for cid, c in summary.channels.items() if counts.get(cid, 0) > 0}
+    return have
+
+
+def plotted_values(msg: dict, path_after_topic: str, variables: dict) -> list:
+    """The values a Plot path picks from one JSON message: ``a.b``, ``a[:]{k==v}.b`` (``$var``
+    from the layout's global variables)."""
+    import re
+
+    values = [msg]
+    for part in path_after_topic.split("."):
+        m = re.fullmatch(r"(\w+)(\[:\])?(?:\{(\w+)==(\$?\w+)\})?", part)
+        assert m, f"plot path part {part!r} not understood"
+        name, each, key, want = m.groups()
+        nxt = []
+        for v in values:
+            v = v[name]
+            items = v if each else [v]
+            if key:
+                want_v = variables[want[1:]] if want.startswith("$") else int(want)
+                items = [x for x in items if x[key] == want_v]
+            nxt += items
+        values = nxt
+    return values
+
+
+def test_evaluate_archive_writes_a_filled_in_layout_per_model_and_a_comparison(trained):
+    wh, models = trained["wh"], [trained["run_id"], trained["other"]]
+    layouts = trained["out"]["layouts"]
+    assert [(x["kind"], x["models"]) for x in layouts] == [("model", [models[0]]), ("model", [models[1]]),
+                                                           ("comparison", models)]
+    assert [x["path"] for x in layouts] == [str(wh.predictions_layout(models[0])), str(wh.predictions_layout(models[1])),
+                                            str(wh.comparison_layout(*models))]
+    for x in layouts:
+        lay = json.loads(open(x["path"]).read())
+        assert f"/{P.MODEL_PLACEHOLDER}" not in json.dumps(lay)
+        named = named_topics(lay)
+        # every model's three panels are there: its scene in 3D, its errors in Plot and Raw Messages
+        for m in x["models"]:
+            assert {P.topics(m)["scene"], P.topics(m)["errors"]} <= named
+        for game in trained["games"]:
+            have = file_topics(wh.archive_file(BATCH, game), *(wh.predictions_file(m, BATCH, game) for m in x["models"]))
+            assert named <= have, f"{x['path']}: {sorted(named - have)} in none of the files of {game}"
+    # the comparison draws each model's lines apart (labelled) and diffs the second's errors
+    comp = json.loads(open(layouts[2]["path"]).read())
+    plot = next(v for k, v in comp["configById"].items() if k.startswith("Plot!"))
+    labels = [p["label"] for p in plot["paths"]]
+    assert len(labels) == len(set(labels)) == 2 * len(json.loads(P.LAYOUT_TEMPLATE.read_text())["configById"]
+                                                      ["Plot!errors"]["paths"])
+    raw = next(v for k, v in comp["configById"].items() if k.startswith("RawMessages!"))
+    assert (raw["topicPath"], raw["diffTopicPath"]) == (P.topics(models[0])["errors"], P.topics(models[1])["errors"])
+    # the command line prints where they are
+    from flows.commands.evaluate import format_headline
+
+    text = format_headline(trained["out"])
+    assert all(x["path"] in text for x in layouts)
+
+
+def test_no_errors_message_has_a_null_in_a_plotted_field(trained):
+    wh = trained["wh"]
+    headline_gaps = 0
+    for x in trained["out"]["layouts"]:
+        lay = json.loads(open(x["path"]).read())
+        plots = [v for k, v in lay["configById"].items() if k.startswith("Plot!")]
+        assert plots
+        for game in trained["games"]:
+            msgs = {}
+            for m in x["models"]:
+                topic = P.topics(m)["errors"]
+                msgs[topic] = [json.loads(d) for d in read(wh.predictions_file(m, BATCH, game), topic)[1]]
+            for plot in plots:
+                for p in plot["paths"]:
+                    topic, rest = p["value"].split(".", 1)
+                    for opponent in range(1, schema.N_PLAYERS + 1):  # whichever opponent the variable names
+                        for msg in msgs[topic]:
+                            vals = plotted_values(msg, rest, {**lay["globalVariables"], "opponent": opponent})
+                            assert len(vals) == 1 and isinstance(vals[0], float), (x["path"], p["value"], msg["cycle"])
+            headline_gaps += sum(msg["headline_mean_m"] is None for ms in msgs.values() for msg in ms)
+    # the headline mean does have gaps (cycles with no opponent at pos_count >= 3): it is not plotted
+    assert headline_gaps > 0
+
+
+def test_mean_is_over_every_scored_opponent(trained):
+    wh, run_id = trained["wh"], trained["run_id"]
+    res, model = evaluation(wh, run_id)
+    game = trained["games"][0]
+    idx = np.flatnonzero(res.windows.game_id == game)
+    idx = idx[np.argsort(res.windows.end_cycle[idx])]
+    msgs = [json.loads(d) for d in read(wh.predictions_file(run_id, BATCH, game), P.topics(run_id)["errors"])[1]]
+    err = res.errors[model.name][idx]
+    assert [m["n_scored"] for m in msgs] == np.count_nonzero(~np.isnan(err), axis=1).tolist()
+    assert np.allclose([m["mean_m"] for m in msgs], np.nanmean(err, axis=1), rtol=0, atol=1e-9)
+
+
+def test_the_repository_layout_is_a_template_and_nothing_names_the_old_file():
+    import subprocess
+
+    from pipeline.paths import REPO_ROOT
+
+    assert P.LAYOUT_TEMPLATE.name.endswith(".template.json")
+    assert f"/{P.MODEL_PLACEHOLDER}" in P.LAYOUT_TEMPLATE.read_text()
+    tracked = subprocess.run(["git", "ls-files"], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.split()
+    old = "ss2d-layout" + ".json"
+    assert not [f for f in tracked if (REPO_ROOT / f).is_file() and old in (REPO_ROOT / f).read_text(errors="replace")]

@@ -1,5 +1,7 @@
 """Per-game predictions files from an evaluation: the positions ``evaluate_snapshot`` scored,
-cut by game and laid out by ``pipeline.predictions`` (one MCAP file per model and game).
+cut by game and laid out by ``pipeline.predictions`` (one MCAP file per model and game), and the
+Foxglove layouts that go with them (``write_layouts``: one per model beside its files, and one
+comparing the two models when two are scored).
 
 Nothing is predicted a second time: the estimates are ``EvalResult.predictions[method]``, the
 errors ``EvalResult.errors[method]``, the noisy/last-seen positions the ``last_seen``
@@ -61,4 +63,18 @@ def write_game_predictions(result: EvalResult, snapshot: Snapshot, warehouse: Wa
             res = layout.write_predictions(preds, warehouse.predictions_file(m.run_id, batch_id, game_id),
                                            time_base_ns=base)
             out.append({"model_id": m.run_id, "game_id": game_id, "batch_id": batch_id, **res})
+    return out
+
+
+def write_layouts(warehouse: Warehouse, model_ids: list[str]) -> list[dict]:
+    """The filled-in Foxglove layout of each model (``Warehouse.predictions_layout``) and, when
+    there are exactly two, the layout comparing them (``Warehouse.comparison_layout``); returns
+    ``{"kind": "model" | "comparison", "models": [...], "path": str}`` per layout written. With
+    three or more models, only each model's: a comparison of two is asked for by scoring two."""
+    models = list(dict.fromkeys(model_ids))
+    out = [{"kind": "model", "models": [m], "path": str(layout.write_layout(warehouse.predictions_layout(m), m))}
+           for m in models]
+    if len(models) == 2:
+        out.append({"kind": "comparison", "models": models,
+                    "path": str(layout.write_layout(warehouse.comparison_layout(*models), models))})
     return out

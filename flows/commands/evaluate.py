@@ -47,9 +47,11 @@ def run(args) -> int:
     out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
            "headline": headline(res), **noise(res, [m.name for m in methods if m.kind == "model"])}
     if args.archive:
-        from training.predictions import write_game_predictions
+        from training.predictions import write_game_predictions, write_layouts
 
-        out["predictions"] = [p["path"] for p in write_game_predictions(res, snap, wh, methods)]
+        files = write_game_predictions(res, snap, wh, methods)
+        out["predictions"] = [p["path"] for p in files]
+        out["layouts"] = write_layouts(wh, [m.run_id for m in methods if m.kind == "model"])
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
@@ -111,8 +113,11 @@ def format_headline(out: dict) -> str:
             lines.append(f"  {m}: " + ("not worse than last-seen in any pos_count bin" if not bins
                                        else "worse than last-seen at pos_count " + ", ".join(bins)))
     if out.get("predictions"):
-        lines += ["", f"predictions for Foxglove ({len(out['predictions'])} files; docs/foxglove/ss2d-layout.json):"]
+        lines += ["", f"predictions for Foxglove ({len(out['predictions'])} files):"]
         lines += [f"  {p}" for p in out["predictions"]]
+        lines += ["", "Foxglove layouts (Layouts -> Import from file; open a game's archive and its predictions with it):"]
+        lines += [f"  {'compare ' + ' and '.join(lay['models']) if lay['kind'] == 'comparison' else lay['models'][0]}: "
+                  f"{lay['path']}" for lay in out.get("layouts", [])]
     return "\n".join(lines)
 
 
@@ -129,6 +134,7 @@ def register(sub) -> None:
     p.add_argument("--warehouse", default=None)
     p.add_argument("--archive", action="store_true",
                    help="also write each model's predictions of every scored game as an MCAP file for Foxglove "
-                        "(warehouse/predictions/model_id=RUN/batch_id=B/GAME.mcap)")
+                        "(warehouse/predictions/model_id=RUN/batch_id=B/GAME.mcap) and the Foxglove layout of each "
+                        "model beside them (and one comparing two models when two are scored)")
     p.add_argument("--json", action="store_true", help="print the headline as JSON")
     p.set_defaults(func=run)

@@ -1,7 +1,8 @@
 """``ss2d predict``: one model's predictions of one ingested game as an MCAP file for Foxglove,
-beside the game's archive (``pipeline.predictions``). The game is scored the way ``ss2d
-evaluate --batch`` scores a batch (a snapshot of the game, ``evaluate_snapshot``), so the file
-holds the very positions an evaluation scores; no metrics are stored."""
+beside the game's archive (``pipeline.predictions``), and the model's filled-in Foxglove layout
+beside its predictions. The game is scored the way ``ss2d evaluate --batch`` scores a batch (a
+snapshot of the game, ``evaluate_snapshot``), so the file holds the very positions an
+evaluation scores; no metrics are stored."""
 
 from __future__ import annotations
 
@@ -30,10 +31,10 @@ def check_game(wh, game_id: str) -> None:
 
 def run(args) -> int:
     from pipeline.paths import Warehouse
-    from pipeline.predictions import layout_for, topics
+    from pipeline.predictions import topics, write_layout
     from pipeline.snapshot import open_snapshot
     from training.evaluate import Method, evaluate_snapshot, game_snapshot
-    from training.predictions import REFERENCE, write_game_predictions
+    from training.predictions import REFERENCE, write_game_predictions, write_layouts
     from training.registry import Registry
 
     from flows.commands.evaluate import model_methods
@@ -47,19 +48,18 @@ def run(args) -> int:
     files = write_game_predictions(res, snap, wh, methods)
     model = methods[-1]
     out = {"model_id": model.run_id, "game_id": args.game, "snapshot_id": snap.snapshot_id, "lookback": res.lookback,
-           "topics": topics(model.run_id), "files": files}
+           "topics": topics(model.run_id), "files": files,
+           "layouts": write_layouts(wh, [model.run_id])}
     if args.layout:
-        from pipeline.atomic import write_bytes_atomic
-
-        write_bytes_atomic(args.layout, (json.dumps(layout_for(model.run_id), indent=2) + "\n").encode())
-        out["layout"] = str(args.layout)
+        out["layout"] = str(write_layout(args.layout, model.run_id))
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
         for f in files:
             print(f"{f['path']}: {f['messages'][out['topics']['denoised']]} scored cycles")
+        print(f"Foxglove layout for {model.run_id}: {out['layouts'][0]['path']}")
         if args.layout:
-            print(f"Foxglove layout for {model.run_id}: {args.layout}")
+            print(f"Foxglove layout for {model.run_id} (a copy): {args.layout}")
     return 0
 
 
@@ -70,7 +70,8 @@ def register(sub) -> None:
     p.add_argument("--lookback", type=options.LOOKBACK.arg(), default=None,
                    help="window set (default: the largest the model needs, >= 5, as ss2d evaluate)")
     p.add_argument("--layout", default=None,
-                   help="also write docs/foxglove/ss2d-layout.json with this model's topics to this file")
+                   help="also write a copy of the model's Foxglove layout (docs/foxglove/ss2d-layout.template.json "
+                        "filled in with its topics; always written beside its predictions) to this file")
     p.add_argument("--warehouse", default=None)
     p.add_argument("--json", action="store_true", help="print the files written as JSON")
     p.set_defaults(func=run)

@@ -5,8 +5,10 @@
 // what the 3D panel needs from /scene, /field and /scene/<model>, what the Plot panel needs
 // from /errors/<model>, and that the world topics (/noisy, /accurate, /denoised/<model>)
 // decode. With --layout FILE, also check that every topic the layout names (3D topics, Plot
-// paths, Raw Messages path; MODEL in the repository's layout stands for the model of each
-// predictions file given) is a topic of the files. Exits 0 when everything holds; prints a
+// paths, Raw Messages path; MODEL in the repository's template,
+// docs/foxglove/ss2d-layout.template.json, stands for the model of each predictions file given;
+// a layout ss2d wrote, predictions/model_id=RUN/foxglove-layout.json, names it) is a topic of
+// the files. Exits 0 when everything holds; prints a
 // JSON line per file. Not part of the test suite (it needs node and npm); docs/operations.md
 // says when it was last run and what it found.
 //
@@ -129,7 +131,10 @@ function layoutTopics(layout) {
   for (const [id, cfg] of Object.entries(layout.configById ?? {})) {
     if (id.startsWith("3D!")) for (const t of Object.keys(cfg.topics ?? {})) out.add(t);
     else if (id.startsWith("Plot!")) for (const p of cfg.paths ?? []) out.add(topicOf(p.value));
-    else if (id.startsWith("RawMessages!")) out.add(topicOf(cfg.topicPath));
+    else if (id.startsWith("RawMessages!")) {
+      out.add(topicOf(cfg.topicPath));
+      if (cfg.diffTopicPath) out.add(topicOf(cfg.diffTopicPath));
+    }
   }
   return out;
 }
