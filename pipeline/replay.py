@@ -1,10 +1,19 @@
 """Live replay: a game's MCAP archive (and a model's predictions of it) served over the Foxglove
 WebSocket protocol, messages published at their log times scaled by a speed factor.
 
-Foxglove connects to ``ws://127.0.0.1:8765`` (Open connection -> Foxglove WebSocket) and shows
-the topics as they arrive, as if the game were being played now. The server is the maintained
-``foxglove-sdk`` (``foxglove.start_server``) on a private ``foxglove.Context``, so two replays in
-one process do not share channels.
+Foxglove connects to ``ws://127.0.0.1:8765`` (Open connection -> Foxglove WebSocket, or the
+server's own link, ``Replay.app_url``) and shows the topics as they arrive, as if the game were
+being played now. The server is the maintained ``foxglove-sdk`` (``foxglove.start_server``) on a
+private ``foxglove.Context``, so two replays in one process do not share channels. It speaks the
+WebSocket subprotocol ``SUBPROTOCOL`` (``foxglove.sdk.v1``) only: a client that offers only the
+classic ``foxglove.websocket.v1`` (older Foxglove Studio and Lichtblick releases) is refused with
+HTTP 400 in the handshake (no release of foxglove-sdk speaks both; the classic server,
+``foxglove-websocket``, speaks only the old one and is deprecated for foxglove-sdk).
+
+Clients joining and leaving: the SDK's Python listener has no connect callback, and its server
+logs each client it registers, unregisters or drops in the handshake (logger
+``foxglove.websocket.server``); ``ClientLog`` turns those records into ``ClientEvent``s for every
+running ``Replay`` (``Replay.clients``, and ``on_client``).
 
 The files are read with the ``mcap`` library and the schemas stored in them; messages pass
 through undecoded (the bytes of the file are the bytes on the wire), one channel per topic,
@@ -27,6 +36,8 @@ Examples
 from __future__ import annotations
 
 import heapq
+import logging
+import re
 import threading
 import time
 from contextlib import ExitStack, closing
@@ -47,6 +58,95 @@ SERVER_NAME = "ss2d replay"
 LATE_AFTER_S = 0.010
 #: after the first subscription, time for the client's other subscriptions to arrive (s)
 SETTLE_S = 0.5
+#: the WebSocket subprotocol foxglove-sdk's server speaks; the classic protocol's name, which it refuses
+SUBPROTOCOL = "foxglove.sdk.v1"
+LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
+#: the Foxglove app's address for a WebSocket data source (used when the SDK gives no ``app_url``)
+APP_URL = "https://app.foxglove.dev"
+#: the SDK's logger of the server's clients, and its lines: (pattern, ``ClientEvent.kind``)
+SDK_SERVER_LOGGER = "foxglove.websocket.server"
+SDK_CLIENT_LINES = ((re.compile(r"^Registered client (\S+)$"), "connected"),
+                    (re.compile(r"^Unregistered client (\S+)$"), "left"),
+                    (re.compile(r"^Dropping client (\S+?): (.+)$"), "refused"))
+
+
+def app_url(ws_url: str) -> str:
+    """The Foxglove app's link that opens ``ws_url`` as a Foxglove WebSocket data source, as
+    foxglove-sdk writes it (``WebSocketServer.app_url``).
+
+    >>> app_url("ws://127.0.0.1:8765")
+    'https://app.foxglove.dev?ds=foxglove-websocket&ds.url=ws%3A%2F%2F127.0.0.1%3A8765'
+    """
+    from urllib.parse import urlencode
+
+    return f"{APP_URL}?{urlencode({'ds': 'foxglove-websocket', 'ds.url': ws_url})}"
+
+
+@dataclass(frozen=True)
+class ClientEvent:
+    """A client joined (``connected``), left (``left``) or was refused in the handshake
+    (``refused``; ``detail``: the SDK's reason, e.g. ``handshake failed``: most often a client
+    that offers only ``LEGACY_SUBPROTOCOL``). ``address``: the client's host:port."""
+
+    kind: str
+    address: str
+    detail: str = ""
+
+
+class ClientLog(logging.Handler):
+    """The SDK's log records of clients, as ``ClientEvent``s to every registered listener; its
+    other records of level WARNING and above as ``ClientEvent("sdk", "", message)``. Installed
+    once per process (``ClientLog.install``) on the ``foxglove`` logger, which then no longer
+    propagates to the root logger (so the SDK prints nothing by itself)."""
+
+    _installed: "ClientLog | None" = None
+    _lock = threading.Lock()
+
+    def __init__(self) -> None:
+        super().__init__(level=logging.INFO)
+        self.listeners: list[Callable[[ClientEvent], None]] = []
+
+    @classmethod
+    def install(cls) -> "ClientLog":
+        with cls._lock:
+            if cls._installed is None:
+                import foxglove
+
+                handler = cls()
+                logger = logging.getLogger("foxglove")
+                logger.addHandler(handler)
+                logger.propagate = False
+                if logger.level == logging.NOTSET or logger.level > logging.INFO:
+                    logger.setLevel(logging.INFO)
+                # the SDK logs through Python's logging once enabled; its first call also runs
+                # logging.basicConfig unless the root logger has a handler: give it one meanwhile
+                # (FOXGLOVE_LOG_LEVEL above INFO would silence the client lines)
+                root, guard = logging.getLogger(), logging.NullHandler()
+                root.addHandler(guard)
+                try:
+                    foxglove.set_log_level("INFO")
+                finally:
+                    root.removeHandler(guard)
+                cls._installed = handler
+            return cls._installed
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = record.getMessage()
+        except Exception:  # noqa: BLE001 - a record that cannot be formatted is not ours to report
+            return
+        event = None
+        if record.name == SDK_SERVER_LOGGER:
+            for rx, kind in SDK_CLIENT_LINES:
+                m = rx.match(msg)
+                if m:
+                    event = ClientEvent(kind, m.group(1), m.group(2) if kind == "refused" else "")
+                    break
+        if event is None and record.levelno >= logging.WARNING:
+            event = ClientEvent("sdk", "", msg)
+        if event is not None:
+            for listener in list(self.listeners):
+                listener(event)
 
 
 def pace_due(start: float, offset_ns: int, speed: float) -> float:
@@ -75,6 +175,8 @@ class ReplayStats:
     #: passes through the files (``loop``)
     passes: int = 0
     stopped: bool = False
+    #: clients that connected while it served
+    clients: int = 0
 
     @property
     def total(self) -> int:
@@ -94,7 +196,7 @@ class ReplayStats:
         return {"speed": self.speed, "messages": dict(self.messages), "total": self.total, "cycles": self.cycles,
                 "log_span_s": self.log_span_s, "wall_s": self.wall_s, "max_lag_s": self.max_lag_s,
                 "mean_lag_s": self.mean_lag_s, "late": self.late, "late_after_s": self.late_after_s,
-                "passes": self.passes, "stopped": self.stopped}
+                "passes": self.passes, "stopped": self.stopped, "clients": self.clients}
 
 
 def check_files(paths: list[str | Path]) -> list[Path]:
@@ -169,7 +271,8 @@ class Replay:
     """
 
     def __init__(self, paths: list[str | Path], *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
-                 speed: float = DEFAULT_SPEED, backlog: int | None = None):
+                 speed: float = DEFAULT_SPEED, backlog: int | None = None,
+                 on_client: Callable[[ClientEvent], None] | None = None):
         self.speed = SPEED.check(speed, label="speed")
         self.paths = check_files(paths)
         self.host, self.requested_port, self.backlog = host, port, backlog
@@ -184,6 +287,11 @@ class Replay:
         self._subscribed: set[int] = set()
         self._lock = threading.Lock()
         self._changed = threading.Event()
+        #: clients that connected, left or were refused while the server ran (``ClientLog``;
+        #: with two replays in one process, each also hears the other's clients)
+        self.clients: list[ClientEvent] = []
+        self.on_client = on_client
+        self._client_log: ClientLog | None = None
 
     # -- server ------------------------------------------------------------------------------
     def __enter__(self) -> "Replay":
@@ -200,6 +308,8 @@ class Replay:
         self.context = foxglove.Context()
         self._make_channels()
         replay = self
+        self._client_log = ClientLog.install()
+        self._client_log.listeners.append(self._client_event)
 
         class _Listener(ServerListener):  # subscriptions: what ``wait_for_subscriber`` waits for
             def on_subscribe(self, client, channel) -> None:
@@ -217,6 +327,7 @@ class Replay:
                 capabilities=[Capability.Time], server_listener=_Listener(),
                 message_backlog_size=self.backlog)
         except RuntimeError as exc:  # FoxgloveError: Failed to bind port: Address already in use
+            self._stop_listening()
             why = str(exc).split(": ", 1)[-1]
             raise UsageError(f"cannot serve on {self.host}:{self.requested_port} ({why})",
                              fix="pass another --port, or stop what listens there") from None
@@ -230,10 +341,39 @@ class Replay:
     def url(self) -> str:
         return f"ws://{self.host}:{self.port}"
 
+    @property
+    def app_url(self) -> str:
+        """The link that opens this server in the Foxglove app (the SDK's, else ``app_url``)."""
+        url = self.server.app_url() if self.server is not None else None
+        return url or app_url(self.url)
+
+    @property
+    def connected(self) -> int:
+        """Clients connected now."""
+        with self._lock:
+            joined = sum(e.kind == "connected" for e in self.clients)
+            return joined - sum(e.kind == "left" for e in self.clients)
+
+    def _client_event(self, event: ClientEvent) -> None:
+        if event.kind != "sdk":
+            with self._lock:
+                self.clients.append(event)
+        if self.on_client is not None:
+            self.on_client(event)
+
+    def _stop_listening(self) -> None:
+        if self._client_log is not None:
+            try:
+                self._client_log.listeners.remove(self._client_event)
+            except ValueError:
+                pass
+            self._client_log = None
+
     def close(self) -> None:
         if self.server is not None:
-            self.server.stop()
+            self.server.stop()  # unregisters the clients still connected: their "left" events
             self.server = None
+        self._stop_listening()
         for ch in self.channels.values():
             if ch is not None:
                 ch.close()
@@ -346,22 +486,28 @@ class Replay:
                 break
         stats.stopped = stop.is_set()
         stats.wall_s = clock() - t_begin
+        with self._lock:
+            stats.clients = sum(e.kind == "connected" for e in self.clients)
         return stats
 
 
 def serve(paths: list[str | Path], *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
           speed: float = DEFAULT_SPEED, loop: bool = False, stop: threading.Event | None = None,
           wait_for_subscriber: bool = False, backlog: int | None = None,
-          on_ready: Callable[[Replay], None] | None = None) -> ReplayStats:
+          on_ready: Callable[[Replay], None] | None = None,
+          on_client: Callable[[ClientEvent], None] | None = None) -> ReplayStats:
     """Serve ``paths`` until the end (or forever with ``loop``) or until ``stop`` is set.
 
-    ``on_ready(replay)`` is called once the server listens (``replay.url``, ``replay.port``);
-    with ``wait_for_subscriber`` playback begins ``SETTLE_S`` after a client first subscribes.
+    ``on_ready(replay)`` is called once the server listens (``replay.url``, ``replay.port``,
+    ``replay.app_url``); ``on_client(event)`` for each client that connects, leaves or is refused
+    (``ClientEvent``); with ``wait_for_subscriber`` playback begins ``SETTLE_S`` after a client
+    first subscribes.
     """
     stop = stop or threading.Event()
-    with Replay(paths, host=host, port=port, speed=speed, backlog=backlog) as replay:
+    with Replay(paths, host=host, port=port, speed=speed, backlog=backlog, on_client=on_client) as replay:
         if on_ready is not None:
             on_ready(replay)
         if wait_for_subscriber and not (replay.wait_for_subscriber(stop=stop) and not stop.wait(SETTLE_S)):
-            return ReplayStats(speed=replay.speed, stopped=True)
+            return ReplayStats(speed=replay.speed, stopped=True,
+                               clients=sum(e.kind == "connected" for e in replay.clients))
         return replay.run(stop=stop, loop=loop)

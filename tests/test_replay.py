@@ -279,6 +279,8 @@ def test_sigint_stops_the_server_and_exits_0(game):
     try:
         first = proc.stderr.readline()  # the line the command prints once the server listens
         assert f"on ws://127.0.0.1:{port}" in first, first + proc.stderr.read()
+        link = proc.stderr.readline()  # and the app's link to it
+        assert link.startswith("ss2d replay: open in Foxglove: https://app.foxglove.dev?"), link
         got = asyncio.run(_client(f"ws://127.0.0.1:{port}", 4, expect=1))
         assert got[0][1] == t_first  # --wait: playback began once the client subscribed
         proc.send_signal(signal.SIGINT)
@@ -287,10 +289,112 @@ def test_sigint_stops_the_server_and_exits_0(game):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    lines = [line for line in err.splitlines() if line]
+    lines = [line for line in err.splitlines() if line and " client 127.0.0.1:" not in line]
     assert proc.returncode == 0, err
     assert len(lines) == 1 and lines[0].startswith("ss2d replay: stopped, server closed"), err
     with socket.socket() as s:  # nothing listens there any more (TIME_WAIT of closed connections aside)
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         s.bind(("127.0.0.1", port))
         s.listen()
+
+
+# ----------------------------------------------------------------------------------------
+# who joins (issue 18): each client that connects and leaves is logged, a classic-only viewer is
+# told why it is refused, and the app link is printed beside the ws:// address
+
+
+async def _join(url: str, subprotocols: list[str]) -> tuple[str, str]:
+    """Connect offering ``subprotocols``, read the server's first message, leave; returns the
+    client's own host:port and the subprotocol the server chose."""
+    import websockets
+
+    async with websockets.connect(url, subprotocols=subprotocols, max_size=None) as ws:
+        assert json.loads(await asyncio.wait_for(ws.recv(), 30))["op"] == "serverInfo"
+        host, port = ws.local_address[:2]
+        return f"{host}:{port}", ws.subprotocol
+
+
+async def _refused(url: str, subprotocols: list[str]) -> int:
+    """The HTTP status with which the server refuses a handshake offering ``subprotocols``."""
+    import websockets
+
+    with pytest.raises(websockets.exceptions.InvalidStatus) as exc:
+        async with websockets.connect(url, subprotocols=subprotocols):
+            pass
+    return exc.value.response.status_code
+
+
+def _wait_for(pred, timeout=30.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.05)
+    return pred()
+
+
+def test_replay_records_each_client_that_connects_and_leaves(game):
+    _root, _game_id, archive = game
+    seen = []
+    with replay.Replay([archive], port=_free_port(), speed=1, on_client=seen.append) as r:
+        addr, proto = asyncio.run(_join(r.url, SUBPROTOCOLS))
+        assert proto == replay.SUBPROTOCOL
+        assert _wait_for(lambda: replay.ClientEvent("left", addr) in r.clients)
+        assert r.clients.index(replay.ClientEvent("connected", addr)) < r.clients.index(replay.ClientEvent("left", addr))
+        assert r.connected == 0
+        # a viewer offering only the classic subprotocol: HTTP 400, and the refusal is recorded
+        assert asyncio.run(_refused(r.url, [replay.LEGACY_SUBPROTOCOL])) == 400
+        assert _wait_for(lambda: any(e.kind == "refused" for e in r.clients))
+        assert seen == [e for e in seen if e.kind != "sdk"] and set(r.clients) <= set(seen)
+        # the link opens this server in the Foxglove app
+        from urllib.parse import parse_qs, urlparse
+
+        link = urlparse(r.app_url)
+        assert (link.scheme, link.netloc) == ("https", "app.foxglove.dev")
+        assert parse_qs(link.query) == {"ds": ["foxglove-websocket"], "ds.url": [r.url]}
+        assert r.app_url == replay.app_url(r.url)
+
+
+def test_cli_prints_the_link_and_each_client_that_joins_and_leaves(game):
+    import queue
+
+    root, game_id, _archive = game
+    port = _free_port()
+    env = {**os.environ, "SS2D_WAREHOUSE": str(root)}
+    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "replay", game_id, "--port", str(port), "--loop"],
+                            cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x.rstrip("\n")) for x in proc.stderr], daemon=True).start()
+    got: list[str] = []
+
+    def until(text: str) -> str:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                got.append(lines.get(timeout=1))
+            except queue.Empty:
+                continue
+            if text in got[-1]:
+                return got[-1]
+        raise AssertionError(f"no line with {text!r} in {got}")
+
+    try:
+        url = f"ws://127.0.0.1:{port}"
+        until(f"on {url}")
+        link = until("open in Foxglove: ")
+        assert replay.app_url(url) in link and url in link and replay.SUBPROTOCOL in link
+        addr, _proto = asyncio.run(_join(url, [replay.SUBPROTOCOL]))
+        until(f"client {addr} connected (1 connected)")
+        until(f"client {addr} left (0 connected)")
+        assert asyncio.run(_refused(url, [replay.LEGACY_SUBPROTOCOL])) == 400
+        refused = until("refused")
+        assert replay.SUBPROTOCOL in refused and replay.LEGACY_SUBPROTOCOL in refused
+        proc.send_signal(signal.SIGINT)
+        assert "1 client" in until("ss2d replay: stopped, server closed")
+        assert proc.wait(timeout=60) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+    # the SDK printed nothing by itself (its records go through the replay's lines only)
+    assert all(x.startswith("ss2d replay: ") for x in got), got

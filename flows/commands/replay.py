@@ -1,6 +1,8 @@
 """``ss2d replay GAME [--model M] [--speed 2] [--port 8765] [--loop] [--wait]``: serve a game's
 archive (and a model's predictions of it) over the Foxglove WebSocket protocol on 127.0.0.1
-(``pipeline.replay``); connect Foxglove to the ``ws://`` address it prints.
+(``pipeline.replay``); connect Foxglove to the ``ws://`` address it prints, or open the app link it
+prints beside it. Each client that connects, leaves or is refused (a viewer that offers only the
+classic ``foxglove.websocket.v1`` subprotocol) gets a line on stderr.
 
 GAME is a game id (its batch from the manifest) or the path of an ``.mcap`` file; ``--model``
 takes what ``ss2d predict`` takes (a run id, a unique prefix, ``champion``, ``latest``). Ctrl-C
@@ -27,22 +29,48 @@ def run(args) -> int:
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
 
+    current: list[replay.Replay] = []
+
     def ready(r: replay.Replay) -> None:
+        current.append(r)
         skipped = "".join(f"; {topic} of {f} skipped (served from the first file)" for f, topic in r.skipped)
         print(f"ss2d replay: serving {', '.join(str(f) for f in files)} on {r.url} at {r.speed:g}x "
               f"({len(r.topics)} topics{', looping' if args.loop else ''}"
               f"{', waiting for a client' if args.wait else ''}){skipped}; Ctrl-C stops", file=sys.stderr, flush=True)
+        print(f"ss2d replay: open in Foxglove: {r.app_url} (or Open connection -> Foxglove WebSocket -> {r.url}; "
+              f"subprotocol {replay.SUBPROTOCOL})", file=sys.stderr, flush=True)
+
+    def client(event: replay.ClientEvent) -> None:
+        print(client_line(event, current[0].connected if current else None), file=sys.stderr, flush=True)
 
     try:
         stats = replay.serve(files, host=replay.DEFAULT_HOST, port=args.port, speed=args.speed, loop=args.loop,
-                             stop=stop, wait_for_subscriber=args.wait, on_ready=ready)
+                             stop=stop, wait_for_subscriber=args.wait, on_ready=ready, on_client=client)
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)
     how = "stopped" if stats.stopped else "done"
     print(f"ss2d replay: {how}, server closed: {stats.total} messages, {stats.cycles} cycles in {stats.wall_s:.1f} s "
-          f"(largest lag {1000 * stats.max_lag_s:.0f} ms)", file=sys.stderr)
+          f"(largest lag {1000 * stats.max_lag_s:.0f} ms), {stats.clients} client{'s' if stats.clients != 1 else ''}",
+          file=sys.stderr)
     return 0
+
+
+def client_line(event, connected: int | None) -> str:
+    """The line printed for a client that connects, leaves or is refused (``replay.ClientEvent``)."""
+    from pipeline import replay
+
+    now = "" if connected is None else f" ({connected} connected)"
+    if event.kind == "connected":
+        return f"ss2d replay: client {event.address} connected{now}"
+    if event.kind == "left":
+        return f"ss2d replay: client {event.address} left{now}"
+    if event.kind == "refused":
+        return (f"ss2d replay: client {event.address} refused ({event.detail}): this server speaks the "
+                f"{replay.SUBPROTOCOL} subprotocol only, and a viewer offering only {replay.LEGACY_SUBPROTOCOL} "
+                f"(older Foxglove Studio and Lichtblick releases) cannot join; use the current Foxglove app "
+                f"(docs/operations.md, section 5)")
+    return f"ss2d replay: foxglove-sdk: {event.detail}"
 
 
 def register(sub) -> None:
