@@ -8,13 +8,15 @@ champion and both baselines on the same test windows; metrics into ``eval_metric
 into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
 ``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
 
-Rule: the challenger is promoted when there is no champion, or when the whole confidence
-interval of its gain over the champion lies above ``min_improvement`` (a fraction; default 0).
-The gain is ``1 - challenger / champion`` of the mean position error at pos_count >= 3 on the
-test games, its interval a paired bootstrap over whole test games
-(``training.evaluate.bootstrap``, 95 %): a challenger whose gain is inside the noise of which
-games happen to be in the test split does not replace the champion. The decision record holds
-both means with their intervals and the gain's.
+Rule (``training.promotion``, tested by simulation in tests/test_promotion.py): the challenger
+is promoted when there is no champion, or when (1) at least ``MIN_TEST_GAMES`` test games are
+scored, (2) the whole 95 % interval of its gain over the champion lies above ``min_improvement``
+(a fraction; default 0) and (3) in no pos_count bin it is worse than last-seen with evidence
+(the interval of its mean error minus last-seen's lies wholly above 1 cm). The gain is
+``1 - challenger / champion`` of the mean position error at pos_count >= 3 on the test games;
+its interval a Student-t interval over whole test games (the errors of one game are
+correlated). Anything else keeps the champion, and the decision record says which condition
+failed: too few games, no interval, a gain inside the noise, or a worse bin.
 
 Served as the deployment ``retrain/nightly`` in ``flows/deployments.py``: on a cron (nightly by
 default), and on every ``ss2d.ingest.completed`` event (``flows.events``: an ingest stored new or
@@ -35,13 +37,14 @@ from prefect.artifacts import create_markdown_artifact
 from pipeline import tables
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
+from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 DECISIONS_TABLE = tables.MODEL_DECISIONS.name
-#: a gain's lower bound must pass the bar by more than this (float noise of equal models' means)
-GAIN_TOLERANCE = 1e-6
-RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
-        f"promoted when its {100 * CONFIDENCE:g} % paired-bootstrap interval over test games lies above min_improvement")
+RULE = (f"gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
+        f"promoted when at least {MIN_TEST_GAMES} test games are scored, its {100 * CONFIDENCE:g} % t interval "
+        f"over test games lies above min_improvement, and no pos_count bin is worse than last-seen by more than "
+        f"{NEVER_WORSE_TOLERANCE_M:g} m with its whole interval")
 
 
 def retrain_triggers() -> list:
@@ -112,8 +115,7 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
         out["bootstrap"] = {"games": boot["games"], "slots": boot["slots"], "confidence": boot["confidence"]}
         for role, name in names.items():
             out[role]["interval_pc_ge3"] = boot["mean"][name].as_dict()
-        if "champion" in names:
-            out["gain"] = boot["gain"][(names["challenger"], names["champion"])].as_dict()
+    out.update(promotion_evidence(res, names["challenger"], names.get("champion")))
     out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
     out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
     for role in names:
@@ -122,21 +124,39 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     return out
 
 
+def promotion_evidence(res, challenger: str, champion: str | None) -> dict:
+    """What the promotion rule reads from an evaluation: the number of test games scored at
+    pos_count >= 3, the challenger's gain over the champion with its t interval over games, and
+    the challenger's per-bin difference to last-seen (``training.promotion``)."""
+    from training.evaluate import PC_LABELS, game_sums
+    from training.promotion import never_worse_bins, paired_gain
+
+    methods = [challenger] + ([champion] if champion else [])
+    _, counts, sums = game_sums(res, methods)
+    out = {"test_games_scored": int((counts > 0).sum())}
+    if champion:
+        gain = paired_gain(counts, sums[0], sums[1], confidence=CONFIDENCE)
+        out["gain"] = None if gain is None else gain.as_dict()
+    per_bin = {}
+    for label in PC_LABELS:
+        _, c, s = game_sums(res, [challenger, "last_seen"], "pos_count", pos_count_bin=label)
+        per_bin[label] = (c, s[0], s[1])
+    out["never_worse"] = never_worse_bins(per_bin, confidence=CONFIDENCE)
+    return out
+
+
 def decide_rule(challenger: float | None, champion: float | None, min_improvement: float = 0.0,
-                gain: dict | None = None) -> tuple[bool, str]:
-    """(promote?, why) from the two mean errors at pos_count >= 3 and the interval of the
-    challenger's gain over the champion (``{"value", "lo", "hi"}``, fractions)."""
-    if champion is None:
-        return True, "no champion yet"
-    if challenger is None:
-        return False, "challenger has no score at pos_count >= 3"
-    if gain is None:  # no interval (e.g. no shared slots): the point estimate alone
-        gain = {"value": 1.0 - challenger / champion, "lo": 1.0 - challenger / champion, "hi": 1.0 - challenger / champion}
-    what = (f"challenger {challenger:.3f} m vs champion {champion:.3f} m: gain {100 * gain['value']:.1f} % "
-            f"[{100 * gain['lo']:.1f}, {100 * gain['hi']:.1f}]")
-    if gain["lo"] > min_improvement + GAIN_TOLERANCE:
-        return True, f"{what} lies above {100 * min_improvement:g} %"
-    return False, f"{what} does not lie above {100 * min_improvement:g} % (inside the noise or worse)"
+                gain: dict | None = None, *, games: int = 0, never_worse: list[dict] | None = None,
+                min_test_games: int | None = None) -> tuple[bool, str]:
+    """(promote?, why): ``training.promotion.decide`` on the two mean errors at pos_count >= 3,
+    the interval of the challenger's gain (``{"value", "lo", "hi", "games"}``, fractions), the
+    number of test games scored and the per-bin never-worse rows."""
+    from training.promotion import Ratio, decide
+
+    return decide(champion=champion is not None, gain=Ratio(**gain) if gain else None, games=games,
+                  worse_bins=[r for r in never_worse or () if r["ok"] is False], min_improvement=min_improvement,
+                  min_test_games=MIN_TEST_GAMES if min_test_games is None else min_test_games,
+                  challenger_mean=challenger, champion_mean=champion)
 
 
 def _record_decision_table(database: Path, decision: dict) -> None:
@@ -162,7 +182,8 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
     reg = Registry(warehouse_root)
     ch = scores.get("challenger", {}).get("mean_pc_ge3")
     cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
-    promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None)
+    promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None,
+                               games=scores.get("test_games_scored", 0), never_worse=scores.get("never_worse"))
     onnx = None
     if promote:
         reg.promote(challenger, reason=f"retrain: {why}")
@@ -182,6 +203,7 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
                 "champion_interval_pc_ge3": scores.get("champion", {}).get("interval_pc_ge3") if champion else None,
                 "bootstrap": scores.get("bootstrap"), "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
                 "kinematic_mean_pc_ge3": scores["kinematic"]["mean_pc_ge3"], "eval_id": scores["eval_id"],
+                "test_games_scored": scores.get("test_games_scored"), "never_worse": scores.get("never_worse"),
                 "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
     _record_decision_table(Warehouse.at(warehouse_root).database, decision)
@@ -194,7 +216,8 @@ def _markdown(d: dict) -> str:
     b = d.get("bootstrap") or {}
     return "\n".join([f"# retrain: {'PROMOTED' if d['promoted'] else 'kept champion'}", "",
                       f"{d['reason']} (rule: {d['rule']})", "",
-                      f"intervals: {100 * b.get('confidence', 0.95):.0f} %, paired bootstrap over {b.get('games', '-')} test games",
+                      f"intervals: {100 * b.get('confidence', 0.95):.0f} % over {d.get('test_games_scored', '-')} test games "
+                      "(means: paired bootstrap; gain: t interval)",
                       "", "| | mean error pc>=3 | interval |", "|---|---|---|",
                       f"| challenger `{d['challenger']}` | {f(d['challenger_mean_pc_ge3'])} | {ci(d.get('challenger_interval_pc_ge3'))} |",
                       f"| champion `{d['champion_before']}` | {f(d['champion_mean_pc_ge3'])} | {ci(d.get('champion_interval_pc_ge3'))} |",

@@ -18,13 +18,15 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory):
     root = tmp_path_factory.mktemp("wh")
-    rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("batch"), 4), root, "b1")
+    # 12 short games: 4 to train, 2 to validate, 6 to test (the rule needs MIN_TEST_GAMES)
+    rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("batch"), 12), root, "b1")
     gids = [r["game_id"] for r in rows]
-    return root, {"method": "games", "validation_games": [gids[2]], "test_games": [gids[3]]}
+    return root, {"method": "games", "validation_games": gids[4:6], "test_games": gids[6:]}
 
 
 def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     from flows.retrain import DECISIONS_TABLE, retrain
+    from training.promotion import MIN_TEST_GAMES
 
     root, split = ingested
     fast = dict(model="dnn1", lookback=5, epochs=4, max_minutes=1.0, split=split)
@@ -43,7 +45,8 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     assert reg.champion()["run_id"] == better["challenger"]
     assert better["onnx"]["ok"] and (reg.run_dir(better["challenger"]) / "model.onnx").exists()
 
-    assert better["gain"]["lo"] > 0 and better["bootstrap"]["games"] == 1
+    assert better["gain"]["lo"] > 0 and better["gain"]["games"] == better["test_games_scored"] >= MIN_TEST_GAMES
+    assert all(r["ok"] is not False for r in better["never_worse"]), better["never_worse"]
 
     # the same recipe and seed again: an equal model, its gain is no more than noise -> kept
     same = retrain(warehouse_root=str(root), target="residual", train_overrides={"lr": 3e-3, "patience": 10},
@@ -69,10 +72,19 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
 def test_decide_rule_needs_the_whole_interval_above_the_bar():
     from flows.retrain import decide_rule
 
+    from training.promotion import MIN_TEST_GAMES
+
+    n = MIN_TEST_GAMES
     assert decide_rule(1.0, None) == (True, "no champion yet")
-    assert not decide_rule(0.9, 1.0, gain={"value": 0.1, "lo": -0.01, "hi": 0.2})[0]  # better on average, inside the noise
-    assert decide_rule(0.9, 1.0, gain={"value": 0.1, "lo": 0.02, "hi": 0.2})[0]
-    assert not decide_rule(0.9, 1.0, 0.05, gain={"value": 0.1, "lo": 0.02, "hi": 0.2})[0]  # above 0, not above 5 %
+    inside = {"value": 0.1, "lo": -0.01, "hi": 0.2, "games": n}
+    above = {"value": 0.1, "lo": 0.02, "hi": 0.2, "games": n}
+    assert not decide_rule(0.9, 1.0, gain=inside, games=n)[0]  # better on average, inside the noise
+    assert decide_rule(0.9, 1.0, gain=above, games=n)[0]
+    assert not decide_rule(0.9, 1.0, 0.05, gain=above, games=n)[0]  # above 0, not above 5 %
+    assert not decide_rule(0.9, 1.0, gain=above, games=n - 1)[0]  # too few test games
+    assert not decide_rule(0.9, 1.0, gain=None, games=n)[0]  # no interval: keep
+    worse_bin = [{"pos_count_bin": "0", "diff": {"value": 0.2, "lo": 0.1, "hi": 0.3, "games": n}, "ok": False}]
+    assert not decide_rule(0.9, 1.0, gain=above, games=n, never_worse=worse_bin)[0]
     assert not decide_rule(1.0, 1.0)[0]
 
 

@@ -328,10 +328,14 @@ class Interval:
         return f"{self.value:.3f} [{self.lo:.3f}, {self.hi:.3f}]"
 
 
-def game_sums(result: EvalResult, methods: list[str], slice_: str = "pos_count_ge3") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(game ids, slot counts (G,), error sums (M, G)) of ``slice_`` (scope ``all``) per test game;
-    the slots are those every method answers, so the methods are compared on the same slots."""
-    mask = next(m for sl, pcb, db, m in slice_masks(result.windows, "all") if sl == slice_ and pcb is None and db is None)
+def game_sums(result: EvalResult, methods: list[str], slice_: str = "pos_count_ge3", *,
+              pos_count_bin: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(game ids, slot counts (G,), error sums (M, G)) of ``slice_`` (scope ``all``; with
+    ``slice_="pos_count"`` the bin ``pos_count_bin``) per test game; the slots are those every
+    method answers, so the methods are compared on the same slots. Every test game is listed,
+    with count 0 where it has no such slot."""
+    mask = next(m for sl, pcb, db, m in slice_masks(result.windows, "all")
+                if sl == slice_ and pcb == pos_count_bin and db is None)
     for m in methods:
         mask = mask & ~np.isnan(result.errors[m])
     games, inverse = np.unique(result.windows.game_id.astype(str), return_inverse=True)
