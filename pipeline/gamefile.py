@@ -177,6 +177,14 @@ def check_bytes(data: bytes, source: str) -> tuple[bytes, Layout | None, Report]
         return data, None, report
     end = head.find(b"\n")
     first = (head if end < 0 else head[:end]).decode("ascii").rstrip("\r")
+    if "\r" in first:
+        # old-Mac line endings: the whole file reads as one endless first row
+        n = first.count("\r") + 1
+        report.add(make_problem(Reason.LINE_ENDINGS, source,
+                                f"rows end with a lone CR (old Mac line endings): {n - 1:,} CRs come before the first "
+                                f"LF, the first row is {first.find(chr(13)):,} bytes long; convert the line endings "
+                                f"(e.g. tr '\\r' '\\n')", row=1, value="CR"))
+        return data, None, report
     layout = sniff(first)
     if layout is None:
         n = first.count(",") + 1
@@ -213,6 +221,12 @@ def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False) -> G
         report.add(exc.problem)
         return gf
     header = 1 if layout.header_allowed and layout.has_header(body[:200].decode("ascii", "replace")) else 0
+    if table.num_rows == 0:
+        # a header line alone (and blank lines): stored, it would be a game of 0 rows
+        report.add(make_problem(Reason.EMPTY_FILE, source, f"file holds no data rows ({len(body):,} bytes: "
+                                                           f"{'a header line' if header else 'blank lines'} and no data "
+                                                           f"row; layout {layout.name})", row=header + 1))
+        return gf
     for p in problems:
         report.add(p)
     for p in validate_table(table, source, carried=C_CARRIED if layout.name == "C" else None, row_offset=header):

@@ -17,6 +17,7 @@ class Reason(str, Enum):
     EMPTY_FILE = "empty_file"
     NOT_TEXT = "not_text"
     UNKNOWN_LAYOUT = "unknown_layout"
+    LINE_ENDINGS = "line_endings"
     WRONG_FIELD_COUNT = "wrong_field_count"
     NON_NUMERIC = "non_numeric"
     TRUNCATED_LAST_ROW = "truncated_last_row"
@@ -37,9 +38,10 @@ class Reason(str, Enum):
 
 #: One line per code: the rule it stands for.
 RULES: dict[Reason, str] = {
-    Reason.EMPTY_FILE: "a game file holds at least one row",
+    Reason.EMPTY_FILE: "a game file holds at least one data row (a header line and blank lines are not rows)",
     Reason.NOT_TEXT: "a game file is uncompressed ASCII text",
     Reason.UNKNOWN_LAYOUT: "the first row has 371 (A), 369 (B) or 275 (C) fields",
+    Reason.LINE_ENDINGS: "rows end with LF or CR LF (not a lone CR, as old Mac files do)",
     Reason.WRONG_FIELD_COUNT: "every row has the layout's field count",
     Reason.NON_NUMERIC: "every field is a number (or nan, in any case or sign, where a value may be unknown)",
     Reason.TRUNCATED_LAST_ROW: "the last row is complete",
@@ -51,7 +53,7 @@ RULES: dict[Reason, str] = {
     Reason.COUNT_OUT_OF_RANGE: "counts lie in their range",
     Reason.OUT_OF_DOMAIN: "values lie in their physical domain",
     Reason.IO_ERROR: "the file can be read",
-    Reason.BAD_NAME: "a name of the AutoTest form YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv holds a real date "
+    Reason.BAD_NAME: "a file name is valid UTF-8 (it is stored in the manifest), and a name of the AutoTest form YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv holds a real date "
                      "and time, an observer unum 1..11 and a server port 1..65535",
     Reason.TOO_LARGE: "a game file is at most the size cap (pipeline.gamefile.MAX_FILE_BYTES, 100 MB; "
                       "a real game is about 10 MB)",

@@ -64,6 +64,9 @@ class Layout:
     def parse(self, data: bytes, source: str, *, use_threads: bool = False, skip_rows: int = 0) -> pa.Table:
         """Typed parse of the whole file: the compiled fast path (``fastcsv``) for well-formed
         bytes, else pyarrow, whose failure is located and raised."""
+        if skip_rows and not _skip_lines(data, skip_rows).strip():
+            # a header line alone (the caller rejects a table of no rows: ``empty_file``)
+            return pa.table({c.name: pa.array([], c.type) for c in self.file_columns if c.name != TRAILING})
         fields = self._fast_fields()
         if fields is not None:
             fast = fastcsv.parse(_skip_lines(data, skip_rows), *fields)
@@ -122,6 +125,9 @@ class Layout:
                     kind = "an integer count" if j in int_fields else "a number"
                     return make_problem(Reason.NON_NUMERIC, source, f"token {tok!r} is not {kind}",
                                         row=i, column=_public(col.name), column_index=j, value=tok)
+                if j in int_fields and (p := range_problem(col.name, int(tok) if tok.strip().lstrip("+-").isdigit()
+                                                           else None, source, row=i, column_index=j)):
+                    return p
         return make_problem(Reason.NON_NUMERIC, source, f"unparsable content ({arrow_message})")
 
     def read(self, data: bytes, source: str, *, use_threads: bool = False) -> tuple[pa.Table, list[Problem]]:
@@ -149,6 +155,50 @@ def _skip_lines(data: bytes, n: int) -> bytes:
 
 _NUM = re.compile(r"^\s*[-+]?(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|inf|infinity|nan)\s*$", re.I)
 _INT = re.compile(r"^\s*[-+]?\d+\s*$|^\s*[-+]?nan\s*$", re.I)
+
+
+def _column(name: str) -> schema.Column:
+    """The canonical column a file field holds (the second cycle column: the cycle's)."""
+    return schema.COLUMN_BY_NAME["cycle" if name == CYCLE_CHECK else name]
+
+
+def range_problem(name: str, value: float | None, source: str, *, row: int, column_index: int | None = None
+                  ) -> Problem | None:
+    """A number that its integer column's storage type cannot hold (a cycle of 10**12, a pos_count
+    of 70000) breaks the column's domain, which lies well inside the type: ``count_out_of_range``
+    or ``out_of_domain``, naming the domain - not a parse error, and never a wrapped value."""
+    col = _column(name)
+    info = np.iinfo(col.type.to_pandas_dtype())
+    if value is None or info.min <= value <= info.max:
+        return None
+    code = Reason.COUNT_OUT_OF_RANGE if col.is_count else Reason.OUT_OF_DOMAIN
+    shown = f"{value:.0f}" if abs(value) < 1e30 else f"{value:g}"
+    return make_problem(code, source, f"{col.domain.describe()}; got {shown} (beyond even the {col.type} it is "
+                                      f"stored as)", row=row, column=_public(name), column_index=column_index,
+                        value=shown)
+
+
+def check_integers(arrays: dict[str, np.ndarray], source: str, *, row_offset: int = 0) -> None:
+    """Raise ``ParseFailure`` when a float-parsed value of an integer column (Layouts B and C
+    parse every field as float64) is not a whole number, or lies beyond the column's integer
+    type: cast as it is, 1.5 would become 1 and 65537 a pos_count of 1 - a silent wrong value.
+    ``row_offset``: header lines before the first data row."""
+    for c in schema.COLUMNS:
+        a = arrays.get(c.name)
+        if a is None or not pa.types.is_integer(c.type):
+            continue
+        info = np.iinfo(c.type.to_pandas_dtype())
+        bad = ~np.isnan(a) & ((a < info.min) | (a > info.max) | (a != np.floor(a)))
+        if not bad.any():
+            continue
+        i = int(np.argmax(bad))
+        v = float(a[i])
+        problem = range_problem(c.name, v, source, row=i + 1 + row_offset)
+        if problem is None:
+            problem = make_problem(Reason.NON_NUMERIC, source, f"{v!r} is not a whole number ({c.name} is an "
+                                                               f"integer {'count' if c.is_count else 'column'})",
+                                   row=i + 1 + row_offset, column=c.name, value=v)
+        raise ParseFailure(problem)
 
 
 def _token_ok(tok: str, integer: bool) -> bool:

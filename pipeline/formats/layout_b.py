@@ -12,7 +12,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import schema
-from pipeline.formats.base import FileColumn, Layout, format_rows, from_columns, to_matrix
+from pipeline.formats.base import check_integers, FileColumn, Layout, format_rows, from_columns, to_matrix
 from pipeline.problems import Problem
 
 U = schema.UNKNOWN_COUNT
@@ -45,6 +45,7 @@ class LayoutB(Layout):
                 m[c] = np.where(vel_unknown, np.nan, m[c])
             for c in (cols[6], cols[7]):
                 m[c] = np.where(body_unknown, np.nan, m[c])
+        check_integers(m, source)
         return from_columns(m, t.num_rows), []
 
     def normalize(self, table: pa.Table) -> pa.Table:

@@ -12,7 +12,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import schema
-from pipeline.formats.base import FileColumn, Layout, format_rows, from_columns, to_matrix
+from pipeline.formats.base import check_integers, FileColumn, Layout, format_rows, from_columns, to_matrix
 from pipeline.problems import Problem
 
 BALL_FIELDS = ("x", "y", "vx", "vy", "pos_count")
@@ -47,7 +47,8 @@ class LayoutC(Layout):
 
     def read(self, data: bytes, source: str, *, use_threads: bool = False) -> tuple[pa.Table, list[Problem]]:
         first = data[:data.find(b"\n")].decode("ascii", "replace") if b"\n" in data else data.decode("ascii", "replace")
-        t = self.parse(data, source, use_threads=use_threads, skip_rows=1 if self.has_header(first) else 0)
+        header = 1 if self.has_header(first) else 0
+        t = self.parse(data, source, use_threads=use_threads, skip_rows=header)
         m = {n: t.column(n).to_numpy(zero_copy_only=False).astype(np.float64) for n in CARRIED}
         n_rows = t.num_rows
         for w in schema.WORLDS:
@@ -64,6 +65,7 @@ class LayoutC(Layout):
                         m[f"{w}_{o}_{f}"] = np.where(v_unknown, np.nan, m[f"{w}_{o}_{f}"])
                     m[f"{w}_{o}_body"] = np.where(b_unknown, np.nan, m[f"{w}_{o}_body"])
                 _fill_constants(m, w, o, ~unknown, n_rows)
+        check_integers(m, source, row_offset=header)
         return from_columns(m, n_rows), []
 
     def normalize(self, table: pa.Table) -> pa.Table:
