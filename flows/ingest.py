@@ -41,7 +41,7 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
-from pipeline import archive, db, manifest
+from pipeline import archive, db, manifest, runlock
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
 from pipeline.errors import UsageError
@@ -359,12 +359,18 @@ def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
     return redo
 
 
+#: Statuses of a file whose bytes (this version) were rejected: counted by reason, listed in the report.
+#: ``kept``: a new version of a stored game failed validation (quarantined); the stored one stays.
+REJECTED = ("quarantined", "failed", "kept")
+
+
 def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
                  orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
-                 dropped: list[str] | None = None, skipped: list[dict] | None = None) -> dict:
+                 dropped: list[str] | None = None, skipped: list[dict] | None = None,
+                 warnings: list[str] | None = None) -> dict:
     """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
     counts = Counter(r["status"] for r in results)
-    reasons = Counter(r.get("reason") for r in results if r["status"] in ("quarantined", "failed"))
+    reasons = Counter(r.get("reason") for r in results if r["status"] in REJECTED)
     worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
     bytes_in = sum(r.get("bytes") or 0 for r in results)
     rows = sum(r.get("rows") or 0 for r in results if r["status"] in manifest.STORED_STATUSES)
@@ -388,9 +394,11 @@ def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run
         "moved_from": moved_from, "dropped": list(dropped or []),
         # entries of the batch directory that were not read, with why (pipeline.batchdir)
         "skipped": list(skipped or []),
+        # what the user should know though nothing failed (an empty batch directory)
+        "warnings": list(warnings or []),
         "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
                       "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
-                     if r["status"] in ("quarantined", "failed")],
+                     if r["status"] in REJECTED],
         "duplicates": [{"file": r["source_name"], "duplicate_of": r.get("duplicate_of")}
                        for r in sorted(results, key=lambda r: r["source_name"]) if r["status"] == "duplicate"],
         "repaired": [{"file": r["source_name"], "status": r["status"], "damage": r["repaired"]}
@@ -407,9 +415,10 @@ def format_report(report: dict) -> str:
     c = report["counts"]
     lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
              f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
-             "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | skipped |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
+             "| files seen | ingested | replaced | unchanged | kept | quarantined | failed | repaired | duplicate "
+             "| skipped |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | {c.get('kept', 0)} | "
              f"{c['quarantined']} | {c['failed']} | {c.get('repaired', 0)} | {c.get('duplicate', 0)} | "
              f"{len(report.get('skipped') or [])} |", "",
              "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
@@ -421,11 +430,15 @@ def format_report(report: dict) -> str:
         lines += [f"Batch moved here from `{report['moved_from']}` (--replace-batch); "
                   f"{len(report.get('dropped') or [])} of its files that this directory lacks were removed: "
                   + (", ".join(report["dropped"][:20]) or "none") + ".", ""]
+    lines += [f"Warning: {w}." for w in report.get("warnings") or []] + ([""] if report.get("warnings") else [])
     share = report["orchestration_share"]
     lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
                  + (f" ({100 * share:.1f} %)" if share is not None else "")
                  + f", peak worker RSS {report['peak_worker_rss_mb']:.0f} MB.")
     if report["quarantined_by_reason"]:
+        if c.get("kept"):
+            lines += ["", f"{c['kept']} stored games: kept the stored version; the new version failed validation "
+                          f"and was quarantined (status kept, below)."]
         lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
         lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
         lines += ["", "## Files", "", "| file | status | reason | message |", "|---|---|---|---|"]
@@ -508,19 +521,37 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
+    # held for the whole run: ``ss2d doctor`` then knows that this batch's fresh outputs are in flight
+    with runlock.holding(Warehouse.at(root), bid):
+        return _run(bdir, bid, root, run_id, opts, logger, t0, c0)
+
+
+def _run(bdir: Path, bid: str, root: str, run_id: str, opts: IngestOptions, logger, t0: float, c0: float) -> dict:
     plan = plan_batch(str(bdir), bid, root, run_id, opts.replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
+    warnings = []
+    if not plan["files"]:
+        # not an error (an AutoTest run may have produced nothing yet), but never silent
+        skipped = plan["skipped"]
+        warnings.append(f"batch directory {bdir} holds no files to ingest"
+                        + (f" ({len(skipped)} entries skipped: " + ", ".join(f"{e['file']} ({e['reason']})"
+                                                                              for e in skipped[:5])
+                           + (", ..." if len(skipped) > 5 else "") + ")" if skipped else " (it is empty)")
+                        + "; nothing was stored")
+    for w in warnings:
+        logger.warning("batch %s: %s", bid, w)
     results = process_files(plan, bid, root, run_id, opts)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=cpu_seconds() - c0,
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
-                          dropped=plan["dropped"], skipped=plan["skipped"])
+                          dropped=plan["dropped"], skipped=plan["skipped"], warnings=warnings)
     publish_report(report, root)
     ingest_completed(report, root)  # new or replaced games: the event that triggers ``retrain``
     c = report["counts"]
-    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d quarantined, %d failed, %d repaired, %d duplicate", bid,
-                c["ingested"], c["replaced"], c["unchanged"], c["quarantined"], c["failed"], c["repaired"], c["duplicate"])
+    logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d kept (new version rejected), %d quarantined, "
+                "%d failed, %d repaired, %d duplicate", bid, c["ingested"], c["replaced"], c["unchanged"], c["kept"],
+                c["quarantined"], c["failed"], c["repaired"], c["duplicate"])
     return report
 
 

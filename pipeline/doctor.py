@@ -13,13 +13,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline import integrity, manifest
+from pipeline import integrity, manifest, runlock
 from pipeline.paths import Warehouse
+
+
+#: Kinds of finding that are news, not damage: a stored game whose new version was rejected
+#: (``kept``), a batch an ingest is writing right now (``running``). Only the others make
+#: ``ss2d doctor`` exit 1.
+NOTE_KINDS = ("kept", "running")
 
 
 @dataclass(frozen=True)
 class Finding:
-    kind: str  # missing | damaged | orphaned | dangling
+    kind: str  # missing | damaged | orphaned | dangling | invalid, or a NOTE_KINDS one
     path: str
     detail: str
 
@@ -29,6 +35,11 @@ class Finding:
         except ValueError:
             shown = self.path
         return f"{self.kind}: {shown}: {self.detail}"
+
+
+def problems_of(findings: list[Finding]) -> list[Finding]:
+    """The findings that are damage (not ``NOTE_KINDS``)."""
+    return [f for f in findings if f.kind not in NOTE_KINDS]
 
 
 def _kind_of(problem: str) -> str:
@@ -51,6 +62,22 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                 bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
+            if not r.get("rows"):
+                # stored before a game needed a data row (a header line alone): build-training fails on it
+                out.append(Finding("invalid", who, f"a stored game of {r.get('rows')} rows ([empty_file] a game "
+                                                   f"file holds at least one data row); a re-ingest of batch "
+                                                   f"{r['batch_id']} quarantines it"))
+            if r["status"] == "kept":
+                q = r.get("quarantine_path")
+                if q:
+                    referenced.add(str(q))
+                    referenced.add(str(wh.reason_of(q)))
+                bad = integrity.check(q, "quarantine", None)
+                if bad:
+                    out.append(Finding(_kind_of(bad), str(q), f"rejected new version's copy: {bad} ({who})"))
+                out.append(Finding("kept", who, f"the stored version is kept; the source's new version failed "
+                                                f"validation ([{r.get('reason')}]) and is quarantined at "
+                                                f"{q}: fix or restore the source file"))
         elif r["status"] == "quarantined":
             q = r.get("quarantine_path")
             if q:
@@ -80,16 +107,29 @@ def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
         raise FileNotFoundError(f"no warehouse database at {wh.database}")
     from pipeline import db
 
+    running = runlock.running_batches(wh)
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     try:
         cur = con.execute(f"select * from {manifest.MANIFEST_TABLE} order by batch_id, source_name")
         names = [d[0] for d in cur.description]
         rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        runs = {b: (f, t) for b, f, t in con.execute(
+            f"select batch_id, flow_run_id, started_at from {manifest.RUNS_TABLE} where finished_at is null "
+            f"order by started_at", []).fetchall()} if running else {}
     finally:
         con.close()
     findings, referenced = check_rows(rows, wh, full=full)
+    # a batch an ingest writes now: its fresh outputs have no manifest row yet (the rows follow
+    # them), and its old versions go at the end of the run; neither is judged meanwhile
+    busy = [d for b in running for d in (wh.frames_batch(b), wh.archive_batch(b), wh.quarantine_dir(b))]
+    for b in running:
+        f, t = runs.get(b, (None, None))
+        findings.append(Finding("running", f"batch {b}", "an ingest is writing this batch now"
+                                + (f" (flow run {f}, started {t:%Y-%m-%d %H:%M:%S} UTC)" if f and t else "")
+                                + ": its new outputs are not judged as orphaned; run ss2d doctor again when it "
+                                  "has finished"))
     for p in _files(wh):
-        if str(p) not in referenced:
+        if str(p) not in referenced and not any(d in p.parents for d in busy):
             what = "temporary file of a killed run" if p.name.startswith(".tmp-") else "no manifest row references it"
             findings.append(Finding("orphaned", str(p), what))
     return findings

@@ -40,6 +40,7 @@ from pipeline.batchdir import TooLarge, open_regular, read_regular
 from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
 from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
+from pipeline.manifest import STORED_STATUSES
 from pipeline.problems import Reason
 
 IO_RETRIES = 3
@@ -84,7 +85,7 @@ def outputs_damage(known: dict, warehouse: Warehouse, batch_id: str) -> str | No
     (``integrity.check``: present, regular, the recorded size, magic bytes at both ends), or
     None when they are intact. A quarantine copy in the layout before issue 13 counts as
     damaged, so that a re-ingest moves it."""
-    if known.get("status") == "quarantined" or known.get("reason"):
+    if known.get("status") not in STORED_STATUSES and (known.get("status") == "quarantined" or known.get("reason")):
         q = known.get("quarantine_path")
         if not q or Path(q) != quarantine_paths(warehouse, batch_id, known["source_name"])[0]:
             return "quarantine copy in an old layout"
@@ -208,14 +209,19 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
                                           "kickoff_time", "server_port", "duplicate_of", "message")}
         return done(status="duplicate", sha256=sha, bytes=len(data), **keep)
-    if sha is not None and known.get("sha256") == sha and \
+    if sha is not None and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, name) == sha:
+        # still the version rejected before, its copy in place: the stored version stays kept
+        return done(**_keep_stored(known))
+    # a stored game of 0 rows (an old warehouse stored a header line alone) is judged again
+    rejudge = known is not None and known.get("status") in STORED_STATUSES and not known.get("rows")
+    if sha is not None and known.get("sha256") == sha and not rejudge and \
             (damage := outputs_damage(known | {"source_name": name}, wh, batch_id)) is None:
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
-        keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
-                                          "kickoff_time", "server_port", "reason", "message", "parquet_path",
-                                          "parquet_bytes", "parquet_crc32", "mcap_path", "mcap_bytes", "mcap_crc32",
-                                          "mcap_messages", "quarantine_path")}
+        keep = {k: known.get(k) for k in KEEP_FIELDS + ("reason", "message", "quarantine_path")}
         status = "quarantined" if known.get("status") == "quarantined" else "unchanged"
+        if known.get("status") == "kept":
+            # back to the stored version: the rejected copy is no longer referenced (the sweep removes it)
+            keep.update(reason=None, message=None, quarantine_path=None)
         return done(status=status, sha256=sha, bytes=len(data), **keep)
 
     gf = read_game_bytes(data, str(p))
@@ -235,6 +241,11 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     try:
         if gf.ok:
             out.update(_write_outputs(gf, md, wh, batch_id, flow_run_id, options))
+        elif _new_version_of_stored(known, sha):
+            # a damaged new version of a stored game: quarantined beside it, the stored one stays
+            q = _quarantine(data, gf, md, wh, batch_id, name, flow_run_id)
+            return done(**_keep_stored(known, q["quarantine_path"], md["reason"], md["message"]),
+                        bytes_out=q["bytes_out"])
         else:
             out.update(_quarantine(data, gf, md, wh, batch_id, name, flow_run_id))
             out["game_id"] = md["game_id"] if md["sha256"] else None
@@ -242,6 +253,48 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         return done(status="failed", reason=Reason.IO_ERROR.value,
                     message=f"{p}: [io_error] cannot write outputs: {exc}", sha256=None)
     return done(status=status)
+
+
+#: What a row keeps of a stored version it does not change (with sha256 and bytes).
+KEEP_FIELDS = ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum", "kickoff_time", "server_port",
+               "parquet_path", "parquet_bytes", "parquet_crc32", "mcap_path", "mcap_bytes", "mcap_crc32",
+               "mcap_messages")
+KEPT_PREFIX = "kept the stored version"
+
+
+def _new_version_of_stored(known: dict | None, sha: str) -> bool:
+    """Whether bytes of sha256 ``sha`` are another version of the game ``known`` stores (with
+    rows: a stored game of 0 rows is no version worth keeping)."""
+    return bool(known and known.get("status") in STORED_STATUSES and known.get("sha256")
+                and known["sha256"] != sha and known.get("rows"))
+
+
+def _keep_stored(known: dict, quarantine_path: str | None = None, reason: str | None = None,
+                 message: str | None = None) -> dict:
+    """The row of a stored file whose new version was rejected: the stored version's fields, status
+    ``kept``, the rejected copy's path, its reason, and a message that says what was kept."""
+    if quarantine_path is None:  # the same rejected version as before
+        quarantine_path, reason, message = known["quarantine_path"], known["reason"], known["message"]
+    else:
+        message = (f"{KEPT_PREFIX} (sha256 {known['sha256'][:16]}..., {known['rows']} rows); the new version was "
+                   f"quarantined: {message}")
+    return {**{k: known.get(k) for k in KEEP_FIELDS}, "status": "kept", "sha256": known["sha256"],
+            "bytes": known.get("bytes"), "quarantine_path": quarantine_path, "reason": reason, "message": message}
+
+
+def _rejected_sha(known: dict, wh: Warehouse, batch_id: str, name: str) -> str | None:
+    """The sha256 of the rejected version a ``kept`` row's quarantine copy holds (from its reason
+    file), when the copy is in place; else None (the file is judged again)."""
+    q = known.get("quarantine_path")
+    if not q or Path(q) != quarantine_paths(wh, batch_id, name)[0]:
+        return None
+    try:
+        reason = json.loads(wh.reason_of(q).read_text())
+    except (OSError, ValueError):
+        return None
+    if integrity.check(q, "quarantine", reason.get("bytes")) is not None:
+        return None
+    return reason.get("sha256")
 
 
 def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: list[dict | None], **kw) -> list[dict]:
@@ -325,16 +378,22 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
           "message": problem.message, "problems": [problem.to_dict()]}
     out = {"status": "quarantined", "sha256": sha, "bytes": exc.size, "game_id": game_id_for(sha), "layout": None,
            "rows": 0, "reason": Reason.TOO_LARGE.value, "message": problem.message}
-    damage = None
-    if known and known.get("sha256") == sha and known.get("status") == "quarantined":
-        damage = outputs_damage(known | {"source_name": p.name}, wh, batch_id)
-        if damage is None:
-            return out | {"quarantine_path": known["quarantine_path"]}
-        out["repaired"] = damage
 
     def copy(tmp: Path) -> None:
         with open(tmp, "wb") as dst:
             for chunk in chunks():
                 dst.write(chunk)
 
+    # a new version of a stored game: quarantined beside it, the stored one stays (as in ingest_file)
+    if known and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, p.name) == sha:
+        return _keep_stored(known)
+    if _new_version_of_stored(known, sha):
+        q = _write_quarantine(copy, exc.size, md, wh, batch_id, p.name, flow_run_id)
+        return _keep_stored(known, q["quarantine_path"], out["reason"], out["message"]) | {"bytes_out": q["bytes_out"]}
+    damage = None
+    if known and known.get("sha256") == sha and known.get("status") == "quarantined":
+        damage = outputs_damage(known | {"source_name": p.name}, wh, batch_id)
+        if damage is None:
+            return out | {"quarantine_path": known["quarantine_path"]}
+        out["repaired"] = damage
     return out | _write_quarantine(copy, exc.size, md, wh, batch_id, p.name, flow_run_id)

@@ -18,11 +18,14 @@ MANIFEST_COLUMNS = tables.MANIFEST.columns
 MANIFEST_TABLE = tables.MANIFEST.name
 #: ``repaired``: same bytes as before, but an output was missing or damaged and was rewritten.
 #: ``duplicate``: the same content (sha256) as a file stored before (``duplicate_of``); not stored again.
-STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
+#: ``kept``: the file's new version failed validation, so the stored version stays (its sha256, rows
+#: and outputs); the rejected bytes are quarantined beside it (``quarantine_path``, ``reason``,
+#: ``message``). A stored game is replaced only by a version that passes validation.
+STATUSES = ("ingested", "unchanged", "replaced", "repaired", "kept", "quarantined", "duplicate")
 #: The statuses of a file whose game is in the lake (``sql/staging/stg_games.sql`` lists the same).
-STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
-#: the stored statuses of a run that wrote the file's outputs (not ``unchanged``)
-WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s != "unchanged")
+STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired", "kept")
+#: the stored statuses of a run that wrote the file's outputs (not ``unchanged``, not ``kept``)
+WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s not in ("unchanged", "kept"))
 MANIFEST_KEY = tables.MANIFEST.key
 
 
@@ -242,7 +245,7 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
     c = report["counts"]
     values = {"finished_at": now, "files_seen": report["files_seen"],
               **{s: c.get(s, 0) for s in ("ingested", "unchanged", "replaced", "quarantined", "failed", "repaired",
-                                          "duplicate")},
+                                          "duplicate", "kept")},
               "skipped": len(report.get("skipped") or []), "rows": report["rows"], "bytes_in": report["bytes_in"],
               "bytes_out": report["bytes_out"], "wall_s": report["wall_s"],
               "report_json": json.dumps(report, default=str)}

@@ -51,6 +51,9 @@ LEGACY_REASON_SUFFIX = ".reason.json"
 #: Longest file name (bytes) of common file systems (ext4, xfs, btrfs, tmpfs).
 NAME_MAX = 255
 DATABASE_FILE = "ss2d.duckdb"
+#: One lock file per batch that a running ingest holds (``pipeline.runlock``), so that ``ss2d
+#: doctor`` knows a run is writing the batch's outputs (the kernel lets go of it when the run dies).
+INGEST_LOCK = ".ingest-locks/{batch_id}.lock"
 SNAPSHOTS_DIR = "snapshots"
 SNAPSHOT_DIR = SNAPSHOTS_DIR + "/{snapshot_id}"
 MODELS_DIR = "models"
@@ -139,6 +142,14 @@ class Warehouse:
     @property
     def frames(self) -> Path:
         return self.root / FRAMES_DIR
+
+    def ingest_lock(self, batch_id: str) -> Path:
+        check_id("batch id", batch_id)
+        return self.root / INGEST_LOCK.format(batch_id=batch_id)
+
+    @property
+    def ingest_locks(self) -> Path:
+        return self.root / Path(INGEST_LOCK).parent
 
     def frames_batch(self, batch_id: str) -> Path:
         """The partitions of one batch."""

@@ -110,6 +110,7 @@ INGEST_RUNS = Table("ingest_runs", (
     ("bytes_out", "bigint"),
     ("wall_s", "double"),
     ("report_json", "varchar"),
+    ("kept", "integer"),  # stored games whose new version failed validation: the stored one kept
 ), key=("flow_run_id",), writer="pipeline.manifest",
     doc="one row per ingest flow run (finished_at NULL while it runs or when it was killed), its counts and report")
 

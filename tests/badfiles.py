@@ -41,6 +41,7 @@ BAD_FILES = {
     Reason.EMPTY_FILE: (lambda d: b"", None, None),
     Reason.NOT_TEXT: (lambda d: gzip.compress(d[:5000]), None, None),
     Reason.UNKNOWN_LAYOUT: (lambda d: b"1,2,3,4\n5,6,7,8\n", 1, None),
+    Reason.LINE_ENDINGS: (lambda d: d.replace(b"\n", b"\r"), 1, None),
     Reason.WRONG_FIELD_COUNT: (lambda d: drop_field(d, 50, 20), 50, None),
     Reason.NON_NUMERIC: (lambda d: set_field(d, 10, 20, b"abc"), 10, "n_tm2_vx"),
     Reason.TRUNCATED_LAST_ROW: (truncate_last_row, 400, None),

@@ -76,6 +76,7 @@ def bad_files() -> dict[str, tuple[Reason, bytes]]:
         "duplicate_cycles": (Reason.CYCLE_ORDER, _join(dup)),
         "count_out_of_range": (Reason.COUNT_OUT_OF_RANGE, _join(_set(L, 80, TM9 + 2, "45"))),
         "out_of_domain": (Reason.OUT_OF_DOMAIN, _join(_set(L, 90, NOISY_BALL_X, "500"))),
+        "cr_line_endings": (Reason.LINE_ENDINGS, g.replace(b"\n", b"\r")),
     }
     return {f"2026-12-12-11-00-{i:02d}_9_E7{i:03d}_{k}.csv": v for i, (k, v) in enumerate(cases.items())}
 

@@ -1,7 +1,9 @@
 """``ss2d doctor``: check a warehouse against its manifest (see ``pipeline.doctor``).
 
-One line per problem (``missing``, ``damaged``, ``orphaned``, ``dangling``), exit 1 when there
-is any, 0 when the warehouse is sound, 2 when there is no warehouse to check.
+One line per problem (``missing``, ``damaged``, ``orphaned``, ``dangling``, ``invalid``), exit 1
+when there is any, 0 when the warehouse is sound, 2 when there is no warehouse to check. Notes
+(``kept``: a stored game's new version was rejected; ``running``: an ingest writes a batch now,
+whose fresh outputs are then not judged) are printed too, and leave the exit code alone.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import sys
 
 
 def run(args) -> int:
-    from pipeline.doctor import check_warehouse
+    from pipeline.doctor import check_warehouse, problems_of
     from pipeline.paths import Warehouse
 
     wh = Warehouse.at(args.warehouse)
@@ -21,8 +23,13 @@ def run(args) -> int:
         return 2
     for f in findings:
         print(f.line(wh.root))
-    if findings:
-        print(f"ss2d doctor: {len(findings)} problems in {wh.root}; `ss2d ingest` of a batch repairs its "
+    problems = problems_of(findings)
+    running = [f for f in findings if f.kind == "running"]
+    if running:
+        print(f"ss2d doctor: an ingest is running ({', '.join(f.path for f in running)}): its fresh outputs are "
+              f"not orphans; check again when it has finished", file=sys.stderr)
+    if problems:
+        print(f"ss2d doctor: {len(problems)} problems in {wh.root}; `ss2d ingest` of a batch repairs its "
               f"damaged or missing outputs and removes its orphans", file=sys.stderr)
         return 1
     print(f"ss2d doctor: {wh.root} matches its manifest", file=sys.stderr)

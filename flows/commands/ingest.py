@@ -90,6 +90,8 @@ def run(args) -> int:
         report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                         **opts.parameters())
     _print(report, as_json=args.json)
+    for w in report.get("warnings") or []:
+        print(f"ss2d ingest: warning: {w}", file=sys.stderr)
     return 1 if report["counts"]["failed"] else 0
 
 

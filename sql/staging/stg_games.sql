@@ -27,7 +27,7 @@ final as (
         flow_run_id::varchar as flow_run_id,
         updated_at::timestamp as updated_at
     from manifest
-    where status in ('ingested', 'unchanged', 'replaced', 'repaired')  -- manifest.STORED_STATUSES
+    where status in ('ingested', 'unchanged', 'replaced', 'repaired', 'kept')  -- manifest.STORED_STATUSES
         and game_id is not null
 
 )
