@@ -43,7 +43,7 @@ from prefect.runtime import flow_run as runtime_flow_run
 from flows.events import ingest_completed
 from pipeline import archive, db, manifest, runlock
 from pipeline.atomic import remove_stale_temporaries
-from pipeline.batchdir import scan_batch
+from pipeline.batchdir import escaped, scan_batch
 from pipeline.errors import UsageError
 from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.ingest_worker import cpu_seconds, ingest_files, sweep_batch, worker_error_row
@@ -136,7 +136,7 @@ def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: 
         listed, skipped = scan_batch(batch_dir)
         files = [str(p) for p in listed]
         # a batch moved to this directory: the old directory's files it lacks leave the batch
-        dropped = manifest.drop_missing(con, batch_id, [Path(f).name for f in files]) if moved_from else []
+        dropped = manifest.drop_missing(con, batch_id, [escaped(Path(f).name) for f in files]) if moved_from else []
         known = manifest.read_batch(con, batch_id)
         interrupted = manifest.unfinished_runs(con, batch_id, exclude=flow_run_id)
         manifest.start_run(con, flow_run_id, batch_id, str(batch_dir))
@@ -218,7 +218,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         last_flush = time.monotonic()
 
     try:
-        names = [Path(f).name for f in files]
+        names = [escaped(Path(f).name) for f in files]  # as the manifest records them
         # a known duplicate whose stored copy is gone is processed again in full
         with closing(db.connect(wh)) as con:
             known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not

@@ -27,6 +27,33 @@ SKIP_REASONS = {
 }
 
 
+def escaped(text: str) -> str:
+    """``text`` (a file name or path as the OS gave it) in the form the warehouse records: itself
+    when it is valid UTF-8, else its bytes with each one that is not UTF-8 written ``\\xNN``
+    (``backslashreplace``). A name that is not UTF-8 (``bad\\xffutf8.csv``) cannot be stored
+    in the manifest, a report or a Prefect artifact; its file is quarantined (``bad_name``) under
+    the escaped name. The one place this form is declared.
+
+    >>> escaped("a.csv"), escaped(os.fsdecode(b"bad\\xffutf8.csv"))
+    ('a.csv', 'bad\\\\xffutf8.csv')
+    """
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        return os.fsencode(text).decode("utf-8", "backslashreplace")
+
+
+def utf8_problem(name: str) -> str | None:
+    """Why file name ``name`` is not valid UTF-8 (the first bad byte and its offset), or None."""
+    try:
+        os.fsencode(name).decode("utf-8")
+        return None
+    except UnicodeDecodeError as exc:
+        return (f"the file name is not valid UTF-8 (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+                f"recorded as {escaped(name)!r}: rename the file to a UTF-8 name")
+
+
 @dataclass(frozen=True)
 class Skipped:
     name: str
@@ -49,29 +76,30 @@ def scan_batch(batch_dir: str | Path) -> tuple[list[Path], list[Skipped]]:
         entries = sorted(it, key=lambda e: e.name)
     for e in entries:
         path = Path(root) / e.name
+        shown = escaped(e.name)
         if e.name.startswith("."):
-            skipped.append(Skipped(e.name, "hidden", "hidden entry"))
+            skipped.append(Skipped(shown, "hidden", "hidden entry"))
             continue
         try:
             st = os.lstat(path)
         except OSError as exc:
-            skipped.append(Skipped(e.name, "not_regular", f"cannot stat: {exc}"))
+            skipped.append(Skipped(shown, "not_regular", f"cannot stat: {escaped(str(exc))}"))
             continue
         if stat.S_ISLNK(st.st_mode):
             target = os.path.realpath(path)
             if not os.path.exists(target):
-                skipped.append(Skipped(e.name, "dangling_symlink", f"points to {os.readlink(path)}, which does not exist"))
+                skipped.append(Skipped(shown, "dangling_symlink", f"points to {escaped(os.readlink(path))}, which does not exist"))
             elif not _inside(target, root):
-                skipped.append(Skipped(e.name, "symlink_outside", f"points to {target}, outside the batch directory"))
+                skipped.append(Skipped(shown, "symlink_outside", f"points to {escaped(target)}, outside the batch directory"))
             else:
-                skipped.append(Skipped(e.name, "symlink", f"points to {target}"))
+                skipped.append(Skipped(shown, "symlink", f"points to {escaped(target)}"))
         elif stat.S_ISDIR(st.st_mode):
-            skipped.append(Skipped(e.name, "directory", "sub-folder"))
+            skipped.append(Skipped(shown, "directory", "sub-folder"))
         elif stat.S_ISREG(st.st_mode):
             files.append(path)
         else:
             kind = "fifo" if stat.S_ISFIFO(st.st_mode) else "socket" if stat.S_ISSOCK(st.st_mode) else "device"
-            skipped.append(Skipped(e.name, "not_regular", kind))
+            skipped.append(Skipped(shown, "not_regular", kind))
     return files, skipped
 
 

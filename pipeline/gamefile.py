@@ -195,12 +195,14 @@ def check_bytes(data: bytes, source: str) -> tuple[bytes, Layout | None, Report]
     return data, layout, report
 
 
-def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False) -> GameFile:
-    """Check, sniff, parse and validate one file's bytes."""
+def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False, bad_name: str | None = None) -> GameFile:
+    """Check, sniff, parse and validate one file's bytes. ``bad_name``: what is wrong with the
+    file's name that ``source`` cannot show (a name that is not UTF-8, given escaped:
+    ``pipeline.batchdir.utf8_problem``)."""
     sha = hashlib.sha256(data).hexdigest()
     size = len(data)
     info = parse_name(source)
-    bad_name = name_problem(source)
+    bad_name = bad_name or name_problem(source)
     if bad_name is not None:
         report = Report(source)
         report.add(make_problem(Reason.BAD_NAME, source, bad_name, value=Path(source).name))

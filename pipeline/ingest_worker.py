@@ -36,7 +36,7 @@ from pathlib import Path
 
 from pipeline import archive, integrity, lake, schema
 from pipeline.atomic import TMP_MARK, atomic_path, write_bytes_atomic
-from pipeline.batchdir import TooLarge, open_regular, read_regular
+from pipeline.batchdir import TooLarge, escaped, open_regular, read_regular, utf8_problem
 from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
 from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
@@ -176,8 +176,9 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
     t0, c0 = time.perf_counter(), cpu_seconds()
     wh = Warehouse.at(warehouse_root)
     p = Path(path)
-    name = p.name
-    out: dict = {"batch_id": batch_id, "source_name": name, "source_path": str(p), "flow_run_id": flow_run_id,
+    # what the manifest, the report and every message call the file: escaped when not UTF-8
+    name, source = escaped(p.name), escaped(str(p))
+    out: dict = {"batch_id": batch_id, "source_name": name, "source_path": source, "flow_run_id": flow_run_id,
                  "parquet_path": None, "parquet_bytes": None, "parquet_crc32": None, "mcap_path": None,
                  "mcap_bytes": None, "mcap_crc32": None, "mcap_messages": None, "quarantine_path": None,
                  "duplicate_of": None, "bytes_out": 0, "io_tries": 1}
@@ -194,10 +195,10 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
             return done(**_quarantine_too_large(p, exc, known, wh, batch_id, flow_run_id))
         except OSError as err:
             return done(status="failed", reason=Reason.IO_ERROR.value, sha256=None, bytes=exc.size,
-                        message=f"{p}: [io_error] cannot quarantine a too large file: {err}")
+                        message=f"{source}: [io_error] cannot quarantine a too large file: {escaped(str(err))}")
     except OSError as exc:
         return done(status="failed", reason=Reason.IO_ERROR.value, io_tries=IO_RETRIES,
-                    message=f"{p}: [io_error] cannot read after {IO_RETRIES} tries: {exc}", sha256=None,
+                    message=f"{source}: [io_error] cannot read after {IO_RETRIES} tries: {escaped(str(exc))}", sha256=None,
                     bytes=None, rows=None)
     out["io_tries"] = tries
     # the hash decides "unchanged" only when the manifest knows the file; otherwise the
@@ -224,7 +225,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
             keep.update(reason=None, message=None, quarantine_path=None)
         return done(status=status, sha256=sha, bytes=len(data), **keep)
 
-    gf = read_game_bytes(data, str(p))
+    gf = read_game_bytes(data, source, bad_name=utf8_problem(p.name))
     md = gf.metadata()
     for k in ("game_id", "sha256", "bytes", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
               "kickoff_time", "server_port", "reason", "message"):
@@ -251,7 +252,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
             out["game_id"] = md["game_id"] if md["sha256"] else None
     except OSError as exc:
         return done(status="failed", reason=Reason.IO_ERROR.value,
-                    message=f"{p}: [io_error] cannot write outputs: {exc}", sha256=None)
+                    message=f"{source}: [io_error] cannot write outputs: {escaped(str(exc))}", sha256=None)
     return done(status=status)
 
 
@@ -306,7 +307,7 @@ def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: l
         try:
             out.append(ingest_file(path, batch_id, warehouse_root, known, **kw))
         except Exception as exc:  # noqa: BLE001 - reported in the file's manifest row
-            out.append(worker_error_row(batch_id, Path(path).name, exc, kw.get("flow_run_id")))
+            out.append(worker_error_row(batch_id, escaped(Path(path).name), exc, kw.get("flow_run_id")))
     return out
 
 
@@ -371,7 +372,7 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
     for chunk in chunks():
         h.update(chunk)
     sha = h.hexdigest()
-    problem = make_problem(Reason.TOO_LARGE, str(p), f"file is {exc.size:,} bytes, over the cap of {exc.cap:,} "
+    problem = make_problem(Reason.TOO_LARGE, escaped(str(p)), f"file is {exc.size:,} bytes, over the cap of {exc.cap:,} "
                                                       f"(a real game is ~10 MB; raise it with --max-file-mb)",
                            value=exc.size)
     md = {"sha256": sha, "bytes": exc.size, "layout": None, "reason": Reason.TOO_LARGE.value,
@@ -385,15 +386,15 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
                 dst.write(chunk)
 
     # a new version of a stored game: quarantined beside it, the stored one stays (as in ingest_file)
-    if known and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, p.name) == sha:
+    if known and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, escaped(p.name)) == sha:
         return _keep_stored(known)
     if _new_version_of_stored(known, sha):
-        q = _write_quarantine(copy, exc.size, md, wh, batch_id, p.name, flow_run_id)
+        q = _write_quarantine(copy, exc.size, md, wh, batch_id, escaped(p.name), flow_run_id)
         return _keep_stored(known, q["quarantine_path"], out["reason"], out["message"]) | {"bytes_out": q["bytes_out"]}
     damage = None
     if known and known.get("sha256") == sha and known.get("status") == "quarantined":
-        damage = outputs_damage(known | {"source_name": p.name}, wh, batch_id)
+        damage = outputs_damage(known | {"source_name": escaped(p.name)}, wh, batch_id)
         if damage is None:
             return out | {"quarantine_path": known["quarantine_path"]}
         out["repaired"] = damage
-    return out | _write_quarantine(copy, exc.size, md, wh, batch_id, p.name, flow_run_id)
+    return out | _write_quarantine(copy, exc.size, md, wh, batch_id, escaped(p.name), flow_run_id)

@@ -152,6 +152,8 @@ def row_problem(row: dict) -> str | None:
                 return f"column {name} ({base}, {lo}..{hi}) cannot hold {v!r}"
         elif base == "varchar" and not isinstance(v, str):
             return f"column {name} (varchar) cannot hold {type(v).__name__} {v!r}"
+        elif base == "varchar" and not _utf8(v):
+            return f"column {name} (varchar) cannot hold text that is not UTF-8: {_escaped(v)!r}"
         elif base == "timestamp" and not isinstance(v, dt.datetime):
             try:
                 dt.datetime.fromisoformat(str(v))
@@ -160,12 +162,27 @@ def row_problem(row: dict) -> str | None:
     return None
 
 
+def _utf8(v: str) -> bool:
+    try:
+        v.encode("utf-8")
+        return True
+    except UnicodeEncodeError:
+        return False
+
+
+def _escaped(v):
+    from pipeline.batchdir import escaped
+
+    return escaped(v) if isinstance(v, str) else v
+
+
 def failed_row(row: dict, problem: str) -> dict:
     """The row stored for a file whose own row could not be: ``failed``, no sha256 (the next
-    run tries the file again), the problem in the message."""
-    return {"batch_id": row.get("batch_id"), "source_name": row.get("source_name"), "status": "failed",
+    run tries the file again), the problem in the message (names escaped where not UTF-8)."""
+    name = _escaped(row.get("source_name"))
+    return {"batch_id": _escaped(row.get("batch_id")), "source_name": name, "status": "failed",
             "reason": None, "flow_run_id": row.get("flow_run_id") if isinstance(row.get("flow_run_id"), str) else None,
-            "message": f"{row.get('source_name')}: manifest row rejected: {problem}"}
+            "message": f"{name}: manifest row rejected: {problem}"}
 
 
 def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> list[dict]:
