@@ -415,12 +415,12 @@ def format_report(report: dict) -> str:
     c = report["counts"]
     lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
              f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
-             "| files seen | ingested | replaced | unchanged | kept | quarantined | failed | repaired | duplicate "
+             "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | kept "
              "| skipped |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | {c.get('kept', 0)} | "
+             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
              f"{c['quarantined']} | {c['failed']} | {c.get('repaired', 0)} | {c.get('duplicate', 0)} | "
-             f"{len(report.get('skipped') or [])} |", "",
+             f"{c.get('kept', 0)} | {len(report.get('skipped') or [])} |", "",
              "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "

@@ -32,7 +32,8 @@ def run(args) -> int:
         print(f"ss2d doctor: {len(problems)} problems in {wh.root}; `ss2d ingest` of a batch repairs its "
               f"damaged or missing outputs and removes its orphans", file=sys.stderr)
         return 1
-    print(f"ss2d doctor: {wh.root} matches its manifest", file=sys.stderr)
+    print(f"ss2d doctor: {wh.root} matches its manifest" + (", apart from what the running ingest writes"
+                                                            if running else ""), file=sys.stderr)
     return 0
 
 
