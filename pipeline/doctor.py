@@ -6,6 +6,11 @@ quarantined file's copy is present with the input's size and sha256, next to its
 duplicate's stored copy is still stored. Then every file under ``lake/``, ``archive/`` and
 ``quarantine/`` that no row references is orphaned (temporaries of a killed run included).
 A re-ingest of the batch repairs what is damaged or missing and removes the orphans.
+
+A stored game of 0 rows (stored before a game needed a data row) is ``invalid``. Two findings are
+notes, not damage (``NOTE_KINDS``): ``kept``, a stored game whose new version failed validation
+and sits in the quarantine beside it; ``running``, a batch an ingest writes now
+(``pipeline.runlock``), whose files are then not judged as orphaned.
 """
 
 from __future__ import annotations

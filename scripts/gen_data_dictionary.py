@@ -52,8 +52,10 @@ NOTES = {
     "server_port": ("", "rcssserver port, from the file name"),
     "status": ("", " | ".join(manifest.ALL_STATUSES) + "; the lake holds the game for "
                + ", ".join(manifest.STORED_STATUSES) + " (repaired: an output was missing or damaged and was "
-               "rewritten; duplicate: the same sha256 as a stored file, not stored again)"),
-    "reason": ("", "why a file was quarantined (`pipeline/problems.py` reason codes, e.g. bad_name, too_large)"),
+               "rewritten; kept: the file's new version failed validation and is quarantined, the stored version "
+               "stays; duplicate: the same sha256 as a stored file, not stored again)"),
+    "reason": ("", "why a file (for status kept: its rejected new version) was quarantined (`pipeline/problems.py` "
+                   "reason codes, e.g. bad_name, too_large)"),
     "message": ("", "the validator's message"),
     "parquet_path": ("", "lake partition file"), "parquet_bytes": ("bytes", "size of the partition file"),
     "parquet_crc32": ("", "CRC-32 of the partition file (checked by `ss2d doctor`)"),
