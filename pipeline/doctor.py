@@ -67,7 +67,7 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                 bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
-            if not r.get("rows"):
+            if r.get("rows") == 0:
                 # stored before a game needed a data row (a header line alone): build-training fails on it
                 out.append(Finding("invalid", who, f"a stored game of {r.get('rows')} rows ([empty_file] a game "
                                                    f"file holds at least one data row); a re-ingest of batch "
@@ -80,9 +80,10 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                 bad = integrity.check(q, "quarantine", None)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(q), f"rejected new version's copy: {bad} ({who})"))
+                shown = Path(q).relative_to(wh.root) if q and Path(q).is_relative_to(wh.root) else q
                 out.append(Finding("kept", who, f"the stored version is kept; the source's new version failed "
                                                 f"validation ([{r.get('reason')}]) and is quarantined at "
-                                                f"{q}: fix or restore the source file"))
+                                                f"{shown}: fix or restore the source file"))
         elif r["status"] == "quarantined":
             q = r.get("quarantine_path")
             if q:

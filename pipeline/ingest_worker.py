@@ -214,7 +214,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         # still the version rejected before, its copy in place: the stored version stays kept
         return done(**_keep_stored(known))
     # a stored game of 0 rows (an old warehouse stored a header line alone) is judged again
-    rejudge = known is not None and known.get("status") in STORED_STATUSES and not known.get("rows")
+    rejudge = known is not None and known.get("status") in STORED_STATUSES and known.get("rows") == 0
     if sha is not None and known.get("sha256") == sha and not rejudge and \
             (damage := outputs_damage(known | {"source_name": name}, wh, batch_id)) is None:
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
@@ -267,7 +267,7 @@ def _new_version_of_stored(known: dict | None, sha: str) -> bool:
     """Whether bytes of sha256 ``sha`` are another version of the game ``known`` stores (with
     rows: a stored game of 0 rows is no version worth keeping)."""
     return bool(known and known.get("status") in STORED_STATUSES and known.get("sha256")
-                and known["sha256"] != sha and known.get("rows"))
+                and known["sha256"] != sha and known.get("rows") != 0)
 
 
 def _keep_stored(known: dict, quarantine_path: str | None = None, reason: str | None = None,
