@@ -18,11 +18,14 @@ MANIFEST_COLUMNS = tables.MANIFEST.columns
 MANIFEST_TABLE = tables.MANIFEST.name
 #: ``repaired``: same bytes as before, but an output was missing or damaged and was rewritten.
 #: ``duplicate``: the same content (sha256) as a file stored before (``duplicate_of``); not stored again.
-STATUSES = ("ingested", "unchanged", "replaced", "repaired", "quarantined", "duplicate")
+#: ``kept``: the file's new version failed validation, so the stored version stays (its sha256, rows
+#: and outputs); the rejected bytes are quarantined beside it (``quarantine_path``, ``reason``,
+#: ``message``). A stored game is replaced only by a version that passes validation.
+STATUSES = ("ingested", "unchanged", "replaced", "repaired", "kept", "quarantined", "duplicate")
 #: The statuses of a file whose game is in the lake (``sql/staging/stg_games.sql`` lists the same).
-STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired")
-#: the stored statuses of a run that wrote the file's outputs (not ``unchanged``)
-WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s != "unchanged")
+STORED_STATUSES = ("ingested", "unchanged", "replaced", "repaired", "kept")
+#: the stored statuses of a run that wrote the file's outputs (not ``unchanged``, not ``kept``)
+WRITTEN_STATUSES = tuple(s for s in STORED_STATUSES if s not in ("unchanged", "kept"))
 MANIFEST_KEY = tables.MANIFEST.key
 
 
@@ -149,6 +152,8 @@ def row_problem(row: dict) -> str | None:
                 return f"column {name} ({base}, {lo}..{hi}) cannot hold {v!r}"
         elif base == "varchar" and not isinstance(v, str):
             return f"column {name} (varchar) cannot hold {type(v).__name__} {v!r}"
+        elif base == "varchar" and not _utf8(v):
+            return f"column {name} (varchar) cannot hold text that is not UTF-8: {_escaped(v)!r}"
         elif base == "timestamp" and not isinstance(v, dt.datetime):
             try:
                 dt.datetime.fromisoformat(str(v))
@@ -157,12 +162,27 @@ def row_problem(row: dict) -> str | None:
     return None
 
 
+def _utf8(v: str) -> bool:
+    try:
+        v.encode("utf-8")
+        return True
+    except UnicodeEncodeError:
+        return False
+
+
+def _escaped(v):
+    from pipeline.batchdir import escaped
+
+    return escaped(v) if isinstance(v, str) else v
+
+
 def failed_row(row: dict, problem: str) -> dict:
     """The row stored for a file whose own row could not be: ``failed``, no sha256 (the next
-    run tries the file again), the problem in the message."""
-    return {"batch_id": row.get("batch_id"), "source_name": row.get("source_name"), "status": "failed",
+    run tries the file again), the problem in the message (names escaped where not UTF-8)."""
+    name = _escaped(row.get("source_name"))
+    return {"batch_id": _escaped(row.get("batch_id")), "source_name": name, "status": "failed",
             "reason": None, "flow_run_id": row.get("flow_run_id") if isinstance(row.get("flow_run_id"), str) else None,
-            "message": f"{row.get('source_name')}: manifest row rejected: {problem}"}
+            "message": f"{name}: manifest row rejected: {problem}"}
 
 
 def upsert(con, rows: list[dict], *, now: dt.datetime | None = None) -> list[dict]:
@@ -242,7 +262,7 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
     c = report["counts"]
     values = {"finished_at": now, "files_seen": report["files_seen"],
               **{s: c.get(s, 0) for s in ("ingested", "unchanged", "replaced", "quarantined", "failed", "repaired",
-                                          "duplicate")},
+                                          "duplicate", "kept")},
               "skipped": len(report.get("skipped") or []), "rows": report["rows"], "bytes_in": report["bytes_in"],
               "bytes_out": report["bytes_out"], "wall_s": report["wall_s"],
               "report_json": json.dumps(report, default=str)}
