@@ -16,7 +16,8 @@ from prefect.artifacts import create_markdown_artifact
 
 from pipeline import warehouse as W
 from pipeline.snapshot_build import build_snapshot
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
+from pipeline.paths import Warehouse
+from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, check_batch_ids
 from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, SplitSpec
 
 
@@ -55,6 +56,8 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
     spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
                      validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),
                      validation_games=tuple(validation_games), test_games=tuple(test_games))
+    # an unknown batch id fails the run here, in one line, before the warehouse is touched
+    check_batch_ids(Warehouse.at(warehouse_root), spec, batches)
     if check:
         check_warehouse(warehouse_root)
     summary = build(warehouse_root, {"lookbacks": tuple(lookbacks), "split": spec, "unknown": unknown,

@@ -37,7 +37,8 @@ from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_options, plan_build
+from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_batch_ids, check_options, plan_build
+from pipeline.snapshot_plan import content_id as plan_content
 from pipeline.splits import SplitSpec
 from pipeline.sqlfiles import statement
 
@@ -346,6 +347,35 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     return dest
 
 
+def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
+    """The published snapshot of ``plan``'s id when it holds the plan's content (the build is then a
+    no-op), None when there is none to keep (no recorded snapshot of that id, or its folder is
+    gone or damaged: it is built again). A recorded snapshot of that id with another content (an
+    explicit ``snapshot_id`` reused after more games arrived, other parameters) is refused: runs
+    and evaluations name snapshots by id, so an id names one immutable content."""
+    from pipeline.snapshot import open_snapshot
+
+    sid = plan.snapshot_id
+    recorded = con.execute("select n_games, created_at from dim_snapshots where snapshot_id = ?", [sid]).fetchone()
+    dest = wh.snapshot_dir(sid)
+    if recorded is None or not (dest / paths.SNAPSHOT_MANIFEST).is_file():
+        return None
+    try:
+        snap = open_snapshot(dest)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    old = snap.manifest
+    if plan_content(old.parameters, old.games) == plan.content_id:
+        return snap
+    from pipeline.errors import UsageError
+
+    raise UsageError(f"snapshot id {sid!r} already names another snapshot ({len(old.games)} games, built "
+                     f"{old.created_at}; this build would hold {len(plan.games)} games"
+                     f"{'' if old.parameters == plan.parameters else ', other parameters'}); a snapshot id "
+                     "names one immutable content",
+                     fix="pass a new --snapshot-id, or leave it out for the content's own id")
+
+
 def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
                    lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
                    batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
@@ -372,6 +402,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         check_id("snapshot id", snapshot_id, fix="pass a --snapshot-id (snapshot_id=) that matches it")
     options.WORKERS.check(workers, label="workers")
     wh = wh_mod.as_warehouse(warehouse)
+    check_batch_ids(wh, spec, batches, con)  # before the first write (the refresh below)
     own = con is None
     con = con or db.connect(wh, memory_limit=memory_limit)
     t = {}
@@ -382,6 +413,10 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         t["refresh"] = time.perf_counter() - t0
         plan = plan_build(con, wh, lookbacks=lbs, split=spec, unknown=unknown, batches=batches, games=games,
                           snapshot_id=snapshot_id, row_targets=row_targets)
+        same = existing_snapshot(con, wh, plan)
+        if same is not None:  # this content is already published under this id: nothing to do
+            t["total"] = time.perf_counter() - t0
+            return BuildResult(same.path, same.manifest, t, {p.name: p.stat().st_size for p in same.path.iterdir()})
         tmp = wh.root / ".tmp" / BUILD_TMP.format(snapshot_id=plan.snapshot_id, pid=os.getpid())
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)

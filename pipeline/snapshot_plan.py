@@ -38,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import options, schema
+from pipeline.errors import UsageError
 from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
@@ -59,6 +60,14 @@ def default_snapshot_id(parameters: dict, sha256s: list[str], splits: dict[str, 
     key = [parameters, sorted(sha256s)] + ([sorted(splits.items())] if splits else [])
     h = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode())
     return "s" + h.hexdigest()[:12]
+
+
+def content_id(parameters: dict, games) -> str:
+    """The content id of a snapshot's ``parameters`` and games (``GamePlan`` or ``SnapshotGame``:
+    their sha256, game id and split): equal exactly when two snapshots hold the same content.
+    A plan's default snapshot id is this id (``plan_build``)."""
+    games = list(games)
+    return default_snapshot_id(parameters, [g.sha256 or g.game_id for g in games], {g.game_id: g.split for g in games})
 
 
 @dataclass(frozen=True)
@@ -127,6 +136,10 @@ class BuildPlan:
     def n_rows(self) -> int:
         return sum(g.rows for g in self.games)
 
+    @property
+    def content_id(self) -> str:
+        return content_id(self.parameters, self.games)
+
     def games_table(self) -> pa.Table:
         """The games as ``dim_snapshot_games`` rows."""
         games = self.games
@@ -159,6 +172,69 @@ def check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec
     elif isinstance(split, dict):
         split = SplitSpec.from_dict(split)
     return lbs, split
+
+
+def known_batches(wh: Warehouse, con=None) -> list[str]:
+    """The batch ids the warehouse's manifest records (sorted; none without a database). Read
+    through ``con`` or a read-only connection, so that a check made with it writes nothing."""
+    from pipeline import db
+
+    if con is None and not wh.database.exists():
+        return []
+    own = con is None
+    con = con or db.connect(wh, read_only=True, copy_when_busy=True)
+    try:
+        if not con.execute("select count(*) from information_schema.tables where table_name = 'manifest'").fetchone()[0]:
+            return []
+        return sorted(r[0] for r in con.execute("select distinct batch_id from manifest").fetchall())
+    finally:
+        if own:
+            con.close()
+
+
+def _say_known(known) -> str:
+    known = sorted(known)
+    return ", ".join(known[:20]) + (f" ... ({len(known)} in all)" if len(known) > 20 else "") if known else "none"
+
+
+def check_batch_ids(wh: Warehouse, split: SplitSpec, batches=None, con=None) -> None:
+    """Every batch id a split option (``validation_batches``, ``test_batches``) or ``batches``
+    names is one the warehouse knows; else a ``UsageError`` naming the unknown ids and the known
+    ones. A pure read: callers run it before anything is written (a typo must not give a
+    snapshot with no test games)."""
+    asked = {"--batches": list(batches or ()), "--validation-batches": list(split.validation_batches),
+             "--test-batches": list(split.test_batches)}
+    if not any(asked.values()):
+        return
+    known = set(known_batches(wh, con))
+    for option, ids in asked.items():
+        unknown = sorted(set(ids) - known)
+        if unknown:
+            raise UsageError(f"{option}: unknown batch id{'s' if len(unknown) > 1 else ''} "
+                             f"{', '.join(map(repr, unknown))} in {wh.root} (known batches: {_say_known(known)})",
+                             fix="pass batch ids of ingested batches")
+
+
+def check_held_out(split: SplitSpec, chosen: list[dict]) -> None:
+    """A held-out batch or game (of the batch or games method) that has no game among those the
+    snapshot takes would leave its split silently empty: refused, naming it and the known ones."""
+    if split.method == "batch":
+        have, pairs = {g["batch_id"] for g in chosen}, (("--validation-batches", split.validation_batches),
+                                                        ("--test-batches", split.test_batches))
+        what = "batch"
+    elif split.method == "games":
+        have, pairs = {g["game_id"] for g in chosen}, (("--validation-games", split.validation_games),
+                                                       ("--test-games", split.test_games))
+        what = "game"
+    else:
+        return
+    for option, ids in pairs:
+        missing = sorted(set(ids) - have)
+        if missing:
+            raise UsageError(f"{option}: {what} id{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))} "
+                             f"ha{'ve' if len(missing) > 1 else 's'} no stored game in the snapshot's selection "
+                             f"(known {what}s: {_say_known(have)})",
+                             fix=f"pass {what} ids with stored games")
 
 
 def select_games(con, *, batches=None, games=None) -> list[dict]:
@@ -202,6 +278,7 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
     chosen = select_games(con, batches=batches, games=games)
     if not chosen:
         raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
+    check_held_out(split, chosen)
     split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split)
     parameters = {"lookbacks": list(lookbacks), "unknown": unknown, "split": split.to_dict(),
                   "batches": sorted(batches) if batches is not None else None,

@@ -31,14 +31,16 @@ def write_report(result: EvalResult, folder: str | Path, *, title: str | None = 
             "distance": figures.error_vs_distance(result, folder / "error_vs_distance.png"),
             "pos_count": figures.error_vs_pos_count(result, folder / "error_vs_pos_count.png")}
     heat = []
-    pairs = [(m, reference) for m in models] + [(m, "kinematic") for m in models[:1]]
+    # (a reference or the kinematic baseline left out, --no-baselines: no heatmap against it)
+    pairs = [(m, reference) for m in models if reference in result.errors] + \
+            [(m, "kinematic") for m in models[:1] if "kinematic" in result.errors]
     if len(models) >= 2:
         pairs.append((models[0], models[1]))
     for a, b in pairs:
         for scope in ("all", "opp5"):
             p = folder / (re.sub(r"[^A-Za-z0-9_.-]+", "_", f"heatmap_{a}_minus_{b}_{scope}").strip("_") + ".png")
             heat.append((a, b, scope, figures.heatmap_difference(result, a, b, p, scope=scope)))
-    ref = result.metric(reference, "pos_count_ge3")
+    ref = result.metric(reference, "pos_count_ge3") if reference in result.errors else None
     L = [f"# {title or 'Evaluation ' + result.eval_id}", "",
          f"Source: {result.source_kind} `{result.source_id}` (snapshot `{result.snapshot_id}`), split `{result.split}`, "
          f"{len(result.windows)} windows of lookback {result.lookback}, {len(set(result.windows.game_id))} games.", "",

@@ -19,6 +19,16 @@ def _list(v: str | None) -> list[str]:
     return [x for x in (v or "").split(",") if x]
 
 
+def check_split_batches(warehouse, validation_batches, test_batches, batches) -> None:
+    """Every batch id given to a split option (or ``--batches``) is one the warehouse has: one
+    line naming the unknown ids and the known ones, before Prefect starts or anything is written."""
+    from pipeline.snapshot_plan import check_batch_ids
+    from pipeline.splits import SplitSpec
+
+    spec = SplitSpec(method="batch", validation_batches=tuple(validation_batches), test_batches=tuple(test_batches))
+    check_batch_ids(Warehouse.at(warehouse), spec, batches)
+
+
 def run(args) -> int:
     # every check before any work (and before Prefect starts)
     Warehouse.at(args.warehouse).check_root()
@@ -27,6 +37,8 @@ def run(args) -> int:
     for b in _list(args.batches) + _list(args.validation_batches) + _list(args.test_batches):
         check_id("batch id", b)
     check_fractions(args.fractions)
+    check_split_batches(args.warehouse, _list(args.validation_batches), _list(args.test_batches),
+                        _list(args.batches) or None)
     params = dict(lookbacks=list(args.lookbacks), fractions=list(args.fractions), salt=args.salt,
                   validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
                   validation_games=_list(args.validation_games), test_games=_list(args.test_games),

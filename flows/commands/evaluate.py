@@ -58,15 +58,28 @@ def run(args) -> int:
 
 
 def model_methods(reg, refs: list[str]) -> list:
-    """A scored ``Method`` per model reference (run id, prefix, ``champion``, ``latest``)."""
+    """A scored ``Method`` per model reference (run id, prefix, ``champion``, ``latest``), each with
+    a label unique in the evaluation (its rows in ``eval_metrics`` are keyed by it): the reference
+    itself when it is a prefix, else ``model:<last 6 of the run id>``, lengthened to the whole run
+    id where two runs would share one. The same run named twice is refused."""
     from training.evaluate import Method
 
-    out = []
+    loaded, seen = [], {}
     for ref in refs:
         model, cfg = reg.load(ref)
-        name = ref if ref not in ("champion", "latest") else f"{cfg['model']}:{cfg['run_id'][-6:]}"
-        out.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
-                          model, int(cfg["lookback"]), cfg["run_id"]))
+        if cfg["run_id"] in seen:
+            raise UsageError(f"--model {ref!r} and --model {seen[cfg['run_id']]!r} are the same run {cfg['run_id']}",
+                             fix="name each model once")
+        seen[cfg["run_id"]] = ref
+        short = f"{cfg['model']}:{cfg['run_id'][-6:]}"
+        loaded.append((ref if ref not in ("champion", "latest", cfg["run_id"]) else short, model, cfg))
+    labels = [label for label, _, _ in loaded]
+    out = []
+    for label, model, cfg in loaded:
+        if labels.count(label) > 1:
+            label = f"{cfg['model']}:{cfg['run_id']}"
+        out.append(Method(label, "model", model, int(cfg["lookback"]), cfg["run_id"]))
+    assert len({m.name for m in out}) == len(out), [m.name for m in out]
     return out
 
 
