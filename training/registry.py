@@ -4,12 +4,20 @@
 
     models/
       runs/<run_id>/config.json       the full training config (incl. snapshot id)
+      runs/<run_id>/status.json       running | finished | failed | cancelled, the process (pid, host)
       runs/<run_id>/best.pt           best checkpoint (model state + config + snapshot id)
       runs/<run_id>/last.pt           latest state for resuming (model, optimizer, epoch, ...)
       runs/<run_id>/metrics.json      training history and evaluation summary
       runs/<run_id>/model.onnx        ONNX export (when exported)
       champion.json                   {"run_id", "promoted_at", "reason"}
       decisions.jsonl                 every promotion decision (retrain flow, manual)
+
+A run's status (``run_status``): ``running`` while its trainer works (a ``running`` run whose
+process is gone, SIGKILL or a crash of the machine, is shown as ``killed``), ``finished`` when it
+wrote its metrics, ``failed`` when the trainer raised, ``cancelled`` when it was interrupted
+(Ctrl-C, SIGTERM, a cancelled Prefect run). Only a finished run with its ``best.pt`` is a
+*candidate*: ``latest`` and ``champion`` resolve to candidates only, ``promote`` takes only a
+candidate, ``ss2d models list`` offers only candidates (``--all`` shows the others).
 
 Examples
 --------
@@ -24,6 +32,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import socket
 import uuid
 from pathlib import Path
 
@@ -36,6 +45,75 @@ from pipeline.paths import Warehouse, check_id
 
 class UnknownModel(UsageError, LookupError):
     """A model reference (run id, prefix, ``champion``, ``latest``) that names no run."""
+
+
+class DamagedCheckpoint(UsageError):
+    """A checkpoint file that is missing or cannot be read (truncated, not a checkpoint)."""
+
+
+#: a run's statuses; ``killed`` is never written: it is a ``running`` run whose process is gone
+STATUSES = ("running", "finished", "failed", "cancelled", "killed")
+#: the runs that ``latest`` / ``champion`` / ``promote`` may name (with their weights)
+CANDIDATE = "finished"
+STATUS_FILE = "status.json"
+
+
+def _process_start(pid: int) -> float | None:
+    """When process ``pid`` started (seconds since the epoch), None when there is no such process."""
+    try:
+        import psutil
+    except ImportError:  # pragma: no cover - psutil comes with distributed
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            return 0.0
+        return 0.0
+    try:
+        return psutil.Process(pid).create_time()
+    except (psutil.NoSuchProcess, psutil.ZombieProcess):
+        return None
+    except psutil.Error:
+        return 0.0
+
+
+def this_process() -> dict:
+    """The fields that let another process tell whether this one is still running."""
+    return {"pid": os.getpid(), "host": socket.gethostname(), "process_started": _process_start(os.getpid())}
+
+
+def process_gone(rec: dict) -> bool:
+    """Whether the process a status record names is gone: on this host, no process of that pid,
+    or another one started since (a reused pid). A process on another host is not judged."""
+    if rec.get("host") != socket.gethostname() or not rec.get("pid"):
+        return False
+    started = _process_start(int(rec["pid"]))
+    if started is None:
+        return True
+    want = rec.get("process_started")
+    return bool(want) and bool(started) and abs(started - float(want)) > 1.0
+
+
+def _first(exc: BaseException) -> str:
+    """The first sentence of an exception's message, at most 100 characters."""
+    text = (str(exc).splitlines() or [""])[0].split(". ")[0]
+    return text if len(text) <= 100 else text[:97] + "..."
+
+
+def load_checkpoint(path: Path, map_location="cpu") -> dict:
+    """A checkpoint's contents, or one line naming the file when it is missing or damaged."""
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=False)
+    except FileNotFoundError:
+        raise DamagedCheckpoint(f"no checkpoint at {path}", fix="see `ss2d models list` (train the run again)") from None
+    except Exception as exc:  # torch raises OSError, RuntimeError, EOFError, UnpicklingError ... on bad bytes
+        raise DamagedCheckpoint(f"damaged checkpoint {path} ({type(exc).__name__}: {_first(exc)})",
+                                fix="restore the file or train the run again") from None
+    if not isinstance(ck, dict) or "model" not in ck or "config" not in ck:
+        raise DamagedCheckpoint(f"damaged checkpoint {path} (not a training checkpoint)",
+                                fix="restore the file or train the run again")
+    return ck
 
 
 def now() -> str:
@@ -60,23 +138,79 @@ class Registry:
     def run_dir(self, run_id: str) -> Path:
         return self.runs_dir / check_id("run id", run_id)
 
-    def create_run(self, run_id: str, config: dict) -> Path:
+    def create_run(self, run_id: str, config: dict, **status) -> Path:
         d = self.run_dir(run_id)
         d.mkdir(parents=True, exist_ok=True)
+        self.set_status(run_id, "running", started_at=now(), **this_process(), **status)
         _write_json(d / "config.json", config)
         return d
 
-    def runs(self) -> list[dict]:
-        """Every run with its config and metrics (newest last)."""
+    def set_status(self, run_id: str, status: str, **fields) -> dict:
+        """Record a run's status (``STATUSES`` but ``killed``), keeping the fields recorded before."""
+        if status not in STATUSES or status == "killed":
+            raise ValueError(f"a run's recorded status is one of {STATUSES[:-1]}, got {status!r}")
+        path = self.run_dir(run_id) / STATUS_FILE
+        rec = self._status_file(path) or {}
+        rec.update(fields, status=status, updated_at=now())
+        if status == "running":
+            rec.pop("finished_at", None)
+            rec.pop("error", None)
+        else:
+            rec["finished_at"] = rec["updated_at"]
+        _write_json(path, rec)
+        return rec
+
+    @staticmethod
+    def _status_file(path: Path) -> dict | None:
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        return rec if isinstance(rec, dict) else None
+
+    def run_status(self, run_id: str) -> dict:
+        """A run's status record with its effective ``status``: a ``running`` run whose process is
+        gone is ``killed``. A run of an older version (no status file) is ``finished`` when it wrote
+        its training metrics and its best checkpoint, else ``killed``."""
+        d = self.run_dir(run_id)
+        rec = self._status_file(d / STATUS_FILE)
+        if rec is None:
+            metrics = self._metrics(d)
+            done = "training" in metrics and (d / "best.pt").exists()
+            return {"status": "finished" if done else "killed", "recorded": None}
+        rec = {**rec, "recorded": rec.get("status")}
+        if rec.get("status") == "running" and process_gone(rec):
+            rec["status"] = "killed"
+        return rec
+
+    @staticmethod
+    def _metrics(d: Path) -> dict:
+        try:
+            return json.loads((d / "metrics.json").read_text()) if (d / "metrics.json").exists() else {}
+        except ValueError:
+            return {}
+
+    def runs(self, *, candidates_only: bool = False) -> list[dict]:
+        """Every run with its config, metrics and status (newest last); ``candidate``: finished with
+        its best checkpoint (the runs ``latest``, ``champion`` and ``promote`` may name)."""
         out = []
         if not self.runs_dir.exists():
             return out
         for d in sorted(self.runs_dir.iterdir()):
             if not (d / "config.json").exists():
                 continue
-            metrics = json.loads((d / "metrics.json").read_text()) if (d / "metrics.json").exists() else {}
-            out.append({"run_id": d.name, "config": json.loads((d / "config.json").read_text()), "metrics": metrics,
-                        "checkpoint": str(d / "best.pt") if (d / "best.pt").exists() else None})
+            try:
+                config = json.loads((d / "config.json").read_text())
+            except ValueError:
+                continue
+            status = self.run_status(d.name)
+            best = d / "best.pt"
+            r = {"run_id": d.name, "config": config, "metrics": self._metrics(d),
+                 "checkpoint": str(best) if best.exists() else None, "status": status["status"],
+                 "error": status.get("error"),
+                 "candidate": status["status"] == CANDIDATE and best.exists()}
+            if r["candidate"] or not candidates_only:
+                out.append(r)
         return out
 
     def write_metrics(self, run_id: str, metrics: dict) -> None:
@@ -88,7 +222,9 @@ class Registry:
     def checkpoint(self, run_id: str, which: str = "best") -> Path:
         p = self.run_dir(run_id) / f"{which}.pt"
         if not p.exists():
-            raise FileNotFoundError(f"run {run_id}: no {which} checkpoint at {p}")
+            st = self.run_status(run_id)["status"] if self.run_dir(run_id).exists() else "unknown"
+            raise DamagedCheckpoint(f"run {run_id} ({st}): no {which} checkpoint at {p}",
+                                    fix="see `ss2d models list` (train the run again)")
         return p
 
     def resolve(self, ref: str) -> str:
@@ -97,12 +233,17 @@ class Registry:
             c = self.champion()
             if c is None:
                 raise UnknownModel(f"no champion in {self.dir}", fix="promote one: ss2d models promote RUN")
+            self._candidate(c["run_id"], "the champion")
             return c["run_id"]
-        ids = [r["run_id"] for r in self.runs()]
+        runs = self.runs()
+        ids = [r["run_id"] for r in runs]
         if ref == "latest":
-            if not ids:
-                raise UnknownModel(f"no runs in {self.dir}", fix="train one: ss2d train --snapshot ID")
-            return ids[-1]
+            done = [r["run_id"] for r in runs if r["candidate"]]
+            if not done:
+                raise UnknownModel(f"no finished run with weights in {self.dir}"
+                                   + (f" ({len(ids)} not finished)" if ids else ""),
+                                   fix="train one: ss2d train --snapshot ID")
+            return done[-1]
         if ref in ids:
             return ref
         hits = [i for i in ids if i.startswith(ref)]
@@ -118,7 +259,7 @@ class Registry:
         from training.models import make_denoiser
 
         run_id = self.resolve(ref)
-        ck = torch.load(self.checkpoint(run_id), map_location=map_location, weights_only=False)
+        ck = load_checkpoint(self.checkpoint(run_id), map_location)
         cfg = ck["config"]
         model = make_denoiser(cfg["model"], cfg["lookback"], target=cfg["target"], dnn_window=cfg.get("dnn_window", "flat"),
                               residual_scale=cfg.get("residual_scale"), blend=ck.get("blend") if served else None)
@@ -131,8 +272,18 @@ class Registry:
         p = self.dir / "champion.json"
         return json.loads(p.read_text()) if p.exists() else None
 
-    def promote(self, run_id: str, *, reason: str = "manual") -> dict:
+    def _candidate(self, run_id: str, what: str) -> None:
+        """A ``UsageError`` unless run ``run_id`` is finished with its best checkpoint."""
+        if not self.run_dir(run_id).exists():
+            raise UnknownModel(f"{what} {run_id} is not in {self.runs_dir}", fix="see `ss2d models list`")
+        st = self.run_status(run_id)
+        if st["status"] != CANDIDATE:
+            raise UnknownModel(f"{what} {run_id} is {st['status']}, not finished"
+                               + (f" ({st['error']})" if st.get("error") else ""), fix="see `ss2d models list`")
         self.checkpoint(run_id)
+
+    def promote(self, run_id: str, *, reason: str = "manual") -> dict:
+        self._candidate(run_id, "run")
         rec = {"run_id": run_id, "promoted_at": now(), "reason": reason}
         self.dir.mkdir(parents=True, exist_ok=True)
         _write_json(self.dir / "champion.json", rec)

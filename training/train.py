@@ -8,6 +8,13 @@ Read top to bottom (after nanoGPT): ``TrainConfig`` (in ``training.config``, wit
 ``validate`` -> ``train``. The loss is also estimated over a fixed number of batches of train
 and validation (the same batches every epoch), for the history.
 
+A run's status lives in the registry (``training.registry``): ``running`` from the moment it is
+created, then ``finished``, ``failed`` (the trainer raised) or ``cancelled`` (interrupted: Ctrl-C,
+SIGTERM, a cancelled flow run); a process killed outright stays ``running`` on disk and is shown
+as ``killed``. ``on_epoch``, a callable given to ``train``, receives one ``EpochLog`` record per
+epoch (and a ``progress`` record at most every ``PROGRESS_EVERY_S`` seconds inside a long epoch):
+the retrain flow logs them through Prefect's logger; the trainer imports no Prefect.
+
 The budget (``max_minutes``) is wall-clock time by default, or the process's CPU time with
 ``budget_clock="cpu"`` (fair when other jobs share the cores). The learning rate decays over
 whichever runs out first, the epochs or the budget. The CPU thread count defaults to what does
@@ -35,11 +42,16 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from pipeline.errors import UsageError
 from pipeline.snapshot import resolve_snapshot
 from training.data import WindowDataset, epoch_order, mirror_pitch
 from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
 from training.models import Denoiser, make_denoiser, n_parameters
-from training.registry import Registry, new_run_id
+from training.registry import Registry, load_checkpoint, new_run_id, this_process
+from training.registry import now as registry_now_
+
+#: the longest wait between two ``on_epoch`` records while an epoch runs (seconds, wall clock)
+PROGRESS_EVERY_S = 50.0
 
 @dataclass
 class TrainResult:
@@ -226,12 +238,30 @@ class Budget:
     def out(self) -> bool:
         return self.seconds is not None and self.spent() > self.seconds
 
+    def left(self) -> float | None:
+        return None if self.seconds is None else max(0.0, self.seconds - self.spent())
 
-def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None = None) -> TrainResult:
+
+def epoch_line(rec: dict) -> str:
+    """One line of an ``on_epoch`` record, as the retrain flow logs it."""
+    left = rec.get("budget_left_s")
+    budget = "no budget" if left is None else f"budget left {left:.0f} s ({rec.get('clock')})"
+    if rec.get("event") == "progress":
+        return (f"{rec['run_id']} epoch {rec['epoch']}: step {rec['step']}/{rec['steps']}, train loss "
+                f"{rec['train_loss']:.4g} (running), elapsed {rec['elapsed_s']:.0f} s, {budget}")
+    return (f"{rec['run_id']} epoch {rec['epoch']}/{rec['epochs']}: train loss {rec['train_loss']:.4g}, "
+            f"validation loss {rec['val_loss']:.4g}, validation error pc>=3 {_m(rec['val_pc_ge3'])}"
+            f"{' (best)' if rec.get('best') else ''}, elapsed {rec['elapsed_s']:.0f} s, {budget}")
+
+
+def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None = None,
+          on_epoch=None, run_info: dict | None = None) -> TrainResult:
     """Train one model on ``cfg.snapshot``; the run lands in the registry (``cfg.warehouse``).
 
     ``resume=True`` continues run ``cfg.run_id`` from its ``last.pt`` (the epoch after the last
-    finished one, with the optimizer, the early-stopping state and the RNG states)."""
+    finished one, with the optimizer, the early-stopping state and the RNG states).
+    ``on_epoch(record)`` is called after every epoch (``record["event"] == "epoch"``) and inside
+    a long one (``"progress"``); ``run_info`` is recorded in the run's status (e.g. the flow run)."""
     threads = cfg.num_threads or default_threads()
     torch.set_num_threads(threads)
     warning = check_load(threads) if pick_device(cfg.device).type == "cpu" else None
@@ -242,19 +272,43 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     registry = registry or Registry(cfg.warehouse)
     if resume and not cfg.run_id:
         raise ValueError("resume needs the run id (--run-id)")
-    cfg.run_id = cfg.run_id or new_run_id(cfg.model)
-    run_dir = registry.run_dir(cfg.run_id)
-    if not resume:
-        registry.create_run(cfg.run_id, cfg.to_dict())
-    device = pick_device(cfg.device)
-    seed_everything(cfg.seed)
-
+    have = sorted(int(L) for L in snap.manifest.lookbacks)
+    if have and cfg.lookback not in have:  # checked before a run is created
+        raise UsageError(f"snapshot {snap.snapshot_id} has no windows of lookback {cfg.lookback} (it has "
+                         f"{', '.join(map(str, have))})",
+                         fix=f"pass --lookback {' or '.join(map(str, have))}, or build a snapshot with "
+                             f"--lookbacks {cfg.lookback}")
     train_ds = WindowDataset.from_snapshot(snap, "train", cfg.lookback)
     val_ds = WindowDataset.from_snapshot(snap, "validation", cfg.lookback)
     if len(train_ds) == 0:
-        raise ValueError(f"snapshot {snap.snapshot_id}: no training windows of lookback {cfg.lookback}")
+        raise UsageError(f"snapshot {snap.snapshot_id}: no training windows of lookback {cfg.lookback}",
+                         fix="build a snapshot with training games")
     if len(val_ds) == 0:
         val_ds = train_ds  # tiny snapshots: selection on the training windows (stated in the metrics)
+    cfg.run_id = cfg.run_id or new_run_id(cfg.model)
+    run_dir = registry.run_dir(cfg.run_id)
+    if resume:
+        registry.set_status(cfg.run_id, "running", resumed_at=registry_now_(), **this_process(), **(run_info or {}))
+    else:
+        registry.create_run(cfg.run_id, cfg.to_dict(), **(run_info or {}))
+    try:
+        result = _train(cfg, snap, registry, run_dir, train_ds, val_ds, threads, warning, resume, on_epoch)
+    except Exception as exc:
+        registry.set_status(cfg.run_id, "failed", error=f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:300])
+        raise
+    except BaseException as exc:  # Ctrl-C, SIGTERM (Prefect's cancellation), SystemExit
+        registry.set_status(cfg.run_id, "cancelled", error=type(exc).__name__)
+        raise
+    registry.set_status(cfg.run_id, "finished", stopped=result.stopped, best_epoch=result.best_epoch,
+                        epochs_run=result.epochs_run)
+    return result
+
+
+def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: WindowDataset, val_ds: WindowDataset,
+           threads: int, warning: str | None, resume: bool, on_epoch) -> TrainResult:
+    """The training loop of ``train`` (its run created, its datasets loaded)."""
+    device = pick_device(cfg.device)
+    seed_everything(cfg.seed)
     model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window,
                           residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -265,7 +319,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     state = {"epoch": -1, "best_val": math.inf, "best_metrics": None, "best_epoch": -1, "bad_epochs": 0,
              "history": [], "elapsed_s": 0.0, "step": 0}
     if resume:
-        ck = torch.load(registry.checkpoint(cfg.run_id, "last"), map_location=device, weights_only=False)
+        ck = load_checkpoint(registry.checkpoint(cfg.run_id, "last"), device)
         model.net.load_state_dict(ck["model"])
         optimizer.load_state_dict(ck["optimizer"])
         state = {**state, **ck["state"]}
@@ -290,6 +344,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         order = epoch_order(len(train_ds), cfg.seed, epoch)
         bar = tqdm(range(steps_per_epoch), desc=f"{cfg.model} epoch {epoch}", disable=not cfg.progress, leave=False)
         t0, seen, running = time.perf_counter(), 0, None
+        said = t0
         hint = use_prefetch(cfg.prefetch, epoch, train_ds.features)
         out_of_time = False
         mirror_rng.manual_seed(cfg.seed * 100003 + epoch)  # the flips are a pure function of (seed, epoch)
@@ -315,6 +370,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
             if step % 10 == 0:
                 bar.set_postfix(loss=f"{running:.4g}", lr=f"{lr:.2g}",
                                 samples_s=f"{seen / max(time.perf_counter() - t0, 1e-9):.0f}")
+            if on_epoch is not None and time.perf_counter() - said >= PROGRESS_EVERY_S:
+                said = time.perf_counter()
+                on_epoch({"event": "progress", "run_id": cfg.run_id, "epoch": epoch, "step": step + 1,
+                          "steps": steps_per_epoch, "train_loss": running, "elapsed_s": budget.spent(),
+                          "budget_s": budget.seconds, "budget_left_s": budget.left(), "clock": cfg.budget_clock})
             if budget.out():
                 out_of_time = True
                 break
@@ -329,7 +389,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         if cfg.progress:
             tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.4f} val {vl:.4f}, validation error pc>=3 "
                        f"{_m(vm['pc_ge3'])} forgotten {_m(vm['forgotten'])} ({rate:.0f} samples/s)", file=sys.stderr)
-        if better(vm, state["best_metrics"], cfg.min_delta):
+        is_best = better(vm, state["best_metrics"], cfg.min_delta)
+        if is_best:
             state.update(best_val=vl, best_metrics=vm, best_epoch=epoch, bad_epochs=0)
             save_checkpoint(run_dir / "best.pt", model, cfg, epoch=epoch, val_loss=vl, val_metrics=vm)
         else:
@@ -337,6 +398,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         state["epoch"] = epoch
         state["elapsed_s"] = budget.spent()
         save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl, optimizer=optimizer, state=state)
+        if on_epoch is not None:
+            on_epoch({"event": "epoch", "run_id": cfg.run_id, "epoch": epoch, "epochs": cfg.epochs, "train_loss": tl,
+                      "val_loss": vl, "val_pc_ge3": vm["pc_ge3"], "val_forgotten": vm["forgotten"], "best": is_best,
+                      "steps": step + 1, "samples_per_s": rate, "elapsed_s": state["elapsed_s"],
+                      "budget_s": budget.seconds, "budget_left_s": budget.left(), "clock": cfg.budget_clock})
         if state["bad_epochs"] >= cfg.patience:
             stopped = "early_stopping"
             break
@@ -368,7 +434,7 @@ def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device:
     in the checkpoint (``training.serve``); returns the fitted weights with their validation errors."""
     from training.serve import fit_blend
 
-    ck = torch.load(best, map_location=device, weights_only=False)
+    ck = load_checkpoint(best, device)
     model.net.load_state_dict(ck["model"])
     model.set_blend(None)
     fit = fit_blend(model, val_ds.features, val_ds.windows, device=str(device))

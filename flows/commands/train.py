@@ -62,13 +62,24 @@ def run_models(args) -> int:
 
     reg = Registry(args.warehouse)
     if args.action == "list":
+        # the candidates (finished, with weights) and running runs; failed, cancelled and killed
+        # runs only with --all, never as candidates
         champ = (reg.champion() or {}).get("run_id")
+        hidden: dict[str, int] = {}
         for r in reg.runs():
+            if not (args.all or r["candidate"] or r["status"] == "running"):
+                hidden[r["status"]] = hidden.get(r["status"], 0) + 1
+                continue
             c, tr = r["config"], r["metrics"].get("training", {})
             ev = r["metrics"].get("evaluation", {})
-            print(f"{'*' if r['run_id'] == champ else ' '} {r['run_id']}  {c['model']:<11} L={c['lookback']:<2} "
-                  f"{c['target']:<8} snapshot={c.get('snapshot_id')}  val pc>=3={_val(tr)}"
-                  + (f"  pc>=3 mean={ev['mean_pc_ge3']:.2f} m" if ev.get("mean_pc_ge3") is not None else ""))
+            status = r["status"] if r["candidate"] or r["status"] != "finished" else "finished, no weights"
+            print(f"{'*' if r['run_id'] == champ else ' '} {r['run_id']}  {status:<9} {c['model']:<11} "
+                  f"L={c['lookback']:<2} {c['target']:<8} snapshot={c.get('snapshot_id')}  val pc>=3={_val(tr)}"
+                  + (f"  pc>=3 mean={ev['mean_pc_ge3']:.2f} m" if ev.get("mean_pc_ge3") is not None else "")
+                  + (f"  ({r['error']})" if r.get("error") and not r["candidate"] else ""))
+        if hidden:
+            print(f"  ({', '.join(f'{n} {s}' for s, n in sorted(hidden.items()))} run(s) not listed: not candidates; "
+                  "`ss2d models list --all` shows them)")
         return 0
     if args.action == "champion":
         print(json.dumps(reg.champion(), indent=2))
@@ -140,6 +151,8 @@ def register(sub) -> None:
     m.add_argument("run", nargs="?", help="run id, prefix, 'latest' or 'champion'")
     m.add_argument("--reason", default="manual (ss2d models promote)")
     m.add_argument("--output", default=None, help="export: ONNX path (default <run>/model.onnx)")
+    m.add_argument("--all", action="store_true",
+                   help="list: also the failed, cancelled and killed runs (never candidates)")
     m.add_argument("--warehouse", default=None)
     m.set_defaults(func=run_models)
 
