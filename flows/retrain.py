@@ -16,9 +16,21 @@ test games, its interval a paired bootstrap over whole test games
 games happen to be in the test split does not replace the champion. The decision record holds
 both means with their intervals and the gain's.
 
+The challenger's budget is ``max_minutes`` (default ``DEFAULT_MAX_MINUTES``) on ``budget_clock``
+(``"wall"``, the default, or ``"cpu"``: the process's CPU time, fair when other jobs share the
+cores; ``training.train.Budget``). ``train_challenger`` logs one line per epoch through the
+run's Prefect logger (``training.train.epoch_line``: epoch, train loss, validation error at
+pos_count >= 3, elapsed, budget left; a progress line at least every minute inside a long
+epoch), and the flow logs the decision record. A challenger whose training fails or is
+cancelled is marked so in the registry (``training.registry``: never ``latest``, never a
+candidate).
+
 Served as the deployment ``retrain/nightly`` in ``flows/deployments.py``: on a cron (nightly by
 default), and on every ``ss2d.ingest.completed`` event (``flows.events``: an ingest stored new or
-replaced games), with the event's warehouse (``retrain_triggers``). One run at a time: the
+replaced games), with the event's warehouse (``retrain_triggers``). The deployment's budget
+defaults come from ``SS2D_RETRAIN_MINUTES`` / ``SS2D_RETRAIN_CLOCK`` (``budget_parameters``);
+the triggered run may have its own, ``SS2D_RETRAIN_TRIGGER_MINUTES`` /
+``SS2D_RETRAIN_TRIGGER_CLOCK`` (the trigger's run parameters; unset: the deployment's). One run at a time: the
 deployment's concurrency limit is 1 with ``CANCEL_NEW`` (``retrain_concurrency``), so a run that
 would start while another is going is cancelled by the server, not queued; the games that
 triggered it are in the next run's snapshot (the next ingest's, or the nightly one).
@@ -33,10 +45,19 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
 from pipeline import tables
+from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
+#: the challenger's budget: minutes on the clock below (a deployment parameter, ``max_minutes``)
+DEFAULT_MAX_MINUTES = 30.0
+#: "wall" (elapsed time) or "cpu" (the training process's CPU time): ``budget_clock``
+DEFAULT_BUDGET_CLOCK = "wall"
+#: environment variables of the served deployment's budget: (minutes, clock) of the cron and manual
+#: runs, and of the triggered runs
+BUDGET_ENV = ("SS2D_RETRAIN_MINUTES", "SS2D_RETRAIN_CLOCK")
+TRIGGER_BUDGET_ENV = ("SS2D_RETRAIN_TRIGGER_MINUTES", "SS2D_RETRAIN_TRIGGER_CLOCK")
 DECISIONS_TABLE = tables.MODEL_DECISIONS.name
 #: a gain's lower bound must pass the bar by more than this (float noise of equal models' means)
 GAIN_TOLERANCE = 1e-6
@@ -44,16 +65,49 @@ RULE = ("gain of the mean position error at pos_count >= 3 on the snapshot's tes
         f"promoted when its {100 * CONFIDENCE:g} % paired-bootstrap interval over test games lies above min_improvement")
 
 
-def retrain_triggers() -> list:
+def budget_parameters(max_minutes: float | str | None = None, budget_clock: str | None = None, *,
+                      env: tuple[str, str] = BUDGET_ENV, defaults: bool = True) -> dict:
+    """``{"max_minutes", "budget_clock"}`` run parameters: the arguments given, else the
+    environment variables ``env``, else (``defaults``) ``DEFAULT_MAX_MINUTES`` /
+    ``DEFAULT_BUDGET_CLOCK``; a value left unset is left out. Checked (a served deployment's
+    bad setting fails at serve time, in one line)."""
+    import os
+
+    from pipeline import options
+    from training.config import BUDGET_CLOCKS
+
+    minutes = max_minutes if max_minutes is not None else os.environ.get(env[0]) or None
+    clock = budget_clock if budget_clock is not None else os.environ.get(env[1]) or None
+    out = {}
+    if minutes is not None:
+        try:
+            out["max_minutes"] = options.MINUTES.check(float(minutes), label=env[0])
+        except ValueError as exc:
+            raise UsageError(f"{env[0]}={minutes!r}: {exc}") from None
+    elif defaults:
+        out["max_minutes"] = DEFAULT_MAX_MINUTES
+    if clock is not None:
+        if clock not in BUDGET_CLOCKS:
+            raise UsageError(f"{env[1]}={clock!r}: the budget clock is one of {', '.join(BUDGET_CLOCKS)}")
+        out["budget_clock"] = clock
+    elif defaults:
+        out["budget_clock"] = DEFAULT_BUDGET_CLOCK
+    return out
+
+
+def retrain_triggers(max_minutes: float | None = None, budget_clock: str | None = None) -> list:
     """The deployment triggers of ``retrain``: an ingest that stored new or replaced games
-    (``flows.events.INGEST_COMPLETED``, any batch) starts a run on that ingest's warehouse."""
+    (``flows.events.INGEST_COMPLETED``, any batch) starts a run on that ingest's warehouse, with
+    its own budget where one is given (the arguments, else ``TRIGGER_BUDGET_ENV``; else the
+    deployment's ``max_minutes`` / ``budget_clock``)."""
     from prefect.events import DeploymentEventTrigger
 
     from flows.events import BATCH_RESOURCE, INGEST_COMPLETED
 
+    params = {"warehouse_root": "{{ event.payload.warehouse_root }}",
+              **budget_parameters(max_minutes, budget_clock, env=TRIGGER_BUDGET_ENV, defaults=False)}
     return [DeploymentEventTrigger(name="retrain on new games", expect={INGEST_COMPLETED},
-                                   match={"prefect.resource.id": BATCH_RESOURCE + "*"},
-                                   parameters={"warehouse_root": "{{ event.payload.warehouse_root }}"})]
+                                   match={"prefect.resource.id": BATCH_RESOURCE + "*"}, parameters=params)]
 
 
 def retrain_concurrency():
@@ -73,11 +127,22 @@ def build_training_snapshot(warehouse_root: str, batches: list[str] | None, look
 
 
 @task(name="train_challenger")
-def train_challenger(snapshot: str, warehouse_root: str, train_config: dict) -> str:
-    from training.train import TrainConfig, train
+def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flow_run_id: str | None = None) -> str:
+    """Train the challenger, one log line per epoch (and a progress line at least once a minute)
+    through the run's logger; its registry status says whether it finished, failed or was cancelled."""
+    from training.train import TrainConfig, epoch_line, train
 
+    logger = get_run_logger()
     cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse_root, progress=False, **train_config)
-    return train(cfg).run_id
+    budget = "no budget" if cfg.max_minutes is None else f"{cfg.max_minutes:g} min on the {cfg.budget_clock} clock"
+    logger.info("training challenger %s L=%d, at most %d epochs, %s", cfg.model, cfg.lookback, cfg.epochs, budget)
+    res = train(cfg, on_epoch=lambda rec: logger.info("%s", epoch_line(rec)),
+                run_info={"flow_run_id": flow_run_id} if flow_run_id else None)
+    logger.info("challenger %s: %d epochs, stopped by %s, best epoch %d (validation error pc>=3 %s)", res.run_id,
+                res.epochs_run, res.stopped, res.best_epoch,
+                "-" if not res.best_val_metrics or res.best_val_metrics.get("pc_ge3") is None
+                else f"{res.best_val_metrics['pc_ge3']:.3f} m")
+    return res.run_id
 
 
 @task(name="score")
@@ -205,7 +270,7 @@ def _markdown(d: dict) -> str:
 @flow(name="retrain", log_prints=True)
 def retrain(warehouse_root: str | None = None, batches: list[str] | None = None, model: str | None = None,
             lookback: int | None = None, target: str | None = None, epochs: int | None = None,
-            max_minutes: float | None = 30.0,
+            max_minutes: float | None = DEFAULT_MAX_MINUTES, budget_clock: str = DEFAULT_BUDGET_CLOCK,
             seed: int = 0, split: dict | None = None, min_improvement: float = 0.0,
             train_overrides: dict | None = None, snapshot: str | None = None, export_onnx: bool = True) -> dict:
     """Retrain and maybe promote.
@@ -214,9 +279,13 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     ----------
     warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
     batches : batch ids to snapshot (default every ingested batch).
-    model, lookback, target, epochs, max_minutes, seed : the challenger's training config (None:
+    model, lookback, target, epochs, seed : the challenger's training config (None:
         ``TrainConfig``'s default, the benchmarked recipe); ``train_overrides`` sets any other
         ``TrainConfig`` field (``lr``, ``patience``, ...).
+    max_minutes : the challenger's training budget in minutes (default ``DEFAULT_MAX_MINUTES``,
+        30; None: no budget, the epochs alone); checked between steps.
+    budget_clock : the clock of the budget: ``"wall"`` (default) or ``"cpu"`` (the training
+        process's CPU time).
     split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
     min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.
@@ -238,6 +307,10 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     options.LOOKBACK.check(lookback, label="lookback")
     options.COUNT.check(epochs, label="epochs")
     options.MINUTES.check_optional(max_minutes, label="max_minutes")
+    from training.config import BUDGET_CLOCKS
+
+    if budget_clock not in BUDGET_CLOCKS:
+        raise UsageError(f"budget_clock must be one of {', '.join(BUDGET_CLOCKS)}, got {budget_clock!r}")
     options.SEED.check(seed, label="seed")
     options.FRACTION.check(min_improvement, label="min_improvement")
     for b in batches or ():
@@ -250,15 +323,16 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], split)
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
-           "seed": seed, **(train_overrides or {})}
-    challenger = train_challenger(snap, root, cfg)
+           "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}
+    flow_run_id = str(runtime_flow_run.id) if runtime_flow_run.id else None
+    challenger = train_challenger(snap, root, cfg, flow_run_id)
     logger.info("challenger %s trained; champion %s", challenger, champ)
     scores = score(snap, root, challenger, champ)
-    decision = decide(root, snap, challenger, champ, scores, min_improvement,
-                      str(runtime_flow_run.id) if runtime_flow_run.id else None, export_onnx)
+    decision = decide(root, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
     create_markdown_artifact(_markdown(decision), key="retrain-decision",
                              description="retrain: challenger vs champion")
     logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])
+    logger.info("decision record: %s", json.dumps(decision, default=str, sort_keys=True))
     return decision
 
 
