@@ -37,8 +37,8 @@ from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_batch_ids, check_options, plan_build
-from pipeline.snapshot_plan import content_id as plan_content
+from pipeline.snapshot_plan import (DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_batch_ids, check_options,
+                                    existing_snapshot, plan_build)
 from pipeline.splits import SplitSpec
 from pipeline.sqlfiles import statement
 
@@ -345,35 +345,6 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     con.execute(f"drop table if exists {BUILD_GAMES_TABLE}")
     wh_mod.create_windows_view(con, wh)
     return dest
-
-
-def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
-    """The published snapshot of ``plan``'s id when it holds the plan's content (the build is then a
-    no-op), None when there is none to keep (no recorded snapshot of that id, or its folder is
-    gone or damaged: it is built again). A recorded snapshot of that id with another content (an
-    explicit ``snapshot_id`` reused after more games arrived, other parameters) is refused: runs
-    and evaluations name snapshots by id, so an id names one immutable content."""
-    from pipeline.snapshot import open_snapshot
-
-    sid = plan.snapshot_id
-    recorded = con.execute("select n_games, created_at from dim_snapshots where snapshot_id = ?", [sid]).fetchone()
-    dest = wh.snapshot_dir(sid)
-    if recorded is None or not (dest / paths.SNAPSHOT_MANIFEST).is_file():
-        return None
-    try:
-        snap = open_snapshot(dest)
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    old = snap.manifest
-    if plan_content(old.parameters, old.games) == plan.content_id:
-        return snap
-    from pipeline.errors import UsageError
-
-    raise UsageError(f"snapshot id {sid!r} already names another snapshot ({len(old.games)} games, built "
-                     f"{old.created_at}; this build would hold {len(plan.games)} games"
-                     f"{'' if old.parameters == plan.parameters else ', other parameters'}); a snapshot id "
-                     "names one immutable content",
-                     fix="pass a new --snapshot-id, or leave it out for the content's own id")
 
 
 def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,

@@ -7,6 +7,12 @@ cut them into), keeps the batches or games asked for, orders them by game id, gi
 split (``pipeline.splits``) and its first row in the feature array, and names the snapshot. The
 result is a frozen ``BuildPlan`` of ``GamePlan`` rows; the writers only follow it.
 
+Checks of the plan step: ``check_batch_ids`` (a pure read, before the build writes anything:
+every batch id of ``validation_batches``, ``test_batches`` or ``batches`` is one the manifest
+knows), ``check_held_out`` (a held-out batch or game has a stored game in the selection) and
+``existing_snapshot`` (a snapshot id names one content: the same content again is a no-op,
+another content under a recorded id is refused; ``content_id``).
+
 The warehouse decides row order and sequences: the window mart's ``end_row`` is a game's
 ``row_start`` plus the row's number in cycle order, and ``sequence_id`` is the SQL's.
 ``GamePlan.check_rows`` holds the feature writer to that: a game whose rows (read from its
@@ -296,3 +302,29 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
                      tuple(source_row(g) for g in chosen))
 
 
+def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
+    """The published snapshot of ``plan``'s id when it holds the plan's content (the build is then a
+    no-op), None when there is none to keep (no recorded snapshot of that id, or its folder is
+    gone or damaged: it is built again). A recorded snapshot of that id with another content (an
+    explicit ``snapshot_id`` reused after more games arrived, other parameters) is refused: runs
+    and evaluations name snapshots by id, so an id names one immutable content."""
+    from pipeline import paths
+    from pipeline.snapshot import open_snapshot
+
+    sid = plan.snapshot_id
+    recorded = con.execute("select n_games, created_at from dim_snapshots where snapshot_id = ?", [sid]).fetchone()
+    dest = wh.snapshot_dir(sid)
+    if recorded is None or not (dest / paths.SNAPSHOT_MANIFEST).is_file():
+        return None
+    try:
+        snap = open_snapshot(dest)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    old = snap.manifest
+    if content_id(old.parameters, old.games) == plan.content_id:
+        return snap
+    raise UsageError(f"snapshot id {sid!r} already names another snapshot ({len(old.games)} games, built "
+                     f"{old.created_at}; this build would hold {len(plan.games)} games"
+                     f"{'' if old.parameters == plan.parameters else ', other parameters'}); a snapshot id "
+                     "names one immutable content",
+                     fix="pass a new --snapshot-id, or leave it out for the content's own id")
