@@ -130,3 +130,33 @@ def test_a_failed_challenger_is_marked_and_never_latest(prefect_harness, ingeste
     new = [r for r in reg.runs() if r["run_id"] not in before]
     assert len(new) == 1 and new[0]["status"] == "failed" and not new[0]["candidate"], new
     assert reg.resolve("latest") == latest
+
+
+def test_an_interrupted_challenger_is_marked_cancelled(ingested):
+    """Prefect cancels a served run with SIGTERM, which its engine raises in the run as
+    ``TerminationSignal``: the trainer marks its run ``cancelled`` (Ctrl-C the same)."""
+    import signal
+
+    from prefect.exceptions import TerminationSignal
+
+    from training.train import TrainConfig, train
+
+    from pipeline.snapshot_build import build_snapshot
+
+    root, split = ingested
+    snap = build_snapshot(root, lookbacks=(5,), split=split, workers=1).path
+    reg = Registry(root)
+    latest = reg.resolve("latest") if reg.runs(candidates_only=True) else None
+
+    def stop(rec: dict) -> None:
+        raise TerminationSignal(signal=signal.SIGTERM)
+
+    run_id = "20991231T000000-dnn1-cancel"
+    with pytest.raises(TerminationSignal):
+        train(TrainConfig(snapshot=str(snap), warehouse=str(root), model="dnn1", lookback=5, epochs=5, eval_batches=2,
+                          num_threads=1, progress=False, run_id=run_id), on_epoch=stop)
+    st = reg.run_status(run_id)
+    assert st["status"] == "cancelled" and st["error"] == "TerminationSignal"
+    assert run_id not in [r["run_id"] for r in reg.runs(candidates_only=True)]
+    if latest is not None:
+        assert reg.resolve("latest") == latest
