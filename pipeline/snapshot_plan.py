@@ -203,13 +203,18 @@ def _say_known(known) -> str:
     return ", ".join(known[:20]) + (f" ... ({len(known)} in all)" if len(known) > 20 else "") if known else "none"
 
 
-def check_batch_ids(wh: Warehouse, split: SplitSpec, batches=None, con=None) -> None:
+#: the names ``check_batch_ids`` gives the lists it checks (the parameters; the CLI passes its options')
+BATCH_LISTS = {"batches": "batches", "validation_batches": "validation_batches", "test_batches": "test_batches"}
+
+
+def check_batch_ids(wh: Warehouse, split: SplitSpec, batches=None, con=None, *, names: dict | None = None) -> None:
     """Every batch id a split option (``validation_batches``, ``test_batches``) or ``batches``
     names is one the warehouse knows; else a ``UsageError`` naming the unknown ids and the known
     ones. A pure read: callers run it before anything is written (a typo must not give a
     snapshot with no test games)."""
-    asked = {"--batches": list(batches or ()), "--validation-batches": list(split.validation_batches),
-             "--test-batches": list(split.test_batches)}
+    names = {**BATCH_LISTS, **(names or {})}
+    asked = {names["batches"]: list(batches or ()), names["validation_batches"]: list(split.validation_batches),
+             names["test_batches"]: list(split.test_batches)}
     if not any(asked.values()):
         return
     known = set(known_batches(wh, con))

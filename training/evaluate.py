@@ -278,7 +278,11 @@ def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=EVAL_LOOKBA
     """An evaluation snapshot of one ingested batch (every game of it in ``test``), built by the
     warehouse's snapshot builder (so it is recorded like any other snapshot)."""
     from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot_plan import check_batch_ids
+    from pipeline.warehouse import as_warehouse
+    from pipeline.splits import SplitSpec
 
+    check_batch_ids(as_warehouse(warehouse), SplitSpec(method="batch"), [batch_id], names={"batches": "--batch"})
     res = build_snapshot(warehouse, batches=[batch_id], lookbacks=tuple(lookbacks),
                          split={"method": "batch", "test_batches": [batch_id]})
     return res.path

@@ -26,7 +26,9 @@ def check_split_batches(warehouse, validation_batches, test_batches, batches) ->
     from pipeline.splits import SplitSpec
 
     spec = SplitSpec(method="batch", validation_batches=tuple(validation_batches), test_batches=tuple(test_batches))
-    check_batch_ids(Warehouse.at(warehouse), spec, batches)
+    check_batch_ids(Warehouse.at(warehouse), spec, batches, names={"batches": "--batches",
+                                                                   "validation_batches": "--validation-batches",
+                                                                   "test_batches": "--test-batches"})
 
 
 def run(args) -> int:
