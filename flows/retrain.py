@@ -122,7 +122,13 @@ def build_training_snapshot(warehouse_root: str, batches: list[str] | None, look
                             split: dict | None) -> str:
     from pipeline.snapshot_build import build_snapshot
 
+    logger = get_run_logger()
+    logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", warehouse_root,
+                "all" if batches is None else ", ".join(batches), sorted(set(lookbacks)))
     res = build_snapshot(warehouse_root, batches=batches, lookbacks=tuple(sorted(set(lookbacks))), split=split)
+    s = res.summary()
+    logger.info("snapshot %s: %d rows, games %s, %.0f s", s["snapshot_id"], s["n_rows"], s["games"],
+                s["seconds"].get("total", 0.0))
     return str(res.path)
 
 
@@ -162,6 +168,7 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
         model, cfg = reg.load(run_id)
         names[role] = f"{role}:{cfg['model']}"
         methods.append(Method(names[role], "model", model, int(cfg["lookback"]), run_id))
+    get_run_logger().info("scoring %s on the test games", ", ".join(m.name for m in methods))
     res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
     store_metrics(res, wh.database)
     report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
