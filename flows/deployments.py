@@ -1,13 +1,26 @@
 """The deployments that ``flows/serve.py`` serves, listed explicitly in one place.
 
-A new deployment is one factory in ``DEPLOYMENTS`` (the retrain flow adds its own here).
-Users trigger them by name, e.g. ``prefect deployment run 'ingest/batch' --param batch_dir=DIR``.
+A new deployment is one factory in ``DEPLOYMENTS`` (the retrain flow adds its own here). Each
+factory takes the served warehouse (``ss2d server serve --warehouse W``; ``flows.serve`` passes
+it, resolved) and makes it the deployment's default ``warehouse_root``: the cron's runs, a
+manual ``prefect deployment run 'ingest/batch' --param batch_dir=DIR`` and a triggered run all
+use W unless a run names another (the trigger passes its event's warehouse).
 """
 
 from __future__ import annotations
 
+#: the parameter of every served flow that names the warehouse
+WAREHOUSE_PARAMETER = "warehouse_root"
 
-def ingest_deployment():
+
+def warehouse_parameters(warehouse_root: str | None) -> dict:
+    """The deployment parameters that bind a served deployment to its warehouse (none when
+    ``warehouse_root`` is None: the flow then resolves ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``
+    when it runs)."""
+    return {} if warehouse_root is None else {WAREHOUSE_PARAMETER: str(warehouse_root)}
+
+
+def ingest_deployment(warehouse_root: str | None = None):
     """``ingest/batch``: ingest the batch directory given as ``batch_dir``."""
     from flows.ingest import ingest
 
@@ -15,10 +28,11 @@ def ingest_deployment():
         name="batch",
         description="Ingest one AutoTest batch directory: Parquet lake, MCAP archive, quarantine, manifest.",
         tags=["ss2d", "ingest"],
+        parameters=warehouse_parameters(warehouse_root),
     )
 
 
-def retrain_deployment():
+def retrain_deployment(warehouse_root: str | None = None):
     """``retrain/nightly``: snapshot the ingested batches, train a challenger (the default recipe),
     promote it only if the interval of its gain over the champion on the frozen test games lies
     above ``min_improvement`` (cron from ``SS2D_RETRAIN_CRON``, default nightly; and when an
@@ -34,6 +48,7 @@ def retrain_deployment():
         cron=os.environ.get("SS2D_RETRAIN_CRON", DEFAULT_CRON),
         triggers=retrain_triggers(),
         concurrency_limit=retrain_concurrency(),
+        parameters=warehouse_parameters(warehouse_root),
     )
 
 
@@ -44,5 +59,6 @@ DEPLOYMENTS = [
 ]
 
 
-def all_deployments() -> list:
-    return [make() for make in DEPLOYMENTS]
+def all_deployments(warehouse_root: str | None = None) -> list:
+    """Every served deployment, bound to ``warehouse_root`` (see ``warehouse_parameters``)."""
+    return [make(warehouse_root) for make in DEPLOYMENTS]

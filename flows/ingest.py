@@ -41,6 +41,7 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
+from flows.refusals import refused
 from pipeline import archive, db, manifest
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
@@ -486,7 +487,8 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     batch_dir : directory of match CSV files (one game each).
     batch_id : partition value; default the directory's name. Either must match
         ``pipeline.paths.ID_PATTERN`` (refused, not rewritten).
-    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
+    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse`` (served: the
+        warehouse of ``ss2d server serve --warehouse``, the deployment's default).
     dask_address : ``tcp://host:8786`` of an existing Dask scheduler; default a LocalCluster
         of ``workers`` process workers (default one per CPU; 1 to ``options.MAX_WORKERS``).
     mcap, scene : write the MCAP archive, and its Foxglove scene topic.
@@ -504,7 +506,10 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     Returns the batch report (see ``build_report``).
     """
     t0, c0 = time.perf_counter(), cpu_seconds()
-    bdir, bid, root_path, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
+    try:
+        bdir, bid, root_path, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
+    except UsageError as exc:  # one line in the run's final state, no traceback (flows.refusals)
+        return refused(exc)
     root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()

@@ -212,7 +212,8 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
 
     Parameters
     ----------
-    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse``.
+    warehouse_root : default ``$SS2D_WAREHOUSE`` or ``<repo>/warehouse`` (served: the
+        warehouse of ``ss2d server serve --warehouse``, the deployment's default).
     batches : batch ids to snapshot (default every ingested batch).
     model, lookback, target, epochs, max_minutes, seed : the challenger's training config (None:
         ``TrainConfig``'s default, the benchmarked recipe); ``train_overrides`` sets any other
@@ -222,28 +223,39 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     snapshot : an existing snapshot directory instead of building one.
     export_onnx : export a promoted challenger to ONNX (checked against torch) beside its checkpoint.
 
-    Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``).
+    Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``). A
+    parameter out of range, or a warehouse with no games (of ``batches``) to snapshot, ends the
+    run ``Failed`` with that one line as its message (``flows.refusals``), before any work.
     """
     from prefect.runtime import flow_run as runtime_flow_run
 
+    from flows.refusals import refused
     from pipeline import options
+    from pipeline.errors import UsageError
     from pipeline.paths import check_id
+    from pipeline.snapshot_plan import check_games_stored
     from training.registry import Registry
     from training.config import TrainConfig
 
     given = {"model": model, "lookback": lookback, "target": target, "epochs": epochs}
     defaults = {k: TrainConfig.__dataclass_fields__[k].default for k in given}
     model, lookback, target, epochs = (given[k] if given[k] is not None else defaults[k] for k in given)
-    # the parameters (a deployment's, typed by hand) are checked before any work
-    options.LOOKBACK.check(lookback, label="lookback")
-    options.COUNT.check(epochs, label="epochs")
-    options.MINUTES.check_optional(max_minutes, label="max_minutes")
-    options.SEED.check(seed, label="seed")
-    options.FRACTION.check(min_improvement, label="min_improvement")
-    for b in batches or ():
-        check_id("batch id", b)
+    wh = Warehouse.at(warehouse_root)
+    try:  # the parameters (a deployment's, typed by hand) are checked before any work
+        options.LOOKBACK.check(lookback, label="lookback")
+        options.COUNT.check(epochs, label="epochs")
+        options.MINUTES.check_optional(max_minutes, label="max_minutes")
+        options.SEED.check(seed, label="seed")
+        options.FRACTION.check(min_improvement, label="min_improvement")
+        for b in batches or ():
+            check_id("batch id", b)
+        wh = Warehouse(wh.check_root().root.expanduser().resolve())
+        if snapshot is None:
+            check_games_stored(wh, batches)
+    except UsageError as exc:  # one line in the run's final state, no traceback
+        return refused(exc)
     logger = get_run_logger()
-    root = str(Warehouse.at(warehouse_root).root.expanduser().resolve())
+    root = str(wh.root)
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")
     champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback

@@ -256,3 +256,16 @@ def stored_game(con, game_id: str) -> list[dict]:
     rows = con.execute(f"select batch_id, source_name, mcap_path from {MANIFEST_TABLE} where game_id = ? and "
                        f"list_contains(?, status) order by batch_id", [game_id, list(STORED_STATUSES)]).fetchall()
     return [{"batch_id": b, "source_name": s, "mcap_path": m} for b, s, m in rows]
+
+
+def stored_game_count(con, batches: list[str] | None = None) -> int:
+    """Distinct games stored (``STORED_STATUSES``) in the warehouse, or in ``batches``; 0 for a
+    database no ingest has written to yet."""
+    import duckdb
+
+    where = "list_contains(?, status)" + (" and list_contains(?, batch_id)" if batches is not None else "")
+    args = [list(STORED_STATUSES)] + ([list(batches)] if batches is not None else [])
+    try:
+        return int(con.execute(f"select count(distinct game_id) from {MANIFEST_TABLE} where {where}", args).fetchone()[0])
+    except duckdb.CatalogException:
+        return 0

@@ -38,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import options, schema
+from pipeline.errors import UsageError
 from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
@@ -189,6 +190,35 @@ def select_games(con, *, batches=None, games=None) -> list[dict]:
     return out
 
 
+def no_games(root, batches=None, games=None) -> UsageError:
+    """The one-line error of a snapshot with no games to put in it (the warehouse holds none, or
+    none of the batches or games asked for)."""
+    if batches is None and games is None:
+        return UsageError(f"no games stored in {root}", fix="ingest a batch first")
+    which = " and ".join(f"{kind} {', '.join(sorted(ids)) or '(none)'}"
+                         for kind, ids in (("batches", batches), ("games", games)) if ids is not None)
+    return UsageError(f"no games of {which} stored in {root}",
+                      fix="ingest them first, or leave the batches and games unset (every stored game)")
+
+
+def check_games_stored(warehouse: Warehouse, batches=None) -> int:
+    """The number of games the manifest stores (of ``batches``), or ``no_games``: the cheap check a
+    run makes before it builds a snapshot (read-only; nothing is created where no warehouse is)."""
+    from pipeline import db
+    from pipeline.manifest import stored_game_count
+
+    n = 0
+    if warehouse.database.is_file():
+        con = db.connect(warehouse, read_only=True, copy_when_busy=True)
+        try:
+            n = stored_game_count(con, batches)
+        finally:
+            con.close()
+    if n == 0:
+        raise no_games(warehouse.root, batches)
+    return n
+
+
 def source_row(g: dict) -> dict:
     """The lineage kept of a game's manifest row (dates as ISO text)."""
     return {k: (g[k].isoformat() if isinstance(g.get(k), (dt.datetime, dt.date)) else g.get(k))
@@ -201,7 +231,7 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
     refreshed connection; options already checked)."""
     chosen = select_games(con, batches=batches, games=games)
     if not chosen:
-        raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
+        raise no_games(wh.root, batches, games)
     split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split)
     parameters = {"lookbacks": list(lookbacks), "unknown": unknown, "split": split.to_dict(),
                   "batches": sorted(batches) if batches is not None else None,

@@ -5,10 +5,14 @@ process that serves its deployments.
   ``<repo>/.prefect``, analytics off), detached, logs in ``$PREFECT_HOME/server.log``; returns
   once ``/api/health`` answers (not after a sleep). Prints the ``PREFECT_API_URL`` to export.
 - ``serve``: ``python -m flows.serve`` with that URL; ``--detach`` runs it in the background
-  (logs in ``$PREFECT_HOME/serve.log``).
+  (logs in ``$PREFECT_HOME/serve.log``). ``--warehouse W`` (default ``$SS2D_WAREHOUSE``, else
+  ``<repo>/warehouse``; made absolute here) is the served warehouse: every deployment's default
+  ``warehouse_root`` (``flows.deployments``), so the cron, a manual ``prefect deployment run``
+  and a triggered run use W unless told otherwise. It is a setting of the serve process,
+  recorded beside its pid (``$PREFECT_HOME/serve.warehouse``), never in a warehouse.
 - ``stop``: stops the serve process, then the server (SIGTERM to its process group, a second
   SIGTERM since a Prefect runner ignores its first, SIGKILL after ``--timeout``).
-- ``status``: health and process ids. ``env``: the shell lines to export.
+- ``status``: health, process ids and the served warehouse. ``env``: the shell lines to export.
 
 ``ensure_api`` is how a command that runs a flow directly (``ss2d ingest``) finds its API: the
 ``PREFECT_API_URL`` configured, else the project's server when it is healthy (the URL ``start``
@@ -37,7 +41,7 @@ from pathlib import Path
 
 from pipeline import options
 from pipeline.errors import UsageError
-from pipeline.paths import REPO_ROOT
+from pipeline.paths import ENV_ROOT, REPO_ROOT, Warehouse
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 4200
@@ -84,16 +88,20 @@ def wait_healthy(url: str, timeout: float, proc: subprocess.Popen | None = None)
 SERVED_NAMES = ("ingest/batch", "retrain/nightly")
 
 
-def wait_deployments(url: str, timeout: float, proc: subprocess.Popen | None = None) -> bool:
-    """Until the served deployments are registered (so ``prefect deployment run`` finds them)."""
+def wait_deployments(url: str, timeout: float, proc: subprocess.Popen | None = None,
+                     parameters: dict | None = None) -> bool:
+    """Until the served deployments are registered (so ``prefect deployment run`` finds them)
+    with ``parameters`` among their defaults (not a registration left by an earlier serve of
+    another warehouse)."""
     deadline = time.monotonic() + timeout
     todo = list(SERVED_NAMES)
     while todo and time.monotonic() < deadline:
         try:
             with urllib.request.urlopen(f"{url.rstrip('/')}/deployments/name/{todo[0]}", timeout=2.0) as r:
-                if r.status == 200:
-                    todo.pop(0)
-                    continue
+                got = (json.loads(r.read()).get("parameters") or {}) if r.status == 200 else None
+            if got is not None and all(got.get(k) == v for k, v in (parameters or {}).items()):
+                todo.pop(0)
+                continue
         except (urllib.error.URLError, OSError, ValueError):
             pass
         if proc is not None and proc.poll() is not None:
@@ -168,6 +176,21 @@ def _read_pid(name: str) -> int | None:
     return pid
 
 
+def _warehouse_file() -> Path:
+    return prefect_home() / "serve.warehouse"
+
+
+def served_warehouse() -> str | None:
+    """The warehouse the running serve process serves (as ``ss2d server serve`` recorded it),
+    None when no serve process runs (or one started without the record)."""
+    if _read_pid("serve") is None:
+        return None
+    try:
+        return _warehouse_file().read_text().strip() or None
+    except OSError:
+        return None
+
+
 def _spawn(name: str, cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
     home = prefect_home()
     home.mkdir(parents=True, exist_ok=True)
@@ -176,6 +199,15 @@ def _spawn(name: str, cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
                             cwd=str(REPO_ROOT), start_new_session=True)
     _pid_file(name).write_text(str(proc.pid))
     return proc
+
+
+def _signal(pid: int, sig: int) -> None:
+    """``sig`` to the process group ``pid`` leads (what ``_spawn`` starts), else to ``pid`` alone
+    (a foreground ``ss2d server serve`` run inside another process's group)."""
+    if os.getpgid(pid) == pid:
+        os.killpg(pid, sig)
+    else:
+        os.kill(pid, sig)
 
 
 def _stop(name: str, timeout: float) -> bool:
@@ -189,7 +221,7 @@ def _stop(name: str, timeout: float) -> bool:
     while time.monotonic() < deadline:
         try:
             if sent < 2:
-                os.killpg(pid, signal.SIGTERM)
+                _signal(pid, signal.SIGTERM)
                 sent += 1
             os.kill(pid, 0)
         except ProcessLookupError:
@@ -197,7 +229,7 @@ def _stop(name: str, timeout: float) -> bool:
         time.sleep(1.0)
     else:
         try:
-            os.killpg(pid, signal.SIGKILL)
+            _signal(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
     # reap when it is our child, wait until it is gone otherwise
@@ -234,29 +266,45 @@ def start(args) -> int:
 
 
 def serve(args) -> int:
+    root = str(Warehouse.at(args.warehouse).check_root().root.expanduser().resolve())
+    pid = _read_pid("serve")
+    if pid is not None:
+        running = served_warehouse()
+        if running is not None and running != root:
+            raise UsageError(f"serve is already running (pid {pid}) for the warehouse {running}",
+                             fix=f"stop it first (ss2d server stop), then serve {root}")
+        print(f"serve already running (pid {pid}, warehouse {running or 'not recorded'})")
+        return 0
     url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)
     if not wait_healthy(url, args.timeout):
         print(f"no healthy Prefect server at {url}: run `ss2d server start` first", file=sys.stderr)
         return 1
+    from flows.deployments import warehouse_parameters
+
     env = server_env(args.host, args.port)
-    env["PREFECT_API_URL"] = url
+    env.update(PREFECT_API_URL=url, **{ENV_ROOT: root})  # flows.serve makes it every deployment's default
     cmd = [sys.executable, "-m", "flows.serve"]
     if args.detach:
-        if _read_pid("serve"):
-            print(f"serve already running (pid {_read_pid('serve')})")
-            return 0
         proc = _spawn("serve", cmd, env)
-        if not wait_deployments(url, args.timeout, proc):
+        _warehouse_file().write_text(root + "\n")
+        if not wait_deployments(url, args.timeout, proc, warehouse_parameters(root)):
             print(f"deployments not registered within {args.timeout:.0f} s; see {prefect_home() / 'serve.log'}",
                   file=sys.stderr)
             return 1
-        print(f"serving deployments against {url} (pid {proc.pid}, log {prefect_home() / 'serve.log'})")
+        print(f"serving deployments against {url} for the warehouse {root} "
+              f"(pid {proc.pid}, log {prefect_home() / 'serve.log'})")
         return 0
-    os.execve(sys.executable, cmd, env)  # foreground: Ctrl-C stops it
+    # foreground (Ctrl-C stops it): this process becomes the serve process, so its pid is the one
+    prefect_home().mkdir(parents=True, exist_ok=True)
+    _pid_file("serve").write_text(str(os.getpid()))
+    _warehouse_file().write_text(root + "\n")
+    print(f"serving deployments against {url} for the warehouse {root}", flush=True)
+    os.execve(sys.executable, cmd, env)
 
 
 def stop(args) -> int:
     stopped_serve = _stop("serve", args.timeout)
+    _warehouse_file().unlink(missing_ok=True)
     stopped_server = _stop("server", args.timeout)
     if stopped_server:
         _url_file().unlink(missing_ok=True)
@@ -268,7 +316,8 @@ def stop(args) -> int:
 def status(args) -> int:
     url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)
     info = {"api_url": url, "healthy": healthy(url), "server_pid": _read_pid("server"),
-            "serve_pid": _read_pid("serve"), "prefect_home": str(prefect_home())}
+            "serve_pid": _read_pid("serve"), "served_warehouse": served_warehouse(),
+            "prefect_home": str(prefect_home())}
     print(json.dumps(info, indent=2))
     return 0 if info["healthy"] else 1
 
@@ -286,7 +335,7 @@ def register(sub) -> None:
     for name, fn, helptext in (("start", start, "start the Prefect server (detached), wait for /api/health"),
                                ("serve", serve, "serve the deployments of flows/deployments.py"),
                                ("stop", stop, "stop the serve process and the server"),
-                               ("status", status, "health and process ids"),
+                               ("status", status, "health, process ids and the served warehouse"),
                                ("env", env, "print the environment lines to export")):
         q = ssub.add_parser(name, help=helptext)
         q.add_argument("--host", default=DEFAULT_HOST)
@@ -297,4 +346,6 @@ def register(sub) -> None:
             q.add_argument("--no-services", action="store_true", help="API only (no scheduler services)")
         if name == "serve":
             q.add_argument("--detach", action="store_true", help="run in the background")
+            q.add_argument("--warehouse", help="the served warehouse: every deployment's default warehouse_root "
+                                               f"(default ${ENV_ROOT} or <repo>/warehouse)")
         q.set_defaults(func=fn)
