@@ -266,6 +266,7 @@ def stored_game_count(con, batches: list[str] | None = None) -> int:
     where = "list_contains(?, status)" + (" and list_contains(?, batch_id)" if batches is not None else "")
     args = [list(STORED_STATUSES)] + ([list(batches)] if batches is not None else [])
     try:
-        return int(con.execute(f"select count(distinct game_id) from {MANIFEST_TABLE} where {where}", args).fetchone()[0])
+        row = con.execute(f"select count(distinct game_id) from {MANIFEST_TABLE} where {where}", args).fetchone()
     except duckdb.CatalogException:
         return 0
+    return int(row[0])

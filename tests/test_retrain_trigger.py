@@ -23,7 +23,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 SERVE = """import json, sys
 from prefect import serve
 from flows.deployments import retrain_deployment
-d = retrain_deployment()
+d = retrain_deployment(sys.argv[2])  # served for another warehouse: the event's must win
 d.parameters.update(json.loads(sys.argv[1]))
 serve(d, limit=4)
 """
@@ -71,7 +71,8 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
     env = {**os.environ, "PREFECT_API_URL": PREFECT_API_URL.value(), "PREFECT_RUNNER_POLL_FREQUENCY": "1",
            "OMP_NUM_THREADS": "1"}
     log = open(tmp_path / "serve.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-c", SERVE, json.dumps(fast)], cwd=REPO_ROOT, env=env,
+    served = tmp_path / "served"
+    proc = subprocess.Popen([sys.executable, "-c", SERVE, json.dumps(fast), str(served)], cwd=REPO_ROOT, env=env,
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         with get_client(sync_client=True) as client:
@@ -79,7 +80,7 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
             _wait("the served deployment's trigger", lambda: proc.poll() is None and client.read_automations_by_name(name),
                   180)
             dep = client.read_deployment_by_name("retrain/nightly")
-            assert dep.global_concurrency_limit.limit == 1
+            assert dep.global_concurrency_limit.limit == 1 and dep.parameters["warehouse_root"] == str(served)
 
             first = ingest(str(batch), warehouse_root=str(root), workers=1)
             assert first["counts"]["ingested"] == 4
