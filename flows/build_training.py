@@ -50,7 +50,17 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
                    validation_games: list[str] = [], test_games: list[str] = [],
                    unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,
                    snapshot_id: str | None = None, row_targets: bool = False, check: bool = True) -> dict:
-    """Materialize a training snapshot of the warehouse; returns its summary."""
+    """Materialize a training snapshot of the warehouse; returns its summary. A warehouse with no
+    games (of ``batches``) ends the run ``Failed`` with that one line (``flows.refusals``)."""
+    from flows.refusals import refused
+    from pipeline.errors import UsageError
+    from pipeline.paths import Warehouse
+    from pipeline.snapshot_plan import check_games_stored
+
+    try:
+        check_games_stored(Warehouse.at(warehouse_root), batches)
+    except UsageError as exc:
+        return refused(exc)
     log = get_run_logger()
     spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
                      validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),

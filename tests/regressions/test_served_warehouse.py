@@ -80,13 +80,17 @@ def test_status_prints_the_served_warehouse_and_a_second_serve_of_another_is_ref
 
 
 def test_runs_refused_for_a_mistake_end_failed_in_one_line(prefect_harness, tmp_path):
+    from flows.build_training import build_training
     from flows.ingest import ingest
     from flows.retrain import retrain
     from pipeline.errors import UsageError
 
     empty = tmp_path / "empty"
-    state = retrain(warehouse_root=str(empty), return_state=True)
-    assert state.is_failed() and state.message == f"no games stored in {empty}: ingest a batch first"
+    for flow in (retrain, build_training):
+        state = flow(warehouse_root=str(empty), return_state=True)
+        assert state.is_failed() and state.message == f"no games stored in {empty}: ingest a batch first"
+    state = retrain(warehouse_root=str(empty), batches=["b1", "b2"], return_state=True)
+    assert state.is_failed() and state.message.startswith(f"no games of batches b1, b2 stored in {empty}: ")
     with pytest.raises(UsageError, match="no games stored"):  # a direct caller gets the error itself
         retrain(warehouse_root=str(empty))
     state = ingest(batch_dir=str(tmp_path / "missing"), warehouse_root=str(empty), return_state=True)
