@@ -272,7 +272,7 @@ def serve(args) -> int:
         running = served_warehouse()
         if running is not None and running != root:
             raise UsageError(f"serve is already running (pid {pid}) for the warehouse {running}",
-                             fix=f"stop it first (ss2d server stop), then serve {root}")
+                             fix=f"stop it first (ss2d server stop), then ss2d server serve --warehouse {root}")
         print(f"serve already running (pid {pid}, warehouse {running or 'not recorded'})")
         return 0
     url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)

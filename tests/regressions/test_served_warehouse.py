@@ -97,3 +97,28 @@ def test_runs_refused_for_a_mistake_end_failed_in_one_line(prefect_harness, tmp_
     assert state.is_failed() and state.message.startswith(f"batch directory {tmp_path / 'missing'} does not exist")
     assert "\n" not in state.message
     assert not empty.exists()  # refused before anything was written
+
+
+def test_the_runners_top_level_logs_a_refusal_without_its_traceback(prefect_harness, tmp_path):
+    """A served run goes through ``prefect.flow_engine.run_flow`` with the run's logger as its
+    ``error_logger``, which logs a failed run's exception with ``exc_info``: not a refusal's."""
+    import logging
+
+    from prefect.flow_engine import run_flow
+
+    from flows.retrain import retrain
+    from pipeline.errors import UsageError
+
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    logger = logging.getLogger("prefect.flow_runs")
+    logger.addHandler(handler)
+    try:
+        with pytest.raises(UsageError, match="no games stored"):
+            run_flow(retrain, parameters={"warehouse_root": str(tmp_path / "empty")}, error_logger=logger)
+    finally:
+        logger.removeHandler(handler)
+    assert any("Finished in state Failed('no games stored in" in r.getMessage() for r in records), records
+    assert [r.getMessage() for r in records if r.exc_info] == []
+
