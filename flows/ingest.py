@@ -269,7 +269,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         # the same content twice (in this run, or stored before): stored once, the others
         # recorded as duplicates of the first copy
         with closing(db.connect(wh)) as con:
-            redo = resolve_duplicates(results, con, batch_id)
+            redo = resolve_duplicates(results, con, batch_id, wh)
         for name in redo:  # an original whose stored copy another file wrote, or that has none
             i = names.index(name)
             try:
@@ -298,15 +298,15 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     return results
 
 
-def _written_by_another(r: dict) -> bool:
+def _written_by_another(r: dict, wh: Warehouse) -> bool:
     """Whether the stored Parquet or MCAP of result ``r`` names another file in its provenance
     (copies with one content share one partition, and the last writer's name is in it)."""
     from pipeline.lake import read_provenance
 
     try:
-        if r.get("parquet_path") and read_provenance(r["parquet_path"]).get("source_name") != r["source_name"]:
+        if r.get("parquet_path") and read_provenance(wh.path(r["parquet_path"])).get("source_name") != r["source_name"]:
             return True
-        if r.get("mcap_path") and archive.archive_summary(r["mcap_path"])["provenance"].get("source_name") \
+        if r.get("mcap_path") and archive.archive_summary(wh.path(r["mcap_path"]))["provenance"].get("source_name") \
                 != r["source_name"]:
             return True
     except Exception:  # noqa: BLE001 - unreadable: written again
@@ -314,7 +314,7 @@ def _written_by_another(r: dict) -> bool:
     return False
 
 
-def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
+def resolve_duplicates(results: list[dict], con, batch_id: str, wh: Warehouse) -> list[str]:
     """Mark every file of this run whose content (sha256) is already stored - by a file of
     another batch, or of this batch outside this run, or by the first (by name) of this run's
     files with that content - as ``duplicate`` of that copy, with no outputs of its own (the
@@ -341,7 +341,7 @@ def resolve_duplicates(results: list[dict], con, batch_id: str) -> list[str]:
             first, dups = f"{batch_id}/{orig['source_name']}", idx[1:]
             if orig["status"] == "duplicate":
                 redo.append(orig["source_name"])
-            elif dups and _written_by_another(orig):
+            elif dups and _written_by_another(orig, wh):
                 redo.append(orig["source_name"])
         for i in dups:
             r = results[i]

@@ -14,9 +14,12 @@ read-only. So:
   two ingests, or a query during an ingest, take turns.
 
 A missing database is created by a writer; a reader is told how to make one. Every connection
-gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root), and one that may
-write has every table of ``pipeline.tables`` created and migrated (``tables.ensure``): this is
-the one way to open the warehouse database, for every module, flow, command and test.
+gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root, ``file_search_path``
+the root: the views name their files relative to it), and one that may write has every table of
+``pipeline.tables`` created and migrated (``tables.ensure``); a view an older version wrote with
+absolute paths is re-created relative (on a reader, as a temporary view over it:
+``tables.portable_views``). This is the one way to open the warehouse database, for every module,
+flow, command and test.
 """
 
 from __future__ import annotations
@@ -87,6 +90,16 @@ def quote_path(p: str | Path) -> str:
     return "'" + str(p).replace("'", "''") + "'"
 
 
+def search_path(root: Path) -> str:
+    """The ``file_search_path`` of a connection to the warehouse at ``root``: its absolute root
+    (DuckDB splits the setting on commas, so a root with one is refused in one line)."""
+    text = os.path.abspath(root)
+    if "," in text:
+        raise UsageError(f"the warehouse root {text} has a comma in its path, which DuckDB's file_search_path "
+                         "cannot name", fix="rename or move the warehouse folder to a path without a comma")
+    return text
+
+
 def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = False, wait_s: float | None = None,
             copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr,
             memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None
@@ -115,8 +128,12 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
         if threads:
             con.execute(f"set threads = {int(threads)}")
         con.execute(f"set temp_directory = {quote_path(database.parent / '.duckdb_tmp')}")
+        # the views name the lake's and the snapshots' files relative to the root (issue 17):
+        # DuckDB finds them under this root, wherever the warehouse was copied or moved
+        con.execute(f"set file_search_path = {quote_path(search_path(database.parent))}")
         if not read_only:
             tables.ensure(con)
+        tables.portable_views(con, temporary=read_only)
     except BaseException:
         con.close()
         raise

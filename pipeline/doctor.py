@@ -35,8 +35,18 @@ def _kind_of(problem: str) -> str:
     return "missing" if problem == "missing" else "damaged"
 
 
+def _resolved(wh: Warehouse, stored: str | None) -> Path | None:
+    """A stored path under this warehouse's root (``Warehouse.path``); None where it names no
+    file of the layout (never read where it points: it is missing here)."""
+    try:
+        return wh.path(stored)
+    except ValueError:
+        return None
+
+
 def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[list[Finding], set[str]]:
-    """Findings of the manifest rows, and every path they reference (reason files included)."""
+    """Findings of the manifest rows, and every path they reference (reason files included),
+    resolved against ``wh``'s root (the stored paths are relative to it)."""
     out: list[Finding] = []
     referenced: set[str] = set()
     stored = {f"{r['batch_id']}/{r['source_name']}" for r in rows if r["status"] in manifest.STORED_STATUSES}
@@ -44,15 +54,19 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
         who = f"batch {r['batch_id']}, file {r['source_name']}"
         if r["status"] in manifest.STORED_STATUSES:
             for kind in ("parquet", "mcap"):
-                path = r.get(f"{kind}_path")
-                if kind == "mcap" and not path:
+                given = r.get(f"{kind}_path")
+                if kind == "mcap" and not given:
+                    continue
+                path = _resolved(wh, given)
+                if path is None:
+                    out.append(Finding("missing", str(given), f"not a file of this warehouse ({who})"))
                     continue
                 referenced.add(str(path))
                 bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
         elif r["status"] == "quarantined":
-            q = r.get("quarantine_path")
+            q = _resolved(wh, r.get("quarantine_path"))
             if q:
                 referenced.add(str(q))
                 referenced.add(str(wh.reason_of(q)))

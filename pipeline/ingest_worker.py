@@ -86,31 +86,47 @@ def outputs_damage(known: dict, warehouse: Warehouse, batch_id: str) -> str | No
     damaged, so that a re-ingest moves it."""
     if known.get("status") == "quarantined" or known.get("reason"):
         q = known.get("quarantine_path")
-        if not q or Path(q) != quarantine_paths(warehouse, batch_id, known["source_name"])[0]:
+        if not q or stored_or_none(warehouse, q) != warehouse.stored(
+                quarantine_paths(warehouse, batch_id, known["source_name"])[0]):
             return "quarantine copy in an old layout"
-        bad = integrity.check(q, "quarantine", known.get("bytes"))
-        if bad is None and not warehouse.reason_of(q).is_file():
+        qp = warehouse.path(q)
+        bad = integrity.check(qp, "quarantine", known.get("bytes"))
+        if bad is None and not warehouse.reason_of(qp).is_file():
             bad = "reason file missing"
-        return None if bad is None else f"{q}: {bad}"
+        return None if bad is None else f"{warehouse.stored(qp)}: {bad}"
     for kind in ("parquet", "mcap"):
         path = known.get(f"{kind}_path")
         if kind == "mcap" and not path:
             continue
-        bad = integrity.check(path, kind, known.get(f"{kind}_bytes"))
+        rel = stored_or_none(warehouse, path)
+        bad = integrity.check(warehouse.path(rel), kind, known.get(f"{kind}_bytes")) if rel else "no path recorded"
         if bad is not None:
-            return f"{path}: {bad}"
+            return f"{rel or path}: {bad}"
     return None
+
+
+def stored_or_none(warehouse: Warehouse, path: str | None) -> str | None:
+    """``warehouse.stored(path)``, or None where ``path`` is empty or names no file of this
+    warehouse's layout (then it is never read: the file counts as missing)."""
+    try:
+        return warehouse.stored(path) if path else None
+    except ValueError:
+        return None
 
 
 def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> list[str]:
     """Remove the outputs of batch ``batch_id`` that no manifest row references (the previous
-    version of a replaced file, what a killed run wrote for a file that changed since).
+    version of a replaced file, what a killed run wrote for a file that changed since);
+    ``referenced``: the paths the rows store (relative to the root, ``Warehouse.stored``).
     Run by the flow after its last manifest upsert; returns what was removed.
 
     Doing this in one place after the manifest is written, rather than in each worker, keeps
     two files with the same content (one partition) safe and makes a killed run's leftovers
     go away on the next run."""
     removed: list[str] = []
+    # the stored (relative) paths, resolved against this root: a path the manifest stores
+    # that names no file of this warehouse protects nothing here
+    referenced = {str(warehouse.root / r) for r in (stored_or_none(warehouse, p) for p in referenced) if r}
     frames = warehouse.frames_batch(batch_id)
     if frames.is_dir():
         for part in frames.iterdir():
@@ -215,6 +231,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
                                           "kickoff_time", "server_port", "reason", "message", "parquet_path",
                                           "parquet_bytes", "parquet_crc32", "mcap_path", "mcap_bytes", "mcap_crc32",
                                           "mcap_messages", "quarantine_path")}
+        keep.update({k: stored_or_none(wh, keep[k]) for k in ("parquet_path", "mcap_path", "quarantine_path")})
         status = "quarantined" if known.get("status") == "quarantined" else "unchanged"
         return done(status=status, sha256=sha, bytes=len(data), **keep)
 
@@ -272,14 +289,14 @@ def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_ru
                                                  compression=options.compression))
     # the CRC-32 of the file just written, from the page cache (~1 ms a game; the MCAP writer
     # keeps its own as it writes)
-    out = {"parquet_path": res["path"], "parquet_bytes": res["bytes"], "bytes_out": res["bytes"],
+    out = {"parquet_path": wh.stored(res["path"]), "parquet_bytes": res["bytes"], "bytes_out": res["bytes"],
            "parquet_crc32": integrity.crc32_file(res["path"])}
     if options.mcap:
         dest = wh.archive_file(batch_id, gf.game_id)
         a, _ = _retry_io(lambda: archive.write_archive(gf.table, dest, {**prov, "rows": str(gf.table.num_rows)},
                                                         kickoff_time=md["kickoff_time"], scene=options.scene,
                                                         scene_every=options.scene_every))
-        out.update(mcap_path=a["path"], mcap_bytes=a["bytes"], mcap_messages=a["messages"], mcap_crc32=a["crc32"])
+        out.update(mcap_path=wh.stored(a["path"]), mcap_bytes=a["bytes"], mcap_messages=a["messages"], mcap_crc32=a["crc32"])
         out["bytes_out"] += a["bytes"]
     return out
 
@@ -299,7 +316,7 @@ def _write_quarantine(write_copy, size: int, md: dict, wh: Warehouse, batch_id: 
     _retry_io(write_bytes_atomic, reason_path, json.dumps(reason, indent=2, default=str).encode())
     with atomic_path(dest) as tmp:
         _retry_io(write_copy, tmp)
-    return {"quarantine_path": str(dest), "bytes_out": size}
+    return {"quarantine_path": wh.stored(dest), "bytes_out": size}
 
 
 def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Warehouse, batch_id: str,
@@ -329,7 +346,7 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
     if known and known.get("sha256") == sha and known.get("status") == "quarantined":
         damage = outputs_damage(known | {"source_name": p.name}, wh, batch_id)
         if damage is None:
-            return out | {"quarantine_path": known["quarantine_path"]}
+            return out | {"quarantine_path": stored_or_none(wh, known["quarantine_path"])}
         out["repaired"] = damage
 
     def copy(tmp: Path) -> None:

@@ -9,6 +9,20 @@ Examples
 >>> w = Warehouse(Path("/tmp/wh"))
 >>> str(w.frames_partition("b1", "g0123"))
 '/tmp/wh/lake/frames/batch_id=b1/game_id=g0123'
+
+Every path the warehouse stores (manifest columns, ``dim_snapshots.path``, the views' file
+patterns, the registry's files) is relative to its root (issue 17): ``Warehouse.stored`` makes
+one, ``Warehouse.path`` resolves one against the current root, so that a copy, a move or a
+restored backup works as the original and never reads or touches it. An absolute path of an
+older warehouse - under this root, or under the root of the warehouse it was copied from -
+resolves by its suffix after the root (``layout_suffix``), never by reading the other root.
+
+>>> w.stored(w.archive_file("b1", "g0123"))
+'archive/batch_id=b1/g0123.mcap'
+>>> str(w.path("archive/batch_id=b1/g0123.mcap"))
+'/tmp/wh/archive/batch_id=b1/g0123.mcap'
+>>> str(w.path("/elsewhere/old-wh/lake/frames/batch_id=b1/game_id=g1/part-0.parquet"))
+'/tmp/wh/lake/frames/batch_id=b1/game_id=g1/part-0.parquet'
 """
 
 from __future__ import annotations
@@ -30,6 +44,8 @@ FRAMES_DIR = LAKE_DIR + "/frames"
 FRAMES_BATCH = FRAMES_DIR + "/batch_id={batch_id}"
 FRAMES_PARTITION = FRAMES_BATCH + "/game_id={game_id}"
 FRAMES_FILE = "part-0.parquet"
+#: the lake's files as a pattern relative to the root (what the ``stg_frames`` view reads)
+FRAMES_PATTERN = FRAMES_DIR + "/*/*/" + FRAMES_FILE
 ARCHIVE_DIR = "archive"
 ARCHIVE_BATCH = ARCHIVE_DIR + "/batch_id={batch_id}"
 ARCHIVE_FILE = ARCHIVE_BATCH + "/{game_id}.mcap"
@@ -60,6 +76,57 @@ SNAPSHOT_FEATURES = "features.f32"
 SNAPSHOT_ROWS = "rows.parquet"
 SNAPSHOT_WINDOWS = "windows.parquet"
 SNAPSHOT_MANIFEST = "manifest.json"
+
+
+#: The files a warehouse stores the paths of, as templates: ``layout_suffix`` finds one at the
+#: end of an absolute path of an older (or another) warehouse. The quarantine's layout before
+#: issue 13 (copy and reason side by side) is one of them.
+STORED_LAYOUTS = (FRAMES_PARTITION + "/" + FRAMES_FILE, ARCHIVE_FILE, QUARANTINE_FILE, QUARANTINE_REASON,
+                  QUARANTINE_DIR + "/{name}", SNAPSHOT_DIR, SNAPSHOT_DIR + "/{name}", PREDICTIONS_FILE,
+                  MODELS_DIR + "/runs/{run_id}/{name}", REPORTS_DIR + "/{name}", REPORTS_DIR + "/{eval_id}/{name}")
+
+
+def _layout_regex(template: str) -> str:
+    out, pos = [], 0
+    for m in re.finditer(r"\{\w+\}", template):
+        out += [re.escape(template[pos:m.start()]), "[^/]+"]
+        pos = m.end()
+    return "".join(out) + re.escape(template[pos:])
+
+
+#: One regular expression (Python's ``re`` and DuckDB's RE2 both read it): group 1 is the
+#: layout path at the end of an absolute path (after the root it was stored under).
+LAYOUT_SUFFIX_RE = "^/(?:.*/)?(" + "|".join(f"(?:{_layout_regex(t)})" for t in STORED_LAYOUTS) + ")$"
+_LAYOUT_SUFFIX = re.compile(LAYOUT_SUFFIX_RE)
+
+
+def layout_suffix(path: str) -> str | None:
+    """The warehouse layout path that absolute ``path`` ends in (its part after the root of the
+    warehouse that stored it), or None. Only the string is read: never the file.
+
+    >>> layout_suffix("/a/b/wh/quarantine/batch_id=b1/files/x.csv")
+    'quarantine/batch_id=b1/files/x.csv'
+    >>> layout_suffix("/a/b/somewhere/else.csv") is None
+    True
+    """
+    m = _LAYOUT_SUFFIX.match(str(path))
+    return m.group(1) if m else None
+
+
+def file_pattern(relative: str) -> str:
+    """A relative file path as a DuckDB pattern that matches only that file: DuckDB looks for a
+    pattern (a glob) under ``file_search_path`` only (``pipeline.db`` sets it to the root), but
+    for a plain relative path it tries the process's working directory first - another
+    warehouse's files when one runs there. The file name's first character becomes a
+    one-character class.
+
+    >>> file_pattern("snapshots/s1/windows.parquet")
+    'snapshots/s1/[w]indows.parquet'
+    """
+    head, _, name = str(relative).rpartition("/")
+    if not name or any(c in relative for c in "*?[]{}"):
+        raise ValueError(f"not a plain relative file path: {relative!r}")
+    return (head + "/" if head else "") + f"[{name[0]}]{name[1:]}"
 
 
 #: Every id that becomes a path component (batch, snapshot, training run): a letter or digit
@@ -132,6 +199,38 @@ class Warehouse:
                 break
         return self
 
+    def stored(self, path: str | Path | None) -> str | None:
+        """``path`` as the warehouse stores it: relative to the root, with ``/`` separators (None
+        stays None). A relative ``path`` is taken as relative to the root already; an absolute
+        one must lie under the root (as given or with links resolved), or end in a path of the
+        layout (an older warehouse's, ``layout_suffix``), else ``ValueError``."""
+        if path is None:
+            return None
+        p = Path(path)
+        if not p.is_absolute():
+            if ".." in p.parts:
+                raise ValueError(f"stored path {str(path)!r} leaves the warehouse root")
+            return p.as_posix()
+        for root in (Path(os.path.abspath(self.root)), Path(os.path.realpath(self.root))):
+            for q in (Path(os.path.abspath(p)), Path(os.path.realpath(p))):
+                try:
+                    return q.relative_to(root).as_posix()
+                except ValueError:
+                    continue
+        suffix = layout_suffix(str(p))
+        if suffix is None:
+            raise ValueError(f"{path} is not inside the warehouse {self.root}")
+        return suffix
+
+    def path(self, stored: str | Path | None) -> Path | None:
+        """A stored path resolved against this (the current) root (None stays None). An absolute
+        one (written before issue 17, perhaps by the warehouse this one was copied from) is
+        read by its layout suffix under this root; one that names no file of the layout raises
+        ``ValueError`` rather than being read where it points."""
+        if stored is None or stored == "":
+            return None
+        return self.root / self.stored(stored)
+
     @property
     def lake(self) -> Path:
         return self.root / LAKE_DIR
@@ -144,10 +243,6 @@ class Warehouse:
         """The partitions of one batch."""
         check_id("batch id", batch_id)
         return self.root / FRAMES_BATCH.format(batch_id=batch_id)
-
-    @property
-    def frames_glob(self) -> str:
-        return str(self.frames / "*" / "*" / FRAMES_FILE)
 
     def frames_partition(self, batch_id: str, game_id: str) -> Path:
         check_id("batch id", batch_id)

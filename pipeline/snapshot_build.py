@@ -333,7 +333,7 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     try:
         con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
         con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
-                    [sid, manifest.created_at, str(dest), manifest.n_rows, len(manifest.games),
+                    [sid, manifest.created_at, wh.stored(dest), manifest.n_rows, len(manifest.games),
                      json.dumps(manifest.parameters, default=str)])
         con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
         con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")

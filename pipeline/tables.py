@@ -29,8 +29,10 @@ DataType(int32)
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
+import duckdb
 import pyarrow as pa
 
 from pipeline.sqlfiles import statement
@@ -46,6 +48,9 @@ class Table:
     key: tuple[str, ...] = ()
     writer: str = ""
     doc: str = ""
+    #: the columns that hold a path of a file inside the warehouse: stored relative to its root
+    #: (``pipeline.paths.Warehouse.stored``; issue 17), absolute ones of older versions migrated
+    paths: tuple[str, ...] = ()
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -87,13 +92,14 @@ MANIFEST = Table("manifest", (
     ("first_seen_at", "timestamp"),
     ("updated_at", "timestamp"),
 ), key=("batch_id", "source_name"), writer="pipeline.manifest",
-    doc="one row per input file and batch, written by the ingest flow")
+    doc="one row per input file and batch, written by the ingest flow",
+    paths=("parquet_path", "mcap_path", "quarantine_path"))
 
 #: one row per ingest flow run, so that a re-run knows which rows a killed run wrote
 INGEST_RUNS = Table("ingest_runs", (
     ("flow_run_id", "varchar"),
     ("batch_id", "varchar not null"),
-    ("batch_dir", "varchar"),
+    ("batch_dir", "varchar"),  # the input directory (outside the warehouse): absolute, as resolved
     ("started_at", "timestamp"),
     ("finished_at", "timestamp"),  # NULL while running, or when the run was killed
     ("files_seen", "integer"),
@@ -117,7 +123,7 @@ INGEST_RUNS = Table("ingest_runs", (
 #: the same name (the default id) cannot replace the first folder's games
 BATCHES = Table("batches", (
     ("batch_id", "varchar"),
-    ("batch_dir", "varchar not null"),  # absolute, resolved
+    ("batch_dir", "varchar not null"),  # the input directory (outside the warehouse): absolute, resolved
     ("bound_at", "timestamp"),
     ("flow_run_id", "varchar"),  # the run that bound (or moved) it
 ), key=("batch_id",), writer="pipeline.manifest",
@@ -126,11 +132,12 @@ BATCHES = Table("batches", (
 DIM_SNAPSHOTS = Table("dim_snapshots", (
     ("snapshot_id", "varchar"),
     ("created_at", "timestamp"),
-    ("path", "varchar"),
+    ("path", "varchar"),  # relative to the root
     ("n_rows", "bigint"),
     ("n_games", "integer"),
     ("parameters", "json"),
-), key=("snapshot_id",), writer="pipeline.snapshot_build", doc="one row per training snapshot built")
+), key=("snapshot_id",), writer="pipeline.snapshot_build", doc="one row per training snapshot built",
+    paths=("path",))
 
 DIM_SNAPSHOT_GAMES = Table("dim_snapshot_games", (
     ("snapshot_id", "varchar not null"),
@@ -212,7 +219,8 @@ def ensure(con) -> None:
 
 def migrate(con) -> None:
     """Columns added since a table was created are added (NULL in old rows); batches ingested
-    before batch ids were bound are bound to the directory of their latest run."""
+    before batch ids were bound are bound to the directory of their latest run; absolute paths
+    of files inside the warehouse become relative to its root (``migrate_paths``)."""
     have: dict[str, set[str]] = {}
     for table, column in con.execute("select table_name, column_name from information_schema.columns "
                                      "where table_schema = current_schema()").fetchall():
@@ -222,3 +230,74 @@ def migrate(con) -> None:
             if t.name in have and name not in have[t.name]:
                 con.execute(f"alter table {t.name} add column if not exists {name} {typ.replace(' not null', '')}")
     con.execute(statement("migrations/bind_batches_from_runs"))
+    migrate_paths(con)
+
+
+def migrate_paths(con) -> int:
+    """Rewrite every absolute path of a ``Table.paths`` column (written before issue 17) as the
+    layout path it ends in (``pipeline.paths.layout_suffix``): relative to the root it was
+    stored under - this warehouse's, or the original's when this one is a copy - so that it
+    resolves under this root. Only the strings are read; never the files they name. A path
+    that ends in no layout path is left as it is (readers then treat it as missing). Returns
+    the number of values rewritten."""
+    from pipeline.paths import layout_suffix
+
+    changed = 0
+    for t in TABLES:
+        for column in t.paths:
+            olds = [r[0] for r in con.execute(f"select distinct {column} from {t.name} "
+                                              f"where starts_with({column}, '/')").fetchall()]
+            pairs = [(old, new) for old in olds if (new := layout_suffix(old)) is not None]
+            if not pairs:
+                continue
+            con.register("_relative_paths", pa.table({"old": [o for o, _ in pairs], "new": [n for _, n in pairs]}))
+            try:
+                changed += con.execute(f"update {t.name} set {column} = m.new from _relative_paths m "
+                                       f"where {t.name}.{column} = m.old").fetchone()[0]
+            finally:
+                con.unregister("_relative_paths")
+    return changed
+
+
+#: a SQL string literal (``''`` escapes a quote)
+_LITERAL = re.compile(r"'((?:[^']|'')*)'")
+
+
+def portable_views(con, *, temporary: bool = False) -> list[str]:
+    """Views an older version created over absolute paths (``stg_frames``' lake glob,
+    ``fct_windows``' window files) re-created over the same files relative to the root
+    (``pipeline.db`` sets ``file_search_path`` to it), so that a copy of the warehouse reads its
+    own files, never the original's. ``temporary`` (a read-only connection): as temporary views
+    of the same names, which shadow the stored ones for this connection. Returns their names."""
+    from pipeline.paths import FRAMES_PATTERN, file_pattern, layout_suffix
+
+    frames_glob = re.compile(r"^/(?:.*/)?(" + re.escape(FRAMES_PATTERN) + ")$")
+
+    def relative(m: re.Match) -> str:
+        value = m.group(1).replace("''", "'")
+        if not value.startswith("/"):
+            return m.group(0)
+        if frames_glob.match(value):
+            return f"'{FRAMES_PATTERN}'"
+        suffix = layout_suffix(value)
+        return m.group(0) if suffix is None else "'" + file_pattern(suffix).replace("'", "''") + "'"
+
+    done = []
+    for name, sql in con.execute("select view_name, sql from duckdb_views() where not internal and not temporary "
+                                 "and schema_name = 'main'").fetchall():
+        new = _LITERAL.sub(relative, sql)
+        if new == sql or not new.startswith("CREATE VIEW "):
+            continue
+        kind = "CREATE OR REPLACE TEMP VIEW " if temporary else "CREATE OR REPLACE VIEW "
+        try:
+            con.execute(kind + new[len("CREATE VIEW "):])
+        except duckdb.Error:
+            # its files are not under this root (none left, say): never the old paths; the
+            # next refresh (``ss2d sql``, a snapshot build) makes the view again
+            if temporary:
+                con.execute(f"create or replace temp view {name} as select error("
+                            f"'view {name} is out of date: refresh it with ss2d sql (without --no-refresh)') as error")
+            else:
+                con.execute(f"drop view {name}")
+        done.append(name)
+    return done

@@ -14,10 +14,13 @@ objects and the ``fct_windows`` view over every snapshot's ``windows.parquet``. 
 - ``sql/tests/*.sql``             assertions: each must return zero rows
 - ``sql/<module>/*.sql``          statements a module runs (``pipeline.sqlfiles.statement``)
 
-A view over the lake names the lake's glob as an absolute path (DuckDB resolves relative paths
-against the process's working directory, not the database file). ``refresh`` re-creates every
-view, so a moved warehouse is right again after one refresh (``ss2d sql`` refreshes by default,
-so does every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only that).
+A view over the lake or the snapshots names its files relative to the warehouse root, as
+patterns (``pipeline.paths.FRAMES_PATTERN``, ``file_pattern``): every connection sets DuckDB's
+``file_search_path`` to the root (``pipeline.db.connect``), under which DuckDB looks for a
+pattern, and only there - so a copied, moved or restored warehouse reads its own files, and
+never the original's (issue 17). ``refresh`` re-creates every view (``ss2d sql`` refreshes by
+default, so does every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only
+that).
 
 ``int_observation_cells`` (what the analyses read) is kept per game: a refresh adds the games new
 to the lake and drops those gone (the first one over a 1000-game lake takes the longest).
@@ -46,7 +49,7 @@ import pyarrow as pa
 from pipeline import db, sqlgen
 from pipeline.db import quote_path
 from pipeline.errors import UsageError
-from pipeline.paths import SNAPSHOT_WINDOWS, SQL_DIR, Warehouse
+from pipeline.paths import FRAMES_PATTERN, SNAPSHOT_WINDOWS, SQL_DIR, Warehouse, file_pattern
 from pipeline.sqlfiles import render, statement
 
 LAYERS = ("staging", "intermediate")
@@ -80,8 +83,7 @@ def lake_has_files(wh: Warehouse) -> bool:
 def frames_source(wh: Warehouse) -> str:
     if not lake_has_files(wh):
         return sqlgen.empty_relation(sqlgen.frame_columns_sql())
-    glob = str(Path(wh.frames_glob).absolute())
-    return (f"read_parquet({quote_path(glob)}, hive_partitioning = true, "
+    return (f"read_parquet({quote_path(FRAMES_PATTERN)}, hive_partitioning = true, "
             "hive_types = {'batch_id': varchar, 'game_id': varchar})")
 
 
@@ -93,7 +95,7 @@ def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) 
     if con is not None and object_kind(con, "dim_snapshots") == "table":
         ids = [r[0] for r in con.execute("select snapshot_id from dim_snapshots order by snapshot_id").fetchall()]
     files = [wh.snapshot_dir(i) / SNAPSHOT_WINDOWS for i in ids]
-    files = [str(f.absolute()) for f in files if f.exists()]
+    files = [file_pattern(wh.stored(f)) for f in files if f.exists()]
     if not files:
         return sqlgen.empty_relation(sqlgen.window_columns_sql())
     return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"

@@ -100,19 +100,20 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
             assert r["status"] == "ingested", r["message"]
             assert r["rows"] == e["rows"]
             # no row lost: CSV rows = Parquet rows = MCAP messages per world
-            assert pq.read_metadata(r["parquet_path"]).num_rows == e["rows"]
-            assert Path(r["parquet_path"]) == wh.frames_file("b1", r["game_id"])
-            msgs = archive.archive_summary(r["mcap_path"])["messages"]
+            assert pq.read_metadata(wh.path(r["parquet_path"])).num_rows == e["rows"]
+            assert wh.path(r["parquet_path"]) == wh.frames_file("b1", r["game_id"])
+            assert r["parquet_path"] == wh.stored(wh.frames_file("b1", r["game_id"]))  # relative
+            msgs = archive.archive_summary(wh.path(r["mcap_path"]))["messages"]
             assert msgs["/noisy"] == msgs["/accurate"] == e["rows"] == r["mcap_messages"]
-            c, _, _ = archive.read_world(r["mcap_path"], "a")
+            c, _, _ = archive.read_world(wh.path(r["mcap_path"]), "a")
             assert len(c) == e["rows"]
-            prov = {k.decode(): v.decode() for k, v in pq.read_schema(r["parquet_path"]).metadata.items()}
+            prov = {k.decode(): v.decode() for k, v in pq.read_schema(wh.path(r["parquet_path"])).metadata.items()}
             assert prov["ss2d.sha256"] == r["sha256"] and prov["ss2d.source_name"] == name
             assert prov["ss2d.flow_run_id"] == r["flow_run_id"] == report["flow_run_id"]
             assert prov["ss2d.layout"] == "A" and prov["ss2d.pipeline_version"]
         else:
             assert r["status"] == "quarantined" and r["reason"] == e["reason"], (name, r["reason"])
-            q = Path(r["quarantine_path"])
+            q = wh.path(r["quarantine_path"])
             assert q.read_bytes() == (batch / name).read_bytes()  # never lost
             assert q == wh.quarantine_file("b1", name)
             reason = json.loads(wh.reason_of(q).read_text())
@@ -160,15 +161,15 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
     rows3 = manifest_rows(root)
     new = rows3[good_name(0)]
     assert new["status"] == "replaced" and new["rows"] == 400 - 7 and new["game_id"] != old["game_id"]
-    assert Path(new["parquet_path"]).exists() and Path(new["mcap_path"]).exists()
-    assert not Path(old["parquet_path"].replace("<root>", str(root))).exists()
-    assert not Path(old["mcap_path"].replace("<root>", str(root))).exists()
+    assert wh.path(new["parquet_path"]).exists() and wh.path(new["mcap_path"]).exists()
+    assert not wh.path(old["parquet_path"]).exists()
+    assert not wh.path(old["mcap_path"]).exists()
     assert not wh.frames_partition("b1", old["game_id"]).exists()
     f = rows3[fixed]
     assert f["status"] == "replaced" and f["reason"] is None and f["quarantine_path"] is None
     assert not wh.quarantine_file("b1", fixed).exists()
     assert not wh.quarantine_reason("b1", fixed).exists()
-    assert pq.read_metadata(f["parquet_path"]).num_rows == 400 - 9
+    assert pq.read_metadata(wh.path(f["parquet_path"])).num_rows == 400 - 9
     assert rows3[good_name(0)]["first_seen_at"] == first_seen
 
 

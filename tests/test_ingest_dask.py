@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.paths import REPO_ROOT
+from pipeline.paths import REPO_ROOT, Warehouse
 from tests.test_ingest import manifest_rows, run_flow
 from tests.test_ingest_batches import make_mixed_batch
 
@@ -84,7 +84,7 @@ def test_external_scheduler_two_workers(prefect_harness, external_cluster, tmp_p
     assert report["worker_processes"] == 2
     rows = manifest_rows(tmp_path / "wh")
     for name, e in expect.items():
-        assert pq.read_metadata(rows[name]["parquet_path"]).num_rows == e["rows"]
+        assert pq.read_metadata(Warehouse.at(tmp_path / "wh").path(rows[name]["parquet_path"])).num_rows == e["rows"]
 
 
 #: a file whose ingest takes its worker process down (the test below)

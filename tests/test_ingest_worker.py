@@ -22,9 +22,12 @@ def test_ingest_unchanged_replaced(tmp_path):
     f.write_bytes(good_variant(3))
     r3 = iw.ingest_file(str(f), "b", str(root), r1, flow_run_id="r3")
     assert r3["status"] == "replaced" and r3["game_id"] != r1["game_id"] and r3["rows"] == 397
-    removed = iw.sweep_batch(Warehouse.at(root), "b", {r3["parquet_path"], r3["mcap_path"]})
-    assert not Path(r1["parquet_path"]).exists() and not Path(r1["mcap_path"]).exists()
-    assert Path(r3["parquet_path"]).exists() and len(removed) == 2
+    wh = Warehouse.at(root)
+    assert not Path(r1["parquet_path"]).is_absolute()  # stored relative to the root
+    assert wh.path(r1["parquet_path"]).exists()
+    removed = iw.sweep_batch(wh, "b", {r3["parquet_path"], r3["mcap_path"]})
+    assert not wh.path(r1["parquet_path"]).exists() and not wh.path(r1["mcap_path"]).exists()
+    assert wh.path(r3["parquet_path"]).exists() and len(removed) == 2
 
 
 def test_quarantine_keeps_bytes_and_reason(tmp_path):
@@ -33,7 +36,7 @@ def test_quarantine_keeps_bytes_and_reason(tmp_path):
     f.write_bytes(data)
     r = iw.ingest_file(str(f), "b", str(tmp_path / "wh"), None)
     assert r["status"] == "quarantined" and r["reason"] == code.value
-    q = Path(r["quarantine_path"])
+    q = Warehouse.at(tmp_path / "wh").path(r["quarantine_path"])
     assert q.read_bytes() == data
     assert json.loads(Warehouse.at(tmp_path / "wh").reason_of(q).read_text())["reason"] == code.value
     again = iw.ingest_file(str(f), "b", str(tmp_path / "wh"), r)
@@ -60,9 +63,9 @@ def test_two_names_same_content_share_a_partition(tmp_path):
     assert ra["parquet_path"] == rb["parquet_path"]
     a.write_bytes(good_variant(2))
     ra2 = iw.ingest_file(str(a), "b", str(root), ra)
-    iw.sweep_batch(Warehouse.at(root), "b", {ra2["parquet_path"], ra2["mcap_path"], rb["parquet_path"],
-                                             rb["mcap_path"]})
-    assert Path(rb["parquet_path"]).exists() and Path(ra2["parquet_path"]).exists()
+    wh = Warehouse.at(root)
+    iw.sweep_batch(wh, "b", {ra2["parquet_path"], ra2["mcap_path"], rb["parquet_path"], rb["mcap_path"]})
+    assert wh.path(rb["parquet_path"]).exists() and wh.path(ra2["parquet_path"]).exists()
 
 
 def test_ingest_files_isolates_a_failing_file(tmp_path):

@@ -60,7 +60,7 @@ def add_game(con, wh: Warehouse, table: pa.Table, batch_id: str, name: str, *, o
     cyc = table.column("cycle")
     now = dt.datetime(2026, 12, 12, 12, 0, 0)
     con.execute(INSERT, [batch_id, name, gid, sha, 1000, "A", table.num_rows if rows is None else rows,
-                         pc.min(cyc).as_py(), pc.max(cyc).as_py(), observer, "ingested", r["path"], r["bytes"],
+                         pc.min(cyc).as_py(), pc.max(cyc).as_py(), observer, "ingested", wh.stored(r["path"]), r["bytes"],
                          now, now])
     return gid
 
@@ -176,16 +176,22 @@ def test_empty_warehouse_has_every_object(tmp_path):
     con.close()
 
 
-def test_a_moved_warehouse_is_right_after_a_refresh(lake, tmp_path):
-    moved = tmp_path / "elsewhere"
-    shutil.copytree(lake.root, moved)
-    con = db.connect(moved)
-    W.refresh(con, Warehouse(moved))
-    n = con.sql("select count(*) from stg_frames").fetchall()[0][0]
-    views = con.sql("select sql from duckdb_views() where view_name = 'stg_frames'").fetchall()[0][0]
+def test_a_moved_warehouse_reads_its_own_lake(tmp_path):
+    """The views name the lake relative to the root (issue 17): a moved warehouse reads its
+    own files, refreshed or not, and the view definitions name no root."""
+    lake = make_lake(tmp_path / "w", n_games=2)
+    con = W.open_warehouse(lake)
     con.close()
-    assert n == sum(t.num_rows for t in lake_tables(lake).values())
-    assert str(moved) in views and str(lake.root) + "/" not in views
+    moved = tmp_path / "elsewhere"
+    shutil.move(lake.root, moved)
+    con = db.connect(moved, read_only=True)
+    try:
+        n = con.sql("select count(*) from stg_frames").fetchall()[0][0]
+        views = con.sql("select sql from duckdb_views() where view_name = 'stg_frames'").fetchall()[0][0]
+    finally:
+        con.close()
+    assert n == sum(pq.read_metadata(p).num_rows for p in (moved / "lake").rglob("*.parquet")) > 0
+    assert str(moved) not in views and str(lake.root) not in views and "'lake/frames/" in views
 
 
 def test_observation_cells_follow_the_lake(tmp_path):

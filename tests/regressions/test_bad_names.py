@@ -49,9 +49,9 @@ def test_bad_names_quarantine_their_file_and_the_batch_goes_on(ingest, tmp_path)
         assert rows[good_name(0)]["status"] in ("ingested", "unchanged")
         assert rows[good_name(0)]["server_port"] == 6000 and rows[good_name(0)]["observer_unum"] == 9
         assert rows[LONG_GOOD]["status"] in ("ingested", "unchanged")
-        assert pq.read_metadata(rows[LONG_GOOD]["parquet_path"]).num_rows == good_variant(7).count(b"\n")
+        assert pq.read_metadata(Warehouse.at(root).path(rows[LONG_GOOD]["parquet_path"])).num_rows == good_variant(7).count(b"\n")
         assert rows[LONG_BAD]["status"] == "quarantined" and rows[LONG_BAD]["reason"] == Reason.NON_NUMERIC.value
-        reason = Warehouse.at(root).reason_of(rows[LONG_BAD]["quarantine_path"])
+        reason = Warehouse.at(root).reason_of(Warehouse.at(root).path(rows[LONG_BAD]["quarantine_path"]))
         assert reason.is_file() and len(reason.name.encode()) <= 255
 
 

@@ -34,28 +34,29 @@ def test_damaged_outputs_are_repaired_and_doctor_finds_them(ingest, tmp_path, ca
     (batch / bad_name).write_bytes(bad_data)
     ingest(batch, root)
     rows = batch_rows(root, "b")
+    wh = Warehouse.at(root)
     r0, r1, r2, r3 = (rows[good_name(i)] for i in range(4))
-    assert r0["parquet_crc32"] == integrity.crc32_file(r0["parquet_path"])
-    assert r0["mcap_crc32"] == integrity.crc32_file(r0["mcap_path"])
+    assert r0["parquet_crc32"] == integrity.crc32_file(wh.path(r0["parquet_path"]))
+    assert r0["mcap_crc32"] == integrity.crc32_file(wh.path(r0["mcap_path"]))
     assert _doctor(root, capsys) == (0, [])
 
     # damage: a truncated Parquet, an MCAP whose footer is overwritten (same size), a missing
     # MCAP, a quarantine copy cut short, one flipped byte inside a Parquet (same size, magic
     # intact: only the CRC sees it), and an orphaned partition
-    p0 = Path(r0["parquet_path"])
+    p0 = wh.path(r0["parquet_path"])
     p0.write_bytes(p0.read_bytes()[:-100])
-    m1 = Path(r1["mcap_path"])
+    m1 = wh.path(r1["mcap_path"])
     m1.write_bytes(m1.read_bytes()[:-8] + b"\0" * 8)
-    Path(r2["mcap_path"]).unlink()
-    q = Path(rows[bad_name]["quarantine_path"])
+    wh.path(r2["mcap_path"]).unlink()
+    q = wh.path(rows[bad_name]["quarantine_path"])
     q.write_bytes(q.read_bytes()[:10])
-    p3 = Path(r3["parquet_path"])
+    p3 = wh.path(r3["parquet_path"])
     data = bytearray(p3.read_bytes())
     data[len(data) // 2] ^= 0xFF
     p3.write_bytes(bytes(data))
     orphan = Warehouse.at(root).frames_file("b", "g0000000000000000")
     orphan.parent.mkdir(parents=True)
-    shutil.copy(r1["parquet_path"], orphan)
+    shutil.copy(wh.path(r1["parquet_path"]), orphan)
 
     rc, lines = _doctor(root, capsys)
     assert rc == 1
@@ -79,14 +80,14 @@ def test_damaged_outputs_are_repaired_and_doctor_finds_them(ingest, tmp_path, ca
         r = rows[good_name(i)]
         assert r["status"] == "repaired"
         n = good_variant(i).count(b"\n")
-        assert pq.read_table(r["parquet_path"]).num_rows == n
-        msgs = archive.archive_summary(r["mcap_path"])["messages"]
+        assert pq.read_table(wh.path(r["parquet_path"])).num_rows == n
+        msgs = archive.archive_summary(wh.path(r["mcap_path"]))["messages"]
         assert msgs["/noisy"] == msgs["/accurate"] == n
-    assert Path(rows[bad_name]["quarantine_path"]).read_bytes() == (batch / bad_name).read_bytes()
+    assert wh.path(rows[bad_name]["quarantine_path"]).read_bytes() == (batch / bad_name).read_bytes()
     assert not orphan.parent.exists()
     rc, lines = _doctor(root, capsys)
     assert rc == 1 and len(lines) == 1 and lines[0].startswith("damaged: lake/frames/") and "CRC-32" in lines[0]
-    Path(rows[good_name(3)]["parquet_path"]).unlink()
+    wh.path(rows[good_name(3)]["parquet_path"]).unlink()
     report = ingest(batch, root)
     assert report["counts"]["repaired"] == 1 and report["counts"]["unchanged"] == 3
     assert _doctor(root, capsys) == (0, [])

@@ -44,8 +44,8 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     assert parts == sorted(f"game_id={rows[n]['game_id']}" for n in (first, other))
     assert len(list((root / "archive" / "batch_id=b1").glob("*.mcap"))) == 2
     # the stored copy's provenance names the copy the manifest keeps
-    assert read_provenance(rows[first]["parquet_path"])["source_name"] == first
-    assert archive.archive_summary(rows[first]["mcap_path"])["provenance"]["source_name"] == first
+    assert read_provenance(wh.path(rows[first]["parquet_path"]))["source_name"] == first
+    assert archive.archive_summary(wh.path(rows[first]["mcap_path"]))["provenance"]["source_name"] == first
     # a rerun changes nothing
     state = normalized_state(root)
     again = ingest(b1, root)

@@ -13,6 +13,7 @@ import pytest
 from pipeline import schema
 from pipeline.formats import LAYOUTS, fastcsv
 from pipeline.gamefile import read_game_bytes
+from pipeline.paths import Warehouse
 from pipeline.problems import Reason
 from pipeline.validate import validate_table
 from tests.test_ingest import manifest_rows
@@ -87,7 +88,7 @@ def test_ingest_stores_no_nan_and_quarantines_a_required_nan(ingest, tmp_path):
     assert report["counts"]["ingested"] == 1 and report["counts"]["quarantined"] == 1
     assert rows[bad]["status"] == "quarantined" and rows[bad]["reason"] == Reason.MISSING_REQUIRED.value
     assert "row 21" in rows[bad]["message"] and "a_ball_x" in rows[bad]["message"]
-    stored = pq.read_table(rows[NAME]["parquet_path"])
+    stored = pq.read_table(Warehouse.at(root).path(rows[NAME]["parquet_path"]))
     assert stored.num_rows == len(_lines())
     assert _float_nans(stored) == 0
     # the empty slots' 8-field blocks are NULL, as with lowercase nan

@@ -27,7 +27,7 @@ def test_clashing_names_keep_their_copies_and_reasons_apart(ingest, tmp_path):
     wh = Warehouse.at(root)
     rows = batch_rows(root, "b")
     for name, (code, _data) in zip(names, cases):
-        q = Path(rows[name]["quarantine_path"])
+        q = wh.path(rows[name]["quarantine_path"])
         assert q == wh.quarantine_file("b", name)
         assert q.read_bytes() == (batch / name).read_bytes()
         reason = json.loads(wh.quarantine_reason("b", name).read_text())
@@ -36,7 +36,7 @@ def test_clashing_names_keep_their_copies_and_reasons_apart(ingest, tmp_path):
     # a quarantine written in the old layout (copy and <copy>.reason.json side by side) is
     # moved to the new one by a re-ingest, and the old files go
     old = wh.quarantine_dir("b") / "x.csv"
-    shutil.move(rows["x.csv"]["quarantine_path"], old)
+    shutil.move(wh.path(rows["x.csv"]["quarantine_path"]), old)
     shutil.move(wh.quarantine_reason("b", "x.csv"), str(old) + LEGACY_REASON_SUFFIX)
     con = db.connect(wh.database)
     try:
