@@ -100,7 +100,8 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
     res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
     store_metrics(res, wh.database)
     report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
-    out = {"eval_id": res.eval_id, "report": str(report), "n_test_windows": len(res.windows)}
+    # relative to the root, like every path the warehouse stores (issue 17)
+    out = {"eval_id": res.eval_id, "report": reg.stored(report), "n_test_windows": len(res.windows)}
     for role, name in names.items():
         out[role] = {"name": name, "mean_pc_ge3": res.metric(name), "median_pc_ge3": res.metric(name, stat="median"),
                      "mean_known": res.metric(name, "known"), "mean_unknown": res.metric(name, "unknown")}
@@ -171,6 +172,7 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
 
             try:
                 onnx = export_registered(reg, challenger)
+                onnx["path"] = reg.stored(onnx["path"])
             except Exception as exc:  # the promotion stands; the failed export is recorded
                 onnx = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
     decision = {"flow_run_id": flow_run_id, "snapshot_id": open_snapshot(snapshot).snapshot_id,

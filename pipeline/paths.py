@@ -199,6 +199,18 @@ class Warehouse:
                 break
         return self
 
+    def inside(self, path: str | Path) -> str | None:
+        """``path`` relative to the root (``/`` separators) when it lies under it, as given or
+        with links resolved; else None. A relative ``path`` is taken from the working directory."""
+        p = Path(path)
+        for root in (Path(os.path.abspath(self.root)), Path(os.path.realpath(self.root))):
+            for q in (Path(os.path.abspath(p)), Path(os.path.realpath(p))):
+                try:
+                    return q.relative_to(root).as_posix()
+                except ValueError:
+                    continue
+        return None
+
     def stored(self, path: str | Path | None) -> str | None:
         """``path`` as the warehouse stores it: relative to the root, with ``/`` separators (None
         stays None). A relative ``path`` is taken as relative to the root already; an absolute
@@ -211,12 +223,9 @@ class Warehouse:
             if ".." in p.parts:
                 raise ValueError(f"stored path {str(path)!r} leaves the warehouse root")
             return p.as_posix()
-        for root in (Path(os.path.abspath(self.root)), Path(os.path.realpath(self.root))):
-            for q in (Path(os.path.abspath(p)), Path(os.path.realpath(p))):
-                try:
-                    return q.relative_to(root).as_posix()
-                except ValueError:
-                    continue
+        inside = self.inside(p)
+        if inside is not None:
+            return inside
         suffix = layout_suffix(str(p))
         if suffix is None:
             raise ValueError(f"{path} is not inside the warehouse {self.root}")

@@ -67,5 +67,5 @@ def export_registered(registry: Registry, ref: str = "champion", *, path: str | 
     check = check_onnx(model, out, int(cfg["lookback"]))
     if not check["ok"]:
         raise RuntimeError(f"ONNX export of {cfg['run_id']} differs from torch by {check['max_abs_diff']:.3g} m")
-    registry.write_metrics(cfg["run_id"], {"onnx": {"path": str(out), **check}})
+    registry.write_metrics(cfg["run_id"], {"onnx": {"path": registry.stored(out), **check}})
     return {"run_id": cfg["run_id"], "path": str(out), **check}

@@ -11,6 +11,10 @@
       champion.json                   {"run_id", "promoted_at", "reason"}
       decisions.jsonl                 every promotion decision (retrain flow, manual)
 
+Paths in these files (an ONNX export, a report) are relative to the warehouse root
+(``Registry.stored``), and config.json names the snapshot by its id: a copied or moved
+warehouse's registry is its own.
+
 Examples
 --------
 >>> import tempfile
@@ -56,6 +60,15 @@ class Registry:
     def __init__(self, root: str | Path | None = None, *, models_dir: str | Path | None = None):
         self.dir = Path(models_dir) if models_dir is not None else Warehouse.at(root).models
         self.runs_dir = self.dir / "runs"
+        #: the warehouse the registry is in (``models/`` is a folder of its root)
+        self.warehouse = Warehouse(self.dir.parent)
+
+    def stored(self, path: str | Path) -> str:
+        """How the registry writes a path into its files (metrics, decisions): relative to the
+        warehouse root when inside it (issue 17: a copied or moved warehouse is its own), else
+        as given (a file the user put elsewhere)."""
+        inside = self.warehouse.inside(path)
+        return str(path) if inside is None else inside
 
     def run_dir(self, run_id: str) -> Path:
         return self.runs_dir / check_id("run id", run_id)

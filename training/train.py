@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from pipeline.paths import Warehouse
 from pipeline.snapshot import resolve_snapshot
 from training.data import WindowDataset, epoch_order, mirror_pitch
 from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
@@ -197,7 +198,7 @@ def check_load(threads: int) -> str | None:
 
 def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int, val_loss: float,
                     optimizer=None, state: dict | None = None, val_metrics: dict | None = None) -> None:
-    ck = {"model": model.net.state_dict(), "config": cfg.to_dict(), "snapshot_id": cfg.snapshot_id,
+    ck = {"model": model.net.state_dict(), "config": stored_config(cfg), "snapshot_id": cfg.snapshot_id,
           "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model),
           "val_metrics": val_metrics, "blend": model.blend_weights()}
     if optimizer is not None:
@@ -239,13 +240,14 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
         print(f"warning: {warning}", file=sys.stderr)
     snap = resolve_snapshot(cfg.snapshot, cfg.warehouse)
     cfg.snapshot_id = snap.snapshot_id
+    cfg.snapshot = portable_snapshot(snap, cfg.warehouse, given=cfg.snapshot)
     registry = registry or Registry(cfg.warehouse)
     if resume and not cfg.run_id:
         raise ValueError("resume needs the run id (--run-id)")
     cfg.run_id = cfg.run_id or new_run_id(cfg.model)
     run_dir = registry.run_dir(cfg.run_id)
     if not resume:
-        registry.create_run(cfg.run_id, cfg.to_dict())
+        registry.create_run(cfg.run_id, stored_config(cfg))
     device = pick_device(cfg.device)
     seed_everything(cfg.seed)
 
@@ -382,3 +384,39 @@ def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device:
 
 def config_from_json(path: str | Path) -> TrainConfig:
     return TrainConfig(**json.loads(Path(path).read_text()))
+
+
+def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
+    """How a run names its snapshot in what the registry stores (issue 17: nothing inside the
+    warehouse absolute): its id when it is this warehouse's ``snapshots/<id>``, its path
+    relative to the root when elsewhere inside it, else (a snapshot outside the warehouse)
+    what the user gave."""
+    wh = Warehouse.at(warehouse)
+    inside = wh.inside(snap.path)
+    if inside is None:
+        return given
+    return snap.snapshot_id if inside == wh.stored(wh.snapshot_dir(snap.snapshot_id)) else inside
+
+
+def stored_config(cfg: TrainConfig) -> dict:
+    """The config as config.json and the checkpoints hold it: without the warehouse root (the
+    run lives in it; a copied or moved warehouse is its own) - ``resume_config`` puts the
+    current one back."""
+    return {**cfg.to_dict(), "warehouse": None}
+
+
+def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
+    """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
+    snapshot by its id where this warehouse holds it, a stored relative path against this root
+    - never a root the run was stored under (a config written before issue 17 names one)."""
+    from pipeline import paths
+
+    cfg = config_from_json(path)
+    wh = Warehouse.at(warehouse)
+    cfg.warehouse = None if warehouse is None else str(warehouse)
+    if cfg.snapshot_id and paths.is_id(cfg.snapshot_id) and \
+            (wh.snapshot_dir(cfg.snapshot_id) / paths.SNAPSHOT_MANIFEST).exists():
+        cfg.snapshot = cfg.snapshot_id
+    elif not Path(cfg.snapshot).is_absolute() and not paths.is_id(cfg.snapshot):
+        cfg.snapshot = str(wh.root / cfg.snapshot)
+    return cfg

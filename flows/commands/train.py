@@ -28,13 +28,13 @@ def run_train(args) -> int:
     resume = bool(args.resume)
     if resume:
         from training.registry import Registry
-        from training.train import config_from_json
+        from training.train import resume_config
 
         reg = Registry(args.warehouse)
         config = reg.run_dir(args.resume) / "config.json"
         if not config.exists():
             raise UsageError(f"no training run {args.resume!r} in {reg.runs_dir}", fix="see `ss2d models list`")
-        cfg = config_from_json(config)
+        cfg = resume_config(config, args.warehouse)
         cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
         cfg.progress = not args.quiet
         cfg.num_threads = args.threads or cfg.num_threads
