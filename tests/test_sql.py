@@ -110,16 +110,17 @@ def test_data_dictionary_is_in_sync():
 
 
 def test_duckdb_cli_answers_each_analysis_file(lake, answers):
-    """`duckdb warehouse/ss2d.duckdb < sql/analysis/<name>.sql`, as users type it, gives the
-    same rows as the library (the CLI is pinned with the library in pyproject.toml)."""
+    """`cd warehouse && duckdb ss2d.duckdb < ../sql/analysis/<name>.sql`, as users type it, gives
+    the same rows as the library (the CLI is pinned with the library in pyproject.toml); run in
+    the warehouse root: the views name their files relative to it (issue 17)."""
     import shutil
 
     cli = shutil.which("duckdb", path=str(Path(sys.executable).parent))
     assert cli, "the duckdb command-line tool is a project dependency (duckdb-cli)"
     for name in sorted(REQUIRED):
         sql = W.analysis_path(name).read_text()
-        r = subprocess.run([cli, "-readonly", "-csv", str(lake.database)], input=sql, capture_output=True,
-                           text=True, timeout=120, cwd=REPO_ROOT)
+        r = subprocess.run([cli, "-readonly", "-csv", lake.database.name], input=sql, capture_output=True,
+                           text=True, timeout=120, cwd=lake.root)
         assert r.returncode == 0 and not r.stderr.strip(), (name, r.stderr)
         lines = [line for line in r.stdout.splitlines() if line]
         assert len(lines) - 1 == len(answers[name]), name  # header + one line per row
