@@ -246,3 +246,27 @@ def test_an_old_copy_with_absolute_paths_is_migrated_without_reading_the_origina
 
 def manifest_paths(con) -> dict[str, str]:
     return dict(con.execute("select source_name, parquet_path from manifest where parquet_path is not null").fetchall())
+
+
+def test_a_moved_registry_resumes_and_exports_in_its_own_warehouse(tmp_path, capsys):
+    """A run stores no root: config.json names the snapshot by id and no warehouse, so a run
+    resumed after a move reads the moved snapshot and writes the moved registry."""
+    from tests.helpers_snapshot import golden_snapshot
+
+    snap_dir = golden_snapshot(tmp_path / "a")
+    w, sid = snap_dir.parent.parent, snap_dir.name
+    rc, out, err = _cli(capsys, "train", "--snapshot", sid, "--warehouse", str(w), "--model", "dnn1", "--epochs", "1",
+                        "--eval-batches", "2", "--quiet")
+    assert rc == 0, err
+    run_id = json.loads(out)["run_id"]
+    assert _cli(capsys, "models", "export", run_id, "--warehouse", str(w))[0] == 0
+    w3 = tmp_path / "moved"
+    shutil.move(w, w3)
+    config = json.loads((w3 / "models" / "runs" / run_id / "config.json").read_text())
+    assert config["snapshot"] == sid and config["warehouse"] is None
+    rc, out, err = _cli(capsys, "train", "--resume", run_id, "--warehouse", str(w3), "--epochs", "2", "--quiet")
+    assert rc == 0, err
+    assert Path(json.loads(out)["run_dir"]).parent.parent.parent == w3
+    assert not w.exists()
+    for text in _stored_texts(w3):
+        assert str(w) + os.sep not in text and str(w3) + os.sep not in text, text[:300]
