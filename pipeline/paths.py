@@ -180,9 +180,13 @@ def default_root() -> Path:
 
 @dataclass(frozen=True)
 class Warehouse:
-    """Every path of one warehouse root."""
+    """Every path of one warehouse root (made absolute, links kept, so that a path built from
+    it is never read against another directory than the root; see ``stored``)."""
 
     root: Path
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "root", Path(os.path.abspath(self.root)))
 
     @classmethod
     def at(cls, root: str | Path | None = None) -> "Warehouse":
@@ -201,7 +205,8 @@ class Warehouse:
 
     def inside(self, path: str | Path) -> str | None:
         """``path`` relative to the root (``/`` separators) when it lies under it, as given or
-        with links resolved; else None. A relative ``path`` is taken from the working directory."""
+        with links resolved; else None. A relative ``path`` is taken from the working directory
+        (a path the user gave)."""
         p = Path(path)
         for root in (Path(os.path.abspath(self.root)), Path(os.path.realpath(self.root))):
             for q in (Path(os.path.abspath(p)), Path(os.path.realpath(p))):
@@ -213,9 +218,10 @@ class Warehouse:
 
     def stored(self, path: str | Path | None) -> str | None:
         """``path`` as the warehouse stores it: relative to the root, with ``/`` separators (None
-        stays None). A relative ``path`` is taken as relative to the root already; an absolute
-        one must lie under the root (as given or with links resolved), or end in a path of the
-        layout (an older warehouse's, ``layout_suffix``), else ``ValueError``."""
+        stays None). A relative ``path`` is a stored one already (relative to the root: the
+        paths built from a ``Warehouse`` are absolute); an absolute one must lie under the root
+        (as given or with links resolved), or end in a path of the layout (an older
+        warehouse's, ``layout_suffix``), else ``ValueError``."""
         if path is None:
             return None
         p = Path(path)

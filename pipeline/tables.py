@@ -244,6 +244,9 @@ def migrate_paths(con) -> int:
 
     changed = 0
     for t in TABLES:
+        if not t.paths or not con.execute(f"select count(*) from {t.name} where " + " or ".join(
+                f"starts_with({c}, '/')" for c in t.paths)).fetchone()[0]:
+            continue  # the usual case: one cheap query per table on every writer's connection
         for column in t.paths:
             olds = [r[0] for r in con.execute(f"select distinct {column} from {t.name} "
                                               f"where starts_with({column}, '/')").fetchall()]
