@@ -87,6 +87,7 @@ STORED_LAYOUTS = (FRAMES_PARTITION + "/" + FRAMES_FILE, ARCHIVE_FILE, QUARANTINE
 
 
 def _layout_regex(template: str) -> str:
+    """A template as a regular expression: each ``{field}`` one path component."""
     out, pos = [], 0
     for m in re.finditer(r"\{\w+\}", template):
         out += [re.escape(template[pos:m.start()]), "[^/]+"]
@@ -94,8 +95,8 @@ def _layout_regex(template: str) -> str:
     return "".join(out) + re.escape(template[pos:])
 
 
-#: One regular expression (Python's ``re`` and DuckDB's RE2 both read it): group 1 is the
-#: layout path at the end of an absolute path (after the root it was stored under).
+#: Group 1: the layout path at the end of an absolute path (after the root it was stored
+#: under; the longest prefix wins, so a root whose own path looks like the layout is skipped).
 LAYOUT_SUFFIX_RE = "^/(?:.*/)?(" + "|".join(f"(?:{_layout_regex(t)})" for t in STORED_LAYOUTS) + ")$"
 _LAYOUT_SUFFIX = re.compile(LAYOUT_SUFFIX_RE)
 
