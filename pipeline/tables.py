@@ -264,6 +264,10 @@ def migrate_paths(con) -> int:
 
 #: a SQL string literal (``''`` escapes a quote)
 _LITERAL = re.compile(r"'((?:[^']|'')*)'")
+#: the views ``pipeline.warehouse`` makes over files (the lake's, the snapshots' windows): the
+#: only ones whose stored SQL names paths (a test keeps this in step with a refresh); a user's
+#: own view is never rewritten
+FILE_VIEWS = ("stg_frames", "fct_windows")
 
 
 def portable_views(con, *, temporary: bool = False) -> list[str]:
@@ -288,6 +292,8 @@ def portable_views(con, *, temporary: bool = False) -> list[str]:
     done = []
     for name, sql in con.execute("select view_name, sql from duckdb_views() where not internal and not temporary "
                                  "and schema_name = 'main'").fetchall():
+        if name not in FILE_VIEWS:
+            continue
         new = _LITERAL.sub(relative, sql)
         if new == sql or not new.startswith("CREATE VIEW "):
             continue

@@ -176,6 +176,8 @@ def test_a_moved_warehouse_works_as_before(ingest, tmp_path, capsys):
     finally:
         con.close()
     assert f"'{FRAMES_PATTERN}'" in views["stg_frames"]
+    # the views over files are the ones an older warehouse's migration rewrites
+    assert {n for n, sql in views.items() if "read_parquet" in sql} == set(tables.FILE_VIEWS)
     assert all("'/" not in sql for sql in views.values()), views
     for s in snaps:
         manifest = json.loads((w3 / "snapshots" / s / "manifest.json").read_text())
