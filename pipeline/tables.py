@@ -304,8 +304,9 @@ def portable_views(con, *, temporary: bool = False) -> list[str]:
             # its files are not under this root (none left, say): never the old paths; the
             # next refresh (``ss2d sql``, a snapshot build) makes the view again
             if temporary:
-                con.execute(f"create or replace temp view {name} as select error("
-                            f"'view {name} is out of date: refresh it with ss2d sql (without --no-refresh)') as error")
+                # (a filter, so that no query of it, count(*) included, skips the error)
+                con.execute(f"create or replace temp view {name} as select * from range(1) where error("
+                            f"'view {name} is out of date: refresh it with ss2d sql (without --no-refresh)') is null")
             else:
                 con.execute(f"drop view {name}")
         done.append(name)

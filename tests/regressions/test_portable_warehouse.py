@@ -197,7 +197,7 @@ def _make_old(wh: Warehouse, original: Path) -> None:
                 con.execute(f"update {t.name} set {c} = ? || '/' || {c} where {c} is not null", [str(original)])
         for name, sql in con.execute("select view_name, sql from duckdb_views() where not internal").fetchall():
             old = sql.replace(f"'{FRAMES_PATTERN}'", f"'{original}/{FRAMES_PATTERN}'")
-            for s in (wh.root / "snapshots").iterdir():
+            for s in (wh.root / "snapshots").glob("*"):
                 old = old.replace(f"'{file_pattern(f'snapshots/{s.name}/windows.parquet')}'",
                                   f"'{original}/snapshots/{s.name}/windows.parquet'")
             if old != sql:
@@ -272,3 +272,32 @@ def test_a_moved_registry_resumes_and_exports_in_its_own_warehouse(tmp_path, cap
     assert not w.exists()
     for text in _stored_texts(w3):
         assert str(w) + os.sep not in text and str(w3) + os.sep not in text, text[:300]
+
+
+def test_an_old_view_whose_files_are_gone_never_reads_the_original(tmp_path):
+    """An old view over the original's lake, in a copy whose own lake is empty: a reader gets
+    one line to refresh (not the original's rows), a writer drops the view until a refresh."""
+    from pipeline import warehouse as W
+    from tests.test_warehouse import make_lake
+
+    w0 = make_lake(tmp_path / "W0", n_games=2, batches=("b1",))
+    W.open_warehouse(w0).close()
+    w1 = tmp_path / "W1"
+    _copy(w0.root, w1)
+    _make_old(Warehouse.at(w1), w0.root)
+    shutil.rmtree(w1 / "lake")
+    con = db.connect(w1, read_only=True)
+    try:
+        with pytest.raises(duckdb.Error, match="out of date"):
+            con.execute("select count(*) from stg_frames").fetchall()
+    finally:
+        con.close()
+    con = db.connect(w1)
+    try:
+        assert W.object_kind(con, "stg_frames") is None
+        W.refresh(con, Warehouse.at(w1))
+        assert con.execute("select count(*) from stg_frames").fetchone()[0] == 0
+    finally:
+        con.close()
+    # the original is still there (an old view over it would have answered its rows)
+    assert next((w0.root / "lake").rglob("*.parquet"), None) is not None
