@@ -15,8 +15,10 @@ from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import good_name, make_mixed_batch
 
 
-def _outputs(row: dict) -> dict[str, bytes]:
-    return {k: open(row[k], "rb").read() for k in ("parquet_path", "mcap_path")}
+def _outputs(row: dict, root) -> dict[str, bytes]:
+    """The stored version's Parquet and MCAP bytes (the manifest's paths are relative to the root)."""
+    wh = Warehouse.at(root)
+    return {k: wh.path(row[k]).read_bytes() for k in ("parquet_path", "mcap_path")}
 
 
 def test_a_cut_new_version_keeps_the_stored_game(ingest, tmp_path):
@@ -25,7 +27,7 @@ def test_a_cut_new_version_keeps_the_stored_game(ingest, tmp_path):
     assert ingest(batch, root)["counts"]["ingested"] == 2
     name = good_name(0)
     before = batch_rows(root, "b")[name]
-    stored = _outputs(before)
+    stored = _outputs(before, root)
     good = (batch / name).read_bytes()
     cut = good[:100_000]  # head -c 100000: the last row is cut
     (batch / name).write_bytes(cut)
@@ -38,7 +40,7 @@ def test_a_cut_new_version_keeps_the_stored_game(ingest, tmp_path):
     assert row["message"].startswith("kept the stored version") and name in row["message"]
     for k in ("sha256", "rows", "game_id", "parquet_path", "mcap_path", "parquet_crc32", "mcap_crc32"):
         assert row[k] == before[k], k
-    assert _outputs(row) == stored  # byte-identical
+    assert _outputs(row, root) == stored  # byte-identical
     problem = next(p for p in report["problems"] if p["file"] == name)
     assert problem["status"] == "kept" and "kept the stored version" in problem["message"]
     from flows.ingest import format_report
@@ -60,7 +62,7 @@ def test_a_cut_new_version_keeps_the_stored_game(ingest, tmp_path):
     assert batch_rows(root, "b")[name] | {"updated_at": None, "flow_run_id": None} == \
         row | {"updated_at": None, "flow_run_id": None}
     assert wh.quarantine_file("b", name).stat().st_mtime_ns == mtime
-    assert _outputs(row) == stored
+    assert _outputs(row, root) == stored
 
     # the good version back: unchanged, the rejected copy removed
     (batch / name).write_bytes(good)
@@ -78,9 +80,9 @@ def test_a_too_large_new_version_keeps_the_stored_game(ingest, tmp_path):
     ingest(batch, root)
     name = good_name(0)
     before = batch_rows(root, "b")[name]
-    stored = _outputs(before)
+    stored = _outputs(before, root)
     (batch / name).write_bytes((batch / name).read_bytes() * 2)
     report = ingest(batch, root, max_file_bytes=1_000_000)
     row = batch_rows(root, "b")[name]
     assert report["counts"]["kept"] == 1 and row["status"] == "kept" and row["reason"] == "too_large"
-    assert row["sha256"] == before["sha256"] and _outputs(row) == stored
+    assert row["sha256"] == before["sha256"] and _outputs(row, root) == stored
