@@ -6,16 +6,46 @@ A user's mistake is one line on stderr and exit code 2 (``pipeline.errors.EXIT_U
 traceback: argparse errors print ``ss2d <command>: <message> (see ss2d <command> --help)``, and a
 ``pipeline.errors.UsageError`` raised anywhere below (library code included) is printed by
 ``main`` as ``ss2d <command>: <message>``.
+
+``main`` is the one boundary for the other states a user meets, for every command (``known``):
+
+- a warehouse database DuckDB cannot use (damaged, cut, on a read-only file system, immutable:
+  ``pipeline.db.database_problem``) and a file the system refuses to write (``OSError``
+  read-only, permission, immutable, disk full): one line naming the file, the problem and the
+  fix, exit code 2;
+- Ctrl-C (``KeyboardInterrupt``): ``ss2d <command>: interrupted; ...`` saying how to resume,
+  exit code 130 (128 + SIGINT, what a shell reports for a program Ctrl-C stopped);
+- a closed stdout (``ss2d doctor | head``, ``BrokenPipeError``): nothing more is printed and the
+  exit code is 141 (128 + SIGPIPE, as for ``cat`` in ``cat big | head``), after Python's recipe
+  (stdout pointed at devnull, so the exit's flush cannot fail again).
+
+Any other exception keeps its traceback: it is a bug to see and report.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
+import os
 import sys
 
 from pipeline.errors import EXIT_USAGE, UsageError
+
+#: exit code after Ctrl-C (128 + SIGINT) and after a closed stdout (128 + SIGPIPE)
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141
+#: how to go on after Ctrl-C, per command (default: run it again)
+RESUME = {
+    "ingest": "run the same ss2d ingest again: the games stored so far are kept and the rest is ingested",
+    "build-training": "run it again (an interrupted build leaves no snapshot; the next build clears its remains)",
+    "train": "`ss2d models list` shows the run; `ss2d train --resume RUN_ID` continues it from its last checkpoint",
+    "evaluate": "run it again (metrics are stored when an evaluation finishes)",
+}
+#: errno values of a file system that refuses a write, and of one that is full
+_WRITE_REFUSED = {errno.EROFS, errno.EACCES, errno.EPERM}
+_FULL = {errno.ENOSPC, errno.EDQUOT}
 
 #: subcommand modules, in the order ``ss2d --help`` lists them
 COMMANDS = [
@@ -55,10 +85,20 @@ class _NoUsageTracebacks(logging.Filter):
 
     def filter(self, record: logging.LogRecord) -> bool:
         exc = record.exc_info[1] if record.exc_info else None
-        if isinstance(exc, UsageError):
+        if exc is not None and (isinstance(exc, KeyboardInterrupt) or known(exc) is not None):
             return False
         msg = record.getMessage()
+        if "interrupt signal" in msg or "KeyboardInterrupt" in msg:  # Prefect's "Crash detected!" lines
+            return False
+        if any(t in msg for t in _KNOWN_TEXT):
+            return False
         return not any(f"{cls.__name__}(" in msg or f"{cls.__name__}:" in msg for cls in _usage_classes())
+
+
+#: words of the errors ``known`` turns into one line, as Prefect's state messages quote them
+_KNOWN_TEXT = ("Read-only file system", "Permission denied", "Operation not permitted", "No space left on device",
+               "Disk quota exceeded", "not a valid DuckDB database file", "Corrupt database file",
+               "Could not read enough bytes", "Failure while replaying WAL")
 
 
 def _usage_classes() -> list[type]:
@@ -78,13 +118,73 @@ def quiet_usage_errors() -> None:
             log.addFilter(_NoUsageTracebacks())
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    quiet_usage_errors()
+def known(exc: BaseException, warehouse: str | None = None) -> str | None:
+    """The one line (cause: fix) for an error a user can act on, or None for anything else (a
+    bug, which keeps its traceback). ``warehouse``: the command's ``--warehouse``, to name the
+    database when DuckDB's message does not."""
+    if isinstance(exc, UsageError):
+        return str(exc)
+    if "duckdb" in sys.modules:  # a DuckDB error exists only once duckdb is imported
+        from pipeline import db
+        from pipeline.paths import Warehouse
+
+        try:
+            database = Warehouse.at(warehouse).database
+        except Exception:  # noqa: BLE001 - only a name for the message
+            database = None
+        problem = db.database_problem(exc, database)
+        if problem is not None:
+            return str(problem)
+    if isinstance(exc, OSError) and exc.filename is not None:
+        if exc.errno in _WRITE_REFUSED:
+            from pipeline.db import write_fix
+
+            return f"cannot write {exc.filename}: {exc.strerror}: {write_fix(exc.strerror or '')}"
+        if exc.errno in _FULL:
+            return f"cannot write {exc.filename}: {exc.strerror}: free some space and run it again " \
+                   "(what was written is kept or rolled back whole)"
+    return None
+
+
+def _say(line: str) -> None:
+    """One line on stderr; a closed stderr is not an error worth another traceback."""
     try:
-        return int(args.func(args) or 0)
-    except UsageError as exc:
-        print(f"ss2d {args.command}: {exc}", file=sys.stderr)
+        print(line, file=sys.stderr, flush=True)
+    except (BrokenPipeError, ValueError):
+        pass
+
+
+def _stdout_to_devnull() -> None:
+    """Python's recipe for a closed pipe: point stdout at devnull so that the flush at exit
+    cannot raise (and print "Exception ignored ...") again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout without a file descriptor (a test's capture)
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = None
+    try:
+        args = build_parser().parse_args(argv)
+        quiet_usage_errors()
+        rc = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the exit's flush
+        return rc
+    except KeyboardInterrupt:
+        command = getattr(args, "command", None)
+        _say(f"ss2d{' ' + command if command else ''}: interrupted; {RESUME.get(command, 'run it again')}")
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return EXIT_BROKEN_PIPE
+    except Exception as exc:
+        line = known(exc, getattr(args, "warehouse", None))
+        if line is None or args is None:
+            raise
+        _say(f"ss2d {args.command}: {line}")
         return EXIT_USAGE
 
 

@@ -50,6 +50,14 @@ BACKOFF = (0.05, 1.5, 2.0)
 COPY_TRIES = 20
 _LOCK_TEXT = "Could not set lock on file"
 _PID = re.compile(r"\(PID (\d+)\)")
+#: DuckDB's words for a database file it cannot read (cut, overwritten, damaged)
+_DAMAGED = ("not a valid DuckDB database file", "Corrupt database file", "Could not read enough bytes",
+            "Failure while replaying WAL", "database file with version number")
+#: DuckDB's words for a file it cannot open: the file, then the system's reason
+_CANNOT_OPEN = re.compile(r'Cannot open file "([^"]+)": ([^\n]+)')
+_QUOTED = re.compile(r'"([^"\n]+)"')
+#: the reasons of a file system that refuses writes (text of ``_CANNOT_OPEN`` or of an OSError)
+READ_ONLY_TEXT = ("Read-only file system", "Permission denied", "Operation not permitted")
 
 
 def lock_wait_s() -> float:
@@ -62,6 +70,47 @@ def lock_wait_s() -> float:
 
 def is_lock_error(exc: BaseException) -> bool:
     return isinstance(exc, duckdb.IOException) and _LOCK_TEXT in str(exc)
+
+
+def database_problem(exc: BaseException, database: str | Path | None = None) -> UsageError | None:
+    """A DuckDB error that says the warehouse database (``database``, or the file the message
+    names) cannot be used - damaged, cut, on a read-only file system, immutable, not permitted -
+    as a one-line ``UsageError`` naming the file, the problem and the fix; None for any other
+    error (a lock is ``WarehouseBusy``'s, a bad query the caller's).
+
+    >>> str(database_problem(duckdb.IOException('IO Error: Cannot open file "w/ss2d.duckdb": Read-only file system')))
+    'cannot write w/ss2d.duckdb: Read-only file system: give a writable --warehouse (a copy: cp -a); `ss2d sql --no-refresh` and `ss2d doctor` only read it'
+    """
+    if not isinstance(exc, duckdb.Error) or is_lock_error(exc):
+        return None
+    text = str(exc)
+    first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+    m = _CANNOT_OPEN.search(text)
+    if m:
+        path, reason = m.group(1), m.group(2).strip()
+        if any(r in reason for r in READ_ONLY_TEXT):
+            return UsageError(f"cannot write {path}: {reason}", fix=write_fix(reason))
+        return UsageError(f"cannot open {path}: {reason}", fix="check that the file and its folder exist and can be "
+                          "read and written, or give another --warehouse")
+    if any(d in text for d in _DAMAGED):
+        q = _QUOTED.search(text)
+        path = q.group(1) if q else database
+        what = f"the warehouse database {path}" if path else "the warehouse database"
+        return UsageError(f"{what} is damaged ({first.removeprefix('IO Error: ')})", fix=DAMAGED_FIX)
+    return None
+
+
+def write_fix(reason: str) -> str:
+    """What to do when the system refuses to write a warehouse file for ``reason`` (one of
+    ``READ_ONLY_TEXT``, as DuckDB or an ``OSError`` says it)."""
+    why = ("" if "Read-only" in reason else
+           "check its permissions (ls -l) and attributes (lsattr: an immutable file needs chattr -i), or ")
+    return f"{why}give a writable --warehouse (a copy: cp -a); `ss2d sql --no-refresh` and `ss2d doctor` only read it"
+
+
+#: what to do about a damaged warehouse database
+DAMAGED_FIX = (f"restore {DATABASE_FILE} from a backup, or move it aside and re-ingest the batches "
+               "(ss2d ingest DIR) to rebuild it; `ss2d doctor` then checks the warehouse")
 
 
 def holder(exc: BaseException) -> str:
