@@ -41,6 +41,7 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
+from flows.signals import sigint_shielded
 from pipeline import archive, db, manifest
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
@@ -162,8 +163,9 @@ def _open_client(dask_address: str | None, workers: int | None, *, dashboard: bo
     dask.config.set(LOCAL_CLUSTER_CONFIG)
     # the scheduler's HTTP server (health, metrics; the dashboard's pages only when asked for)
     # listens on a free loopback port: never every interface, never a fixed port two runs share
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=DASHBOARD_ADDRESS, scheduler_kwargs={"dashboard": dashboard})
+    with sigint_shielded():  # a Ctrl-C stops this process, which closes the cluster (flows.signals)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=DASHBOARD_ADDRESS, scheduler_kwargs={"dashboard": dashboard})
     return Client(cluster), cluster
 
 

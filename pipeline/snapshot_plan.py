@@ -38,6 +38,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import options, schema
+from pipeline.errors import UsageError
 from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
@@ -176,15 +177,17 @@ def select_games(con, *, batches=None, games=None) -> list[dict]:
         rows = [r for r in rows if r["game_id"] in gs]
         missing = gs - {r["game_id"] for r in rows}
         if missing:
-            raise ValueError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}")
+            raise UsageError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}",
+                             fix="give game ids of stored games (the ingest report lists them)")
     seen, out = set(), []
     for r in rows:
         if r["game_id"] in seen:
             continue
         seen.add(r["game_id"])
         if r["rows"] is not None and int(r["rows"]) != int(r["lake_rows"]):
-            raise ValueError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
-                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}")
+            raise UsageError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
+                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}",
+                             fix=f"`ss2d doctor` checks the warehouse; a re-ingest of batch {r['batch_id']} repairs it")
         out.append(r)
     return out
 
@@ -201,7 +204,12 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
     refreshed connection; options already checked)."""
     chosen = select_games(con, batches=batches, games=games)
     if not chosen:
-        raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
+        if batches is None and games is None:
+            raise UsageError(f"no stored games to put in a snapshot in {wh.root}",
+                             fix="ingest a batch first (ss2d ingest DIR), or pass --warehouse")
+        raise UsageError(f"no stored games to put in a snapshot in {wh.root} among batches={batches}, games={games}",
+                         fix="check the ids (`ss2d ingest --show-last --batch-id B` lists a batch's games), or leave "
+                             "--batches/--games out")
     split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split)
     parameters = {"lookbacks": list(lookbacks), "unknown": unknown, "split": split.to_dict(),
                   "batches": sorted(batches) if batches is not None else None,

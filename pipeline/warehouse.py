@@ -234,9 +234,15 @@ def run_sql_tests(con: duckdb.DuckDBPyConnection, *, sql_dir: Path = SQL_DIR,
 
 
 
+class AssertionsFailed(UsageError):
+    """The ``sql/tests`` assertions fail on the warehouse: no snapshot is built over it (one
+    line naming each failed assertion, exit code 2 on the command line)."""
+
+
 def check_warehouse(warehouse: Warehouse | str | Path | None) -> list[dict]:
     """Refresh the SQL layers and run the ``sql/tests`` assertions: their names and times, or a
-    ``ValueError`` naming each failed one with a sample of its rows. The ``build-training`` flow
+    ``AssertionsFailed`` (a ``UsageError``, so a ``ValueError``) naming each failed one with a
+    sample of its rows. The ``build-training`` flow
     and ``ss2d build-training --no-flow`` both call it, so neither builds over a broken lake."""
     wh = as_warehouse(warehouse)
     con = db.connect(wh)
@@ -247,8 +253,10 @@ def check_warehouse(warehouse: Warehouse | str | Path | None) -> list[dict]:
         con.close()
     failed = [r for r in results if not r.ok]
     if failed:
-        raise ValueError("warehouse assertions failed: " + "; ".join(
-            f"{r.name}: {r.failures} rows, e.g. {r.sample[:2]}" for r in failed))
+        raise AssertionsFailed(f"{wh.root}: warehouse assertions failed: " + "; ".join(
+            f"{r.name} ({r.failures} rows, e.g. {' | '.join(map(str, r.sample[:2]))})" for r in failed).replace("\n", " "),
+            fix="`ss2d sql --tests` shows them and `ss2d doctor` the damaged files; a re-ingest of the batch "
+                "repairs its outputs (--no-check builds anyway)")
     return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
 
 

@@ -48,9 +48,11 @@ def run(args) -> int:
                                  **params).summary()
     else:
         from flows.build_training import build_training
+        from flows.commands.server import flow_api
 
-        summary = build_training(warehouse_root=args.warehouse, split_method=method, check=not args.no_check,
-                                 **params)
+        with flow_api("ss2d build-training"):  # the project's server, else a temporary one given time to start
+            summary = build_training(warehouse_root=args.warehouse, split_method=method, check=not args.no_check,
+                                     **params)
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=str)
         print()

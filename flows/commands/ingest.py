@@ -9,7 +9,6 @@ is checked first (``flows.ingest.check_parameters``): a mistake is one line and 
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 from pipeline import lake, options
@@ -63,11 +62,7 @@ def run(args) -> int:
         return show_last(args)
     if args.batch_dir is None:
         raise UsageError("a batch directory is required", fix="ss2d ingest DIR (or --show-last)")
-    # a throw-away server (no PREFECT_API_URL) must not phone home either
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    from prefect.settings import PREFECT_API_URL, temporary_settings
-
-    from flows.commands.server import ensure_api
+    from flows.commands.server import flow_api
     from flows.ingest import check_binding, check_parameters, ingest
     from pipeline.ingest_options import IngestOptions
     from pipeline.manifest import BatchDirConflict
@@ -83,10 +78,7 @@ def run(args) -> int:
     except BatchDirConflict as exc:
         print(f"ss2d ingest: {exc}", file=sys.stderr)
         return 2
-    url, kind = ensure_api()
-    if kind == "project":
-        print(f"ss2d ingest: recording the run on the project's Prefect server at {url}", file=sys.stderr)
-    with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
+    with flow_api("ss2d ingest"):
         report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                         **opts.parameters())
     _print(report, as_json=args.json)

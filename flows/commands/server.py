@@ -25,6 +25,7 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -139,9 +140,7 @@ def ensure_api(timeout_s: float | None = None) -> tuple[str, str]:
             timeout_s = options.SECONDS.parse(raw) if raw else START_TIMEOUT_S
         except ValueError as exc:
             raise UsageError(f"{ENV_EPHEMERAL_TIMEOUT} {exc}") from None
-    from prefect.server.api.server import SubprocessASGIServer
-
-    server = SubprocessASGIServer()
+    server = _temporary_server()
     try:
         server.start(timeout=max(1, round(timeout_s)))
     except Exception as exc:  # Prefect raises RuntimeError("Timed out while attempting ...")
@@ -150,6 +149,36 @@ def ensure_api(timeout_s: float | None = None) -> tuple[str, str]:
                          fix="start the project's server once with `ss2d server start` and run again "
                              f"(or allow it longer: {ENV_EPHEMERAL_TIMEOUT}=SECONDS)") from None
     return server.api_url, "temporary"
+
+
+@contextlib.contextmanager
+def flow_api(command: str):
+    """The API for a flow run in this process (``ensure_api``), as the current setting while the
+    block runs; says on stderr when the run is recorded on the project's server."""
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")  # a throw-away server must not phone home
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    url, kind = ensure_api()
+    if kind == "project":
+        print(f"{command}: recording the run on the project's Prefect server at {url}", file=sys.stderr)
+    with temporary_settings(updates={PREFECT_API_URL: url} if kind == "project" else {}):
+        yield url, kind
+
+
+def _temporary_server():
+    """Prefect's temporary server (``SubprocessASGIServer``), started shielded from SIGINT
+    (``flows.signals``): a Ctrl-C does not stop it under the interrupted flow, which then records
+    its state; this process stops it (SIGTERM) at exit, as before."""
+    from prefect.server.api.server import SubprocessASGIServer
+
+    from flows.signals import sigint_shielded
+
+    class Shielded(SubprocessASGIServer):
+        def _run_uvicorn_command(self):
+            with sigint_shielded():
+                return super()._run_uvicorn_command()
+
+    return Shielded()
 
 
 def _pid_file(name: str) -> Path:

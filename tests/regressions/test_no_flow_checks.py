@@ -1,6 +1,7 @@
 """Issue 11, part 5: ``ss2d build-training --no-flow`` skipped the ``sql/tests`` assertions that
 the flow runs before building, and so built a snapshot over a lake that breaks them. Both now
-call the same ``pipeline.build_training`` steps."""
+call the same ``pipeline.build_training`` steps. Issue 17: the refusal is one line, exit code 2
+(it was a traceback)."""
 
 from __future__ import annotations
 
@@ -25,14 +26,21 @@ def broken_lake(tmp_path):
     return root
 
 
-def test_no_flow_refuses_a_lake_that_breaks_the_sql_tests(broken_lake):
-    with pytest.raises(ValueError, match="warehouse assertions failed: manifest_rows_equal_lake_rows"):
-        main(["build-training", "--no-flow", "--warehouse", str(broken_lake), "--lookbacks", "1"])
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_no_flow_refuses_a_lake_that_breaks_the_sql_tests(broken_lake, capsys):
+    assert main(["build-training", "--no-flow", "--warehouse", str(broken_lake), "--lookbacks", "1"]) == 2
+    err = _one_line(capsys)
+    assert "warehouse assertions failed: manifest_rows_equal_lake_rows" in err and "ss2d sql --tests" in err, err
     assert not any(Warehouse.at(broken_lake).snapshots.glob("*"))
 
 
-def test_no_check_skips_them(broken_lake):
+def test_no_check_skips_them(broken_lake, capsys):
     """``--no-check`` skips the assertions (the builder's own count check still refuses)."""
-    with pytest.raises(ValueError) as e:
-        main(["build-training", "--no-flow", "--no-check", "--warehouse", str(broken_lake), "--lookbacks", "1"])
-    assert "warehouse assertions failed" not in str(e.value) and "the manifest says 201 rows" in str(e.value)
+    assert main(["build-training", "--no-flow", "--no-check", "--warehouse", str(broken_lake), "--lookbacks", "1"]) == 2
+    err = _one_line(capsys)
+    assert "warehouse assertions failed" not in err and "the manifest says 201 rows" in err and "ss2d doctor" in err
