@@ -70,13 +70,30 @@ class OneLineParser(argparse.ArgumentParser):
         print(f"{self.prog}: {message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(EXIT_USAGE)
 
+    def parse_args(self, args=None, namespace=None):  # noqa: D102
+        # argparse reports unknown arguments from the top parser ("ss2d: ..."); name the command
+        ns, extra = self.parse_known_args(args, namespace)
+        if extra:
+            getattr(ns, "_parser", self).error(f"unrecognized arguments: {' '.join(extra)}")
+        return ns
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="ss2d", description="RoboCup 2D match-log pipeline and trainer")
     sub = parser.add_subparsers(dest="command", required=True)
     for name in COMMANDS:
         importlib.import_module(name).register(sub)
+    _remember_parsers(parser)
     return parser
+
+
+def _remember_parsers(parser: argparse.ArgumentParser) -> None:
+    """Each (sub)command's parser as the default ``_parser`` of what it parses (for its errors)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.set_defaults(_parser=sub)
+                _remember_parsers(sub)
 
 
 class _NoUsageTracebacks(logging.Filter):

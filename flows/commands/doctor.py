@@ -13,7 +13,7 @@ def run(args) -> int:
     from pipeline.doctor import check_warehouse
     from pipeline.paths import Warehouse
 
-    wh = Warehouse.at(args.warehouse)
+    wh = Warehouse.at(args.warehouse).check_root()  # a file given as the warehouse: one line saying so
     try:
         findings = check_warehouse(wh, full=not args.quick)
     except FileNotFoundError as exc:

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from pipeline import options, schema
+from pipeline.errors import UsageError
 from pipeline.simulate import constants as K
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,9 +24,9 @@ def _writers(text: str) -> tuple[int, ...]:
     try:
         out = tuple(int(t) for t in text.split(",") if t.strip())
     except ValueError:
-        raise SystemExit(f"--writers: expected unums like 9,5, got {text!r}") from None
+        raise UsageError(f"--writers: expected unums like 9,5, got {text!r}") from None
     if not out or any(not 1 <= u <= schema.N_PLAYERS for u in out) or len(set(out)) != len(out):
-        raise SystemExit(f"--writers: distinct unums 1..{schema.N_PLAYERS}, got {text!r}")
+        raise UsageError(f"--writers: distinct unums 1..{schema.N_PLAYERS}, got {text!r}")
     return out
 
 

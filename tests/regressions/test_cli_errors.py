@@ -1,23 +1,47 @@
 """Issue 13: errors of the command line (a warehouse path that is a file, a missing batch
 directory, an unknown SQL name, a bad snapshot reference ...) were Prefect or Python tracebacks.
 Each is one line naming the cause and the fix, exit code 2; a real ``ss2d`` process is checked
-too (no traceback reaches the terminal)."""
+too (no traceback reaches the terminal).
+
+Issue 17: the cases cover every command: the commands are read from the parser
+(``command_names``), and a command without a case here fails ``test_every_command_has_a_case``
+(``ss2d simulate --writers 99`` exited 1 with a line lacking its command). The states of a
+warehouse (damaged, read-only ...), Ctrl-C and a closed pipe: ``test_cli_states.py``."""
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 
 import pytest
 
-from flows.cli import main
+from flows.cli import build_parser, main
 from pipeline.paths import REPO_ROOT
+
+
+def command_names(parser: argparse.ArgumentParser | None = None, prefix: tuple[str, ...] = ()) -> list[str]:
+    """Every command of ``ss2d``, nested ones as ``server start``, read from the parser."""
+    parser = parser or build_parser()
+    out = []
+    for action in parser._actions:  # argparse keeps its subcommands only here
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out += command_names(sub, prefix + (name,)) or [" ".join(prefix + (name,))]
+    return out
+
+
+def command_of(argv: list[str]) -> str:
+    """The command an argument list runs (its longest prefix that is a command name)."""
+    names = set(command_names())
+    return max((" ".join(argv[:k]) for k in range(1, len(argv) + 1) if " ".join(argv[:k]) in names), key=len)
 
 
 @pytest.fixture()
 def places(tmp_path):
     (tmp_path / "afile").write_text("not a directory\n")
     (tmp_path / "batch").mkdir()
+    (tmp_path / "emptywh").mkdir()
     return tmp_path
 
 
@@ -40,7 +64,33 @@ CASES = {
     "unknown run to resume": (["train", "--resume", "r404", "--warehouse", "{t}/wh"], "ss2d models list"),
     "show-last of no warehouse": (["ingest", "--show-last", "--warehouse", "{t}/wh"], "no warehouse database"),
     "unknown option": (["ingest", "--frobnicate"], "--help"),
+    # issue 17: every other command
+    "inspect without files": (["inspect"], "required"),
+    "unknown model (train --resume is above; models export)": (["models", "export", "nope", "--warehouse", "{t}/wh"],
+                                                              "ss2d models list"),
+    "nothing to score (evaluate)": (["evaluate", "--warehouse", "{t}/wh"], "--snapshot"),
+    "unknown game (predict)": (["predict", "--game", "nosuchgame", "--warehouse", "{t}/wh"], "not in the warehouse"),
+    "unknown game (replay)": (["replay", "nosuchgame", "--warehouse", "{t}/wh"], "no warehouse database"),
+    "bad speed (replay)": (["replay", "g1", "--speed", "0"], "--speed"),
+    "no stored games (build-training)": (["build-training", "--no-flow", "--warehouse", "{t}/emptywh"],
+                                         "ingest a batch first"),
+    "bad lookbacks (build-training)": (["build-training", "--lookbacks", "0", "--warehouse", "{t}/wh"], "--lookbacks"),
+    "simulate without --out": (["simulate", "--games", "1"], "--out"),
+    "simulate bad writers": (["simulate", "--games", "1", "--out", "{t}/sim", "--writers", "99"], "--writers"),
+    "doctor of no warehouse": (["doctor", "--warehouse", "{t}/wh"], "no warehouse database"),
+    "doctor of a file": (["doctor", "--warehouse", "{t}/afile"], "not a directory"),
+    **{f"bad port (server {c})": (["server", c, "--port", "70000"], "65535")
+       for c in ("start", "serve", "stop", "status", "env")},
+    "bad timeout (server stop)": (["server", "stop", "--timeout", "-1"], "--timeout"),
 }
+
+
+def test_every_command_has_a_case():
+    """A command added to ``flows.cli.COMMANDS`` (or a server subcommand) needs a mistake here."""
+    names = command_names()
+    assert {"ingest", "sql", "server start", "doctor"} <= set(names) and "server" not in names
+    covered = {command_of(argv) for argv, _ in CASES.values()}
+    assert set(names) - covered == set(), f"commands without a one-line case: {sorted(set(names) - covered)}"
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -54,8 +104,9 @@ def test_one_line_exit_2(name, places, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2, (rc, err)
     assert len(err.splitlines()) == 1, err
-    assert err.startswith("ss2d") and word in err, err
-    assert not (places / "wh").exists()
+    assert err.startswith(f"ss2d {command_of(argv)}:") and word in err, err
+    assert "Traceback" not in err
+    assert not (places / "wh").exists() and not (places / "sim").exists()
 
 
 def test_real_process_prints_no_traceback(places):
