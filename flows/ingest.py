@@ -118,8 +118,8 @@ def _io_error_only(task, task_run, state) -> bool:
         state.result()
     except UsageError:
         return False  # a busy warehouse was already waited for (pipeline.db)
-    except (OSError, duckdb.IOException):
-        return True
+    except (OSError, duckdb.IOException) as exc:
+        return db.database_problem(exc) is None  # a damaged or read-only database stays so
     except Exception:
         return False
     return False
