@@ -40,7 +40,8 @@ EXIT_BROKEN_PIPE = 141
 RESUME = {
     "ingest": "run the same ss2d ingest again: the games stored so far are kept and the rest is ingested",
     "build-training": "run it again (an interrupted build leaves no snapshot; the next build clears its remains)",
-    "train": "`ss2d models list` shows the run; `ss2d train --resume RUN_ID` continues it from its last checkpoint",
+    "train": "`ss2d train --resume RUN_ID` continues the run from its last finished epoch (`ss2d models list` "
+             "shows its id); before the first epoch ends there is nothing to resume: train again",
     "evaluate": "run it again (metrics are stored when an evaluation finishes)",
 }
 #: errno values of a file system that refuses a write, and of one that is full
@@ -141,24 +142,27 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
     database when DuckDB's message does not."""
     if isinstance(exc, UsageError):
         return str(exc)
+    from pipeline.paths import Warehouse
+
+    try:
+        root = Warehouse.at(warehouse).root
+    except Exception:  # noqa: BLE001 - only a name for the message
+        root = None
     if "duckdb" in sys.modules:  # a DuckDB error exists only once duckdb is imported
         from pipeline import db
-        from pipeline.paths import Warehouse
 
-        try:
-            database = Warehouse.at(warehouse).database
-        except Exception:  # noqa: BLE001 - only a name for the message
-            database = None
-        problem = db.database_problem(exc, database)
+        problem = db.database_problem(exc, None if root is None else Warehouse(root).database)
         if problem is not None:
             return str(problem)
     if isinstance(exc, OSError) and exc.filename is not None:
         if exc.errno in _WRITE_REFUSED:
             from pipeline.db import write_fix
 
-            return f"cannot write {exc.filename}: {exc.strerror}: {write_fix(exc.strerror or '')}"
+            inside = root is not None and os.path.abspath(exc.filename).startswith(str(root) + os.sep)
+            fix = write_fix(exc.strerror or "") if inside else "give a path this user can write to"
+            return f"{exc.filename}: {exc.strerror}: {fix}"
         if exc.errno in _FULL:
-            return f"cannot write {exc.filename}: {exc.strerror}: free some space and run it again " \
+            return f"{exc.filename}: {exc.strerror}: free some space and run it again " \
                    "(what was written is kept or rolled back whole)"
     return None
 

@@ -79,7 +79,7 @@ def database_problem(exc: BaseException, database: str | Path | None = None) -> 
     error (a lock is ``WarehouseBusy``'s, a bad query the caller's).
 
     >>> str(database_problem(duckdb.IOException('IO Error: Cannot open file "w/ss2d.duckdb": Read-only file system')))
-    'cannot write w/ss2d.duckdb: Read-only file system: give a writable --warehouse (a copy: cp -a); `ss2d sql --no-refresh` and `ss2d doctor` only read it'
+    'cannot open w/ss2d.duckdb: Read-only file system: give a writable --warehouse (a copy: cp -a); `ss2d sql --no-refresh` and `ss2d doctor` only read it'
     """
     if not isinstance(exc, duckdb.Error) or is_lock_error(exc):
         return None
@@ -88,10 +88,9 @@ def database_problem(exc: BaseException, database: str | Path | None = None) -> 
     m = _CANNOT_OPEN.search(text)
     if m:
         path, reason = m.group(1), m.group(2).strip()
-        if any(r in reason for r in READ_ONLY_TEXT):
-            return UsageError(f"cannot write {path}: {reason}", fix=write_fix(reason))
-        return UsageError(f"cannot open {path}: {reason}", fix="check that the file and its folder exist and can be "
-                          "read and written, or give another --warehouse")
+        fix = write_fix(reason) if any(r in reason for r in READ_ONLY_TEXT) else \
+            "check that the file and its folder exist and can be read and written, or give another --warehouse"
+        return UsageError(f"cannot open {path}: {reason}", fix=fix)
     if any(d in text for d in _DAMAGED):
         q = _QUOTED.search(text)
         path = q.group(1) if q else database

@@ -146,7 +146,7 @@ def test_an_immutable_database_is_one_line(immutable, prefect_harness, dask_addr
                  ["ingest", str(batch), "--dask-address", dask_address, "--no-progress"]):
         rc = main([*argv, "--warehouse", str(wh)])
         line = one_line(capsys, argv[0])
-        assert rc == 2 and f"cannot write {database}: Operation not permitted" in line and "chattr -i" in line, line
+        assert rc == 2 and f"cannot open {database}: Operation not permitted" in line and "chattr -i" in line, line
     # what only reads it still works
     assert main(["sql", "pos_count_distribution", "--no-refresh", "--warehouse", str(wh)]) == 0
     assert main(["doctor", "--warehouse", str(wh)]) in (0, 1)
@@ -180,7 +180,7 @@ def test_a_read_only_file_system_is_one_line(prefect_harness, dask_address, copy
         assert p.returncode == 2, p.stderr[-3000:]
         assert "Traceback" not in p.stderr, p.stderr[-3000:]
         lines = [l for l in p.stderr.splitlines() if l.startswith(f"ss2d {argv[0]}:")]
-        assert len(lines) == 1 and f"cannot write {database}: Read-only file system" in lines[0], p.stderr
+        assert len(lines) == 1 and f"cannot open {database}: Read-only file system" in lines[0], p.stderr
         assert "writable --warehouse" in lines[0]
     # the fix the line names: what only reads works on the read-only warehouse
     for argv, ok in ((["sql", "pos_count_distribution", "--no-refresh"], (0,)), (["doctor"], (0, 1))):
