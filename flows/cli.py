@@ -155,15 +155,15 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
         if problem is not None:
             return str(problem)
     if isinstance(exc, OSError) and exc.filename is not None:
+        name = os.fsdecode(exc.filename)
         if exc.errno in _WRITE_REFUSED:
             from pipeline.db import write_fix
 
-            inside = root is not None and os.path.abspath(exc.filename).startswith(str(root) + os.sep)
+            inside = root is not None and os.path.abspath(name).startswith(str(root) + os.sep)
             fix = write_fix(exc.strerror or "") if inside else "give a path this user can write to"
-            return f"{exc.filename}: {exc.strerror}: {fix}"
+            return f"{name}: {exc.strerror}: {fix}"
         if exc.errno in _FULL:
-            return f"{exc.filename}: {exc.strerror}: free some space and run it again " \
-                   "(what was written is kept or rolled back whole)"
+            return f"{name}: {exc.strerror}: free some space and run it again"
     return None
 
 

@@ -153,6 +153,21 @@ def test_an_immutable_database_is_one_line(immutable, prefect_harness, dask_addr
     assert "Traceback" not in capsys.readouterr().err
 
 
+def test_a_refused_write_elsewhere_is_one_line_naming_the_file(tmp_path, capsys):
+    """An ``OSError`` the system raises for a write it refuses (here ``ss2d simulate --out`` into
+    an immutable folder): one line naming the file, exit 2 (it was a traceback)."""
+    out = tmp_path / "out"
+    out.mkdir()
+    p = subprocess.run(["chattr", "+i", str(out)], capture_output=True, text=True)
+    assert p.returncode == 0, f"this test needs chattr +i on {tmp_path}: {p.stderr}"
+    try:
+        rc = main(["simulate", "--games", "1", "--cycles", "100", "--out", str(out / "batch"), "--quiet"])
+    finally:
+        subprocess.run(["chattr", "-i", str(out)], check=True)
+    line = one_line(capsys, "simulate")
+    assert rc == 2 and f"{out / 'batch'}: Operation not permitted" in line and "can write to" in line, line
+
+
 # ---------------------------------------------------------------- a read-only file system
 
 def _read_only(path: Path, argv: list[str], env: dict | None = None) -> subprocess.CompletedProcess:
