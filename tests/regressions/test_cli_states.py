@@ -204,6 +204,35 @@ def test_a_read_only_file_system_is_one_line(prefect_harness, dask_address, copy
     assert not (wh / "lake" / "frames" / "batch_id=batch").exists()
 
 
+# ---------------------------------------------------------------- build-training refused
+
+def test_the_build_training_flow_refused_is_one_line(prefect_harness, copy, tmp_path):
+    """The flow (not ``--no-flow``, which ``test_no_flow_checks.py`` covers) on a warehouse the
+    assertions refuse and on one with no games: Prefect's failed-task records are one line too."""
+    from prefect.settings import PREFECT_API_URL
+
+    from pipeline import db
+
+    broken = copy("broken")
+    con = db.connect(Warehouse.at(broken))
+    try:
+        con.execute("update manifest set rows = rows + 1")
+    finally:
+        con.close()
+    (tmp_path / "empty").mkdir()
+    env = dict(os.environ, PREFECT_API_URL=PREFECT_API_URL.value())
+    for wh, word in ((broken, "warehouse assertions failed: manifest_rows_equal_lake_rows"),
+                     (tmp_path / "empty", "no stored games")):
+        p = subprocess.run([sys.executable, "-m", "flows.cli", "build-training", "--lookbacks", "1",
+                            "--warehouse", str(wh)], cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 2, p.stderr[-3000:]
+        assert "Traceback" not in p.stderr and "| ERROR" not in p.stderr, p.stderr[-3000:]
+        lines = [l for l in p.stderr.splitlines() if l.startswith("ss2d build-training:")]
+        assert len(lines) == 1 and word in lines[0], p.stderr[-3000:]
+        assert not Warehouse.at(wh).snapshots.exists() or not any(Warehouse.at(wh).snapshots.iterdir())
+
+
 # ---------------------------------------------------------------- train on a lookback the snapshot lacks
 
 def test_train_on_a_lookback_the_snapshot_lacks(copy, capsys):
