@@ -42,6 +42,7 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
 from flows.refusals import refused
+from flows.signals import sigint_shielded
 from pipeline import archive, db, manifest, runlock
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import escaped, scan_batch
@@ -118,8 +119,8 @@ def _io_error_only(task, task_run, state) -> bool:
         state.result()
     except UsageError:
         return False  # a busy warehouse was already waited for (pipeline.db)
-    except (OSError, duckdb.IOException):
-        return True
+    except (OSError, duckdb.IOException) as exc:
+        return db.database_problem(exc) is None  # a damaged or read-only database stays so
     except Exception:
         return False
     return False
@@ -163,8 +164,9 @@ def _open_client(dask_address: str | None, workers: int | None, *, dashboard: bo
     dask.config.set(LOCAL_CLUSTER_CONFIG)
     # the scheduler's HTTP server (health, metrics; the dashboard's pages only when asked for)
     # listens on a free loopback port: never every interface, never a fixed port two runs share
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=DASHBOARD_ADDRESS, scheduler_kwargs={"dashboard": dashboard})
+    with sigint_shielded():  # a Ctrl-C stops this process, which closes the cluster (flows.signals)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=DASHBOARD_ADDRESS, scheduler_kwargs={"dashboard": dashboard})
     return Client(cluster), cluster
 
 

@@ -263,15 +263,17 @@ def select_games(con, *, batches=None, games=None) -> list[dict]:
         rows = [r for r in rows if r["game_id"] in gs]
         missing = gs - {r["game_id"] for r in rows}
         if missing:
-            raise ValueError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}")
+            raise UsageError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}",
+                             fix="give game ids of stored games (the ingest report lists them)")
     seen, out = set(), []
     for r in rows:
         if r["game_id"] in seen:
             continue
         seen.add(r["game_id"])
         if r["rows"] is not None and int(r["rows"]) != int(r["lake_rows"]):
-            raise ValueError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
-                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}")
+            raise UsageError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
+                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}",
+                             fix=f"`ss2d doctor` checks the warehouse; a re-ingest of batch {r['batch_id']} repairs it")
         out.append(r)
     return out
 
