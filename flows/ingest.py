@@ -10,7 +10,10 @@ arrive) and ``publish_report`` - and per-file outcomes live in the manifest and 
 never in task runs.
 
 The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
-small dicts; ``ingest_files`` runs a group). Only this process writes to DuckDB, and it holds
+small dicts; ``ingest_files`` runs a group). Before the run ends, ``publish_report`` refreshes the
+warehouse's derived layers with the new games on its writer connection (every ingest - the CLI's,
+a deployment's, a direct call - passes through it), so the plain ``duckdb`` CLI sees them at once.
+Only this process writes to DuckDB, and it holds
 the database's lock only while it reads the plan or flushes manifest rows (a connection each
 time, ``pipeline.db.connect`` waits for another process's lock), so that two ingests or a query
 during an ingest take turns.
@@ -42,6 +45,7 @@ from prefect.runtime import flow_run as runtime_flow_run
 
 from flows.events import ingest_completed
 from pipeline import archive, db, manifest
+from pipeline import warehouse as W
 from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import scan_batch
 from pipeline.errors import UsageError
@@ -425,6 +429,12 @@ def format_report(report: dict) -> str:
     lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
                  + (f" ({100 * share:.1f} %)" if share is not None else "")
                  + f", peak worker RSS {report['peak_worker_rss_mb']:.0f} MB.")
+    derived = report.get("derived") or {}
+    if derived.get("refreshed"):
+        lines.append(f"Derived tables (views, per-game tables) refreshed in {derived['seconds']:.1f} s: "
+                     "the DuckDB CLI sees this batch.")
+    elif derived.get("error"):
+        lines.append(f"Derived tables NOT refreshed: {derived['error']}")
     if report["quarantined_by_reason"]:
         lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
         lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
@@ -449,11 +459,33 @@ def _artifact_key(batch_id: str) -> str:
     return ("ingest-" + re.sub(r"[^a-z0-9-]+", "-", batch_id.lower())).strip("-")[:100]
 
 
+def refresh_derived(con, wh: Warehouse, report: dict) -> dict:
+    """Bring the derived layers (views, per-game tables) up to the lake on the ingest's own
+    writer connection, when the run stored or removed games (``warehouse.keep_fresh``): the
+    database is then current for the plain ``duckdb`` CLI the moment the ingest ends. A refresh
+    that fails (e.g. another batch's damaged partition) does not fail the ingest: its one line
+    goes to the log and the report, and ``ss2d sql`` says it again."""
+    c = report["counts"]
+    changed = any(c.get(s, 0) for s in manifest.WRITTEN_STATUSES) or bool(report.get("dropped"))
+    t0 = time.perf_counter()
+    try:
+        done = W.keep_fresh(con, wh, changed=changed)
+    except (duckdb.Error, UsageError) as exc:
+        line = str(exc).splitlines()[0]
+        get_run_logger().warning("derived tables not refreshed: %s", line)
+        return {"refreshed": False, "error": line}
+    if done is None:
+        return {"refreshed": False, "seconds": 0.0}
+    return {"refreshed": True, "seconds": round(time.perf_counter() - t0, 3)}
+
+
 @task(name="publish_report", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
 def publish_report(report: dict, warehouse_root: str) -> str:
-    """Mark the run finished in the warehouse and publish the report as Prefect artifacts."""
+    """Refresh the derived layers (``refresh_derived``), mark the run finished in the warehouse
+    and publish the report as Prefect artifacts."""
     wh = Warehouse.at(warehouse_root)
     with closing(db.connect(wh)) as con:
+        report["derived"] = refresh_derived(con, wh, report)
         manifest.finish_run(con, report["flow_run_id"], report)
     md = format_report(report)
     key = _artifact_key(report["batch_id"])

@@ -13,6 +13,14 @@ read-only. So:
 - Writers hold the lock briefly (the ingest flow opens a connection per manifest flush), so
   two ingests, or a query during an ingest, take turns.
 
+- ``connect(..., read_only=True, confined=True)`` (``ss2d sql`` without ``--write``): a read-only
+  connection still writes files (``COPY ... TO``, ``EXPORT DATABASE``, ``INSTALL``, a persistent
+  secret, ``ATTACH`` of a new file), so ``confine`` closes them with DuckDB's own settings: no
+  file access outside ``confined_dirs`` (the lake's frames and the snapshots, what the views
+  read), no extension installed or loaded automatically, and the configuration locked so that no
+  statement can ``SET`` any of it back. Statements that would write inside those directories
+  (a ``COPY`` onto a lake file) are refused before they run by ``pipeline.warehouse.check_reads_only``.
+
 A missing database is created by a writer; a reader is told how to make one. Every connection
 gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root), and one that may
 write has every table of ``pipeline.tables`` created and migrated (``tables.ensure``): this is
@@ -89,8 +97,8 @@ def quote_path(p: str | Path) -> str:
 
 def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = False, wait_s: float | None = None,
             copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr,
-            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None
-            ) -> duckdb.DuckDBPyConnection:
+            memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None,
+            confined: bool = False) -> duckdb.DuckDBPyConnection:
     """A connection to the warehouse database (``<root>/ss2d.duckdb``), waiting for another
     process's lock; a writer's has every table of ``pipeline.tables`` (created, migrated).
 
@@ -104,7 +112,10 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
     notify : called once with a line when the wait starts (None: silent).
     memory_limit, threads : DuckDB settings (None: DuckDB's default); spill files go to
         ``<root>/.duckdb_tmp``.
+    confined : (read-only only) no statement may write or delete a file (``confine``).
     """
+    if confined and not read_only:
+        raise ValueError("a confined connection is a read-only one")
     database = database_of(where)
     con = _open(database, read_only=read_only, wait_s=wait_s, copy_when_busy=copy_when_busy,
                 notify=notify)
@@ -117,10 +128,37 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
         con.execute(f"set temp_directory = {quote_path(database.parent / '.duckdb_tmp')}")
         if not read_only:
             tables.ensure(con)
+        if confined:
+            confine(con, confined_dirs(database))
     except BaseException:
         con.close()
         raise
     return con
+
+
+def confined_dirs(database: Path) -> list[Path]:
+    """What a confined connection may read: the lake's frames and the snapshots of the warehouse
+    whose database is ``database`` (the directories the views name)."""
+    wh = Warehouse(database.parent)
+    return [wh.frames, wh.snapshots]
+
+
+def confine(con: duckdb.DuckDBPyConnection, read_dirs: list[Path]) -> None:
+    """After this, no statement on ``con`` reaches a file outside ``read_dirs`` (DuckDB's
+    ``enable_external_access = false`` with ``allowed_directories``; spill files still go to the
+    ``temp_directory`` set before), installs or loads an extension on its own, or changes a
+    setting (``lock_configuration``: a ``SET``/``RESET`` of any option fails)."""
+    dirs = []
+    for d in read_dirs:
+        for form in (Path(d).absolute(), Path(d).resolve()):  # the views name the absolute form
+            text = str(form).rstrip("/") + "/"
+            if text not in dirs:
+                dirs.append(text)
+    con.execute("set autoinstall_known_extensions = false")
+    con.execute("set autoload_known_extensions = false")
+    con.execute(f"set allowed_directories = [{', '.join(quote_path(d) for d in dirs)}]")
+    con.execute("set enable_external_access = false")
+    con.execute("set lock_configuration = true")
 
 
 def _open(database: Path, *, read_only: bool, wait_s: float | None, copy_when_busy: bool,

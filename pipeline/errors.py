@@ -25,3 +25,8 @@ class UsageError(ValueError):
 
 class WarehouseBusy(UsageError):
     """Another process held the warehouse database's lock for longer than the bounded wait."""
+
+
+class DamagedLake(UsageError):
+    """A lake partition that DuckDB cannot read as frames (truncated, overwritten): one line naming
+    the file, pointing at ``ss2d doctor`` and a re-ingest."""

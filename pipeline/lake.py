@@ -87,3 +87,30 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
                        write_statistics=STATISTICS_COLUMNS)
     return {"path": str(dest), "rows": table.num_rows, "bytes": dest.stat().st_size}
 
+
+
+def partition_problem(path: str | Path) -> str | None:
+    """Why the file at ``path`` is not a frames partition (unreadable footer, other columns or
+    types), or None. Reads the footer only."""
+    try:
+        got = pq.read_schema(path)
+    except Exception as exc:  # noqa: BLE001 - any unreadable footer is the answer
+        return f"unreadable: {str(exc).splitlines()[0][:120]}"
+    if got.names != list(schema.FRAME_COLUMNS):
+        extra = [n for n in got.names if n not in schema.FRAME_COLUMNS][:3]
+        return (f"{len(got.names)} columns, not the {len(schema.FRAME_COLUMNS)} frame columns"
+                + (f" (has {', '.join(extra)})" if extra else ""))
+    if not got.equals(schema.FRAME_SCHEMA, check_metadata=False):
+        return "frame columns of other types"
+    return None
+
+
+def damaged_partitions(warehouse: Warehouse) -> list[tuple[Path, str]]:
+    """(path, why) of every lake file that is not a frames partition (``partition_problem``)."""
+    out = []
+    if warehouse.frames.exists():
+        for p in sorted(warehouse.frames.glob("*/*/*.parquet")):
+            why = partition_problem(p)
+            if why:
+                out.append((p, why))
+    return out

@@ -211,5 +211,8 @@ def test_observation_cells_follow_the_lake(tmp_path):
     con.close()
 
 
-def test_split_statements_keeps_quoted_semicolons():
-    assert W.split_statements("select ';' as a; -- x;\nselect 2;") == ["select ';' as a", " -- x;\nselect 2"]
+def test_statements_keep_quoted_semicolons():
+    """DuckDB's own parser splits a text (and says each statement's kind)."""
+    sts = W.statements("select ';' as a; -- x;\nselect 2;")
+    assert [" ".join(s.query.split()) for s in sts] == ["select ';' as a", "-- x; select 2;"]
+    assert W.statements("-- a comment only\n") == []

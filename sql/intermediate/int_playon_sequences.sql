@@ -1,11 +1,15 @@
 -- int_playon_sequences: one row per PlayOn sequence, a maximal run of consecutive cycles of one
 -- game (a row is written only in PlayOn, so any jump in the cycle column is another play mode).
--- materialized: table
+-- Built per game, incrementally (a game's sequences depend on its rows only): refresh adds the
+-- games new to the lake and drops those that left it.
+-- materialized: incremental
 with
 
 frames as (
 
+    -- the refresh renders constant game filters here (DuckDB then opens only those partitions)
     select batch_id, game_id, cycle from stg_frames
+    where {{ games_filter }}
 
 ),
 
