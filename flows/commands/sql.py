@@ -306,7 +306,7 @@ def _query_error(exc: Exception, args, path: Path, wh) -> None:
         raise UsageError(f"{path} writes to the warehouse ({first})",
                          fix="files run read-only; pass --write to let it write") from None
     W.raise_if_damaged(wh)
-    if args.file and isinstance(exc, (duckdb.ParserException, duckdb.CatalogException, duckdb.BinderException)):
+    if args.file and not isinstance(exc, duckdb.InternalException):
         # the user's own query: its mistake is one line, DuckDB's first
         raise UsageError(f"{path}: {first}",
                          fix="fix the query (the warehouse's tables: docs/data-dictionary.md)") from None
