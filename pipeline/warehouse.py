@@ -8,7 +8,8 @@ objects and the ``fct_windows`` view over every snapshot's ``windows.parquet``. 
 
 - ``sql/staging/stg_*.sql``       views, rename and cast only
 - ``sql/intermediate/int_*.sql``  logic; a file whose first lines say ``-- materialized: table``
-  becomes a table, ``incremental`` a table kept per game, the others views
+  becomes a table, ``incremental`` a view over a table kept per game (``<name>__kept``) and the
+  games not in it yet (``refresh_incremental``), the others views
 - ``sql/marts/fct_windows.sql``   rendered per snapshot by ``pipeline.snapshot_build``
 - ``sql/analysis/*.sql``          plain queries, runnable by ``ss2d sql <name>``
 - ``sql/tests/*.sql``             assertions: each must return zero rows
@@ -55,9 +56,11 @@ from pipeline.sqlfiles import render, statement
 LAYERS = ("staging", "intermediate")
 MATERIALIZED = re.compile(r"^--\s*materialized:\s*(\w+)", re.M)
 
-#: incremental tables only the analyses read: ``refresh(analysis=False)`` (the snapshot builder)
-#: leaves them as they are
+#: incremental models only the analyses read: ``refresh(analysis=False)`` (every ingest, the
+#: snapshot builder) leaves their new games pending (the view computes them at query time)
 ANALYSIS_ONLY = ("int_observation_cells",)
+#: the table of an incremental model's computed rows is its name with this suffix
+KEPT_SUFFIX = "__kept"
 
 #: Games per statement when ``int_observation_cells`` catches up with the lake (bounds memory).
 CELLS_GAMES_PER_QUERY = 100
@@ -140,22 +143,56 @@ def games_filter(games: list[tuple[str, str]], prefix: str = "") -> str:
                              f"({', '.join(quote_path(g) for g in gs)}))" for b, gs in by_batch.items()) + ")"
 
 
-def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str, text: str, params: dict) -> str:
-    """A table kept per game: drop the games that left the lake, add those new to it. A game's
-    partition never changes in place (a changed file is a new game id), so this is exact."""
-    if object_kind(con, name) != "table":
-        if object_kind(con, name) == "view":
-            con.execute(f"drop view {name}")
-        con.execute(f"create table {name} as\n" + render(text, **params, games_filter="false"))
-    have = set(con.execute(f"select distinct batch_id, game_id from {name}").fetchall())
+def kept_table(name: str) -> str:
+    """The table that holds the per-game rows computed so far of incremental model ``name``.
+
+    >>> kept_table("int_observation_cells")
+    'int_observation_cells__kept'
+    """
+    return name + KEPT_SUFFIX
+
+
+def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str, text: str, params: dict,
+                        *, compute: bool = True) -> str:
+    """A model kept per game: its rows so far in ``kept_table(name)``, and ``name`` a view over
+    them plus, for the games of the lake not in it yet, the model's query itself (so the view
+    always answers for the whole lake). The games that left the lake are dropped; with
+    ``compute`` the new games' rows are computed into the table (the view then reads only the
+    table), without it they stay pending (computed by each query, until a refresh computes
+    them). A game's partition never changes in place (a changed file is a new game id), so this
+    is exact."""
+    kept = kept_table(name)
+    if object_kind(con, kept) != "table":
+        if object_kind(con, name) == "table":  # a warehouse from before the view: its rows are kept
+            con.execute(f"alter table {name} rename to {kept}")
+        else:
+            con.execute(f"create table {kept} as\n" + render(text, **params, games_filter="false"))
+    if object_kind(con, name) == "table":
+        con.execute(f"drop table {name}")
+    have = set(con.execute(f"select distinct batch_id, game_id from {kept}").fetchall())
     lake = set(lake_games(wh))
     gone, new = have - lake, sorted(lake - have)
     for b, g in gone:
-        con.execute(f"delete from {name} where batch_id = ? and game_id = ?", [b, g])
-    for i in range(0, len(new), CELLS_GAMES_PER_QUERY):
-        chunk = new[i:i + CELLS_GAMES_PER_QUERY]
-        con.execute(f"insert into {name} by name\n" + render(text, **params, games_filter=games_filter(chunk)))
-    return "incremental"
+        con.execute(f"delete from {kept} where batch_id = ? and game_id = ?", [b, g])
+    if compute:
+        for i in range(0, len(new), CELLS_GAMES_PER_QUERY):
+            chunk = new[i:i + CELLS_GAMES_PER_QUERY]
+            con.execute(f"insert into {kept} by name\n" + render(text, **params, games_filter=games_filter(chunk)))
+        new = []
+    query = f"select * from {kept}"
+    if new:
+        query += "\nunion all by name\n(" + render(text, **params, games_filter=games_filter(new)) + ")"
+    con.execute(f"create or replace view {name} as\n{query}")
+    return "incremental" if compute else "incremental (pending)"
+
+
+def pending_games(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str) -> int:
+    """Games of the lake whose rows of incremental model ``name`` are not computed yet."""
+    kept = kept_table(name)
+    if object_kind(con, kept) != "table":
+        return len(lake_games(wh))
+    have = set(con.execute(f"select distinct batch_id, game_id from {kept}").fetchall())
+    return len(set(lake_games(wh)) - have)
 
 
 @dataclass
@@ -169,8 +206,9 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
     """(Re)create every staging and intermediate object in layer order (the incremental tables
     last: they read the views), and the ``fct_windows`` view over the snapshots' window files
     (the tables they read are ``db.connect``'s).
-    ``analysis=False`` leaves the incremental tables only the analyses read (``ANALYSIS_ONLY``)
-    as they are (the snapshot builder does not need them).
+    ``analysis=False`` leaves the new games of the incremental models only the analyses read
+    (``ANALYSIS_ONLY``) pending: their views compute those games' rows at query time, so they
+    answer for the whole lake at once, and the next full refresh (``ss2d sql``) stores them.
 
     A DuckDB error on the way with a damaged lake partition is a ``DamagedLake`` naming it.
     Every ingest that stores or removes games runs this on its writer connection
@@ -223,23 +261,26 @@ def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path
                 con.execute(f"create or replace table {name} as\n{query}")
             objects[name] = kind
     for name, text in incremental:
-        if analysis or name not in ANALYSIS_ONLY:
-            objects[name] = refresh_incremental(con, warehouse, name, text, params)
+        objects[name] = refresh_incremental(con, warehouse, name, text, params,
+                                            compute=analysis or name not in ANALYSIS_ONLY)
     create_windows_view(con, warehouse)
     objects["fct_windows"] = "view"
     return objects
 
 
 def keep_fresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, changed: bool) -> RefreshResult | None:
-    """What every ingest runs on its writer connection before it closes: ``refresh`` when it
-    stored or removed games (``changed``) or when a derived table is missing (a warehouse from
-    before this rule), so that ``duckdb ss2d.duckdb < sql/analysis/X.sql`` answers with the new
-    games straight after it; None when there was nothing to do. Only the new games' rows are
-    computed (the per-game tables), so the cost grows with the batch, not with the lake."""
-    missing = any(object_kind(con, n) != "table" for n in incremental_names())
+    """What every ingest runs on its writer connection before it closes: ``refresh(analysis=False)``
+    when it stored or removed games (``changed``) or when a derived object is missing (a
+    warehouse from before this rule), so that ``duckdb ss2d.duckdb < sql/analysis/X.sql``
+    answers with the new games straight after it; None when there was nothing to do. The cheap
+    per-game rows (``int_playon_sequences``) are computed, the costly ones
+    (``int_observation_cells``) left pending for the views to compute at query time and the
+    next ``ss2d sql`` to store: the ingest's own cost stays small (docs/performance.md)."""
+    missing = any(object_kind(con, n) != "view" or object_kind(con, kept_table(n)) != "table"
+                  for n in incremental_names())
     if not changed and not missing:
         return None
-    return refresh(con, warehouse)
+    return refresh(con, warehouse, analysis=False)
 
 
 def incremental_names(sql_dir: Path = SQL_DIR) -> list[str]:

@@ -277,7 +277,13 @@ def render() -> str:
     order = [t.name for t in tables.TABLES[:3]] + ["stg_frames", "stg_games", "int_playon_sequences",
                                                    "int_observations", "int_observation_cells"] + \
         [t.name for t in tables.TABLES[3:5]] + ["fct_windows"] + [t.name for t in tables.TABLES[5:]]
-    names = [n for n in order if n in objs] + sorted(set(objs) - set(order))
+    # an incremental model's kept table has the model's columns: described with the model
+    kept = {W.kept_table(n): n for n in W.incremental_names()}
+    names = [n for n in order if n in objs] + sorted(set(objs) - set(order) - set(kept))
+    for table_name, model in kept.items():
+        extra[model] = (header_comment(sql_file_of(model)) + f" A view over the table `{table_name}` (the rows "
+                        "computed so far, per game, same columns) and, for the lake's games not in it yet, the "
+                        "model's query itself: it always answers for the whole lake.")
     L += ["| object | kind | declared in | written by |", "|---|---|---|---|"]
     for n in names:
         f = sql_file_of(n) if n not in tables.BY_NAME else None

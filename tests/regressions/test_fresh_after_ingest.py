@@ -84,11 +84,23 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
     con = db.connect(fresh)
     try:
         for n in W.incremental_names():
-            con.execute(f"drop table {n}")
+            con.execute(f"drop view {n}")
+            con.execute(f"drop table {W.kept_table(n)}")
         W.refresh(con, Warehouse(fresh))
         assert {n: con.execute(f"select * from {n} order by all").fetchall() for n in W.incremental_names()} == kept
     finally:
         con.close()
+
+    # `ss2d sql` stores the rows the ingest left for the views to compute; the answers stay the same
+    from flows.cli import main
+
+    assert main(["sql", "samples_per_pos_count", "--warehouse", str(root)]) == 0
+    con = db.connect(root, read_only=True)
+    try:
+        assert all(W.pending_games(con, Warehouse(root), n) == 0 for n in W.incremental_names())
+    finally:
+        con.close()
+    assert _run_every_analysis(Warehouse(root).database, elsewhere) == second
 
     # nothing new: no refresh needed, the analyses still answer
     report = ingest(b2, root)
