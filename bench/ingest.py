@@ -207,6 +207,7 @@ def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict
     from flows.ingest import ingest
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-flow-"))
+    c0, t0 = cpu(), time.perf_counter()
     try:
         rep = ingest(batch_dir=str(batch), warehouse_root=str(tmp), workers=workers, mcap=mcap,
                      compression=compression, scene_every=SCENE_EVERY, progress=False)
@@ -215,7 +216,11 @@ def flow_run(batch: Path, *, workers: int, mcap: bool, compression: str) -> dict
     keys = ("files_seen", "counts", "rows", "bytes_in", "bytes_out", "parquet_bytes", "mcap_bytes", "wall_s",
             "throughput_mb_s", "files_per_s", "worker_cpu_s", "orchestration_cpu_s", "orchestration_share",
             "peak_worker_rss_mb", "worker_processes")
-    return {k: rep[k] for k in keys}
+    out = {k: rep[k] for k in keys}
+    # the whole call in this process (the report's orchestration CPU ends before publish_report,
+    # which refreshes the derived layers: report["derived"])
+    out.update(process_cpu_s=cpu() - c0, process_wall_s=time.perf_counter() - t0, derived=rep.get("derived"))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -302,6 +307,8 @@ def main(argv: list[str] | None = None) -> int:
               f"({fl['throughput_mb_s']:.1f} MB/s, {fl['files_per_s']:.2f} files/s); worker CPU "
               f"{fl['worker_cpu_s']:.1f} s, orchestration CPU {fl['orchestration_cpu_s']:.1f} s "
               f"({100 * fl['orchestration_share']:.1f} %), peak worker RSS {fl['peak_worker_rss_mb']:.0f} MB")
+        print(f"  this process, the whole flow call (Prefect included): CPU {fl['process_cpu_s']:.1f} s, wall "
+              f"{fl['process_wall_s']:.1f} s; derived refresh: {fl['derived']}")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=str))
     return 0

@@ -15,7 +15,12 @@ For each lake size N: a lake of N games made from the simulated games (``bench/w
    game (what the fixed cost would be without that change),
 4. the simulated files ingested for real as a new batch (``ingest_file`` in this process, one
    after the other, then ``manifest.upsert``: what the flow's workers and process do), then the
-   refresh the flow now runs after it: its wall and CPU time against the ingest's CPU time.
+   refresh the flow now runs after it (``keep_fresh``): its wall and CPU time against the
+   ingest's CPU time,
+5. ``pos_count_distribution`` right after it (the new games' cells computed by the view at
+   query time), the next full refresh (``ss2d sql``'s: it stores them), and the same query then,
+6. for comparison, a refresh that computes the new games' cells at once (what the ingest would
+   cost if it stored them itself), on the same new games.
 
 CPU seconds are this process's (DuckDB's threads included, ``getrusage``). The new batch is
 removed afterwards, so a rerun finds the lake as it made it.
@@ -86,8 +91,16 @@ def one_lake(root: Path, n_games: int, sim: Path) -> dict:
         stored = sum(r["status"] in manifest.STORED_STATUSES for r in rows)
         out["ingest"] = (ingest_wall, ingest_cpu, stored)
         out["refresh after ingest"] = timed(lambda: W.keep_fresh(con, wh, changed=True))[:2]
+        query = W.analysis_path("pos_count_distribution").read_text()
+        out["query, new games pending"] = timed(lambda: W.run_query(con, query))[:2]
+        out["next full refresh (stores them)"] = timed(lambda: W.refresh(con, wh))[:2]
+        out["query, all stored"] = timed(lambda: W.run_query(con, query))[:2]
         n_cells = con.execute("select count(distinct game_id) from int_observation_cells").fetchone()[0]
         assert n_cells == n_games + stored, (n_cells, n_games, stored)
+        # the alternative: the ingest's refresh computes the new games' cells itself
+        cells = W.kept_table("int_observation_cells")
+        con.execute(f"delete from {cells} where batch_id = ?", [NEW_BATCH])
+        out["refresh computing the new cells (alternative)"] = timed(lambda: W.refresh(con, wh))[:2]
     finally:
         drop_batch(con, wh, NEW_BATCH)
         W.refresh(con, wh)
@@ -107,7 +120,8 @@ def main(argv=None) -> int:
         print(f"\nlake of {n} games (made in {r['lake made s']:.0f} s; 0 = reused):")
         print(f"  {'step':<50} {'wall s':>8} {'CPU s':>8}")
         for k in ("first refresh", "nothing new", "full int_playon_sequences rebuild (before)",
-                  "refresh after ingest"):
+                  "refresh after ingest", "query, new games pending", "next full refresh (stores them)",
+                  "query, all stored", "refresh computing the new cells (alternative)"):
             print(f"  {k:<50} {r[k][0]:>8.2f} {r[k][1]:>8.2f}")
         print(f"  {f'ingest of {stored} new games (serial, this process)':<50} {wall:>8.2f} {cpu_s:>8.2f}")
         per_game = r["refresh after ingest"][1] / max(stored, 1)

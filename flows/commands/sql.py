@@ -138,12 +138,16 @@ def _line(cells: list[str], widths: list[int]) -> str:
     return "  ".join(c.rjust(w) if _num(c) is not None else c.ljust(w) for c, w in zip(cells, widths))
 
 
+def rows_of(batch) -> list[tuple]:
+    """The rows of a record batch or table as tuples (two columns may share a name)."""
+    return list(zip(*(c.to_pylist() for c in batch.columns)))
+
+
 def format_table(table, limit: int | None) -> str:
     """A table's rows as aligned text, at most ``limit`` of them (None: all), then a line that
     says how many rows there were."""
-    rows = table.to_pylist() if limit is None else table.slice(0, limit).to_pylist()
     names = table.column_names
-    body = [[_cell(r[n]) for n in names] for r in rows]
+    body = [[_cell(v) for v in r] for r in rows_of(table if limit is None else table.slice(0, limit))]
     widths = [max([len(n)] + [len(b[i]) for b in body]) for i, n in enumerate(names)]
     lines = ["  ".join(n.ljust(w) for n, w in zip(names, widths)), "  ".join("-" * w for w in widths)]
     lines += [_line(b, widths) for b in body]
@@ -188,7 +192,7 @@ def print_stream(reader, out, *, limit: int | None, count: bool) -> int:
     widths = None
     printed = 0
     for batch in reader:
-        body = [[_cell(v) for v in row.values()] for row in batch.to_pylist()]
+        body = [[_cell(v) for v in row] for row in rows_of(batch)]
         if widths is None:
             widths = [max([len(n)] + [len(b[i]) for b in body]) for i, n in enumerate(names)]
             print("  ".join(n.ljust(w) for n, w in zip(names, widths)), file=out)
@@ -269,8 +273,7 @@ def run(args) -> int:
                 w = csv.writer(sys.stdout)
                 w.writerow(reader.schema.names)
                 for batch in reader:
-                    for row in batch.to_pylist():
-                        w.writerow(list(row.values()))
+                    w.writerows(rows_of(batch))
             else:
                 print_stream(reader, sys.stdout, limit=None if args.all else args.limit, count=args.count)
         except duckdb.Error as exc:

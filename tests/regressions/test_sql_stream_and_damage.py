@@ -56,6 +56,11 @@ def test_all_and_csv_print_every_row(empty_wh, tmp_path, capsys):
     assert capsys.readouterr().out.split() == ["i"] + [str(i) for i in range(5000)]
     assert main(["sql", "--file", str(f), "--warehouse", str(empty_wh), "--limit", "5000"]) == 0
     assert capsys.readouterr().out.splitlines()[-1] == "(5000 rows)"
+    f.write_text("select 1 as a, 2 as a;\n")  # two columns of one name both print
+    assert main(["sql", "--file", str(f), "--warehouse", str(empty_wh), "--csv"]) == 0
+    assert capsys.readouterr().out.split() == ["a,a", "1,2"]
+    assert main(["sql", "--file", str(f), "--warehouse", str(empty_wh)]) == 0
+    assert capsys.readouterr().out.splitlines()[2].split() == ["1", "2"]
 
 
 @pytest.fixture()
