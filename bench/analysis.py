@@ -2,7 +2,7 @@
 
     python bench/analysis.py [--lake /tmp/ss2d-bench-1000]
 
-First the refresh (views, ``int_playon_sequences``, and the per-game ``int_observation_cells``
+First the refresh (views, ``int_playon_sequences``, and the per-game rows of ``int_observation_cells``
 built for the games new to the lake: all of them the first time), then each query, then the
 same question asked of the per-row long view (``int_observations``) for comparison.
 """
@@ -28,7 +28,7 @@ def time_analyses(root: Path, *, cold: bool = True) -> dict:
     con = db.connect(wh)
     out = {}
     if cold:
-        con.execute("drop table if exists int_observation_cells")
+        con.execute(f"drop table if exists {W.kept_table('int_observation_cells')}")
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from windows import TreeMemory
 

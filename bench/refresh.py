@@ -63,7 +63,7 @@ def drop_batch(con, wh, batch_id: str) -> None:
     con.execute("delete from manifest where batch_id = ?", [batch_id])
 
 
-def one_lake(root: Path, n_games: int, sim: Path) -> dict:
+def one_lake(root: Path, n_games: int, sim: Path, *, first: bool = True) -> dict:
     from pipeline.ingest_worker import ingest_file
     from windows import ensure_lake
 
@@ -72,9 +72,12 @@ def one_lake(root: Path, n_games: int, sim: Path) -> dict:
     out = {"games": n_games, "lake made s": made_s}
     try:
         drop_batch(con, wh, NEW_BATCH)
-        for name in W.incremental_names():
-            con.execute(f"drop table if exists {name}")
-        out["first refresh"] = timed(lambda: W.refresh(con, wh))[:2]
+        if first:
+            for name in W.incremental_names():
+                con.execute(f"drop view if exists {name}")
+                con.execute(f"drop table if exists {W.kept_table(name)}")
+        out["first refresh" if first else "refresh (rows stored before: not timed)"] = timed(
+            lambda: W.refresh(con, wh))[:2]
         out["nothing new"] = timed(lambda: W.keep_fresh(con, wh, changed=True))[:2]
         seq = render((W.SQL_DIR / "intermediate" / "int_playon_sequences.sql").read_text(),
                      frames_source=W.frames_source(wh), games_filter="true")
@@ -113,13 +116,15 @@ def main(argv=None) -> int:
     ap.add_argument("--sim", type=Path, required=True, help="a batch from `ss2d simulate` (its games make the lakes)")
     ap.add_argument("--games", type=int, nargs="+", default=[300, 1000])
     ap.add_argument("--lakes", type=Path, default=Path("/tmp/ss2d-bench-refresh"))
+    ap.add_argument("--no-first", action="store_true",
+                    help="keep the rows a previous run stored (skip the first, all-games refresh)")
     args = ap.parse_args(argv)
     for n in args.games:
-        r = one_lake(args.lakes / f"lake-{n}", n, args.sim)
+        r = one_lake(args.lakes / f"lake-{n}", n, args.sim, first=not args.no_first)
         wall, cpu_s, stored = r["ingest"]
         print(f"\nlake of {n} games (made in {r['lake made s']:.0f} s; 0 = reused):")
         print(f"  {'step':<50} {'wall s':>8} {'CPU s':>8}")
-        for k in ("first refresh", "nothing new", "full int_playon_sequences rebuild (before)",
+        for k in ("first refresh" if not args.no_first else "refresh (rows stored before: not timed)", "nothing new", "full int_playon_sequences rebuild (before)",
                   "refresh after ingest", "query, new games pending", "next full refresh (stores them)",
                   "query, all stored", "refresh computing the new cells (alternative)"):
             print(f"  {k:<50} {r[k][0]:>8.2f} {r[k][1]:>8.2f}")

@@ -431,10 +431,9 @@ def format_report(report: dict) -> str:
                  + f", peak worker RSS {report['peak_worker_rss_mb']:.0f} MB.")
     derived = report.get("derived") or {}
     if derived.get("refreshed"):
-        lines.append(f"Derived tables (views, per-game tables) refreshed in {derived['seconds']:.1f} s: "
-                     "the DuckDB CLI sees this batch.")
+        lines.append(f"Derived views refreshed in {derived['seconds']:.1f} s: the DuckDB CLI sees this batch.")
     elif derived.get("error"):
-        lines.append(f"Derived tables NOT refreshed: {derived['error']}")
+        lines.append(f"Derived views NOT refreshed: {derived['error']}")
     if report["quarantined_by_reason"]:
         lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
         lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
@@ -460,9 +459,9 @@ def _artifact_key(batch_id: str) -> str:
 
 
 def refresh_derived(con, wh: Warehouse, report: dict) -> dict:
-    """Bring the derived layers (views, per-game tables) up to the lake on the ingest's own
-    writer connection, when the run stored or removed games (``warehouse.keep_fresh``): the
-    database is then current for the plain ``duckdb`` CLI the moment the ingest ends. A refresh
+    """Re-create the derived views over the lake on the ingest's own writer connection, when the
+    run stored or removed games (``warehouse.keep_fresh``): the database is then current for the
+    plain ``duckdb`` CLI the moment the ingest ends. A refresh
     that fails (e.g. another batch's damaged partition) does not fail the ingest: its one line
     goes to the log and the report, and ``ss2d sql`` says it again."""
     c = report["counts"]

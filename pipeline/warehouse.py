@@ -56,7 +56,7 @@ from pipeline.sqlfiles import render, statement
 LAYERS = ("staging", "intermediate")
 MATERIALIZED = re.compile(r"^--\s*materialized:\s*(\w+)", re.M)
 
-#: incremental models only the analyses read: ``refresh(analysis=False)`` (every ingest, the
+#: incremental models only the analyses read: ``refresh(analysis=False)`` (the
 #: snapshot builder) leaves their new games pending (the view computes them at query time)
 ANALYSIS_ONLY = ("int_observation_cells",)
 #: the table of an incremental model's computed rows is its name with this suffix
@@ -202,13 +202,15 @@ class RefreshResult:
 
 
 def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR,
-            analysis: bool = True) -> RefreshResult:
+            analysis: bool = True, store: bool = True) -> RefreshResult:
     """(Re)create every staging and intermediate object in layer order (the incremental tables
     last: they read the views), and the ``fct_windows`` view over the snapshots' window files
     (the tables they read are ``db.connect``'s).
     ``analysis=False`` leaves the new games of the incremental models only the analyses read
     (``ANALYSIS_ONLY``) pending: their views compute those games' rows at query time, so they
     answer for the whole lake at once, and the next full refresh (``ss2d sql``) stores them.
+    ``store=False`` stores no new game's rows of any incremental model (every ingest's refresh:
+    its cost is then that of re-creating the views, whatever the batch).
 
     A DuckDB error on the way with a damaged lake partition is a ``DamagedLake`` naming it.
     Every ingest that stores or removes games runs this on its writer connection
@@ -216,7 +218,7 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
     t0 = time.perf_counter()
     warehouse = as_warehouse(warehouse)
     try:
-        objects = _refresh(con, warehouse, sql_dir, analysis)
+        objects = _refresh(con, warehouse, sql_dir, analysis, store)
     except duckdb.Error:
         raise_if_damaged(warehouse)
         raise
@@ -237,7 +239,8 @@ def raise_if_damaged(wh: Warehouse) -> None:
                               "to rewrite them")
 
 
-def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path, analysis: bool) -> dict:
+def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path, analysis: bool,
+             store: bool) -> dict:
     params = {"frames_source": frames_source(warehouse)}
     objects = {}
     incremental = []
@@ -262,25 +265,26 @@ def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path
             objects[name] = kind
     for name, text in incremental:
         objects[name] = refresh_incremental(con, warehouse, name, text, params,
-                                            compute=analysis or name not in ANALYSIS_ONLY)
+                                            compute=store and (analysis or name not in ANALYSIS_ONLY))
     create_windows_view(con, warehouse)
     objects["fct_windows"] = "view"
     return objects
 
 
 def keep_fresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, changed: bool) -> RefreshResult | None:
-    """What every ingest runs on its writer connection before it closes: ``refresh(analysis=False)``
-    when it stored or removed games (``changed``) or when a derived object is missing (a
-    warehouse from before this rule), so that ``duckdb ss2d.duckdb < sql/analysis/X.sql``
-    answers with the new games straight after it; None when there was nothing to do. The cheap
-    per-game rows (``int_playon_sequences``) are computed, the costly ones
-    (``int_observation_cells``) left pending for the views to compute at query time and the
-    next ``ss2d sql`` to store: the ingest's own cost stays small (docs/performance.md)."""
+    """What every ingest runs on its writer connection before it closes: the views re-created
+    over the lake as it is now (``refresh(store=False)``) when it stored or removed games
+    (``changed``) or when a derived object is missing (a warehouse from before this rule), so
+    that ``duckdb ss2d.duckdb < sql/analysis/X.sql`` answers with the new games straight after
+    it; None when there was nothing to do. No per-game row is computed here: the incremental
+    models' views compute the new games' rows at query time until the next full refresh
+    (``ss2d sql``, a snapshot build) stores them, so the ingest's cost does not grow with its
+    batch (docs/performance.md)."""
     missing = any(object_kind(con, n) != "view" or object_kind(con, kept_table(n)) != "table"
                   for n in incremental_names())
     if not changed and not missing:
         return None
-    return refresh(con, warehouse, analysis=False)
+    return refresh(con, warehouse, store=False)
 
 
 def incremental_names(sql_dir: Path = SQL_DIR) -> list[str]:
