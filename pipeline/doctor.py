@@ -6,6 +6,11 @@ quarantined file's copy is present with the input's size and sha256, next to its
 duplicate's stored copy is still stored. Then every file under ``lake/``, ``archive/`` and
 ``quarantine/`` that no row references is orphaned (temporaries of a killed run included).
 A re-ingest of the batch repairs what is damaged or missing and removes the orphans.
+
+A stored game of 0 rows (stored before a game needed a data row) is ``invalid``. Two findings are
+notes, not damage (``NOTE_KINDS``): ``kept``, a stored game whose new version failed validation
+and sits in the quarantine beside it; ``running``, a batch an ingest writes now
+(``pipeline.runlock``), whose files are then not judged as orphaned.
 """
 
 from __future__ import annotations
@@ -13,13 +18,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline import integrity, manifest
+from pipeline import integrity, manifest, runlock
 from pipeline.paths import Warehouse
+
+
+#: Kinds of finding that are news, not damage: a stored game whose new version was rejected
+#: (``kept``), a batch an ingest is writing right now (``running``). Only the others make
+#: ``ss2d doctor`` exit 1.
+NOTE_KINDS = ("kept", "running")
 
 
 @dataclass(frozen=True)
 class Finding:
-    kind: str  # missing | damaged | orphaned | dangling
+    kind: str  # missing | damaged | orphaned | dangling | invalid, or a NOTE_KINDS one
     path: str
     detail: str
 
@@ -31,12 +42,27 @@ class Finding:
         return f"{self.kind}: {shown}: {self.detail}"
 
 
+def problems_of(findings: list[Finding]) -> list[Finding]:
+    """The findings that are damage (not ``NOTE_KINDS``)."""
+    return [f for f in findings if f.kind not in NOTE_KINDS]
+
+
 def _kind_of(problem: str) -> str:
     return "missing" if problem == "missing" else "damaged"
 
 
+def _resolved(wh: Warehouse, stored: str | None) -> Path | None:
+    """A stored path under this warehouse's root (``Warehouse.path``); None where it names no
+    file of the layout (never read where it points: it is missing here)."""
+    try:
+        return wh.path(stored)
+    except ValueError:
+        return None
+
+
 def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[list[Finding], set[str]]:
-    """Findings of the manifest rows, and every path they reference (reason files included)."""
+    """Findings of the manifest rows, and every path they reference (reason files included),
+    resolved against ``wh``'s root (the stored paths are relative to it)."""
     out: list[Finding] = []
     referenced: set[str] = set()
     stored = {f"{r['batch_id']}/{r['source_name']}" for r in rows if r["status"] in manifest.STORED_STATUSES}
@@ -44,15 +70,36 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
         who = f"batch {r['batch_id']}, file {r['source_name']}"
         if r["status"] in manifest.STORED_STATUSES:
             for kind in ("parquet", "mcap"):
-                path = r.get(f"{kind}_path")
-                if kind == "mcap" and not path:
+                given = r.get(f"{kind}_path")
+                if kind == "mcap" and not given:
+                    continue
+                path = _resolved(wh, given)
+                if path is None:
+                    out.append(Finding("missing", str(given), f"not a file of this warehouse ({who})"))
                     continue
                 referenced.add(str(path))
                 bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
+            if r.get("rows") == 0:
+                # stored before a game needed a data row (a header line alone): build-training fails on it
+                out.append(Finding("invalid", who, f"a stored game of {r.get('rows')} rows ([empty_file] a game "
+                                                   f"file holds at least one data row); a re-ingest of batch "
+                                                   f"{r['batch_id']} quarantines it"))
+            if r["status"] == "kept":
+                q = _resolved(wh, r.get("quarantine_path"))
+                if q:
+                    referenced.add(str(q))
+                    referenced.add(str(wh.reason_of(q)))
+                bad = integrity.check(q, "quarantine", None)
+                if bad:
+                    out.append(Finding(_kind_of(bad), str(q), f"rejected new version's copy: {bad} ({who})"))
+                shown = wh.stored(q) if q else q
+                out.append(Finding("kept", who, f"the stored version is kept; the source's new version failed "
+                                                f"validation ([{r.get('reason')}]) and is quarantined at "
+                                                f"{shown}: fix or restore the source file"))
         elif r["status"] == "quarantined":
-            q = r.get("quarantine_path")
+            q = _resolved(wh, r.get("quarantine_path"))
             if q:
                 referenced.add(str(q))
                 referenced.add(str(wh.reason_of(q)))
@@ -80,16 +127,29 @@ def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
         raise FileNotFoundError(f"no warehouse database at {wh.database}")
     from pipeline import db
 
+    running = runlock.running_batches(wh)
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     try:
         cur = con.execute(f"select * from {manifest.MANIFEST_TABLE} order by batch_id, source_name")
         names = [d[0] for d in cur.description]
         rows = [dict(zip(names, r)) for r in cur.fetchall()]
+        runs = {b: (f, t) for b, f, t in con.execute(
+            f"select batch_id, flow_run_id, started_at from {manifest.RUNS_TABLE} where finished_at is null "
+            f"order by started_at", []).fetchall()} if running else {}
     finally:
         con.close()
     findings, referenced = check_rows(rows, wh, full=full)
+    # a batch an ingest writes now: its fresh outputs have no manifest row yet (the rows follow
+    # them), and its old versions go at the end of the run; neither is judged meanwhile
+    busy = [d for b in running for d in (wh.frames_batch(b), wh.archive_batch(b), wh.quarantine_dir(b))]
+    for b in running:
+        f, t = runs.get(b, (None, None))
+        findings.append(Finding("running", f"batch {b}", "an ingest is writing this batch now"
+                                + (f" (flow run {f}, started {t:%Y-%m-%d %H:%M:%S} UTC)" if f and t else "")
+                                + ": its new outputs are not judged as orphaned; run ss2d doctor again when it "
+                                  "has finished"))
     for p in _files(wh):
-        if str(p) not in referenced:
+        if str(p) not in referenced and not any(d in p.parents for d in busy):
             what = "temporary file of a killed run" if p.name.startswith(".tmp-") else "no manifest row references it"
             findings.append(Finding("orphaned", str(p), what))
     return findings

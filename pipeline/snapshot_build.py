@@ -37,7 +37,8 @@ from pipeline.features import make_features_matrix
 from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_options, plan_build
+from pipeline.snapshot_plan import (DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_batch_ids, check_options,
+                                    existing_snapshot, plan_build)
 from pipeline.splits import SplitSpec
 from pipeline.sqlfiles import statement
 
@@ -333,7 +334,7 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     try:
         con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
         con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
-                    [sid, manifest.created_at, str(dest), manifest.n_rows, len(manifest.games),
+                    [sid, manifest.created_at, wh.stored(dest), manifest.n_rows, len(manifest.games),
                      json.dumps(manifest.parameters, default=str)])
         con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
         con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")
@@ -372,6 +373,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         check_id("snapshot id", snapshot_id, fix="pass a --snapshot-id (snapshot_id=) that matches it")
     options.WORKERS.check(workers, label="workers")
     wh = wh_mod.as_warehouse(warehouse)
+    check_batch_ids(wh, spec, batches, con)  # before the first write (the refresh below)
     own = con is None
     con = con or db.connect(wh, memory_limit=memory_limit)
     t = {}
@@ -382,6 +384,10 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         t["refresh"] = time.perf_counter() - t0
         plan = plan_build(con, wh, lookbacks=lbs, split=spec, unknown=unknown, batches=batches, games=games,
                           snapshot_id=snapshot_id, row_targets=row_targets)
+        same = existing_snapshot(con, wh, plan)
+        if same is not None:  # this content is already published under this id: nothing to do
+            t["total"] = time.perf_counter() - t0
+            return BuildResult(same.path, same.manifest, t, {p.name: p.stat().st_size for p in same.path.iterdir()})
         tmp = wh.root / ".tmp" / BUILD_TMP.format(snapshot_id=plan.snapshot_id, pid=os.getpid())
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)

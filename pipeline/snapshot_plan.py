@@ -7,6 +7,12 @@ cut them into), keeps the batches or games asked for, orders them by game id, gi
 split (``pipeline.splits``) and its first row in the feature array, and names the snapshot. The
 result is a frozen ``BuildPlan`` of ``GamePlan`` rows; the writers only follow it.
 
+Checks of the plan step: ``check_batch_ids`` (a pure read, before the build writes anything:
+every batch id of ``validation_batches``, ``test_batches`` or ``batches`` is one the manifest
+knows), ``check_held_out`` (a held-out batch or game has a stored game in the selection) and
+``existing_snapshot`` (a snapshot id names one content: the same content again is a no-op,
+another content under a recorded id is refused; ``content_id``).
+
 The warehouse decides row order and sequences: the window mart's ``end_row`` is a game's
 ``row_start`` plus the row's number in cycle order, and ``sequence_id`` is the SQL's.
 ``GamePlan.check_rows`` holds the feature writer to that: a game whose rows (read from its
@@ -38,6 +44,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import options, schema
+from pipeline.errors import UsageError
 from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
@@ -59,6 +66,14 @@ def default_snapshot_id(parameters: dict, sha256s: list[str], splits: dict[str, 
     key = [parameters, sorted(sha256s)] + ([sorted(splits.items())] if splits else [])
     h = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode())
     return "s" + h.hexdigest()[:12]
+
+
+def content_id(parameters: dict, games) -> str:
+    """The content id of a snapshot's ``parameters`` and games (``GamePlan`` or ``SnapshotGame``:
+    their sha256, game id and split): equal exactly when two snapshots hold the same content.
+    A plan's default snapshot id is this id (``plan_build``)."""
+    games = list(games)
+    return default_snapshot_id(parameters, [g.sha256 or g.game_id for g in games], {g.game_id: g.split for g in games})
 
 
 @dataclass(frozen=True)
@@ -127,6 +142,10 @@ class BuildPlan:
     def n_rows(self) -> int:
         return sum(g.rows for g in self.games)
 
+    @property
+    def content_id(self) -> str:
+        return content_id(self.parameters, self.games)
+
     def games_table(self) -> pa.Table:
         """The games as ``dim_snapshot_games`` rows."""
         games = self.games
@@ -161,6 +180,74 @@ def check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec
     return lbs, split
 
 
+def known_batches(wh: Warehouse, con=None) -> list[str]:
+    """The batch ids the warehouse's manifest records (sorted; none without a database). Read
+    through ``con`` or a read-only connection, so that a check made with it writes nothing."""
+    from pipeline import db
+
+    if con is None and not wh.database.exists():
+        return []
+    own = con is None
+    con = con or db.connect(wh, read_only=True, copy_when_busy=True)
+    try:
+        if not con.execute("select count(*) from information_schema.tables where table_name = 'manifest'").fetchone()[0]:
+            return []
+        return sorted(r[0] for r in con.execute("select distinct batch_id from manifest").fetchall())
+    finally:
+        if own:
+            con.close()
+
+
+def _say_known(known) -> str:
+    known = sorted(known)
+    return ", ".join(known[:20]) + (f" ... ({len(known)} in all)" if len(known) > 20 else "") if known else "none"
+
+
+#: the names ``check_batch_ids`` gives the lists it checks (the parameters; the CLI passes its options')
+BATCH_LISTS = {"batches": "batches", "validation_batches": "validation_batches", "test_batches": "test_batches"}
+
+
+def check_batch_ids(wh: Warehouse, split: SplitSpec, batches=None, con=None, *, names: dict | None = None) -> None:
+    """Every batch id a split option (``validation_batches``, ``test_batches``) or ``batches``
+    names is one the warehouse knows; else a ``UsageError`` naming the unknown ids and the known
+    ones. A pure read: callers run it before anything is written (a typo must not give a
+    snapshot with no test games)."""
+    names = {**BATCH_LISTS, **(names or {})}
+    asked = {names["batches"]: list(batches or ()), names["validation_batches"]: list(split.validation_batches),
+             names["test_batches"]: list(split.test_batches)}
+    if not any(asked.values()):
+        return
+    known = set(known_batches(wh, con))
+    for option, ids in asked.items():
+        unknown = sorted(set(ids) - known)
+        if unknown:
+            raise UsageError(f"{option}: unknown batch id{'s' if len(unknown) > 1 else ''} "
+                             f"{', '.join(map(repr, unknown))} in {wh.root} (known batches: {_say_known(known)})",
+                             fix="pass batch ids of ingested batches")
+
+
+def check_held_out(split: SplitSpec, chosen: list[dict]) -> None:
+    """A held-out batch or game (of the batch or games method) that has no game among those the
+    snapshot takes would leave its split silently empty: refused, naming it and the known ones."""
+    if split.method == "batch":
+        have, pairs = {g["batch_id"] for g in chosen}, (("--validation-batches", split.validation_batches),
+                                                        ("--test-batches", split.test_batches))
+        what = "batch"
+    elif split.method == "games":
+        have, pairs = {g["game_id"] for g in chosen}, (("--validation-games", split.validation_games),
+                                                       ("--test-games", split.test_games))
+        what = "game"
+    else:
+        return
+    for option, ids in pairs:
+        missing = sorted(set(ids) - have)
+        if missing:
+            raise UsageError(f"{option}: {what} id{'s' if len(missing) > 1 else ''} {', '.join(map(repr, missing))} "
+                             f"ha{'ve' if len(missing) > 1 else 's'} no stored game in the snapshot's selection "
+                             f"(known {what}s: {_say_known(have)})",
+                             fix=f"pass {what} ids with stored games")
+
+
 def select_games(con, *, batches=None, games=None) -> list[dict]:
     """Current manifest rows of the games in the lake, one per game id (first batch wins),
     ordered by game id, with their sequences (``sql/snapshot/games.sql``). Raises when the
@@ -189,6 +276,35 @@ def select_games(con, *, batches=None, games=None) -> list[dict]:
     return out
 
 
+def no_games(root, batches=None, games=None) -> UsageError:
+    """The one-line error of a snapshot with no games to put in it (the warehouse holds none, or
+    none of the batches or games asked for)."""
+    if batches is None and games is None:
+        return UsageError(f"no games stored in {root}", fix="ingest a batch first")
+    which = " and ".join(f"{kind} {', '.join(sorted(ids)) or '(none)'}"
+                         for kind, ids in (("batches", batches), ("games", games)) if ids is not None)
+    return UsageError(f"no games of {which} stored in {root}",
+                      fix="ingest them first, or leave the batches and games unset (every stored game)")
+
+
+def check_games_stored(warehouse: Warehouse, batches=None) -> int:
+    """The number of games the manifest stores (of ``batches``), or ``no_games``: the cheap check a
+    run makes before it builds a snapshot (read-only; nothing is created where no warehouse is)."""
+    from pipeline import db
+    from pipeline.manifest import stored_game_count
+
+    n = 0
+    if warehouse.database.is_file():
+        con = db.connect(warehouse, read_only=True, copy_when_busy=True)
+        try:
+            n = stored_game_count(con, batches)
+        finally:
+            con.close()
+    if n == 0:
+        raise no_games(warehouse.root, batches)
+    return n
+
+
 def source_row(g: dict) -> dict:
     """The lineage kept of a game's manifest row (dates as ISO text)."""
     return {k: (g[k].isoformat() if isinstance(g.get(k), (dt.datetime, dt.date)) else g.get(k))
@@ -201,7 +317,8 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
     refreshed connection; options already checked)."""
     chosen = select_games(con, batches=batches, games=games)
     if not chosen:
-        raise ValueError(f"no games to put in a snapshot in {wh.root} (batches={batches}, games={games})")
+        raise no_games(wh.root, batches, games)
+    check_held_out(split, chosen)
     split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split)
     parameters = {"lookbacks": list(lookbacks), "unknown": unknown, "split": split.to_dict(),
                   "batches": sorted(batches) if batches is not None else None,
@@ -219,3 +336,29 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
                      tuple(source_row(g) for g in chosen))
 
 
+def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
+    """The published snapshot of ``plan``'s id when it holds the plan's content (the build is then a
+    no-op), None when there is none to keep (no recorded snapshot of that id, or its folder is
+    gone or damaged: it is built again). A recorded snapshot of that id with another content (an
+    explicit ``snapshot_id`` reused after more games arrived, other parameters) is refused: runs
+    and evaluations name snapshots by id, so an id names one immutable content."""
+    from pipeline import paths
+    from pipeline.snapshot import open_snapshot
+
+    sid = plan.snapshot_id
+    recorded = con.execute("select n_games, created_at from dim_snapshots where snapshot_id = ?", [sid]).fetchone()
+    dest = wh.snapshot_dir(sid)
+    if recorded is None or not (dest / paths.SNAPSHOT_MANIFEST).is_file():
+        return None
+    try:
+        snap = open_snapshot(dest)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    old = snap.manifest
+    if content_id(old.parameters, old.games) == plan.content_id:
+        return snap
+    raise UsageError(f"snapshot id {sid!r} already names another snapshot ({len(old.games)} games, built "
+                     f"{old.created_at}; this build would hold {len(plan.games)} games"
+                     f"{'' if old.parameters == plan.parameters else ', other parameters'}); a snapshot id "
+                     "names one immutable content",
+                     fix="pass a new --snapshot-id, or leave it out for the content's own id")

@@ -15,10 +15,13 @@ objects and the ``fct_windows`` view over every snapshot's ``windows.parquet``. 
 - ``sql/tests/*.sql``             assertions: each must return zero rows
 - ``sql/<module>/*.sql``          statements a module runs (``pipeline.sqlfiles.statement``)
 
-A view over the lake names the lake's glob as an absolute path (DuckDB resolves relative paths
-against the process's working directory, not the database file). ``refresh`` re-creates every
-view, so a moved warehouse is right again after one refresh (``ss2d sql`` refreshes by default,
-so do every ingest and every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only that).
+A view over the lake or the snapshots names its files relative to the warehouse root, as
+patterns (``pipeline.paths.FRAMES_PATTERN``, ``file_pattern``): every connection sets DuckDB's
+``file_search_path`` to the root (``pipeline.db.connect``), under which DuckDB looks for a
+pattern, and only there - so a copied, moved or restored warehouse reads its own files, and
+never the original's (issue 17). ``refresh`` re-creates every view (``ss2d sql`` refreshes by
+default, so do every ingest and every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only
+that).
 
 ``int_observation_cells`` (what the analyses read) and ``int_playon_sequences`` are kept per game:
 a refresh adds the games new to the lake and drops those gone (the first one over a 1000-game lake
@@ -50,7 +53,7 @@ import pyarrow as pa
 from pipeline import db, sqlgen
 from pipeline.db import quote_path
 from pipeline.errors import DamagedLake, UsageError
-from pipeline.paths import SNAPSHOT_WINDOWS, SQL_DIR, Warehouse
+from pipeline.paths import FRAMES_PATTERN, SNAPSHOT_WINDOWS, SQL_DIR, Warehouse, file_pattern
 from pipeline.sqlfiles import render, statement
 
 LAYERS = ("staging", "intermediate")
@@ -87,15 +90,17 @@ def lake_has_files(wh: Warehouse) -> bool:
     return wh.frames.exists() and next(wh.frames.glob("*/*/*.parquet"), None) is not None
 
 
-def frames_source(wh: Warehouse) -> str:
+def frames_source(wh: Warehouse, *, absolute: bool = False) -> str:
+    """The lake's frames as a relation: the pattern relative to the root (what a stored view
+    names), or ``absolute``: under this root's absolute path (a confined connection's)."""
     if not lake_has_files(wh):
         return sqlgen.empty_relation(sqlgen.frame_columns_sql())
-    glob = str(Path(wh.frames_glob).absolute())
-    return (f"read_parquet({quote_path(glob)}, hive_partitioning = true, "
+    pattern = str(Path(wh.root).absolute() / FRAMES_PATTERN) if absolute else FRAMES_PATTERN
+    return (f"read_parquet({quote_path(pattern)}, hive_partitioning = true, "
             "hive_types = {'batch_id': varchar, 'game_id': varchar})")
 
 
-def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) -> str:
+def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None, *, absolute: bool = False) -> str:
     """The window files of the snapshots this warehouse built (``dim_snapshots``) that are on disk,
     found under this root (a moved warehouse still finds them). Other directories under
     ``snapshots/`` (e.g. ad-hoc snapshots of the trainer) are not part of ``fct_windows``."""
@@ -103,7 +108,7 @@ def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None) 
     if con is not None and object_kind(con, "dim_snapshots") == "table":
         ids = [r[0] for r in con.execute("select snapshot_id from dim_snapshots order by snapshot_id").fetchall()]
     files = [wh.snapshot_dir(i) / SNAPSHOT_WINDOWS for i in ids]
-    files = [str(f.absolute()) for f in files if f.exists()]
+    files = [str(f.absolute()) if absolute else file_pattern(wh.stored(f)) for f in files if f.exists()]
     if not files:
         return sqlgen.empty_relation(sqlgen.window_columns_sql())
     return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"
@@ -113,6 +118,19 @@ def create_windows_view(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
     """(Re)create the ``fct_windows`` view over the recorded snapshots' window files (the one
     place it is made: by ``refresh``, and by the snapshot builder once it records a snapshot)."""
     con.execute(f"create or replace view fct_windows as select * from {windows_source(wh, con)}")
+
+
+def confined_views(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
+    """On a confined connection (``pipeline.db.confine``) DuckDB checks a relative pattern
+    against ``allowed_directories`` before ``file_search_path`` resolves it, so the stored views
+    that read files (``stg_frames``, ``fct_windows``: they name them relative to the root) are
+    shadowed, on this connection only, by temporary views naming this root's files absolutely
+    (a copied or moved warehouse still reads only its own files). Every view over them resolves
+    to these."""
+    path = SQL_DIR / "staging" / "stg_frames.sql"
+    con.execute("create or replace temp view stg_frames as\n"
+                + render(path.read_text(), frames_source=frames_source(wh, absolute=True)))
+    con.execute(f"create or replace temp view fct_windows as select * from {windows_source(wh, con, absolute=True)}")
 
 
 def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:

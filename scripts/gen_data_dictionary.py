@@ -52,19 +52,21 @@ NOTES = {
     "server_port": ("", "rcssserver port, from the file name"),
     "status": ("", " | ".join(manifest.ALL_STATUSES) + "; the lake holds the game for "
                + ", ".join(manifest.STORED_STATUSES) + " (repaired: an output was missing or damaged and was "
-               "rewritten; duplicate: the same sha256 as a stored file, not stored again)"),
-    "reason": ("", "why a file was quarantined (`pipeline/problems.py` reason codes, e.g. bad_name, too_large)"),
+               "rewritten; kept: the file's new version failed validation and is quarantined, the stored version "
+               "stays; duplicate: the same sha256 as a stored file, not stored again)"),
+    "reason": ("", "why a file (for status kept: its rejected new version) was quarantined (`pipeline/problems.py` "
+                   "reason codes, e.g. bad_name, too_large)"),
     "message": ("", "the validator's message"),
-    "parquet_path": ("", "lake partition file"), "parquet_bytes": ("bytes", "size of the partition file"),
+    "parquet_path": ("", "lake partition file, relative to the warehouse root"), "parquet_bytes": ("bytes", "size of the partition file"),
     "parquet_crc32": ("", "CRC-32 of the partition file (checked by `ss2d doctor`)"),
-    "mcap_path": ("", "MCAP archive file"), "mcap_bytes": ("bytes", "size of the MCAP file"),
+    "mcap_path": ("", "MCAP archive file, relative to the warehouse root"), "mcap_bytes": ("bytes", "size of the MCAP file"),
     "mcap_crc32": ("", "CRC-32 of the MCAP file (checked by `ss2d doctor`)"),
     "mcap_messages": ("messages", "messages in the MCAP file"),
-    "quarantine_path": ("", f"byte-for-byte copy of a rejected file, `{paths.QUARANTINE_FILE}`; its reason "
-                            f"is `{paths.QUARANTINE_REASON}{paths.REASON_SUFFIX}`"),
+    "quarantine_path": ("", f"byte-for-byte copy of a rejected file, `{paths.QUARANTINE_FILE}` (relative to the "
+                            f"warehouse root); its reason is `{paths.QUARANTINE_REASON}{paths.REASON_SUFFIX}`"),
     "duplicate_of": ("", "status duplicate: `<batch_id>/<source_name>` of the stored file with the same content"),
-    "batch_dir": ("", "the directory a batch id is bound to (absolute); another one is refused without "
-                      "`--replace-batch`"),
+    "batch_dir": ("", "the input directory a batch id is bound to (absolute: it lies outside the warehouse); "
+                      "another one is refused without `--replace-batch`"),
     "bound_at": ("UTC", "when the batch id was bound (or moved) to batch_dir"),
     "flow_run_id": ("", "Prefect flow run that wrote the row"),
     "first_seen_at": ("UTC", "first ingest of the file"), "updated_at": ("UTC", "last change of the row"),
@@ -94,7 +96,7 @@ NOTES = {
     "ended_by": ("", "gap | end of game"),
     "snapshot_id": ("", "training snapshot"),
     "created_at": ("UTC", "when the snapshot was built"),
-    "path": ("", "snapshot directory"),
+    "path": ("", "snapshot directory, relative to the warehouse root"),
     "n_rows": ("rows", "rows of the feature array"), "n_games": ("games", "games in the snapshot"),
     "parameters": ("json", "build parameters (lookbacks, unknown variant, split spec, filters)"),
     "split": ("", "train | validation | test, frozen per game"),
@@ -230,12 +232,12 @@ def render() -> str:
          "Querying: `ss2d sql NAME` runs `sql/analysis/NAME.sql` (`--plot out.png`, `--csv`, `--list`, `--tests`),",
          "`ss2d sql --file any.sql` any query (read-only: SELECT statements over the lake and the snapshots, no",
          "file written, unless `--write`). The plain DuckDB CLI opens the same file: the venv has it",
-         "(`.venv/bin/duckdb`, from the `duckdb-cli` package, pinned with the library), e.g.",
-         "`.venv/bin/duckdb warehouse/ss2d.duckdb < sql/analysis/NAME.sql`. The warehouse is fresh for it after",
-         "every ingest (flow, `ss2d ingest`, deployment): an ingest that stores or removes games re-creates the",
-         "views on its own connection before it ends (the per-game models compute the games not stored yet at",
-         "query time, until the next `ss2d sql` stores them). After a move of the warehouse run `ss2d sql`",
-         "(which refreshes by default) or `python -m pipeline.warehouse refresh` once.", "",
+         "(`.venv/bin/duckdb`, from the `duckdb-cli` package, pinned with the library). The views name their files",
+         "relative to the warehouse root, so run it there (`cd warehouse && ../.venv/bin/duckdb ss2d.duckdb <",
+         "../sql/analysis/NAME.sql`), or `SET file_search_path = 'ROOT'` first, as `ss2d` does on every connection.",
+         "The warehouse is fresh for it after every ingest (flow, `ss2d ingest`, deployment): an ingest that stores",
+         "or removes games re-creates the views on its own connection before it ends (the per-game models compute",
+         "the games not stored yet at query time, until the next `ss2d sql` stores them).", "",
          "## Contents", "",
          "- [Lake: frames partitions](#lake-frames-partitions)",
          "- [Frame columns](#frame-columns)",

@@ -278,7 +278,11 @@ def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=EVAL_LOOKBA
     """An evaluation snapshot of one ingested batch (every game of it in ``test``), built by the
     warehouse's snapshot builder (so it is recorded like any other snapshot)."""
     from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot_plan import check_batch_ids
+    from pipeline.warehouse import as_warehouse
+    from pipeline.splits import SplitSpec
 
+    check_batch_ids(as_warehouse(warehouse), SplitSpec(method="batch"), [batch_id], names={"batches": "--batch"})
     res = build_snapshot(warehouse, batches=[batch_id], lookbacks=tuple(lookbacks),
                          split={"method": "batch", "test_batches": [batch_id]})
     return res.path
@@ -328,10 +332,14 @@ class Interval:
         return f"{self.value:.3f} [{self.lo:.3f}, {self.hi:.3f}]"
 
 
-def game_sums(result: EvalResult, methods: list[str], slice_: str = "pos_count_ge3") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(game ids, slot counts (G,), error sums (M, G)) of ``slice_`` (scope ``all``) per test game;
-    the slots are those every method answers, so the methods are compared on the same slots."""
-    mask = next(m for sl, pcb, db, m in slice_masks(result.windows, "all") if sl == slice_ and pcb is None and db is None)
+def game_sums(result: EvalResult, methods: list[str], slice_: str = "pos_count_ge3", *,
+              pos_count_bin: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(game ids, slot counts (G,), error sums (M, G)) of ``slice_`` (scope ``all``; with
+    ``slice_="pos_count"`` the bin ``pos_count_bin``) per test game; the slots are those every
+    method answers, so the methods are compared on the same slots. Every test game is listed,
+    with count 0 where it has no such slot."""
+    mask = next(m for sl, pcb, db, m in slice_masks(result.windows, "all")
+                if sl == slice_ and pcb == pos_count_bin and db is None)
     for m in methods:
         mask = mask & ~np.isnan(result.errors[m])
     games, inverse = np.unique(result.windows.game_id.astype(str), return_inverse=True)

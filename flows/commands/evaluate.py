@@ -47,9 +47,11 @@ def run(args) -> int:
     out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
            "headline": headline(res), **noise(res, [m.name for m in methods if m.kind == "model"])}
     if args.archive:
-        from training.predictions import write_game_predictions
+        from training.predictions import write_game_predictions, write_layouts
 
-        out["predictions"] = [p["path"] for p in write_game_predictions(res, snap, wh, methods)]
+        files = write_game_predictions(res, snap, wh, methods)
+        out["predictions"] = [p["path"] for p in files]
+        out["layouts"] = write_layouts(wh, [m.run_id for m in methods if m.kind == "model"])
     if args.json:
         print(json.dumps(out, indent=2, default=str))
     else:
@@ -58,15 +60,28 @@ def run(args) -> int:
 
 
 def model_methods(reg, refs: list[str]) -> list:
-    """A scored ``Method`` per model reference (run id, prefix, ``champion``, ``latest``)."""
+    """A scored ``Method`` per model reference (run id, prefix, ``champion``, ``latest``), each with
+    a label unique in the evaluation (its rows in ``eval_metrics`` are keyed by it): the reference
+    itself when it is a prefix, else ``model:<last 6 of the run id>``, lengthened to the whole run
+    id where two runs would share one. The same run named twice is refused."""
     from training.evaluate import Method
 
-    out = []
+    loaded, seen = [], {}
     for ref in refs:
         model, cfg = reg.load(ref)
-        name = ref if ref not in ("champion", "latest") else f"{cfg['model']}:{cfg['run_id'][-6:]}"
-        out.append(Method(name if name != cfg["run_id"] else f"{cfg['model']}:{cfg['run_id'][-6:]}", "model",
-                          model, int(cfg["lookback"]), cfg["run_id"]))
+        if cfg["run_id"] in seen:
+            raise UsageError(f"--model {ref!r} and --model {seen[cfg['run_id']]!r} are the same run {cfg['run_id']}",
+                             fix="name each model once")
+        seen[cfg["run_id"]] = ref
+        short = f"{cfg['model']}:{cfg['run_id'][-6:]}"
+        loaded.append((ref if ref not in ("champion", "latest", cfg["run_id"]) else short, model, cfg))
+    labels = [label for label, _, _ in loaded]
+    out = []
+    for label, model, cfg in loaded:
+        if labels.count(label) > 1:
+            label = f"{cfg['model']}:{cfg['run_id']}"
+        out.append(Method(label, "model", model, int(cfg["lookback"]), cfg["run_id"]))
+    assert len({m.name for m in out}) == len(out), [m.name for m in out]
     return out
 
 
@@ -111,8 +126,11 @@ def format_headline(out: dict) -> str:
             lines.append(f"  {m}: " + ("not worse than last-seen in any pos_count bin" if not bins
                                        else "worse than last-seen at pos_count " + ", ".join(bins)))
     if out.get("predictions"):
-        lines += ["", f"predictions for Foxglove ({len(out['predictions'])} files; docs/foxglove/ss2d-layout.json):"]
+        lines += ["", f"predictions for Foxglove ({len(out['predictions'])} files):"]
         lines += [f"  {p}" for p in out["predictions"]]
+        lines += ["", "Foxglove layouts (Layouts -> Import from file; open a game's archive and its predictions with it):"]
+        lines += [f"  {'compare ' + ' and '.join(lay['models']) if lay['kind'] == 'comparison' else lay['models'][0]}: "
+                  f"{lay['path']}" for lay in out.get("layouts", [])]
     return "\n".join(lines)
 
 
@@ -129,6 +147,7 @@ def register(sub) -> None:
     p.add_argument("--warehouse", default=None)
     p.add_argument("--archive", action="store_true",
                    help="also write each model's predictions of every scored game as an MCAP file for Foxglove "
-                        "(warehouse/predictions/model_id=RUN/batch_id=B/GAME.mcap)")
+                        "(warehouse/predictions/model_id=RUN/batch_id=B/GAME.mcap) and the Foxglove layout of each "
+                        "model beside them (and one comparing two models when two are scored)")
     p.add_argument("--json", action="store_true", help="print the headline as JSON")
     p.set_defaults(func=run)

@@ -27,12 +27,14 @@ def _cli() -> str:
     return cli
 
 
-def _run_every_analysis(database: Path, cwd: Path) -> dict[str, list[dict]]:
-    """Each ``sql/analysis/*.sql`` through the ``duckdb`` binary, from another directory: rows."""
+def _run_every_analysis(database: Path, cwd: Path | None = None) -> dict[str, list[dict]]:
+    """Each ``sql/analysis/*.sql`` through the ``duckdb`` binary, as a user types it
+    (``cd warehouse && duckdb ss2d.duckdb < ../sql/analysis/X.sql``: the views name their files
+    relative to the root): its rows."""
     out = {}
     for path in W.sql_files("analysis"):
-        r = subprocess.run([_cli(), "-readonly", "-csv", str(database)], input=path.read_text(), capture_output=True,
-                           text=True, timeout=120, cwd=cwd)
+        r = subprocess.run([_cli(), "-readonly", "-csv", database.name], input=path.read_text(), capture_output=True,
+                           text=True, timeout=120, cwd=database.parent)
         assert r.returncode == 0 and not r.stderr.strip(), (path.name, r.stderr)
         out[path.stem] = list(csv.DictReader(io.StringIO(r.stdout)))
     assert set(out) == set(W.analysis_names()) and len(out) >= 5
@@ -52,8 +54,7 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
     b2.mkdir()
     shutil.copy(golden_path, b1 / golden_path.name)
     (b2 / "second.csv").write_bytes(_second_game(golden_bytes))
-    elsewhere = tmp_path / "elsewhere"
-    elsewhere.mkdir()
+    elsewhere = None
 
     report = ingest(b1, root)
     assert report["counts"]["ingested"] == 1 and report["derived"]["refreshed"], report["derived"]

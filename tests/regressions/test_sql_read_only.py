@@ -116,7 +116,7 @@ def test_selects_over_the_lake_still_run(wh, tmp_path, capsys):
     assert main(["sql", "--file", str(f), "--warehouse", str(wh.root), "--csv"]) == 0
     n = int(capsys.readouterr().out.split()[1])
     assert n == sum(r[0] for r in duckdb.sql(
-        f"select count(*) from read_parquet({db.quote_path(wh.frames_glob)})").fetchall())
+        f"select count(*) from read_parquet({db.quote_path(str(wh.frames) + '/*/*/*.parquet')})").fetchall())
     for name in W.analysis_names():
         assert main(["sql", name, "--warehouse", str(wh.root)]) == 0, name
 
