@@ -230,11 +230,14 @@ def render() -> str:
          "team frame (the observer's team attacks +x). Unknown values are NULL in storage (never sentinels);",
          "the paper's sentinels appear only in the training features.", "",
          "Querying: `ss2d sql NAME` runs `sql/analysis/NAME.sql` (`--plot out.png`, `--csv`, `--list`, `--tests`),",
-         "`ss2d sql --file any.sql` any query; the plain DuckDB CLI, where it is installed, opens the same file",
-         "(`cd warehouse && duckdb ss2d.duckdb < ../sql/analysis/NAME.sql`: the views name their files relative to",
-         "the warehouse root, so run it there, or `SET file_search_path = 'ROOT'` first, as `ss2d` does on every",
-         "connection). The `duckdb` Python package in the venv ships no CLI binary. The CLI refreshes nothing: after",
-         "an ingest run `ss2d sql` (which refreshes by default) or `python -m pipeline.warehouse refresh` first.", "",
+         "`ss2d sql --file any.sql` any query (read-only: SELECT statements over the lake and the snapshots, no",
+         "file written, unless `--write`). The plain DuckDB CLI opens the same file: the venv has it",
+         "(`.venv/bin/duckdb`, from the `duckdb-cli` package, pinned with the library). The views name their files",
+         "relative to the warehouse root, so run it there (`cd warehouse && ../.venv/bin/duckdb ss2d.duckdb <",
+         "../sql/analysis/NAME.sql`), or `SET file_search_path = 'ROOT'` first, as `ss2d` does on every connection.",
+         "The warehouse is fresh for it after every ingest (flow, `ss2d ingest`, deployment): an ingest that stores",
+         "or removes games re-creates the views on its own connection before it ends (the per-game models compute",
+         "the games not stored yet at query time, until the next `ss2d sql` stores them).", "",
          "## Contents", "",
          "- [Lake: frames partitions](#lake-frames-partitions)",
          "- [Frame columns](#frame-columns)",
@@ -267,7 +270,7 @@ def render() -> str:
     L += ["", "## DuckDB objects (warehouse/ss2d.duckdb)", "",
           "The tables Python writes are declared in `pipeline/tables.py` (columns, types, keys) and created and",
           "migrated by `pipeline.db.connect`, the one way to open the file. The SQL models are created by",
-          "`pipeline.warehouse.refresh` (run by `ss2d sql`, `ss2d build-training`,",
+          "`pipeline.warehouse.refresh` (run by every ingest that stores or removes games, `ss2d sql`, `ss2d build-training`,",
           "`python -m pipeline.warehouse refresh`). Staging objects are views over the lake; `fct_windows` is a",
           "view over every snapshot's `windows.parquet`.", ""]
     extra = {t.name: t.doc[0].upper() + t.doc[1:] + (f", key ({', '.join(t.key)})" if t.key else "") + "."
@@ -277,7 +280,13 @@ def render() -> str:
     order = [t.name for t in tables.TABLES[:3]] + ["stg_frames", "stg_games", "int_playon_sequences",
                                                    "int_observations", "int_observation_cells"] + \
         [t.name for t in tables.TABLES[3:5]] + ["fct_windows"] + [t.name for t in tables.TABLES[5:]]
-    names = [n for n in order if n in objs] + sorted(set(objs) - set(order))
+    # an incremental model's kept table has the model's columns: described with the model
+    kept = {W.kept_table(n): n for n in W.incremental_names()}
+    names = [n for n in order if n in objs] + sorted(set(objs) - set(order) - set(kept))
+    for table_name, model in kept.items():
+        extra[model] = (header_comment(sql_file_of(model)) + f" A view over the table `{table_name}` (the rows "
+                        "computed so far, per game, same columns) and, for the lake's games not in it yet, the "
+                        "model's query itself: it always answers for the whole lake.")
     L += ["| object | kind | declared in | written by |", "|---|---|---|---|"]
     for n in names:
         f = sql_file_of(n) if n not in tables.BY_NAME else None
