@@ -96,9 +96,15 @@ def run_models(args) -> int:
         print(json.dumps(reg.promote(reg.resolve(args.run), reason=args.reason), indent=2))
         return 0
     if args.action == "export":
-        from training.export import export_registered
+        if args.format == "cpp":
+            from training.export_cpp import export_registered_cpp
 
-        print(json.dumps(export_registered(reg, args.run or "champion", path=args.output), indent=2))
+            out = export_registered_cpp(reg, args.run or "champion", path=args.output, warehouse=args.warehouse)
+        else:
+            from training.export import export_registered
+
+            out = export_registered(reg, args.run or "champion", path=args.output)
+        print(json.dumps(out, indent=2))
         return 0
     if args.action == "decisions":
         for d in reg.decisions():
@@ -152,11 +158,15 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=lambda a: run_train(a) if (a.snapshot or a.resume) else _need_snapshot())
 
-    m = sub.add_parser("models", help="model registry: list, champion, promote, export (ONNX), decisions")
+    m = sub.add_parser("models", help="model registry: list, champion, promote, export (ONNX or C++), decisions")
     m.add_argument("action", choices=["list", "champion", "promote", "export", "decisions"])
     m.add_argument("run", nargs="?", help="run id, prefix, 'latest' or 'champion'")
     m.add_argument("--reason", default="manual (ss2d models promote)")
-    m.add_argument("--output", default=None, help="export: ONNX path (default <run>/model.onnx)")
+    m.add_argument("--format", choices=["onnx", "cpp"], default="onnx",
+                   help="export: onnx (default), or cpp: header-only C++17 + weights file for a librcsc agent "
+                        "(DNN and LSTM; docs/agent.md)")
+    m.add_argument("--output", default=None,
+                   help="export: ONNX path (default <run>/model.onnx); with --format cpp a directory (default <run>/cpp)")
     m.add_argument("--all", action="store_true",
                    help="list: also the failed, cancelled and killed runs (never candidates)")
     m.add_argument("--warehouse", default=None)

@@ -1,0 +1,165 @@
+"""``ss2d models export RUN --format cpp``: the generated C++ (compiled here with g++ -O2
+-std=c++17) run over a real game's rows, reset at every PlayOn sequence start, equals the torch
+model and onnxruntime on the same windows (under 1e-3 m), for an LSTM and a DNN with a served
+blend; a Transformer is refused in one line; a damaged or foreign weights file is refused."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline import schema
+from pipeline.formats.base import to_matrix
+from pipeline.gamefile import read_game
+from pipeline.snapshot import sequence_ids
+from tests.helpers_snapshot import GOLDEN
+
+torch.set_num_threads(1)
+
+#: (run id, architecture, lookback, target, DNN window, blend weights per pos_count 0..30)
+RUNS = {
+    "lstm": ("cpp-lstm8", "lstm8", 5, "split", "flat", np.linspace(0.05, 1.0, 31)),
+    "dnn": ("cpp-dnn1", "dnn1", 4, "residual", "flat", np.linspace(1.0, 0.2, 31)),
+}
+ATOL_M = 1e-3
+
+
+def register(wh, run_id, name, lookback, target, window, blend, seed=0):
+    """A run in the warehouse's registry with random weights and a served blend, stored the way
+    the trainer stores its best checkpoint."""
+    from training.models import make_denoiser
+    from training.registry import Registry
+    from training.train import TrainConfig, save_checkpoint
+
+    torch.manual_seed(seed)
+    model = make_denoiser(name, lookback, target=target, dnn_window=window, blend=blend)
+    cfg = TrainConfig(snapshot="none", model=name, lookback=lookback, target=target, dnn_window=window,
+                      run_id=run_id, warehouse=str(wh), progress=False)
+    d = Registry(wh).create_run(run_id, cfg.to_dict())
+    save_checkpoint(d / "best.pt", model, cfg, epoch=0, val_loss=1.0)
+
+
+def cli(*argv) -> tuple[int, str, str]:
+    from flows.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(list(argv))
+    return rc, out.getvalue(), err.getvalue()
+
+
+def golden_rows():
+    """(raw noisy rows n x 184 in FEATURE_COLUMNS order, NaN = unknown; cycles), in cycle order,
+    as the reader gives them."""
+    g = read_game(GOLDEN)
+    assert g.ok
+    raw = to_matrix(g.table, schema.FEATURE_COLUMNS)
+    cycles = g.table.column("cycle").to_numpy()
+    order = np.argsort(cycles, kind="stable")
+    return raw[order], cycles[order]
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """Both runs registered, exported through the command line, and the check driver compiled
+    against each export."""
+    from training.export_cpp import CHECK_DRIVER, compile_driver
+
+    tmp = tmp_path_factory.mktemp("cpp")
+    wh = tmp / "wh"
+    out = {}
+    for key, (run_id, name, lookback, target, window, blend) in RUNS.items():
+        register(wh, run_id, name, lookback, target, window, blend)
+        rc, stdout, stderr = cli("models", "export", run_id, "--format", "cpp", "--warehouse", str(wh))
+        assert rc == 0, stderr
+        res = json.loads(stdout)
+        exe = compile_driver(res["header"].rsplit("/", 1)[0], CHECK_DRIVER, tmp / f"driver-{key}")
+        out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "tmp": tmp}
+    return out
+
+
+@pytest.mark.parametrize("key", list(RUNS))
+def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path):
+    from pipeline.features import make_features_matrix
+    from training.data import gather
+    from training.export import export_onnx, onnx_outputs
+    from training.export_cpp import run_driver
+    from training.registry import Registry
+
+    e = exported[key]
+    res, L = e["res"], e["lookback"]
+    # the export's own check ran (compiled, compared with torch on synthetic rows) and passed
+    assert res["checked"] and res["ok"] and res["max_abs_diff"] < ATOL_M and res["blended"]
+    run_dir = Registry(e["wh"]).run_dir(e["run_id"])
+    assert res["header"] == str(run_dir / "cpp" / "ss2d_denoiser.hpp")
+    assert json.loads((run_dir / "metrics.json").read_text())["cpp"]["ok"] is True
+
+    raw, cycles = golden_rows()
+    seq = sequence_ids(cycles)
+    starts = np.r_[True, np.diff(seq) != 0]
+    assert starts.sum() >= 2  # the real game has several PlayOn sequences: the reset is exercised
+    ready, xy = run_driver(e["exe"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, starts, tmp_path)
+
+    # the training windows: rows L-1 .. of every sequence (fct_windows: step >= lookback - 1)
+    first = np.flatnonzero(starts)[seq]
+    ends = np.flatnonzero(np.arange(len(seq)) - first >= L - 1)
+    assert np.array_equal(np.flatnonzero(ready), ends) and len(ends) > 100
+
+    model, cfg = Registry(e["wh"]).load(e["run_id"])  # the served model (blend included)
+    assert model.blended and cfg["lookback"] == L
+    x = gather(make_features_matrix(raw), ends, L)
+    with torch.no_grad():
+        want = model(torch.from_numpy(x)).numpy()
+        bare = model.decode(torch.from_numpy(x), model.net(torch.from_numpy(x))).numpy()
+    onnx, runtime = onnx_outputs(export_onnx(model, L, tmp_path / "model.onnx"), x)
+    assert runtime == "onnxruntime"
+    d_torch, d_onnx = np.abs(xy[ends] - want).max(), np.abs(xy[ends] - onnx).max()
+    assert d_torch < ATOL_M and d_onnx < ATOL_M, (d_torch, d_onnx)
+    assert np.abs(want - bare).max() > 0.05  # the blend moves estimates: the C++ applies it too
+    assert np.isfinite(xy[ends]).all() and np.abs(xy[ends]).max() > 1.0
+
+    # push(cycle, row, xy) resets itself at the same places: the same estimates, bit for bit
+    ready2, xy2 = run_driver(e["exe"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, None, tmp_path)
+    assert np.array_equal(ready2, ready) and np.array_equal(xy2[ends], xy[ends])
+
+
+def test_header_constants_come_from_the_schema(exported):
+    text = open(exported["lstm"]["res"]["header"]).read()
+    assert f"kUnknownY = {schema.UNKNOWN_POSITION['paper'][1]!r}" in text
+    assert f"kUnknownBody = {float(schema.UNKNOWN_BODY)!r}" in text
+    assert all(f'"{c}"' in text for c in schema.FEATURE_COLUMNS)
+    assert 'kRunId[] = "cpp-lstm8"' in text and "LstmNetwork<kLookback, kNetOutputs, 128, 64, 32>" in text
+
+
+def test_damaged_or_foreign_weights_are_refused(exported, tmp_path):
+    from training.export_cpp import run_driver
+
+    raw, cycles = golden_rows()
+    lstm, dnn = exported["lstm"], exported["dnn"]
+    weights = lstm["res"]["weights"]
+    cases = {}
+    b = bytearray(open(weights, "rb").read())
+    b[len(b) // 2] ^= 0x01
+    cases["checksum mismatch"] = bytes(b)
+    cases["size does not match"] = bytes(b[:-100])
+    cases["weights of run 'cpp-dnn1'"] = open(dnn["res"]["weights"], "rb").read()
+    for message, data in cases.items():
+        p = tmp_path / "bad.weights"
+        p.write_bytes(data)
+        with pytest.raises(RuntimeError, match=message):
+            run_driver(lstm["exe"], p, raw[:10], cycles[:10], None, tmp_path)
+
+
+def test_transformer_is_refused_in_one_line(tmp_path):
+    wh = tmp_path / "wh"
+    register(wh, "cpp-tf", "transformer", 5, "split", "flat", None)
+    rc, out, err = cli("models", "export", "cpp-tf", "--format", "cpp", "--warehouse", str(wh))
+    assert rc == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "DNN and LSTM" in err and "--format onnx" in err
+    assert not (wh / "models" / "runs" / "cpp-tf" / "cpp").exists()
