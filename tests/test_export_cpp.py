@@ -79,8 +79,12 @@ def exported(tmp_path_factory):
         rc, stdout, stderr = cli("models", "export", run_id, "--format", "cpp", "--warehouse", str(wh))
         assert rc == 0, stderr
         res = json.loads(stdout)
-        exe = compile_driver(res["header"].rsplit("/", 1)[0], CHECK_DRIVER, tmp / f"driver-{key}")
-        out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "tmp": tmp}
+        header_dir = res["header"].rsplit("/", 1)[0]
+        exe = compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}")  # g++ -O2 -std=c++17
+        # and with the machine's vector units (the AVX / AVX-512 kernels where it has them)
+        native = compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}-native",
+                                flags=("-O2", "-std=c++17", "-march=native"))
+        out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "native": native}
     return out
 
 
@@ -127,6 +131,9 @@ def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path
     # push(cycle, row, xy) resets itself at the same places: the same estimates, bit for bit
     ready2, xy2 = run_driver(e["exe"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, None, tmp_path)
     assert np.array_equal(ready2, ready) and np.array_equal(xy2[ends], xy[ends])
+    # built for this machine's vector units: still the reference's estimates
+    ready3, xy3 = run_driver(e["native"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, starts, tmp_path)
+    assert np.array_equal(ready3, ready) and np.abs(xy3[ends] - want).max() < ATOL_M
 
 
 def test_header_constants_come_from_the_schema(exported):

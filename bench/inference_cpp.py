@@ -1,0 +1,134 @@
+"""Benchmark: one cycle of an agent's inference with the C++ export (``ss2d models export --format
+cpp``) on one thread, against onnxruntime on one thread in the same run.
+
+    python bench/inference_cpp.py                 # the default recipe's network (TrainConfig), untrained
+    python bench/inference_cpp.py --calls 20000
+
+One cycle's whole work is timed on both sides. C++ (``bench/inference_cpp_driver.cpp``, timed
+inside the process with ``std::chrono::steady_clock``): ``Denoiser::push`` of one raw row = the
+feature scaling, the ring buffer (and the LSTM's first-layer projection of the new row), the
+network over the window, the target decoding and the blend. onnxruntime (``intra_op_num_threads=1``,
+sequential, as ``bench/inference.py``): the Python feature scaling of the new row
+(``make_features_matrix``), the window shifted by one row, and ``session.run`` of the window (its
+graph has the decoding and the blend). Both processes are pinned to the same single CPU. The C++
+is built twice: with the flags the tests use (``-O2 -std=c++17``, baseline x86-64: SSE2) and with
+``-march=native`` added. Latency does not depend on the weights, so the default ``TrainConfig``
+architecture and lookback are exported untrained, with a served blend. Goal (issue 19): p99 under
+200 us.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+GOAL_P99_US = 200.0
+FLAG_SETS = {"g++ -O2 -std=c++17": ["-O2", "-std=c++17"],
+             "g++ -O2 -std=c++17 -march=native": ["-O2", "-std=c++17", "-march=native"]}
+
+
+def pin_one_cpu() -> int:
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
+def time_ort(sess, raw: np.ndarray, lookback: int, calls: int, warmup: int) -> list[float]:
+    from pipeline.features import make_features_matrix
+
+    window = make_features_matrix(raw[:lookback].astype(np.float64))[None]
+    out = []
+    for k in range(warmup + calls):
+        row = raw[k % len(raw)][None]
+        t = time.perf_counter()
+        f = make_features_matrix(row)
+        window[0, :-1] = window[0, 1:]
+        window[0, -1] = f[0]
+        sess.run(None, {"window": window})
+        dt = time.perf_counter() - t
+        if k >= warmup:
+            out.append(dt)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--calls", type=int, default=5000)
+    p.add_argument("--warmup", type=int, default=200)
+    p.add_argument("--repeats", type=int, default=3, help="repeat the timing; the repeat with the lowest p99 is kept")
+    args = p.parse_args(argv)
+    if args.calls < 100 or args.warmup < 0 or args.repeats < 1:
+        p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
+    import torch
+
+    torch.set_num_threads(1)
+    from bench.inference import agent_session, percentiles
+    from training.config import TrainConfig
+    from training.export import export_onnx
+    from training.export_cpp import (compile_driver, check_cpp, export_cpp, find_compiler, synthetic_rows,
+                                     WEIGHTS_NAME)
+    from training.models import N_BLEND, make_denoiser
+
+    cpu = pin_one_cpu()
+    d = {f.name: f.default for f in TrainConfig.__dataclass_fields__.values()}
+    L = d["lookback"]
+    model = make_denoiser(d["model"], L, target=d["target"], dnn_window=d["dnn_window"])
+    model.set_blend(np.linspace(0.1, 1.0, N_BLEND))
+    model.eval()
+    raw, _ = synthetic_rows(2000, seed=1, gaps=())
+    cxx = find_compiler()
+    if cxx is None:
+        print("no C++ compiler (set CXX, or install g++)", file=sys.stderr)
+        return 2
+    load = os.getloadavg()[0]
+    with tempfile.TemporaryDirectory(prefix="ss2d-bench-cpp-") as tmp:
+        tmp = Path(tmp)
+        export_cpp(model, L, tmp, run_id="bench")
+        check = check_cpp(model, tmp, L)
+        rec = np.zeros(len(raw), dtype=[("cycle", "<i4"), ("reset", "<i4"), ("row", "<f4", (raw.shape[1],))])
+        rec["cycle"], rec["row"] = np.arange(len(raw)), raw
+        (tmp / "rows.bin").write_bytes(struct.pack("<i", len(raw)) + rec.tobytes())
+        exes = {label: compile_driver(tmp, REPO / "bench" / "inference_cpp_driver.cpp", tmp / f"bench{i}",
+                                      compiler=cxx, flags=flags)
+                for i, (label, flags) in enumerate(FLAG_SETS.items())}
+        sess = agent_session(export_onnx(model, L, tmp / "model.onnx"))
+        runs = {label: [] for label in [*exes, "onnxruntime"]}
+        for _ in range(args.repeats):
+            for label, exe in exes.items():
+                subprocess.run([str(exe), str(tmp / WEIGHTS_NAME), str(tmp / "rows.bin"), str(args.calls),
+                                str(args.warmup), str(tmp / "times.bin")], check=True, capture_output=True)
+                ns = np.frombuffer((tmp / "times.bin").read_bytes(), dtype="<i8")
+                runs[label].append(percentiles(list(ns * 1e-9)))
+            runs["onnxruntime"].append(percentiles(time_ort(sess, raw, L, args.calls, args.warmup)))
+    best = {k: min(v, key=lambda r: r["p99_us"]) for k, v in runs.items()}
+    print(f"model {d['model']} (default recipe, untrained, served blend), lookback {L}, target {d['target']}: "
+          f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only; load average {load:.2f} at start")
+    print(f"C++ vs torch on synthetic rows: max diff {check.get('max_abs_diff', float('nan')):.2g} m "
+          f"({check.get('windows', 0)} windows)")
+    print(f"{'runtime (1 thread)':<44} {'p50 us':>8} {'p99 us':>8} {'max us':>8}")
+    labels = {"onnxruntime": "onnxruntime session.run + Python row scaling"}
+    for k, t in best.items():
+        print(f"{'C++ ' + k if k != 'onnxruntime' else labels[k]:<44} {t['p50_us']:>8.0f} {t['p99_us']:>8.0f} "
+              f"{t['max_us']:>8.0f}")
+    ort = best["onnxruntime"]
+    for k in exes:
+        print(f"onnxruntime / C++ ({k}): p50 {ort['p50_us'] / best[k]['p50_us']:.2f}x, "
+              f"p99 {ort['p99_us'] / best[k]['p99_us']:.2f}x; goal p99 < {GOAL_P99_US:g} us: "
+              f"{'met' if best[k]['p99_us'] < GOAL_P99_US else 'NOT met'}")
+    print(f"({args.calls} calls x {args.repeats} repeats, the repeat with the lowest p99 kept)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
