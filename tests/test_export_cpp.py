@@ -170,3 +170,16 @@ def test_transformer_is_refused_in_one_line(tmp_path):
     assert rc == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and "DNN and LSTM" in err and "--format onnx" in err
     assert not (wh / "models" / "runs" / "cpp-tf" / "cpp").exists()
+
+
+def test_without_a_compiler_the_files_are_written_and_the_check_says_so(tmp_path, monkeypatch):
+    wh = tmp_path / "wh"
+    register(wh, "cpp-nocxx", "dnn1", 3, "split", "last", np.full(31, 0.5))
+    monkeypatch.setenv("CXX", "no-such-compiler-here")
+    rc, out, err = cli("models", "export", "cpp-nocxx", "--format", "cpp", "--warehouse", str(wh))
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["checked"] is False and res["ok"] is None and "no-such-compiler-here" in res["reason"]
+    d = wh / "models" / "runs" / "cpp-nocxx" / "cpp"
+    assert (d / "ss2d_denoiser.hpp").stat().st_size > 0 and (d / "ss2d_denoiser.weights").stat().st_size > 160
+    assert json.loads((d.parent / "metrics.json").read_text())["cpp"]["checked"] is False

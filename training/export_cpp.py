@@ -216,9 +216,10 @@ def export_cpp(model, lookback: int, out_dir: str | Path, *, run_id: str, unknow
 
 
 def find_compiler() -> str | None:
+    """``$CXX`` when set (None when it names no program), else g++, c++ or clang++ on PATH."""
     cxx = os.environ.get("CXX")
     if cxx:
-        return shutil.which(cxx) or cxx
+        return shutil.which(cxx)
     for name in ("g++", "c++", "clang++"):
         if shutil.which(name):
             return shutil.which(name)
@@ -300,7 +301,8 @@ def check_cpp(model, out_dir: str | Path, lookback: int, *, unknown: str = "pape
     """Compile the exported header with a driver and compare it with torch on synthetic rows."""
     cxx = compiler or find_compiler()
     if cxx is None:
-        return {"ok": None, "checked": False, "reason": "no C++ compiler (set CXX, or install g++)"}
+        why = f"CXX={os.environ['CXX']!r} names no program" if os.environ.get("CXX") else "no C++ compiler on PATH"
+        return {"ok": None, "checked": False, "reason": f"{why} (set CXX, or install g++)"}
     out_dir = Path(out_dir)
     raw, cycles = synthetic_rows(max(64, 4 * lookback + 8), gaps=(lookback + 3, 2 * lookback + 9))
     ends, want = reference_outputs(model, raw, cycles, lookback, unknown=unknown)

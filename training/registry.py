@@ -9,6 +9,7 @@
       runs/<run_id>/last.pt           latest state for resuming (model, optimizer, epoch, ...)
       runs/<run_id>/metrics.json      training history and evaluation summary
       runs/<run_id>/model.onnx        ONNX export (when exported)
+      runs/<run_id>/cpp/              C++ export (ss2d_denoiser.hpp + .weights, when exported)
       champion.json                   {"run_id", "promoted_at", "reason"}
       decisions.jsonl                 every promotion decision (retrain flow, manual)
 
