@@ -81,10 +81,12 @@ def exported(tmp_path_factory):
         res = json.loads(stdout)
         header_dir = res["header"].rsplit("/", 1)[0]
         exe = compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}")  # g++ -O2 -std=c++17
-        # and with the machine's vector units (the AVX / AVX-512 kernels where it has them)
-        native = compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}-native",
-                                flags=("-O2", "-std=c++17", "-march=native"))
-        out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "native": native}
+        # the other kernels: for this machine's vector units (AVX / AVX-512 where it has them), and
+        # SSE2 only (a plain -O2 build picks AVX2 at run time where the CPU has it)
+        others = {label: compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}-{label}",
+                                        flags=("-O2", "-std=c++17", flag))
+                  for label, flag in (("native", "-march=native"), ("sse2", "-DSS2D_NO_DISPATCH"))}
+        out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "others": others}
     return out
 
 
@@ -131,9 +133,10 @@ def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path
     # push(cycle, row, xy) resets itself at the same places: the same estimates, bit for bit
     ready2, xy2 = run_driver(e["exe"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, None, tmp_path)
     assert np.array_equal(ready2, ready) and np.array_equal(xy2[ends], xy[ends])
-    # built for this machine's vector units: still the reference's estimates
-    ready3, xy3 = run_driver(e["native"], run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, starts, tmp_path)
-    assert np.array_equal(ready3, ready) and np.abs(xy3[ends] - want).max() < ATOL_M
+    # the other kernels: still the reference's estimates
+    for label, exe in e["others"].items():
+        ready3, xy3 = run_driver(exe, run_dir / "cpp" / "ss2d_denoiser.weights", raw, cycles, starts, tmp_path)
+        assert np.array_equal(ready3, ready) and np.abs(xy3[ends] - want).max() < ATOL_M, label
 
 
 def test_header_constants_come_from_the_schema(exported):
