@@ -10,9 +10,13 @@ feature scaling, the ring buffer (and the LSTM's first-layer projection of the n
 network over the window, the target decoding and the blend. onnxruntime (``intra_op_num_threads=1``,
 sequential, as ``bench/inference.py``): the Python feature scaling of the new row
 (``make_features_matrix``), the window shifted by one row, and ``session.run`` of the window (its
-graph has the decoding and the blend). Both processes are pinned to the same single CPU. The C++
-is built twice: with the flags the tests use (``-O2 -std=c++17``, baseline x86-64: SSE2) and with
-``-march=native`` added. Latency does not depend on the weights, so the default ``TrainConfig``
+graph has the decoding and the blend). Both processes are pinned to the same single CPU. Each call
+is timed twice: wall time (what an agent waits) and the thread's CPU time (what the call costs
+without the time the scheduler gave other processes: on a busy shared machine the wall p99 is the
+scheduler's, not the model's). The C++
+is built three times, all ``-std=c++17``: with the flags the tests use (``-O2``: baseline x86-64,
+whose kernels switch to AVX2+FMA at run time where the CPU has them), with ``-march=native``
+(AVX-512 here), and SSE2 only (``-DSS2D_NO_DISPATCH``, a CPU without AVX2). Latency does not depend on the weights, so the default ``TrainConfig``
 architecture and lookback are exported untrained, with a served blend. Goal (issue 19): p99 under
 200 us.
 """
@@ -34,8 +38,9 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 GOAL_P99_US = 200.0
-FLAG_SETS = {"g++ -O2 -std=c++17": ["-O2", "-std=c++17"],
-             "g++ -O2 -std=c++17 -march=native": ["-O2", "-std=c++17", "-march=native"]}
+FLAG_SETS = {"-O2 (AVX2 picked at run time)": ["-O2", "-std=c++17"],
+             "-O2 -march=native": ["-O2", "-std=c++17", "-march=native"],
+             "-O2 -DSS2D_NO_DISPATCH (SSE2 only)": ["-O2", "-std=c++17", "-DSS2D_NO_DISPATCH"]}
 
 
 def pin_one_cpu() -> int:
@@ -44,22 +49,25 @@ def pin_one_cpu() -> int:
     return cpu
 
 
-def time_ort(sess, raw: np.ndarray, lookback: int, calls: int, warmup: int) -> list[float]:
+def time_ort(sess, raw: np.ndarray, lookback: int, calls: int, warmup: int) -> tuple[list[float], list[float]]:
     from pipeline.features import make_features_matrix
 
     window = make_features_matrix(raw[:lookback].astype(np.float64))[None]
-    out = []
+    wall, cpu = [], []
     for k in range(warmup + calls):
         row = raw[k % len(raw)][None]
+        c = time.thread_time_ns()
         t = time.perf_counter()
         f = make_features_matrix(row)
         window[0, :-1] = window[0, 1:]
         window[0, -1] = f[0]
         sess.run(None, {"window": window})
         dt = time.perf_counter() - t
+        dc = time.thread_time_ns() - c
         if k >= warmup:
-            out.append(dt)
-    return out
+            wall.append(dt)
+            cpu.append(dc * 1e-9)
+    return wall, cpu
 
 
 def main(argv=None) -> int:
@@ -108,24 +116,31 @@ def main(argv=None) -> int:
             for label, exe in exes.items():
                 subprocess.run([str(exe), str(tmp / WEIGHTS_NAME), str(tmp / "rows.bin"), str(args.calls),
                                 str(args.warmup), str(tmp / "times.bin")], check=True, capture_output=True)
-                ns = np.frombuffer((tmp / "times.bin").read_bytes(), dtype="<i8")
-                runs[label].append(percentiles(list(ns * 1e-9)))
-            runs["onnxruntime"].append(percentiles(time_ort(sess, raw, L, args.calls, args.warmup)))
-    best = {k: min(v, key=lambda r: r["p99_us"]) for k, v in runs.items()}
+                ns = np.frombuffer((tmp / "times.bin").read_bytes(), dtype="<i8").reshape(-1, 2)
+                runs[label].append((percentiles(list(ns[:, 0] * 1e-9)), percentiles(list(ns[:, 1] * 1e-9))))
+            wall, cpu_t = time_ort(sess, raw, L, args.calls, args.warmup)
+            runs["onnxruntime"].append((percentiles(wall), percentiles(cpu_t)))
+    picked = {k: min(v, key=lambda r: r[0]["p99_us"]) for k, v in runs.items()}
+    best = {k: w for k, (w, _) in picked.items()}
+    cpu_best = {k: c for k, (_, c) in picked.items()}
+    model_name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     print(f"model {d['model']} (default recipe, untrained, served blend), lookback {L}, target {d['target']}: "
-          f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only; load average {load:.2f} at start")
+          f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only ({model_name}); "
+          f"load average {load:.2f} at start, {os.getloadavg()[0]:.2f} at the end; compiler {Path(cxx).name}")
     print(f"C++ vs torch on synthetic rows: max diff {check.get('max_abs_diff', float('nan')):.2g} m "
           f"({check.get('windows', 0)} windows)")
-    print(f"{'runtime (1 thread)':<44} {'p50 us':>8} {'p99 us':>8} {'max us':>8}")
+    print(f"{'runtime (1 thread)':<48} {'p50 us':>8} {'p99 us':>8} {'max us':>8}   {'thread CPU time: p50':>20} {'p99':>6}")
     labels = {"onnxruntime": "onnxruntime session.run + Python row scaling"}
     for k, t in best.items():
-        print(f"{'C++ ' + k if k != 'onnxruntime' else labels[k]:<44} {t['p50_us']:>8.0f} {t['p99_us']:>8.0f} "
-              f"{t['max_us']:>8.0f}")
+        c = cpu_best[k]
+        print(f"{'C++ ' + k if k != 'onnxruntime' else labels[k]:<48} {t['p50_us']:>8.0f} {t['p99_us']:>8.0f} "
+              f"{t['max_us']:>8.0f}   {c['p50_us']:>20.0f} {c['p99_us']:>6.0f}")
     ort = best["onnxruntime"]
     for k in exes:
         print(f"onnxruntime / C++ ({k}): p50 {ort['p50_us'] / best[k]['p50_us']:.2f}x, "
               f"p99 {ort['p99_us'] / best[k]['p99_us']:.2f}x; goal p99 < {GOAL_P99_US:g} us: "
-              f"{'met' if best[k]['p99_us'] < GOAL_P99_US else 'NOT met'}")
+              f"{'met' if best[k]['p99_us'] < GOAL_P99_US else 'NOT met'} (thread CPU time p99 "
+              f"{cpu_best[k]['p99_us']:.0f} us: {'met' if cpu_best[k]['p99_us'] < GOAL_P99_US else 'NOT met'})")
     print(f"({args.calls} calls x {args.repeats} repeats, the repeat with the lowest p99 kept)")
     return 0
 
