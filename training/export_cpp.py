@@ -124,7 +124,10 @@ def generated_block(model, lookback: int, run_id: str, unknown: str) -> tuple[st
     names = ",\n    ".join(f'"{c}"' for c in schema.FEATURE_COLUMNS)
     opp_x = [feature_index(o, "x") for o in schema.OPPONENTS]
     opp_pc = [feature_index(o, "pos_count") for o in schema.OPPONENTS]
-    assert all(feature_index(o, "y") == i + 1 for o, i in zip(schema.OPPONENTS, opp_x))
+    # the header reads object o's field f at o * kFields + f: the feature order must be that
+    if [feature_index(o, x) for o in schema.OBJECTS for x in schema.FIELDS] != list(range(len(schema.FEATURE_COLUMNS))):
+        raise RuntimeError("pipeline.schema.FEATURE_COLUMNS is no longer objects x fields in order: "
+                           "training/cpp/ss2d_denoiser.hpp.in (make_features) must follow it")
     threshold = np.float32(UNKNOWN_SCALED["x"] + _HELD_MARGIN)
     scale = [float(v) for v in model.scale]
     rscale = [float(v) for v in model.rscale]
