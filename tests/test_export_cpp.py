@@ -1,7 +1,7 @@
 """``ss2d models export RUN --format cpp``: the generated C++ (compiled here with g++ -O2
 -std=c++17) run over a real game's rows, reset at every PlayOn sequence start, equals the torch
-model and onnxruntime on the same windows (under 1e-3 m), for an LSTM and a DNN with a served
-blend; a Transformer is refused in one line; a damaged or foreign weights file is refused."""
+model and onnxruntime on the same windows (under 1e-3 m), for an LSTM and two DNNs (flat window,
+last row; the three target codings) with a served blend; a Transformer is refused in one line; a damaged or foreign weights file is refused."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ torch.set_num_threads(1)
 RUNS = {
     "lstm": ("cpp-lstm8", "lstm8", 5, "split", "flat", np.linspace(0.05, 1.0, 31)),
     "dnn": ("cpp-dnn1", "dnn1", 4, "residual", "flat", np.linspace(1.0, 0.2, 31)),
+    "dnn-last-row": ("cpp-dnn2-last", "dnn2", 3, "absolute", "last", np.linspace(0.3, 0.9, 31)),
 }
 ATOL_M = 1e-3
 
