@@ -187,3 +187,24 @@ def test_without_a_compiler_the_files_are_written_and_the_check_says_so(tmp_path
     d = wh / "models" / "runs" / "cpp-nocxx" / "cpp"
     assert (d / "ss2d_denoiser.hpp").stat().st_size > 0 and (d / "ss2d_denoiser.weights").stat().st_size > 160
     assert json.loads((d.parent / "metrics.json").read_text())["cpp"]["checked"] is False
+
+
+def test_as_written_equals_the_extractor_text_read_back(exported, tmp_path):
+    """Denoiser::as_written(v): v printed as the extractor prints it (%g) and read as the CSV
+    reader reads it (correctly rounded float32), NaN kept."""
+    import struct
+    import subprocess
+
+    import pyarrow as pa
+
+    rng = np.random.default_rng(3)
+    v = np.concatenate([rng.uniform(-60, 60, 300), rng.uniform(-1, 1, 100) * 10.0 ** rng.integers(-44, 3, 100),
+                        rng.integers(0, 1001, 50).astype(float), [np.nan, 0.0, -0.0, 52.49999999, 1e-45]])
+    rows, out = tmp_path / "v.bin", tmp_path / "f.bin"
+    rows.write_bytes(struct.pack("<i", len(v)) + v.astype("<f8").tobytes())
+    subprocess.run([str(exported["lstm"]["exe"]), "-", str(rows), str(out), "written"], check=True)
+    got = np.frombuffer(out.read_bytes(), "<f4")
+    text = ["nan" if np.isnan(x) else "%g" % x for x in v]
+    want = pa.array(text).cast(pa.float32()).to_numpy(zero_copy_only=False)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert not np.array_equal(got, v.astype(np.float32), equal_nan=True)  # not a plain float32 cast

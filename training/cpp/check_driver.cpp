@@ -3,6 +3,7 @@
 // ROWS: int32 n, then n records (int32 cycle, int32 reset, float32 row[184]), little-endian.
 // MODE "reset": reset() where the record's reset flag is set, then push(row); MODE "cycle":
 // push(cycle, row), which resets itself at every gap. OUT: n records (int32 ready, float32 xy[22]).
+// MODE "written": ROWS is int32 n then n float64 values, OUT n float32 Denoiser::as_written(v).
 // A weights file the header refuses: its message on stderr, exit 3.
 #include <cstdint>
 #include <cstdio>
@@ -16,10 +17,21 @@
 
 int main(int argc, char** argv) {
   if (argc != 5) {
-    std::fprintf(stderr, "usage: %s WEIGHTS ROWS OUT reset|cycle\n", argv[0]);
+    std::fprintf(stderr, "usage: %s WEIGHTS ROWS OUT reset|cycle|written\n", argv[0]);
     return 2;
   }
   const std::string mode = argv[4];
+  if (mode == "written") {
+    std::ifstream in(argv[2], std::ios::binary);
+    std::int32_t n = 0;
+    in.read(reinterpret_cast<char*>(&n), 4);
+    std::vector<double> v(n);
+    in.read(reinterpret_cast<char*>(v.data()), 8 * static_cast<std::streamsize>(n));
+    std::vector<float> out(n);
+    for (std::int32_t i = 0; i < n; ++i) out[i] = ss2d::Denoiser::as_written(v[i]);
+    std::ofstream(argv[3], std::ios::binary).write(reinterpret_cast<const char*>(out.data()), 4 * static_cast<std::streamsize>(n));
+    return 0;
+  }
   try {
     ss2d::Denoiser model(argv[1]);
     std::ifstream in(argv[2], std::ios::binary);
