@@ -41,8 +41,10 @@ def register(wh, run_id, name, lookback, target, window, blend, seed=0):
     model = make_denoiser(name, lookback, target=target, dnn_window=window, blend=blend)
     cfg = TrainConfig(snapshot="none", model=name, lookback=lookback, target=target, dnn_window=window,
                       run_id=run_id, warehouse=str(wh), progress=False)
-    d = Registry(wh).create_run(run_id, cfg.to_dict())
+    reg = Registry(wh)
+    d = reg.create_run(run_id, cfg.to_dict())
     save_checkpoint(d / "best.pt", model, cfg, epoch=0, val_loss=1.0)
+    reg.set_status(run_id, "finished")
 
 
 def cli(*argv) -> tuple[int, str, str]:
@@ -104,7 +106,8 @@ def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path
     assert res["checked"] and res["ok"] and res["max_abs_diff"] < ATOL_M and res["blended"]
     run_dir = Registry(e["wh"]).run_dir(e["run_id"])
     assert res["header"] == str(run_dir / "cpp" / "ss2d_denoiser.hpp")
-    assert json.loads((run_dir / "metrics.json").read_text())["cpp"]["ok"] is True
+    stored = json.loads((run_dir / "metrics.json").read_text())["cpp"]
+    assert stored["ok"] is True and stored["header"] == "models/runs/%s/cpp/ss2d_denoiser.hpp" % e["run_id"]
 
     raw, cycles = golden_rows()
     seq = sequence_ids(cycles)

@@ -36,6 +36,9 @@ WALKED = {
                                      ("noise_by_pos_count", "wrote noise.png"), ("my: ",)],
     "build a training snapshot (features + window index + split manifest)": [("snapshot",)],
     "export a model for an agent (ONNX, onnxruntime on one thread; its latency: `bench/inference.py`)": [("onnx",)],
+    "the same as header-only C++17 for a librcsc player (helios-base, Cyrus2DBase), no dependency; how to drop it in: "
+    "[docs/agent.md](docs/agent.md); its latency: `bench/inference_cpp.py`": [("ss2d_denoiser.hpp", '"checked": true',
+                                                                            '"ok": true')],
     "evaluate models and baselines (tables, intervals over test games, per-bin check against last-seen, figures, report)":
         [("last_seen", "kinematic", "mean pc>=3", "report")],
     "watch a model at work in Foxglove (its estimate, the noisy and the true position, the error over time)":

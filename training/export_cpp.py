@@ -336,16 +336,15 @@ def export_registered_cpp(registry, ref: str = "champion", *, path: str | Path |
     """Export a registered run (default: the champion) to ``<run>/cpp/`` and check it."""
     model, cfg = registry.load(ref, served=True)
     architecture(model)  # a Transformer is one line, before any file is written
-    run_dir = registry.run_dir(cfg["run_id"])
-    out = Path(path) if path else run_dir / "cpp"
+    out = Path(path) if path else registry.run_dir(cfg["run_id"]) / "cpp"
     unknown, source = snapshot_unknown(cfg.get("snapshot_id"), warehouse)
     files = export_cpp(model, int(cfg["lookback"]), out, run_id=cfg["run_id"], unknown=unknown)
     check = check_cpp(model, out, int(cfg["lookback"]), unknown=unknown)
     if check["ok"] is False:
         raise RuntimeError(f"C++ export of {cfg['run_id']} differs from torch (max {check['max_abs_diff']:.3g} m, "
                            f"windows match: {check['windows_match']})")
-    rel = {k: (str(p.relative_to(run_dir)) if p.is_relative_to(run_dir) else str(p)) for k, p in files.items()}
-    registry.write_metrics(cfg["run_id"], {"cpp": {**rel, "unknown": unknown, **check}})
+    stored = {k: registry.stored(p) for k, p in files.items()}  # relative to the warehouse root when inside it
+    registry.write_metrics(cfg["run_id"], {"cpp": {**stored, "unknown": unknown, **check}})
     return {"run_id": cfg["run_id"], "header": str(files["header"]), "weights": str(files["weights"]),
             "model": cfg["model"], "lookback": int(cfg["lookback"]), "blended": bool(model.blended),
             "unknown": unknown, "unknown_from": source, **check}
