@@ -210,3 +210,16 @@ def test_as_written_equals_the_extractor_text_read_back(exported, tmp_path):
     want = pa.array(text).cast(pa.float32()).to_numpy(zero_copy_only=False)
     assert np.array_equal(got, want, equal_nan=True)
     assert not np.array_equal(got, v.astype(np.float32), equal_nan=True)  # not a plain float32 cast
+
+
+def test_a_compiler_that_fails_is_one_line(tmp_path, monkeypatch):
+    wh = tmp_path / "wh"
+    register(wh, "cpp-badcxx", "dnn1", 3, "split", "flat", None)
+    fake = tmp_path / "old-c++"
+    fake.write_text("#!/bin/sh\necho 'x.cpp:1:1: error: this compiler has no C++17' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("CXX", str(fake))
+    rc, out, err = cli("models", "export", "cpp-badcxx", "--format", "cpp", "--warehouse", str(wh))
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1, err
+    assert "could not compile" in err and "no C++17" in err and "set CXX" in err
+    assert (wh / "models" / "runs" / "cpp-badcxx" / "cpp" / "ss2d_denoiser.hpp").exists()

@@ -310,7 +310,12 @@ def check_cpp(model, out_dir: str | Path, lookback: int, *, unknown: str = "pape
     raw, cycles = synthetic_rows(max(64, 4 * lookback + 8), gaps=(lookback + 3, 2 * lookback + 9))
     ends, want = reference_outputs(model, raw, cycles, lookback, unknown=unknown)
     with tempfile.TemporaryDirectory(prefix="ss2d-cpp-") as tmp:
-        exe = compile_driver(out_dir, CHECK_DRIVER, Path(tmp) / "check", compiler=cxx)
+        try:
+            exe = compile_driver(out_dir, CHECK_DRIVER, Path(tmp) / "check", compiler=cxx)
+        except (RuntimeError, OSError) as exc:
+            first = next((l.strip() for l in str(exc).splitlines()[1:] if "error" in l), str(exc).splitlines()[0])
+            raise UsageError(f"{cxx} could not compile the exported header ({first[:200]}); the files are written "
+                             f"in {out_dir}", fix="set CXX to a C++17 compiler (g++ 7 or later, clang++ 5 or later)") from None
         ready, xy = run_driver(exe, out_dir / WEIGHTS_NAME, raw, cycles, None, tmp)
     windows_ok = bool(np.array_equal(np.flatnonzero(ready), ends))
     diff = float(np.abs(xy[ends] - want).max()) if len(ends) else 0.0
