@@ -47,7 +47,7 @@ WALKED = {
 }
 #: rows that need a server, a display, the Foxglove app or a long training: the tests that cover them
 COVERED_ELSEWHERE = {
-    "ingest through the served deployment": "tests/test_deployment.py",
+    "ingest through the served deployment (and retrain there: nightly, after each ingest of new games, or now)": "tests/test_deployment.py",
     "watch an ingest's Dask dashboard (127.0.0.1 only)": "tests/regressions/test_dask_dashboard.py",
     "train the default recipe (the one `bench/train_recipe.py` keeps honest), or one of the paper's nine models":
         "tests/test_train.py",
@@ -175,7 +175,7 @@ def test_covered_rows_name_a_test_that_runs_their_command(want):
     deployment appears in it)."""
     rows = dict(tour_rows())
     text = (REPO_ROOT / COVERED_ELSEWHERE[want]).read_text()
-    cell_words = {"ingest through the served deployment": ["ingest/batch"],
+    cell_words = {"ingest through the served deployment (and retrain there: nightly, after each ingest of new games, or now)": ["ingest/batch"],
                   "retrain on a schedule, and when an ingest stores new games (one run at a time)": ["retrain"]}
     needles = cell_words.get(want) or sorted({shlex.split(c)[1] for c in rows[want]})
     assert any(n in text for n in needles), (want, needles)
