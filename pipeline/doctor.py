@@ -51,6 +51,15 @@ def _kind_of(problem: str) -> str:
     return "missing" if problem == "missing" else "damaged"
 
 
+def _quarantine_copy(wh: Warehouse, q: Path | None, referenced: set, size: int | None = None, **check) -> str | None:
+    """A quarantine copy (and its reason file) counted as referenced; what is wrong with the copy
+    (``integrity.check``), or None."""
+    if q:
+        referenced.add(str(q))
+        referenced.add(str(wh.reason_of(q)))
+    return integrity.check(q, "quarantine", size, **check)
+
+
 def _resolved(wh: Warehouse, stored: str | None) -> Path | None:
     """A stored path under this warehouse's root (``Warehouse.path``); None where it names no
     file of the layout (never read where it points: it is missing here)."""
@@ -88,10 +97,7 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                                                    f"{r['batch_id']} quarantines it"))
             if r["status"] == "kept":
                 q = _resolved(wh, r.get("quarantine_path"))
-                if q:
-                    referenced.add(str(q))
-                    referenced.add(str(wh.reason_of(q)))
-                bad = integrity.check(q, "quarantine", None)
+                bad = _quarantine_copy(wh, q, referenced)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(q), f"rejected new version's copy: {bad} ({who})"))
                 shown = wh.stored(q) if q else q
@@ -100,10 +106,7 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                                                 f"{shown}: fix or restore the source file"))
         elif r["status"] == "quarantined":
             q = _resolved(wh, r.get("quarantine_path"))
-            if q:
-                referenced.add(str(q))
-                referenced.add(str(wh.reason_of(q)))
-            bad = integrity.check(q, "quarantine", r.get("bytes"), sha256=r.get("sha256"), full=full)
+            bad = _quarantine_copy(wh, q, referenced, r.get("bytes"), sha256=r.get("sha256"), full=full)
             if bad:
                 out.append(Finding(_kind_of(bad), str(q), f"quarantine copy: {bad} ({who})"))
             elif not wh.reason_of(q).is_file():

@@ -12,7 +12,6 @@ import re
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -20,6 +19,7 @@ import pytest
 from pipeline.paths import REPO_ROOT
 from tests.test_ingest import manifest_rows
 from tests.test_ingest_batches import make_mixed_batch
+from tests.waiting import wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 PREFECT = str(Path(sys.executable).with_name("prefect"))
@@ -31,14 +31,6 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _wait(what: str, fn, timeout: float, every: float = 1.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _flow_run_id(cli_output: str) -> str:
@@ -90,7 +82,7 @@ def test_serve_and_run_deployment(tmp_path):
                 return [fr for fr in client.read_flow_runs(limit=20) if fr.deployment_id == nightly.id
                         and "auto-scheduled" in fr.tags]
 
-            assert {fr.parameters.get("warehouse_root") for fr in _wait("the cron's scheduled runs", cron_runs, 90)} \
+            assert {fr.parameters.get("warehouse_root") for fr in wait_for("the cron's scheduled runs", cron_runs, 90)} \
                 == {str(wh)}
 
             # a manual retrain naming no warehouse runs on W, still empty: Failed, one line
@@ -113,7 +105,7 @@ def test_serve_and_run_deployment(tmp_path):
                 return [fr for fr in client.read_flow_runs(limit=50) if fr.deployment_id == nightly.id
                         and "auto-scheduled" not in fr.tags and str(fr.id) != manual]
 
-            assert [fr.parameters.get("warehouse_root") for fr in _wait("the triggered retrain", triggered, 90)] \
+            assert [fr.parameters.get("warehouse_root") for fr in wait_for("the triggered retrain", triggered, 90)] \
                 == [str(wh)]
     finally:
         r = run(ss2d + ["stop"], timeout=90)

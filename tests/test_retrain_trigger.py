@@ -9,7 +9,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +22,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 SERVE = """import json, sys
 from prefect import serve
 from flows.deployments import retrain_deployment
+from tests.waiting import wait_for
 d = retrain_deployment(sys.argv[2])  # served for another warehouse: the event's must win
 d.parameters.update(json.loads(sys.argv[1]))
 serve(d, limit=4)
@@ -38,14 +38,6 @@ def _game_ids(files: list[Path]) -> list[str]:
     return [game_id_for(hashlib.sha256(f.read_bytes()).hexdigest()) for f in files]
 
 
-def _wait(what: str, fn, timeout: float, every: float = 1.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = fn()
-        if got:
-            return got
-        time.sleep(every)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _runs(client, deployment_id) -> list:
@@ -77,14 +69,14 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
     try:
         with get_client(sync_client=True) as client:
             name = retrain_triggers()[0].name
-            _wait("the served deployment's trigger", lambda: proc.poll() is None and client.read_automations_by_name(name),
+            wait_for("the served deployment's trigger", lambda: proc.poll() is None and client.read_automations_by_name(name),
                   180)
             dep = client.read_deployment_by_name("retrain/nightly")
             assert dep.global_concurrency_limit.limit == 1 and dep.parameters["warehouse_root"] == str(served)
 
             first = ingest(str(batch), warehouse_root=str(root), workers=1)
             assert first["counts"]["ingested"] == 4
-            runs = _wait("a retrain run after the ingest of new games", lambda: _runs(client, dep.id), 90)
+            runs = wait_for("a retrain run after the ingest of new games", lambda: _runs(client, dep.id), 90)
             assert len(runs) == 1 and runs[0].parameters["warehouse_root"] == str(root.resolve())
 
             again = ingest(str(batch), warehouse_root=str(root), workers=1)  # nothing new: no event
@@ -96,7 +88,7 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
                 runs = _runs(client, dep.id)
                 return runs if len(runs) >= 3 and all(r.state.type.value in TERMINAL for r in runs) else None
 
-            runs = _wait("the triggered runs to finish", all_done, 360, every=2.0)
+            runs = wait_for("the triggered runs to finish", all_done, 360, every=2.0)
     finally:
         proc.terminate()
         try:
