@@ -14,6 +14,7 @@ import time
 import pytest
 
 from pipeline import replay
+from pipeline.paths import Warehouse
 
 
 def _free_port() -> int:
@@ -48,7 +49,7 @@ def test_clients_joining_leaving_and_refused_are_reported(tmp_path, golden_path)
             async with websockets.connect(url, subprotocols=["foxglove.websocket.v1"]):
                 pass
 
-    with replay.Replay([row["mcap_path"]], port=_free_port(), on_client=events.append) as r:
+    with replay.Replay([Warehouse.at(tmp_path).path(row["mcap_path"])], port=_free_port(), on_client=events.append) as r:
         assert f"ds.url=ws%3A%2F%2F127.0.0.1%3A{r.port}" in r.app_url
         addr = asyncio.run(join(r.url))
         assert _until(lambda: [(e.kind, e.address) for e in events if e.address == addr] == [("connected", addr),
