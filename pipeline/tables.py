@@ -218,6 +218,12 @@ def ensure(con) -> None:
     migrate(con)
 
 
+def rename_table(con, old: str, new: str) -> None:
+    """Rename a table (the model runner keeps an old warehouse's derived rows under a new name:
+    ``pipeline.warehouse``); DDL is written only here."""
+    con.execute(f"alter table {old} rename to {new}")
+
+
 def migrate(con) -> None:
     """Columns added since a table was created are added (NULL in old rows); batches ingested
     before batch ids were bound are bound to the directory of their latest run; absolute paths

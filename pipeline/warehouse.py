@@ -50,7 +50,7 @@ from pathlib import Path
 import duckdb
 import pyarrow as pa
 
-from pipeline import db, sqlgen
+from pipeline import db, sqlgen, tables
 from pipeline.db import quote_path
 from pipeline.errors import DamagedLake, UsageError
 from pipeline.paths import FRAMES_PATTERN, SNAPSHOT_WINDOWS, SQL_DIR, Warehouse, file_pattern
@@ -182,7 +182,7 @@ def refresh_incremental(con: duckdb.DuckDBPyConnection, wh: Warehouse, name: str
     kept = kept_table(name)
     if object_kind(con, kept) != "table":
         if object_kind(con, name) == "table":  # a warehouse from before the view: its rows are kept
-            con.execute(f"alter table {name} rename to {kept}")
+            tables.rename_table(con, name, kept)
         else:
             con.execute(f"create table {kept} as\n" + render(text, **params, games_filter="false"))
     if object_kind(con, name) == "table":

@@ -15,6 +15,7 @@ import pytest
 
 from pipeline.paths import REPO_ROOT
 from tests.helpers_snapshot import golden_pieces
+from tests.waiting import wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
@@ -22,7 +23,6 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 SERVE = """import json, sys
 from prefect import serve
 from flows.deployments import retrain_deployment
-from tests.waiting import wait_for
 d = retrain_deployment(sys.argv[2])  # served for another warehouse: the event's must win
 d.parameters.update(json.loads(sys.argv[1]))
 serve(d, limit=4)
