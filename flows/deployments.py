@@ -38,7 +38,7 @@ def retrain_deployment(warehouse_root: str | None = None):
     above ``min_improvement`` (cron from ``SS2D_RETRAIN_CRON``, default nightly; and when an
     ingest stores new or replaced games; one run at a time, see ``flows.retrain``). The
     challenger's budget is a parameter: ``max_minutes`` (default 30, or ``SS2D_RETRAIN_MINUTES``)
-    on ``budget_clock`` (``wall``, or ``SS2D_RETRAIN_CLOCK``: ``cpu``); the triggered run takes
+    on ``budget_clock`` (``cpu``, or ``SS2D_RETRAIN_CLOCK``: ``wall``); the triggered run takes
     ``SS2D_RETRAIN_TRIGGER_MINUTES`` / ``SS2D_RETRAIN_TRIGGER_CLOCK`` where they are set."""
     import os
 

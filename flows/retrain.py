@@ -19,8 +19,8 @@ correlated). Anything else keeps the champion, and the decision record says whic
 failed: too few games, no interval, a gain inside the noise, or a worse bin.
 
 The challenger's budget is ``max_minutes`` (default ``DEFAULT_MAX_MINUTES``) on ``budget_clock``
-(``"wall"``, the default, or ``"cpu"``: the process's CPU time, fair when other jobs share the
-cores; ``training.train.Budget``). ``train_challenger`` logs one line per epoch through the
+(``"cpu"``, the default: the process's CPU time, fair when other jobs share the cores, as on a
+served machine at night; or ``"wall"``; ``training.train.Budget``). ``train_challenger`` logs one line per epoch through the
 run's Prefect logger (``training.train.epoch_line``: epoch, train loss, validation error at
 pos_count >= 3, elapsed, budget left; a progress line at least every minute inside a long
 epoch), and the flow logs the decision record. A challenger whose training fails or is
@@ -56,7 +56,8 @@ DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 #: the challenger's budget: minutes on the clock below (a deployment parameter, ``max_minutes``)
 DEFAULT_MAX_MINUTES = 30.0
 #: "wall" (elapsed time) or "cpu" (the training process's CPU time): ``budget_clock``
-DEFAULT_BUDGET_CLOCK = "wall"
+#: (issue 21: a challenger's budget is on the CPU clock, so a busy machine does not shrink it)
+DEFAULT_BUDGET_CLOCK = "cpu"
 #: environment variables of the served deployment's budget: (minutes, clock) of the cron and manual
 #: runs, and of the triggered runs
 BUDGET_ENV = ("SS2D_RETRAIN_MINUTES", "SS2D_RETRAIN_CLOCK")
@@ -317,8 +318,8 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         ``TrainConfig`` field (``lr``, ``patience``, ...).
     max_minutes : the challenger's training budget in minutes (default ``DEFAULT_MAX_MINUTES``,
         30; None: no budget, the epochs alone); checked between steps.
-    budget_clock : the clock of the budget: ``"wall"`` (default) or ``"cpu"`` (the training
-        process's CPU time).
+    budget_clock : the clock of the budget: ``"cpu"`` (default; the training process's CPU
+        time) or ``"wall"``.
     split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
     min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.

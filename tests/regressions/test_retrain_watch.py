@@ -60,8 +60,8 @@ def test_epoch_lines_and_decision_in_the_flow_run_logs(prefect_harness, ingested
     logs = _logs(d["flow_run_id"], lambda got: sum(bool(EPOCH_LINE.search(m)) for m in got) >= 3
                  and any(m.startswith("decision record:") for m in got))
     epochs = [EPOCH_LINE.search(m) for m in logs if EPOCH_LINE.search(m)]
-    assert [(int(m.group(1)), int(m.group(2)), m.group(3)) for m in epochs] == [(0, 3, "wall"), (1, 3, "wall"),
-                                                                                 (2, 3, "wall")], logs
+    assert [(int(m.group(1)), int(m.group(2)), m.group(3)) for m in epochs] == [(0, 3, "cpu"), (1, 3, "cpu"),
+                                                                                 (2, 3, "cpu")], logs
     assert all(d["challenger"] in m for m in logs if EPOCH_LINE.search(m))
     record = next(m for m in logs if m.startswith("decision record:"))
     assert d["challenger"] in record and '"promoted": true' in record
