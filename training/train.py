@@ -278,8 +278,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     if have and cfg.lookback not in have:  # checked before a run is created
         raise UsageError(f"snapshot {snap.snapshot_id} has no windows of lookback {cfg.lookback} (it has "
                          f"{', '.join(map(str, have))})",
-                         fix=f"pass --lookback {' or '.join(map(str, have))}, or build a snapshot with "
-                             f"--lookbacks {cfg.lookback}")
+                         fix=f"pass --lookback {' or '.join(map(str, have))}, or build a snapshot with it: "
+                             f"ss2d build-training --lookbacks {','.join(map(str, sorted({*have, cfg.lookback})))}")
     train_ds = WindowDataset.from_snapshot(snap, "train", cfg.lookback)
     val_ds = WindowDataset.from_snapshot(snap, "validation", cfg.lookback)
     if len(train_ds) == 0:

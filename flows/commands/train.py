@@ -22,9 +22,8 @@ def run_train(args) -> int:
 
     if args.run_id is not None:
         check_id("run id", args.run_id, fix="pass a --run-id that matches it")
-    snap = None
     if args.snapshot and not args.resume:
-        snap = resolve_snapshot(args.snapshot, args.warehouse)  # a bad reference is one line, before any work
+        resolve_snapshot(args.snapshot, args.warehouse)  # a bad reference is one line, before any work
 
     resume = bool(args.resume)
     if resume:
@@ -45,11 +44,6 @@ def run_train(args) -> int:
             given["residual_scale"] = None
         cfg = TrainConfig(snapshot=args.snapshot, warehouse=args.warehouse, num_threads=args.threads,
                           progress=not args.quiet, **given)
-        have = sorted(snap.manifest.lookbacks)
-        if cfg.lookback not in have:  # before a run is registered
-            raise UsageError(f"snapshot {snap.snapshot_id} has no windows of lookback {cfg.lookback} (it has "
-                             f"{', '.join(map(str, have))})", fix=f"pass --lookback {have[-1]}, or build a snapshot "
-                             f"with it: ss2d build-training --lookbacks {','.join(map(str, sorted({*have, cfg.lookback})))}")
     res = train(cfg, resume=resume)
     out = {"run_id": res.run_id, "run_dir": str(res.run_dir), "best_val_loss": res.best_val_loss,
            "best_val_metrics": res.best_val_metrics, "best_epoch": res.best_epoch, "epochs_run": res.epochs_run,
