@@ -114,6 +114,8 @@ def test_reset_by_hand_and_a_repeated_cycle(snap):
     assert buf.push(raw[7], cycle=7) is None  # the same cycle again is no continuation: a new sequence
     with pytest.raises(ValueError):
         WindowBuffer(0)
+    with pytest.raises(ValueError, match="184 values"):
+        buf.push(raw[0][:-1], cycle=8)
 
 
 def test_estimates_equal_the_offline_models(snap, tmp_path):

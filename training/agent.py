@@ -43,6 +43,8 @@ class WindowBuffer:
     """
 
     def __init__(self, lookback: int, *, unknown: str = "paper"):
+        """``unknown``: the unknown-position variant the run's snapshot was built with
+        (``ss2d build-training --unknown``)."""
         if int(lookback) < 1:
             raise ValueError(f"lookback must be >= 1, got {lookback}")
         self.lookback = int(lookback)
@@ -70,7 +72,10 @@ class WindowBuffer:
             if self._cycle is None or cycle != self._cycle + 1:
                 self._n = 0
             self._cycle = cycle
-        f = make_features_matrix(np.asarray(row, dtype=np.float64).reshape(1, N_FEATURES), unknown=self.unknown)[0]
+        row = np.asarray(row, dtype=np.float64)
+        if row.size != N_FEATURES:
+            raise ValueError(f"a row holds the {N_FEATURES} values of pipeline.schema.FEATURE_COLUMNS, got {row.size}")
+        f = make_features_matrix(row.reshape(1, N_FEATURES), unknown=self.unknown)[0]
         L = self.lookback
         i = self._n % L
         self._rows[i] = f
