@@ -1,7 +1,7 @@
 """Benchmark: one cycle of an agent's inference with the exported ONNX model on one CPU thread -
 the cycle's whole work (``training.agent.OnnxAgent.step``: append one raw row to the ring buffer of
-scaled rows, the (1, L, 184) window, ``session.run``; the served blend is in the graph) - next to
-``session.run`` alone, the old loop that rebuilds the window from L raw rows every cycle, and torch
+scaled rows, the (1, L, 184) window, ``session.run``; the served blend is in the graph) - next to the push
+alone, ``session.run`` alone, the old loop that rebuilds the window from L raw rows every cycle, and torch
 eager on the same window, all in the same run.
 
     python bench/inference.py                                  # the default recipe's network, untrained weights
@@ -71,7 +71,7 @@ def main(argv=None) -> int:
         p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
     torch.set_num_threads(1)
     from pipeline.features import make_features_matrix
-    from training.agent import OnnxAgent
+    from training.agent import OnnxAgent, WindowBuffer
     from training.config import TrainConfig
     from training.export import check_onnx, export_onnx
     from training.export_cpp import synthetic_rows
@@ -116,8 +116,16 @@ def main(argv=None) -> int:
 
         for row in raw[:L - 1]:  # a full window from the first timed call on (cycles go on across repeats)
             whole_cycle(row)
+        buf = WindowBuffer(L)
+        pushes = [0]
+
+        def push_alone(row):  # the part of the cycle before session.run: scale one row into the buffer
+            pushes[0] += 1
+            return buf.push(row, pushes[0])
+
         measures = {
             "whole cycle: OnnxAgent.step (push row + run)": (whole_cycle, list(raw)),
+            "WindowBuffer.push alone (scale one row)": (push_alone, list(raw)),
             "onnxruntime session.run alone": (lambda w: sess.run(None, {"window": w}), windows),
             "old loop: rebuild L rows + run (reference)": (old_loop, list(raw)),
             "torch eager, window alone (reference)": (None, windows),
@@ -146,8 +154,9 @@ def main(argv=None) -> int:
         print(f"{label:<46} {t['p50_us']:>8.0f} {t['p99_us']:>8.0f} {t['max_us']:>8.0f}   "
               f"{c['p50_us']:>15.0f} {c['p99_us']:>6.0f}")
     keys = list(fig)
-    whole, run, old, eager = (fig[k][0] for k in keys)
-    print(f"whole cycle / session.run alone: p50 {whole['p50_us'] / run['p50_us']:.2f}x, p99 {whole['p99_us'] / run['p99_us']:.2f}x; "
+    whole, push, run, old, eager = (fig[k][0] for k in keys)
+    print(f"whole cycle / session.run alone: p50 {whole['p50_us'] / run['p50_us']:.2f}x, p99 {whole['p99_us'] / run['p99_us']:.2f}x "
+          f"(+{whole['p50_us'] - run['p50_us']:.0f} us at p50, the push alone {push['p50_us']:.0f} us); "
           f"old loop / whole cycle: p50 {old['p50_us'] / whole['p50_us']:.2f}x, p99 {old['p99_us'] / whole['p99_us']:.2f}x; "
           f"torch eager / session.run p50 {eager['p50_us'] / run['p50_us']:.2f}x")
     print(f"goal: pooled p99 of the whole cycle < {GOAL_P99_MS:g} ms: "
