@@ -35,6 +35,7 @@ ARCHITECTURES: dict[str, tuple[str, tuple[int, ...]]] = {
 
 SCHEDULES = ("cosine", "constant")
 BUDGET_CLOCKS = ("wall", "cpu")
+MIRROR_SWAPS = ("data", "none")  # how the mirror pairs unums: derived from the training windows, or no swap
 SERVE_MODES = ("blend", "model")
 
 
@@ -50,6 +51,7 @@ class TrainConfig:
     residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
     unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
     mirror: bool = True  # mirror the pitch (y -> -y) for a random half of every training batch
+    mirror_swap: str = "data"  # the mirror's unum pairs: "data" (paired by mean y of the training windows) or "none"
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 256
@@ -59,7 +61,7 @@ class TrainConfig:
     epochs: int = 60
     patience: int = 10  # epochs without validation improvement before stopping
     min_delta: float = 0.0  # relative gain of the validation error that counts as an improvement
-    eval_batches: int = 50  # batches per split in estimate_loss (the history's losses)
+    eval_batches: int = 50  # training batches estimate_loss reads for the initial model's loss (history epoch -1)
     val_windows: int = 20000  # validation windows scored each epoch (all when fewer)
     max_steps_per_epoch: int | None = None
     max_minutes: float | None = None  # budget (checked between steps), on ``budget_clock``
@@ -78,7 +80,7 @@ class TrainConfig:
             raise ValueError(f"unknown model {self.model!r}; choose one of {', '.join(ARCHITECTURES)}")
         if self.target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
-        for name, allowed in (("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
+        for name, allowed in (("mirror_swap", MIRROR_SWAPS), ("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.lookback < 1 or self.batch_size < 1 or self.epochs < 0 or self.eval_batches < 1 or self.val_windows < 1:

@@ -33,7 +33,7 @@ import pyarrow.compute as pc
 import torch
 
 from pipeline import schema
-from pipeline.features import feature_index, held
+from pipeline.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index, held
 from pipeline.snapshot import Snapshot
 
 SHAPES = ("sequence", "flat", "row")
@@ -183,10 +183,108 @@ class WindowDataset(torch.utils.data.Dataset):
 _X, _Y, _VX, _VY, _BODY = ([feature_index(o, f) for o in schema.OBJECTS] for f in ("x", "y", "vx", "vy", "body"))
 
 
-def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+#: the feature columns the mirror negates (y, vy, body of every object), the column whose held test
+#: says whether each one is held (x, vx, body), and that test's threshold (``held``)
+_NEG = np.array(_Y + _VY + _BODY)
+_GOV = np.array(_X + _VX + _BODY)
+_THR = np.array([UNKNOWN_SCALED[f] + _HELD_MARGIN for f, cols in (("x", _Y), ("vx", _VY), ("body", _BODY)) for _ in cols],
+                dtype=np.float32)
+#: the unums of a team a mirror may swap (1 .. 11)
+UNUMS = tuple(range(1, N_OPP + 1))
+
+
+def pair_unums(mean_y, *, min_abs_m: float = 2.0, rel_tol: float = 0.35) -> list[tuple[int, int]]:
+    """Pairs (u, v) of unums that are each other's mirror image, from the mean y (metres) of each
+    unum 1..11 (NaN: never seen): u with mean y > ``min_abs_m`` and v with mean y < -``min_abs_m``,
+    each the other's closest mirror (``|y_u + y_v|`` smallest both ways), matched within ``rel_tol``
+    of their mean |y|. Unums near the middle (the goalie, a centre back) and any without a clear
+    partner stay themselves; no clear pair at all gives ``[]`` (the mirror swaps no roles).
+
+    >>> pair_unums([0, 5.7, -6.0, 15.9, -16.3, 0.3, 10.5, -10.1, 21.2, -20.8, 0.1])
+    [(2, 3), (4, 5), (7, 8), (9, 10)]
+    >>> pair_unums([0, 5, -12, 20, -40, 0, 0, 0, 0, 0, 0])   # no unum mirrors another
+    []
+    """
+    y = np.asarray(mean_y, dtype=np.float64)
+    pos = [u for u in UNUMS if np.isfinite(y[u - 1]) and y[u - 1] > min_abs_m]
+    neg = [u for u in UNUMS if np.isfinite(y[u - 1]) and y[u - 1] < -min_abs_m]
+    if not pos or not neg:
+        return []
+    miss = lambda a, b: abs(y[a - 1] + y[b - 1])  # noqa: E731
+    best_neg = {p: min(neg, key=lambda n: miss(p, n)) for p in pos}
+    best_pos = {n: min(pos, key=lambda p: miss(p, n)) for n in neg}
+    pairs = [(min(p, n), max(p, n)) for p, n in best_neg.items()
+             if best_pos[n] == p and miss(p, n) <= rel_tol * 0.5 * (abs(y[p - 1]) + abs(y[n - 1]))]
+    return sorted(pairs)
+
+
+def mean_y_per_unum(features: np.ndarray, windows: Windows, *, max_windows: int = 200_000, seed: int = 0) -> dict:
+    """Mean y (metres) of every unum 1..11 over (a fixed sample of) ``windows``: the opponents' true
+    y (the targets), the teammates' y as the observer holds it at the window's last row (held only;
+    NaN for a unum never held)."""
+    n = len(windows)
+    idx = np.arange(n) if n <= max_windows else np.sort(np.random.default_rng([seed, 3 * 10**6]).choice(n, max_windows, replace=False))
+    opp = np.nanmean(windows.targets[idx][:, 1::2], axis=0) if len(idx) else np.full(N_OPP, np.nan)
+    rows = np.asarray(features[np.sort(windows.end_rows[idx])]) if len(idx) else np.zeros((0, features.shape[1]), np.float32)
+    tm = []
+    for u in UNUMS:
+        xs, ys = rows[:, feature_index(f"tm{u}", "x")], rows[:, feature_index(f"tm{u}", "y")]
+        k = held(xs)
+        tm.append(float(ys[k].mean()) * schema.SCALE["y"] if k.any() else float("nan"))
+    return {"tm": [round(float(v), 3) for v in tm], "opp": [round(float(v), 3) for v in opp]}
+
+
+@dataclass(frozen=True)
+class MirrorPlan:
+    """The mirror across the long axis as fixed index arrays: ``perm`` (184,) puts each unum pair's
+    feature blocks in each other's place (teammates and opponents), ``target_perm`` (22,) does the
+    same for the targets; then one multiply negates y, vy and body where held."""
+
+    tm_pairs: tuple = ()
+    opp_pairs: tuple = ()
+
+    @property
+    def perm(self) -> np.ndarray:
+        width = len(schema.FIELDS)
+        objs = list(range(len(schema.OBJECTS)))
+        for team, pairs in (("tm", self.tm_pairs), ("opp", self.opp_pairs)):
+            for a, b in pairs:
+                i, j = schema.OBJECTS.index(f"{team}{a}"), schema.OBJECTS.index(f"{team}{b}")
+                objs[i], objs[j] = j, i
+        return np.concatenate([np.arange(o * width, (o + 1) * width) for o in objs])
+
+    @property
+    def target_perm(self) -> np.ndarray:
+        slots = list(range(N_OPP))
+        for a, b in self.opp_pairs:
+            slots[a - 1], slots[b - 1] = b - 1, a - 1
+        return np.array([2 * s + k for s in slots for k in (0, 1)])
+
+    def as_dict(self) -> dict:
+        return {"tm_pairs": [list(p) for p in self.tm_pairs], "opp_pairs": [list(p) for p in self.opp_pairs]}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "MirrorPlan":
+        d = d or {}
+        return cls(tuple(tuple(p) for p in d.get("tm_pairs", ())), tuple(tuple(p) for p in d.get("opp_pairs", ())))
+
+    @classmethod
+    def from_data(cls, features: np.ndarray, windows: Windows, **kw) -> tuple["MirrorPlan", dict]:
+        """The plan whose pairs ``pair_unums`` derives from the mean y per unum of ``windows``."""
+        my = mean_y_per_unum(features, windows, **kw)
+        return cls(tuple(pair_unums(my["tm"])), tuple(pair_unums(my["opp"]))), my
+
+
+NO_SWAP = MirrorPlan()
+
+
+def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor,
+                 plan: MirrorPlan = NO_SWAP) -> tuple[torch.Tensor, torch.Tensor]:
     """The windows ``flip`` (bool, (B,)) mirrored across the pitch's long axis: y -> -y, vy -> -vy
     and body angle -> -body for every object the world model holds (sentinels stay as they are),
-    and the targets' y -> -y. The game is symmetric under this mirror, so it doubles the data.
+    and the targets' y -> -y; ``plan`` swaps the unum pairs that are each other's mirror image
+    (both teams, inputs and targets alike). The game is symmetric under this mirror, so it
+    doubles the data; applied twice it is the identity.
 
     >>> from pipeline.features import make_features_matrix, feature_index
     >>> raw = np.full((1, 184), np.nan); i = feature_index("opp1", "x")
@@ -197,15 +295,23 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor) -> tuple[
     [-5.0, -0.25, -90.0, -1.0]
     >>> float(m[0, 0, feature_index("opp2", "y")]) == float(x[0, 0, feature_index("opp2", "y")])  # unknown: kept
     True
+    >>> m, t = mirror_pitch(x, torch.arange(22.0)[None], torch.tensor([True]), MirrorPlan(opp_pairs=((1, 2),)))
+    >>> round(float(m[0, 0, feature_index("opp2", "y")] * 34), 4), t[0, :4].tolist()   # opp1 is opp2 now
+    (-5.0, [2.0, -3.0, 0.0, -1.0])
     """
     if not bool(flip.any()):
         return x, y
-    x = x.clone()
-    f = flip.view(-1, *([1] * (x.dim() - 1)))
-    pos_known, vel_known, body_known = held(x[..., _X]), held(x[..., _VX], "vx"), held(x[..., _BODY], "body")
-    for cols, known in ((_Y, pos_known), (_VY, vel_known), (_BODY, body_known)):
-        v = x[..., cols]
-        x[..., cols] = torch.where(f & known, -v, v)
-    sign = torch.tensor([1.0, -1.0], dtype=y.dtype, device=y.device).repeat(y.shape[1] // 2)
-    y = torch.where(flip[:, None], y * sign, y)
+    key = (plan, x.device)
+    if key not in _INDEX:
+        _INDEX[key] = tuple(torch.as_tensor(a, device=x.device) for a in (plan.perm, plan.target_perm, _NEG, _GOV, _THR))
+    perm, tperm, neg, gov, thr = _INDEX[key]
+    xf = x[flip].index_select(-1, perm)  # roles swapped (a copy)
+    xf[..., neg] *= torch.where(xf[..., gov] > thr, -1.0, 1.0).to(xf.dtype)  # the sign mask, held fields only
+    yf = y[flip].index_select(1, tperm)
+    yf[:, 1::2] *= -1.0
+    x, y = x.clone(), y.clone()
+    x[flip], y[flip] = xf, yf
     return x, y
+
+
+_INDEX: dict = {}

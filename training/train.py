@@ -5,8 +5,12 @@ checkpoint with the full config, the snapshot id and the served blend; determini
 resumable.
 
 Read top to bottom (after nanoGPT): ``TrainConfig`` (in ``training.config``, without torch) -> ``get_batch`` -> ``compute_loss`` ->
-``validate`` -> ``train``. The loss is also estimated over a fixed number of batches of train
-and validation (the same batches every epoch), for the history.
+``validate`` -> ``train``. The history takes nothing extra from the budget: an epoch's training
+loss is the mean of its steps' losses, its validation loss and errors come from the one
+validation pass that selects the model (only the initial model's training loss is estimated, over
+``eval_batches`` fixed batches). The mirror swaps the unums that are each other's mirror image
+(``training.data.MirrorPlan``, paired once per run from the training windows, recorded in the
+metrics).
 
 A run's status lives in the registry (``training.registry``): ``running`` from the moment it is
 created, then ``finished``, ``failed`` (the trainer raised) or ``cancelled`` (interrupted: Ctrl-C,
@@ -45,7 +49,7 @@ from tqdm.auto import tqdm
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from pipeline.snapshot import resolve_snapshot
-from training.data import WindowDataset, epoch_order, mirror_pitch
+from training.data import NO_SWAP, MirrorPlan, WindowDataset, epoch_order, mirror_pitch
 from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
 from training.models import Denoiser, make_denoiser, n_parameters
 from training.registry import Registry, load_checkpoint, new_run_id, this_process
@@ -107,13 +111,15 @@ def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.
 
 
 def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weight: float = 1.0,
-                 reduction: str = "mean") -> torch.Tensor:
+                 reduction: str = "mean", out: torch.Tensor | None = None) -> torch.Tensor:
     """Squared error, the forgotten opponents' slots weighted by ``unknown_weight``: in metres on
-    the decoded positions for the ``split`` target, else in the scaled target space."""
+    the decoded positions for the ``split`` target, else in the scaled target space (``out``: the
+    network's outputs for ``x`` when already computed)."""
+    out = model.raw(x) if out is None else out
     if model.target == "split":
-        err = (model.decode(x, model.raw(x)) - y) ** 2
+        err = (model.decode(x, out) - y) ** 2
     else:
-        err = (model.raw(x) - model.encode(x, y)) ** 2
+        err = (out - model.encode(x, y)) ** 2
     if unknown_weight != 1.0:
         known = model._known(x)[1]
         err = err * (known + (1.0 - known) * unknown_weight)
@@ -145,18 +151,35 @@ def validation_subset(n: int, limit: int, seed: int) -> np.ndarray:
 def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device) -> dict:
     """The quantities the model is selected on, in metres: mean error at pos_count >= 3 (held
     opponents), of the forgotten opponents, and of every held one."""
-    from training.evaluate import HEADLINE_POS_COUNT, position_errors, predict_model
+    return validation_pass(model, ds, idx, device)[0]
+
+
+@torch.no_grad()
+def validation_pass(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device,
+                    unknown_weight: float = 1.0, batch_size: int = 2048) -> tuple[dict, float]:
+    """``validate``'s errors and the loss (``compute_loss``) of the windows ``idx``, from one
+    forward pass of the network (no blend: the trainer fits it after training)."""
+    from training.evaluate import HEADLINE_POS_COUNT, position_errors
 
     windows = ds.windows.subset(idx)
     was_training = model.training
-    pred = predict_model(model, ds.features, windows, device=str(device))
+    model.eval()
+    pred = np.empty((len(windows), windows.targets.shape[1]), dtype=np.float64)
+    total = 0.0
+    for i in range(0, len(idx), batch_size):
+        x, y = get_batch(ds, idx[i:i + batch_size], device)
+        out = model.raw(x)
+        p = model.decode(x, out)
+        pred[i:i + batch_size] = (model.apply_blend(x, p) if model.blended else p).cpu().numpy()
+        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum", out=out))
     model.train(was_training)
+    loss = total / max(windows.targets.size, 1)
     err = position_errors(pred, windows.targets)
     pc = windows.pos_count
     known = ~np.isnan(pc)
     ge3 = known & (np.where(known, pc, -1) >= HEADLINE_POS_COUNT)
     mean = lambda m: float(err[m].mean()) if m.any() else None  # noqa: E731
-    return {"pc_ge3": mean(ge3), "forgotten": mean(~known), "known": mean(known)}
+    return {"pc_ge3": mean(ge3), "forgotten": mean(~known), "known": mean(known)}, loss
 
 
 def better(new: dict, best: dict | None, rel_tol: float) -> bool:
@@ -314,8 +337,6 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
     model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window,
                           residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
-    val_eval = eval_indices(len(val_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
     val_idx = validation_subset(len(val_ds), cfg.val_windows, cfg.seed)
 
     state = {"epoch": -1, "best_val": math.inf, "best_metrics": None, "best_epoch": -1, "bad_epochs": 0,
@@ -328,11 +349,14 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
         torch.set_rng_state(ck["rng"]["torch"])
         np.random.set_state(ck["rng"]["numpy"])
         random.setstate(ck["rng"]["python"])
+    if "mirror" not in state:  # the pairs are fixed once per run (a resume keeps them)
+        state["mirror"] = mirror_plan(cfg, train_ds)
+    plan = MirrorPlan.from_dict(state["mirror"])
     if state["epoch"] < 0 and not resume:
+        vm, vl = validation_pass(model, val_ds, val_idx, device, cfg.unknown_weight)
+        train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
         state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight),
-                                 "val_loss": estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight),
-                                 **{f"val_{k}": v for k, v in validate(model, val_ds, val_idx, device).items()},
-                                 "samples_per_s": None})
+                                 "val_loss": vl, **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": None})
 
     budget = Budget(cfg.budget_clock, cfg.max_minutes, state["elapsed_s"])
     stopped = "epochs"
@@ -345,7 +369,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
     for epoch in range(state["epoch"] + 1, cfg.epochs):
         order = epoch_order(len(train_ds), cfg.seed, epoch)
         bar = tqdm(range(steps_per_epoch), desc=f"{cfg.model} epoch {epoch}", disable=not cfg.progress, leave=False)
-        t0, seen, running = time.perf_counter(), 0, None
+        t0, seen, running, loss_sum = time.perf_counter(), 0, None, 0.0
         said = t0
         hint = use_prefetch(cfg.prefetch, epoch, train_ds.features)
         out_of_time = False
@@ -357,7 +381,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
                 train_ds.prefetch(order[(step + 1) * cfg.batch_size:(step + 2) * cfg.batch_size])
             if cfg.mirror:
                 flip = torch.rand(len(idx), generator=mirror_rng) < 0.5
-                x, y = mirror_pitch(x, y, flip.to(x.device))
+                x, y = mirror_pitch(x, y, flip.to(x.device), plan)
             lr = lr_at(cfg, max(state["step"] / total_steps, budget.fraction()))
             for group in optimizer.param_groups:
                 group["lr"] = lr
@@ -368,6 +392,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
             state["step"] += 1
             seen += len(idx)
             lv = loss.item()
+            loss_sum += lv
             running = lv if running is None else 0.95 * running + 0.05 * lv
             if step % 10 == 0:
                 bar.set_postfix(loss=f"{running:.4g}", lr=f"{lr:.2g}",
@@ -382,9 +407,8 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
                 break
         bar.close()
         rate = seen / max(time.perf_counter() - t0, 1e-9)
-        tl = estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight)
-        vl = estimate_loss(model, val_ds, val_eval, device, cfg.unknown_weight)
-        vm = validate(model, val_ds, val_idx, device)
+        tl = loss_sum / (step + 1)  # the mean of the epoch's steps (the weights moving, half the batch mirrored)
+        vm, vl = validation_pass(model, val_ds, val_idx, device, cfg.unknown_weight)
         state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl,
                                  **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": rate,
                                  "steps": step + 1, "lr": lr})
@@ -422,9 +446,19 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
                                                      "n_train_windows": len(train_ds), "n_val_windows": len(val_ds),
                                                      "device": str(device), "threads": threads,
                                                      "budget_clock": cfg.budget_clock, "elapsed_s": state["elapsed_s"],
-                                                     "load_warning": warning, "serve": serve}})
+                                                     "load_warning": warning, "serve": serve,
+                                                     "mirror": state["mirror"] if cfg.mirror else None}})
     return TrainResult(cfg.run_id, run_dir, state["best_val"], state["best_epoch"], state["epoch"] + 1,
                        state["history"], stopped, state["best_metrics"])
+
+
+def mirror_plan(cfg: TrainConfig, train_ds: WindowDataset) -> dict:
+    """The run's mirror pairs (``MirrorPlan.as_dict`` with the mean y per unum they came from):
+    derived from the training windows for ``mirror_swap="data"``, none for ``"none"``."""
+    if not cfg.mirror or cfg.mirror_swap == "none":
+        return {**NO_SWAP.as_dict(), "swap": cfg.mirror_swap if cfg.mirror else None}
+    plan, mean_y = MirrorPlan.from_data(train_ds.features, train_ds.windows, seed=cfg.seed)
+    return {**plan.as_dict(), "swap": "data", "mean_y_m": mean_y}
 
 
 def _m(v: float | None) -> str:
