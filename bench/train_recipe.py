@@ -82,7 +82,7 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
     rng = np.random.default_rng(seed)
     pc = va.windows.pos_count
     ge3 = ~np.isnan(pc) & (np.nan_to_num(pc, nan=-1) >= HEADLINE_POS_COUNT)
-    done = False
+    done, samples = False, 0
     while not done:
         order = rng.permutation(len(tr))
         model.train()
@@ -98,6 +98,7 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
             opt.zero_grad()
             loss.backward()
             opt.step()
+            samples += len(y)
         epochs += 1
         err = position_errors(predict_model(model, va.features, va.windows), va.windows.targets)
         v = float(err[ge3].mean())
@@ -105,7 +106,8 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
         if v < best:
             best = v
             torch.save(model.state_dict(), out / "plain.pt")
-    res = {"epochs": epochs, "best_val_pc_ge3": best, "history": history, "cpu_s": time.process_time()}
+    res = {"epochs": epochs, "best_val_pc_ge3": best, "history": history, "cpu_s": time.process_time(),
+           "samples": samples, "train_cpu_s": now() - t0 if clock == "cpu" else None}
     (out / "plain.json").write_text(json.dumps(res))
     return res
 
@@ -116,8 +118,12 @@ def recipe(snapshot: str, warehouse: str, minutes: float, clock: str, threads: i
     cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse, max_minutes=minutes, budget_clock=clock,
                       num_threads=threads, progress=False, **overrides)
     r = train(cfg)
+    tr = json.loads((r.run_dir / "metrics.json").read_text())["training"]
+    steps = sum(h.get("steps", 0) for h in r.history if h["epoch"] >= 0)
     res = {"run_id": r.run_id, "epochs": r.epochs_run, "best_epoch": r.best_epoch, "stopped": r.stopped,
-           "best_val_metrics": r.best_val_metrics, "config": cfg.to_dict(), "cpu_s": time.process_time()}
+           "best_val_metrics": r.best_val_metrics, "config": cfg.to_dict(), "cpu_s": time.process_time(),
+           "samples": min(steps * cfg.batch_size, r.epochs_run * tr["n_train_windows"]),
+           "train_cpu_s": tr["elapsed_s"] if clock == "cpu" else None, "mirror": tr.get("mirror")}
     (out / "recipe.json").write_text(json.dumps(res, default=str))
     return res
 
@@ -171,6 +177,13 @@ def score(args, out: Path, rec: dict, plain: dict) -> dict:
             "recipe": rec, "plain": {k: v for k, v in plain.items() if k != "history"}, "names": names}
 
 
+def throughput(rec: dict, plain: dict) -> str:
+    """Training samples per CPU-second of each trainer's budget (its evaluation between epochs included)."""
+    f = lambda d: "-" if not d.get("train_cpu_s") else f"{d['samples'] / d['train_cpu_s']:.0f}"  # noqa: E731
+    return (f"samples per CPU-second of training (evaluation included): recipe {f(rec)} ({rec['samples']} samples, "
+            f"{rec['epochs']} epochs), plain loop {f(plain)} ({plain['samples']} samples, {plain['epochs']} epochs)")
+
+
 def report(r: dict) -> str:
     f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
     lines = [f"snapshot {r['snapshot']}: {r['test_windows']} test windows, {r['bootstrap']['games']} test games, "
@@ -207,6 +220,8 @@ def main(argv=None) -> int:
     p.add_argument("--lookback-plain", type=int, default=None, help="plain loop lookback (default: the recipe's)")
     p.add_argument("--out", default=None, help="work folder (default <warehouse>/bench/train_recipe-<time>)")
     p.add_argument("--json", default=None, help="write the figures here")
+    p.add_argument("--validation-only", action="store_true",
+                   help="score nothing on the test games: print each trainer's best validation error and throughput")
     p.add_argument("--worker", choices=("recipe", "plain"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.minutes <= 0 or args.threads < 1:
@@ -234,6 +249,15 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t0
     rec = json.loads((out / "recipe.json").read_text())
     plain = json.loads((out / "plain.json").read_text())
+    print(throughput(rec, plain))
+    if args.validation_only:
+        v = (rec.get("best_val_metrics") or {}).get("pc_ge3")
+        print(f"validation error pc>=3 (best epoch): recipe {'-' if v is None else f'{v:.3f} m'} "
+              f"({rec['epochs']} epochs), plain {plain['best_val_pc_ge3']:.3f} m ({plain['epochs']} epochs); "
+              f"mirror pairs {rec.get('mirror')}; overrides {overrides or 'none'}")
+        if args.json:
+            Path(args.json).write_text(json.dumps({"recipe": rec, "plain": plain, "overrides": overrides}, indent=2, default=str))
+        return 0
     r = score(args, out, rec, plain)
     r.update(minutes=args.minutes, clock=args.clock, threads=args.threads, wall_s=wall,
              load_average=os.getloadavg(), overrides=overrides)

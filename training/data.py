@@ -189,6 +189,8 @@ _NEG = np.array(_Y + _VY + _BODY)
 _GOV = np.array(_X + _VX + _BODY)
 _THR = np.array([UNKNOWN_SCALED[f] + _HELD_MARGIN for f, cols in (("x", _Y), ("vx", _VY), ("body", _BODY)) for _ in cols],
                 dtype=np.float32)
+#: the fewest training windows the mirror pairs are derived from (about half a game)
+MIN_PAIR_WINDOWS = 2000
 #: the unums of a team a mirror may swap (1 .. 11)
 UNUMS = tuple(range(1, N_OPP + 1))
 
@@ -269,9 +271,13 @@ class MirrorPlan:
         return cls(tuple(tuple(p) for p in d.get("tm_pairs", ())), tuple(tuple(p) for p in d.get("opp_pairs", ())))
 
     @classmethod
-    def from_data(cls, features: np.ndarray, windows: Windows, **kw) -> tuple["MirrorPlan", dict]:
-        """The plan whose pairs ``pair_unums`` derives from the mean y per unum of ``windows``."""
+    def from_data(cls, features: np.ndarray, windows: Windows, *, min_windows: int = MIN_PAIR_WINDOWS,
+                  **kw) -> tuple["MirrorPlan", dict]:
+        """The plan whose pairs ``pair_unums`` derives from the mean y per unum of ``windows``; no
+        swap from fewer than ``min_windows`` (a few minutes of play show no formation)."""
         my = mean_y_per_unum(features, windows, **kw)
+        if len(windows) < min_windows:
+            return cls(), {**my, "note": f"{len(windows)} training windows (< {min_windows}): no swap"}
         return cls(tuple(pair_unums(my["tm"])), tuple(pair_unums(my["opp"]))), my
 
 
