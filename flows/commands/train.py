@@ -8,7 +8,7 @@ import json
 from pipeline import options
 from pipeline.errors import UsageError
 from pipeline.paths import check_id
-from training.config import ARCHITECTURES, BUDGET_CLOCKS, SCHEDULES, SERVE_MODES, SPLIT_RESIDUAL_SCALE, TARGETS, TrainConfig
+from training.config import ARCHITECTURES, BUDGET_CLOCKS, MIRROR_SWAPS, SCHEDULES, SERVE_MODES, SPLIT_RESIDUAL_SCALE, TARGETS, TrainConfig
 
 
 #: the options that set a TrainConfig field of the same name (dest); one left out takes the
@@ -123,6 +123,9 @@ def register(sub) -> None:
                    help=f"loss weight of forgotten opponents' slots (default {d['unknown_weight']:g}: plain MSE)")
     p.add_argument("--no-mirror", dest="mirror", action="store_false", default=None,
                    help="do not mirror the pitch (y -> -y) for half of every batch")
+    p.add_argument("--mirror-swap", default=None, choices=list(MIRROR_SWAPS),
+                   help=f"the mirror's unum pairs: data (paired by mean y over the training windows) or none "
+                        f"(default {d['mirror_swap']})")
     p.add_argument("--weight-decay", type=options.NON_NEGATIVE.arg(), default=None)
     p.add_argument("--dnn-window", default=None, choices=["flat", "last"], help="DNN input: flat window or last row")
     p.add_argument("--batch-size", type=options.COUNT.arg(), default=None, help=f"default {d['batch_size']}")
@@ -132,7 +135,7 @@ def register(sub) -> None:
     p.add_argument("--epochs", type=options.COUNT.arg(), default=None, help=f"maximum epochs (default {d['epochs']})")
     p.add_argument("--patience", type=options.COUNT.arg(), default=None,
                    help=f"early stopping: epochs without validation gain (default {d['patience']})")
-    p.add_argument("--eval-batches", type=options.COUNT.arg(), default=None, help="batches per split in the loss estimate")
+    p.add_argument("--eval-batches", type=options.COUNT.arg(), default=None, help="training batches of the initial model's loss estimate")
     p.add_argument("--val-windows", type=options.COUNT.arg(), default=None,
                    help=f"validation windows scored each epoch (default {d['val_windows']})")
     p.add_argument("--max-minutes", type=options.MINUTES.arg(), default=None, help="time budget (see --budget-clock)")
