@@ -227,12 +227,13 @@ def mean_y_per_unum(features: np.ndarray, windows: Windows, *, max_windows: int 
     n = len(windows)
     idx = np.arange(n) if n <= max_windows else np.sort(np.random.default_rng([seed, 3 * 10**6]).choice(n, max_windows, replace=False))
     opp = np.nanmean(windows.targets[idx][:, 1::2], axis=0) if len(idx) else np.full(N_OPP, np.nan)
-    rows = np.asarray(features[np.sort(windows.end_rows[idx])]) if len(idx) else np.zeros((0, features.shape[1]), np.float32)
+    cols = [feature_index(f"tm{u}", f) for u in UNUMS for f in ("x", "y")]
+    xy = np.asarray(features[np.ix_(np.sort(windows.end_rows[idx]), cols)]) if len(idx) else np.zeros((0, len(cols)), np.float32)
     tm = []
-    for u in UNUMS:
-        xs, ys = rows[:, feature_index(f"tm{u}", "x")], rows[:, feature_index(f"tm{u}", "y")]
-        k = held(xs)
-        tm.append(float(ys[k].mean()) * schema.SCALE["y"] if k.any() else float("nan"))
+    for k, u in enumerate(UNUMS):
+        xs, ys = xy[:, 2 * k], xy[:, 2 * k + 1]
+        h = held(xs)
+        tm.append(float(ys[h].mean()) * schema.SCALE["y"] if h.any() else float("nan"))
     return {"tm": [round(float(v), 3) for v in tm], "opp": [round(float(v), 3) for v in opp]}
 
 
