@@ -51,7 +51,7 @@ class TrainConfig:
     residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
     unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
     mirror: bool = True  # mirror the pitch (y -> -y) for a random half of every training batch
-    mirror_swap: str = "data"  # the mirror's unum pairs: "data" (paired by mean y of the training windows) or "none"
+    mirror_swap: str = "none"  # the mirror's unum pairs: "data" (paired by mean y of the training windows) or "none" (see docs/results.md)
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
     dnn_window: str = "flat"  # DNNs: "flat" window or "last" row only
     batch_size: int = 256

@@ -94,7 +94,7 @@ def test_the_history_comes_from_the_steps_and_the_validation_pass(snap, tmp_path
     real = trainer.estimate_loss
     monkeypatch.setattr(trainer, "estimate_loss", lambda *a, **k: calls.append(1) or real(*a, **k))
     r = train(TrainConfig(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=3, patience=100, eval_batches=4,
-                          batch_size=64, warehouse=str(tmp_path / "wh"), progress=False, seed=0))
+                          batch_size=64, warehouse=str(tmp_path / "wh"), progress=False, seed=0, mirror_swap="data"))
     assert len(calls) == 1  # the initial model's training loss only, not two per epoch
     h = r.history
     assert [e["epoch"] for e in h] == [-1, 0, 1, 2]
@@ -118,7 +118,7 @@ def test_the_history_comes_from_the_steps_and_the_validation_pass(snap, tmp_path
 def test_the_run_derives_its_pairs_from_its_training_windows(tmp_path):
     feats, w = _synthetic(3000, REAL_MEAN_Y)
     ds = WindowDataset(feats, w)
-    cfg = TrainConfig(snapshot="unused", model="dnn1", lookback=1)
+    cfg = TrainConfig(snapshot="unused", model="dnn1", lookback=1, mirror_swap="data")
     d = trainer.mirror_plan(cfg, ds)
     assert d["opp_pairs"] == [[2, 3], [4, 5], [7, 8], [9, 10]] and MirrorPlan.from_dict(d) == MirrorPlan.from_data(feats, w)[0]
     assert trainer.mirror_plan(TrainConfig(snapshot="unused", mirror_swap="none"), ds)["opp_pairs"] == []
