@@ -8,9 +8,9 @@ Read top to bottom (after nanoGPT): ``TrainConfig`` (in ``training.config``, wit
 ``validate`` -> ``train``. The history takes nothing extra from the budget: an epoch's training
 loss is the mean of its steps' losses, its validation loss and errors come from the one
 validation pass that selects the model (only the initial model's training loss is estimated, over
-``eval_batches`` fixed batches). The mirror swaps the unums that are each other's mirror image
-(``training.data.MirrorPlan``, paired once per run from the training windows, recorded in the
-metrics).
+``eval_batches`` fixed batches). With ``mirror_swap="data"`` the mirror also swaps the unums that
+are each other's mirror image (``training.data.MirrorPlan``, paired once per run from the training
+windows, recorded in the metrics).
 
 A run's status lives in the registry (``training.registry``): ``running`` from the moment it is
 created, then ``finished``, ``failed`` (the trainer raised) or ``cancelled`` (interrupted: Ctrl-C,
