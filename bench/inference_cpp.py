@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--calls", type=int, default=5000)
     p.add_argument("--warmup", type=int, default=200)
-    p.add_argument("--repeats", type=int, default=3, help="repeat the timing; the repeat with the lowest p99 is kept")
+    p.add_argument("--repeats", type=int, default=3, help="repeat the timing; the figures pool every call of every repeat")
     args = p.parse_args(argv)
     if args.calls < 100 or args.warmup < 0 or args.repeats < 1:
         p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
@@ -111,18 +111,20 @@ def main(argv=None) -> int:
                                       compiler=cxx, flags=flags)
                 for i, (label, flags) in enumerate(FLAG_SETS.items())}
         sess = agent_session(export_onnx(model, L, tmp / "model.onnx"))
-        runs = {label: [] for label in [*exes, "onnxruntime"]}
+        runs = {label: ([], []) for label in [*exes, "onnxruntime"]}  # wall, thread CPU seconds of every call
         for _ in range(args.repeats):
             for label, exe in exes.items():
                 subprocess.run([str(exe), str(tmp / WEIGHTS_NAME), str(tmp / "rows.bin"), str(args.calls),
                                 str(args.warmup), str(tmp / "times.bin")], check=True, capture_output=True)
                 ns = np.frombuffer((tmp / "times.bin").read_bytes(), dtype="<i8").reshape(-1, 2)
-                runs[label].append((percentiles(list(ns[:, 0] * 1e-9)), percentiles(list(ns[:, 1] * 1e-9))))
+                runs[label][0].extend(ns[:, 0] * 1e-9)
+                runs[label][1].extend(ns[:, 1] * 1e-9)
             wall, cpu_t = time_ort(sess, raw, L, args.calls, args.warmup)
-            runs["onnxruntime"].append((percentiles(wall), percentiles(cpu_t)))
-    picked = {k: min(v, key=lambda r: r[0]["p99_us"]) for k, v in runs.items()}
-    best = {k: w for k, (w, _) in picked.items()}
-    cpu_best = {k: c for k, (_, c) in picked.items()}
+            runs["onnxruntime"][0].extend(wall)
+            runs["onnxruntime"][1].extend(cpu_t)
+    # pooled over all calls of all repeats (issue 21: a best repeat hides the slow calls an agent meets)
+    best = {k: percentiles(w) for k, (w, _) in runs.items()}
+    cpu_best = {k: percentiles(c) for k, (_, c) in runs.items()}
     model_name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     print(f"model {d['model']} (default recipe, untrained, served blend), lookback {L}, target {d['target']}: "
           f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only ({model_name}); "
@@ -141,7 +143,7 @@ def main(argv=None) -> int:
               f"p99 {ort['p99_us'] / best[k]['p99_us']:.2f}x; goal p99 < {GOAL_P99_US:g} us: "
               f"{'met' if best[k]['p99_us'] < GOAL_P99_US else 'NOT met'} (thread CPU time p99 "
               f"{cpu_best[k]['p99_us']:.0f} us: {'met' if cpu_best[k]['p99_us'] < GOAL_P99_US else 'NOT met'})")
-    print(f"({args.calls} calls x {args.repeats} repeats, the repeat with the lowest p99 kept)")
+    print(f"({args.calls} calls x {args.repeats} repeats, pooled)")
     return 0
 
 
