@@ -47,13 +47,18 @@ def _second_game(golden: bytes) -> bytes:
     return b"".join(lines[:-1])
 
 
-def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_path, golden_path, golden_bytes):
-    root = tmp_path / "wh"
+def _two_batches(tmp_path, golden_path, golden_bytes):
+    """(warehouse root, batch of the golden game, batch of a second game)."""
     b1, b2 = tmp_path / "b1", tmp_path / "b2"
     b1.mkdir()
     b2.mkdir()
     shutil.copy(golden_path, b1 / golden_path.name)
     (b2 / "second.csv").write_bytes(_second_game(golden_bytes))
+    return tmp_path / "wh", b1, b2
+
+
+def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_path, golden_path, golden_bytes):
+    root, b1, b2 = _two_batches(tmp_path, golden_path, golden_bytes)
     elsewhere = None
 
     report = ingest(b1, root)
@@ -110,12 +115,7 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
 
 
 def test_a_damaged_partition_elsewhere_does_not_fail_the_ingest(ingest, tmp_path, golden_path, golden_bytes):
-    root = tmp_path / "wh"
-    b1, b2 = tmp_path / "b1", tmp_path / "b2"
-    b1.mkdir()
-    b2.mkdir()
-    shutil.copy(golden_path, b1 / golden_path.name)
-    (b2 / "second.csv").write_bytes(_second_game(golden_bytes))
+    root, b1, b2 = _two_batches(tmp_path, golden_path, golden_bytes)
     ingest(b1, root)
     wh = Warehouse(root)
     (b, g), = W.lake_games(wh)

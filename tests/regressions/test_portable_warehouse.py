@@ -136,12 +136,18 @@ def test_a_copy_checks_and_repairs_its_own_files_never_the_originals(ingest, tmp
         assert str(w) + os.sep not in text and str(w2) + os.sep not in text, text[:300]
 
 
+def _count_query(tmp_path):
+    """A user's SQL file counting the rows of both file views (the lake's frames, the windows)."""
+    query = tmp_path / "q.sql"
+    query.write_text("select (select count(*) from stg_frames) as frames, (select count(*) from fct_windows) as windows")
+    return query
+
+
 def test_a_moved_warehouse_works_as_before(ingest, tmp_path, capsys):
     batch, w = _batch(tmp_path), tmp_path / "W"
     ingest(batch, w)
     assert _cli(capsys, "build-training", "--no-flow", "--warehouse", str(w), "--lookbacks", "1")[0] == 0
-    query = tmp_path / "q.sql"
-    query.write_text("select (select count(*) from stg_frames) as frames, (select count(*) from fct_windows) as windows")
+    query = _count_query(tmp_path)
     rc, out, _ = _cli(capsys, "sql", "--file", str(query), "--warehouse", str(w), "--csv")
     assert rc == 0
     counts = out.splitlines()[1]
@@ -211,8 +217,7 @@ def test_an_old_copy_with_absolute_paths_is_migrated_without_reading_the_origina
     batch, w0 = _batch(tmp_path), tmp_path / "W0"
     ingest(batch, w0)
     assert _cli(capsys, "build-training", "--no-flow", "--warehouse", str(w0), "--lookbacks", "1")[0] == 0
-    query = tmp_path / "q.sql"
-    query.write_text("select (select count(*) from stg_frames) as frames, (select count(*) from fct_windows) as windows")
+    query = _count_query(tmp_path)
     counts = _cli(capsys, "sql", "--file", str(query), "--warehouse", str(w0), "--csv")[1].splitlines()[1]
     w1 = tmp_path / "W1"
     _copy(w0, w1)
