@@ -29,7 +29,6 @@ import struct
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
@@ -50,24 +49,21 @@ def pin_one_cpu() -> int:
 
 
 def time_ort(sess, raw: np.ndarray, lookback: int, calls: int, warmup: int) -> tuple[list[float], list[float]]:
+    """onnxruntime's cycle as the agent runs it: the new row scaled, the window shifted by a row,
+    ``session.run`` (timed by ``bench.inference.time_calls``)."""
+    from bench.inference import time_calls
     from pipeline.features import make_features_matrix
 
     window = make_features_matrix(raw[:lookback].astype(np.float64))[None]
-    wall, cpu = [], []
-    for k in range(warmup + calls):
-        row = raw[k % len(raw)][None]
-        c = time.thread_time_ns()
-        t = time.perf_counter()
-        f = make_features_matrix(row)
+
+    def cycle(row):
+        f = make_features_matrix(row[None])
         window[0, :-1] = window[0, 1:]
         window[0, -1] = f[0]
         sess.run(None, {"window": window})
-        dt = time.perf_counter() - t
-        dc = time.thread_time_ns() - c
-        if k >= warmup:
-            wall.append(dt)
-            cpu.append(dc * 1e-9)
-    return wall, cpu
+
+    rows = [raw[k % len(raw)] for k in range(warmup, warmup + calls)]
+    return time_calls(cycle, rows, warmup)
 
 
 def main(argv=None) -> int:
