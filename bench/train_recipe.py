@@ -1,13 +1,19 @@
-"""Benchmark: the project's default training recipe against a plain torch loop, same snapshot,
-same budget, same threads, trained at the same time; both scored by ``training.evaluate`` on
-the snapshot's test games beside last-seen and the kinematic baseline.
+"""Benchmark: the project's default training recipe against a plain torch loop, an honest
+protocol (issue 21): several seeds per arm, both arms scored the same way, the split named.
 
-    python bench/train_recipe.py --snapshot SNAPSHOT_ID --warehouse WAREHOUSE --minutes 8
-    python bench/train_recipe.py ... --recipe mirror=false --recipe lookback=5   # a variant of the recipe
+    python bench/train_recipe.py --snapshot SNAPSHOT --warehouse WAREHOUSE --minutes 8 --seeds 3 --split test
+    python bench/train_recipe.py ... --split validation --recipe lookback=5     # a choice: validation only
 
-The budget is each process's CPU time (``--clock cpu``, the default: the machine is shared, and
-a CPU-minute is the same work whatever else runs) or wall-clock time (``--clock wall``). Both
-trainers run as separate processes with one torch thread each (``--threads``).
+Choices (a recipe field, a default) are made on ``--split validation``; ``--split test`` (the
+default) is the final figure of a choice, run once per choice. The split is printed in the
+output's first line and stored in the JSON.
+
+Per seed ``s`` of ``--seed``, ..., ``--seed + --seeds - 1`` (default 0, 1, 2) the recipe
+(``TrainConfig(seed=s)`` with the ``--recipe FIELD=VALUE`` overrides) and the plain loop (seed
+``s``) train side by side: two processes, one torch thread each (``--threads``), the same budget
+each, on each process's CPU clock (``--clock cpu``, the default: the machine is shared, and a
+CPU-minute is the same work whatever else runs) or the wall clock (``--clock wall``). The seeds
+run one after another.
 
 The plain loop is the reference of issue 10, written out here in plain torch so that nothing of
 the project's trainer is shared with it: LSTM(184 -> 256) over the window, its last state ->
@@ -16,9 +22,30 @@ first two outputs of its slot, for a forgotten one (52.5, 34) m x the other two;
 over the 22 coordinates, equal weights; Adam 1e-3 with a cosine decay over the budget; batch
 256; the epoch kept is the one with the lowest validation error at pos_count >= 3.
 
-Prints the headline table (mean error at pos_count >= 3, gain over last-seen, forgotten
-opponents, epochs), the paired-bootstrap intervals over test games, and the served model's
-error per pos_count bin against last-seen. ``--json PATH`` writes the figures.
+Scoring: every trained model and the baselines in one ``training.evaluate.evaluate_snapshot``
+call on the split's games, so every method is scored on the same (window, opponent) slots. The
+headline comparison is **bare against bare**: the recipe's network without its per-pos_count
+blend (``serve=model``) against the plain loop (which has none). The recipe's served (blended)
+figure is shown beside it, labelled "served".
+
+Printed: per seed, each arm's mean error at pos_count >= 3, its gain over last-seen, the
+forgotten opponents' error, epochs and training samples per CPU-second; then the mean paired
+gain of the recipe over the plain loop with its 95 % interval, and the seed-to-seed standard
+deviation of each arm's error and gain. The interval (``bench.protocol.seeds_games_gain``)
+covers **both the training noise and the games drawn**: each (seed, game) gives a paired
+log-ratio of the two arms' mean errors on that game's slots; the variance of their mean is the
+spread over games of the per-game mean over seeds plus the spread over seeds of the per-seed
+mean over games, with a Welch-Satterthwaite Student-t quantile. The interval over games alone
+(``training.promotion.paired_gain`` of the seed-averaged log-ratios) is printed beside it: it
+does not see a seed's shift, common to every game. With ``--seeds 1`` only the games are covered,
+and the output says so. ``--json PATH`` writes everything (per seed, per arm, the intervals, the
+served model's per-bin check against last-seen).
+
+The full runs (the merger's; on real games held out by batch, with test games):
+
+    python bench/train_recipe.py --snapshot S --warehouse W --minutes 8 --seeds 3 --split validation --json val8.json
+    python bench/train_recipe.py --snapshot S --warehouse W --minutes 8 --seeds 3 --split test --json test8.json
+    python bench/train_recipe.py --snapshot S --warehouse W --minutes 30 --seeds 3 --split test --json test30.json
 """
 
 from __future__ import annotations
@@ -112,11 +139,12 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
     return res
 
 
-def recipe(snapshot: str, warehouse: str, minutes: float, clock: str, threads: int, overrides: dict, out: Path) -> dict:
+def recipe(snapshot: str, warehouse: str, minutes: float, clock: str, threads: int, overrides: dict, out: Path,
+           seed: int = 0) -> dict:
     from training.train import TrainConfig, train
 
     cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse, max_minutes=minutes, budget_clock=clock,
-                      num_threads=threads, progress=False, **overrides)
+                      num_threads=threads, progress=False, **{"seed": seed, **overrides})
     r = train(cfg)
     tr = json.loads((r.run_dir / "metrics.json").read_text())["training"]
     steps = sum(h.get("steps", 0) for h in r.history if h["epoch"] >= 0)
@@ -144,66 +172,191 @@ def parse_overrides(items: list[str]) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------
-# the comparison
+# the protocol: seeds x arms trained, then all scored together
 
-def score(args, out: Path, rec: dict, plain: dict) -> dict:
-    from training.evaluate import Method, bootstrap, evaluate_snapshot, headline, never_worse
-    from training.registry import Registry
+ARMS = ("recipe", "plain")
+
+
+def default_lookback(overrides: dict) -> int:
+    from training.train import TrainConfig
+
+    return int(overrides.get("lookback", TrainConfig.__dataclass_fields__["lookback"].default))
+
+
+def train_arms(snapshot: str, warehouse: str, *, minutes: float, clock: str, threads: int, seeds: list[int],
+               out: Path, recipe_args: list[str] = (), lookback_plain: int | None = None, arms=ARMS,
+               parallel: int = 2) -> dict:
+    """Train every (seed, arm) as its own process (``--worker``), ``parallel`` at a time in the
+    order seed by seed, so that with both arms a seed's recipe and plain loop train side by side.
+    ``recipe_args``: the ``--recipe FIELD=VALUE`` strings, passed on as given. Returns
+    ``{"runs": {seed: {arm: the worker's JSON}}, "wall_s": ...}``; each seed's files are in
+    ``out/seed<s>/``."""
+    env = {**os.environ, "OMP_NUM_THREADS": str(threads)}
+    running: list[tuple[int, str, subprocess.Popen]] = []
+    t0 = time.perf_counter()
+
+    def cmd(seed: int, arm: str) -> list[str]:
+        c = [sys.executable, str(Path(__file__).resolve()), "--worker", arm, "--snapshot", str(snapshot),
+             "--warehouse", str(warehouse), "--minutes", str(minutes), "--clock", clock, "--threads", str(threads),
+             "--seed", str(seed), "--out", str(out / f"seed{seed}")]
+        for r in recipe_args:
+            c += ["--recipe", r]
+        if lookback_plain:
+            c += ["--lookback-plain", str(lookback_plain)]
+        return c
+
+    def wait_first() -> None:
+        s, a, pr = running.pop(0)
+        if pr.wait() != 0:
+            for _, _, other in running:
+                other.kill()
+            raise SystemExit(f"{a} trainer of seed {s} failed (exit {pr.returncode})")
+
+    for s in seeds:
+        (out / f"seed{s}").mkdir(parents=True, exist_ok=True)
+        for a in arms:
+            if len(running) >= parallel:
+                wait_first()
+            running.append((s, a, subprocess.Popen(cmd(s, a), env=env)))
+    while running:
+        wait_first()
+    runs = {s: {a: json.loads((out / f"seed{s}" / f"{a}.json").read_text()) for a in arms} for s in seeds}
+    return {"runs": runs, "wall_s": time.perf_counter() - t0}
+
+
+def method_names(seed: int) -> dict:
+    return {"recipe": f"recipe s{seed}", "served": f"recipe s{seed} served", "plain": f"plain s{seed}"}
+
+
+def samples_per_cpu_s(d: dict) -> float | None:
+    """Training samples per CPU-second of a trainer's budget (its evaluation between epochs included)."""
+    return d["samples"] / d["train_cpu_s"] if d.get("train_cpu_s") else None
+
+
+def score_seeds(snapshot: str, warehouse: str, runs: dict, out: Path, *, split: str,
+                lookback_plain: int | None = None) -> dict:
+    """Score every seed's models (the recipe bare and served, the plain loop where trained) and
+    the baselines on ``split`` in one evaluation (the same slots for all); per-seed figures, the
+    mean paired gains with their interval over seeds and games (``bench.protocol.seeds_games_gain``)
+    and the seed-to-seed standard deviations."""
+    from bench.protocol import seeds_games_gain
     from pipeline.snapshot import resolve_snapshot
+    from training.evaluate import CONFIDENCE, PC_LABELS, Method, evaluate_snapshot, game_sums, headline
+    from training.promotion import never_worse_bins
+    from training.registry import Registry
 
-    snap = resolve_snapshot(args.snapshot, args.warehouse)
-    reg = Registry(args.warehouse)
-    served, cfg = reg.load(rec["run_id"])
-    bare, _ = reg.load(rec["run_id"], served=False)
-    pm = PlainLSTM()
-    pm.load_state_dict(torch.load(out / "plain.pt"))
-    pm.eval()
-    L = int(cfg["lookback"])
-    names = {"recipe": f"recipe:{cfg['model']}", "bare": f"recipe:{cfg['model']} (network only)", "plain": "plain loop"}
-    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline"),
-               Method(names["recipe"], "model", served, L, rec["run_id"]), Method(names["bare"], "model", bare, L),
-               Method(names["plain"], "model", pm, args.lookback_plain or L)]
-    res = evaluate_snapshot(snap, methods, split="test")
-    rows = headline(res)
-    ls = res.metric("last_seen")
-    boot = bootstrap(res, [names["recipe"], names["plain"], "last_seen"])
-    return {"snapshot": snap.snapshot_id, "test_windows": len(res.windows), "lookback_scored": res.lookback,
-            "headline": rows, "gain_vs_last_seen": {r["method"]: 1 - r["mean_pc_ge3"] / ls for r in rows},
-            "epochs": {names["recipe"]: rec["epochs"], names["bare"]: rec["epochs"], names["plain"]: plain["epochs"]},
-            "bootstrap": {"games": boot["games"], "slots": boot["slots"],
-                          "mean": {k: v.as_dict() for k, v in boot["mean"].items()},
-                          "gain": {f"{a} vs {b}": v.as_dict() for (a, b), v in boot["gain"].items()}},
-            "served_vs_last_seen": never_worse(res, names["recipe"]),
-            "recipe": rec, "plain": {k: v for k, v in plain.items() if k != "history"}, "names": names}
+    snap = resolve_snapshot(snapshot, warehouse)
+    reg = Registry(warehouse)
+    seeds = sorted(runs)
+    has_plain = all("plain" in runs[s] for s in seeds)
+    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
+    for s in seeds:
+        n = method_names(s)
+        rid = runs[s]["recipe"]["run_id"]
+        bare, cfg = reg.load(rid, served=False)
+        served, _ = reg.load(rid)
+        L = int(cfg["lookback"])
+        methods += [Method(n["recipe"], "model", bare, L, rid), Method(n["served"], "model", served, L, rid)]
+        if has_plain:
+            pm = PlainLSTM()
+            pm.load_state_dict(torch.load(out / f"seed{s}" / "plain.pt"))
+            pm.eval()
+            methods.append(Method(n["plain"], "model", pm, lookback_plain or L))
+    res = evaluate_snapshot(snap, methods, split=split)
+    rows = {r["method"]: r for r in headline(res)}
+    ls = rows["last_seen"]["mean_pc_ge3"]
+    names = [m.name for m in methods]
+    games, counts, sums = game_sums(res, names)
+    col = dict(zip(names, sums))
+    arms = ["recipe", "served"] + (["plain"] if has_plain else [])
+    stack = {a: np.stack([col[method_names(s)[a]] for s in seeds]) for a in arms}
+    ls_rows = np.tile(col["last_seen"], (len(seeds), 1))
+
+    def gain(a, b):
+        g = seeds_games_gain(a, b, counts, confidence=CONFIDENCE)
+        return None if g is None else g.as_dict()
+
+    per_seed = []
+    for s in seeds:
+        n = method_names(s)
+        fig = {}
+        for a in arms:
+            r, run = rows[n[a]], runs[s]["plain" if a == "plain" else "recipe"]
+            fig[a] = {"mean_pc_ge3": r["mean_pc_ge3"], "gain_vs_last_seen": 1 - r["mean_pc_ge3"] / ls,
+                      "forgotten": r["mean_unknown"], "known": r["mean_known"], "epochs": run["epochs"],
+                      "samples_per_cpu_s": samples_per_cpu_s(run)}
+        per_bin = {}
+        for label in PC_LABELS:
+            _, c, sb = game_sums(res, [n["served"], "last_seen"], "pos_count", pos_count_bin=label)
+            per_bin[label] = (c, sb[0], sb[1])
+        fig["served_never_worse"] = never_worse_bins(per_bin, confidence=CONFIDENCE)
+        per_seed.append({"seed": s, "run_id": runs[s]["recipe"]["run_id"], **fig})
+
+    def spread(a, key):
+        v = np.array([p[a][key] for p in per_seed], np.float64)
+        return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else None}
+
+    r = {"snapshot": snap.snapshot_id, "split": split, "seeds": seeds, "windows": len(res.windows),
+         "lookback_scored": res.lookback, "games": int(len(games)), "games_scored": int((counts > 0).sum()),
+         "slots_pc_ge3": int(counts.sum()), "confidence": CONFIDENCE,
+         "baselines": {b: {"mean_pc_ge3": rows[b]["mean_pc_ge3"], "known": rows[b]["mean_known"],
+                           "forgotten": rows[b]["mean_unknown"]} for b in ("last_seen", "kinematic")},
+         "per_seed": per_seed,
+         "over_seeds": {a: {k: spread(a, k) for k in ("mean_pc_ge3", "gain_vs_last_seen", "forgotten", "epochs")}
+                        for a in arms},
+         "gain_vs_last_seen": {a: gain(stack[a], ls_rows) for a in arms}}
+    if has_plain:
+        r["gain_recipe_vs_plain"] = gain(stack["recipe"], stack["plain"])
+        r["gain_served_vs_plain"] = gain(stack["served"], stack["plain"])
+    return r
 
 
-def throughput(rec: dict, plain: dict) -> str:
-    """Training samples per CPU-second of each trainer's budget (its evaluation between epochs included)."""
-    f = lambda d: "-" if not d.get("train_cpu_s") else f"{d['samples'] / d['train_cpu_s']:.0f}"  # noqa: E731
-    return (f"samples per CPU-second of training (evaluation included): recipe {f(rec)} ({rec['samples']} samples, "
-            f"{rec['epochs']} epochs), plain loop {f(plain)} ({plain['samples']} samples, {plain['epochs']} epochs)")
+ARM_LABELS = {"recipe": "recipe (network only)", "served": "recipe served (blend)", "plain": "plain loop"}
+
+
+def pct(g: dict | None) -> str:
+    if g is None:
+        return "- (fewer than two games)"
+    return f"{100 * g['value']:.1f} % [{100 * g['lo']:.1f}, {100 * g['hi']:.1f}]"
 
 
 def report(r: dict) -> str:
     f = lambda v: "-" if v is None else f"{v:.2f}"  # noqa: E731
-    lines = [f"snapshot {r['snapshot']}: {r['test_windows']} test windows, {r['bootstrap']['games']} test games, "
-             f"{r['bootstrap']['slots']} slots at pos_count >= 3", "",
-             "| method | mean pc>=3 (m) | vs last-seen | known | forgotten | epochs |", "|---|---|---|---|---|---|"]
-    for h in r["headline"]:
-        g = r["gain_vs_last_seen"][h["method"]]
-        lines.append(f"| {h['method']} | {f(h['mean_pc_ge3'])} | {'-' if h['method'] == 'last_seen' else f'{100 * g:.0f} %'} | "
-                     f"{f(h['mean_known'])} | {f(h['mean_unknown'])} | {r['epochs'].get(h['method'], '-')} |")
-    lines += ["", "paired bootstrap over test games (95 %):"]
-    for k, v in r["bootstrap"]["mean"].items():
-        lines.append(f"  mean {k}: {v['value']:.3f} m [{v['lo']:.3f}, {v['hi']:.3f}]")
-    n = r["names"]
-    for k in (f"{n['recipe']} vs {n['plain']}", f"{n['recipe']} vs last_seen", f"{n['plain']} vs last_seen"):
-        v = r["bootstrap"]["gain"][k]
-        lines.append(f"  gain {k}: {100 * v['value']:.1f} % [{100 * v['lo']:.1f}, {100 * v['hi']:.1f}]")
-    lines += ["", "| pos_count | slots | served recipe | last-seen | not worse |", "|---|---|---|---|---|"]
-    for b in r["served_vs_last_seen"]:
-        lines.append(f"| {b['pos_count_bin']} | {b['n']} | {f(b[n['recipe']])} | {f(b['last_seen'])} | "
-                     f"{'-' if b['ok'] is None else ('yes' if b['ok'] else 'NO')} |")
+    arms = list(r["over_seeds"])
+    lines = [f"split {r['split'].upper()} of snapshot {r['snapshot']}: {r['games_scored']} games scored, "
+             f"{r['windows']} windows (lookback {r['lookback_scored']}), {r['slots_pc_ge3']} slots at pos_count >= 3; "
+             f"seeds {', '.join(map(str, r['seeds']))}",
+             f"last-seen {f(r['baselines']['last_seen']['mean_pc_ge3'])} m, kinematic "
+             f"{f(r['baselines']['kinematic']['mean_pc_ge3'])} m at pos_count >= 3", "",
+             "| seed | arm | mean pc>=3 (m) | vs last-seen | forgotten (m) | epochs | samples/CPU-s |",
+             "|---|---|---|---|---|---|---|"]
+    for p in r["per_seed"]:
+        for a in arms:
+            d = p[a]
+            sps = "-" if d["samples_per_cpu_s"] is None else f"{d['samples_per_cpu_s']:.0f}"
+            lines.append(f"| {p['seed']} | {ARM_LABELS[a]} | {f(d['mean_pc_ge3'])} | {100 * d['gain_vs_last_seen']:.1f} % | "
+                         f"{f(d['forgotten'])} | {d['epochs']} | {sps} |")
+    lines += ["", "over seeds: mean (seed-to-seed sd)"]
+    for a in arms:
+        o = r["over_seeds"][a]
+        sd = lambda k, scale=1.0, fmt=".3f": "-" if o[k]["sd"] is None else format(scale * o[k]["sd"], fmt)  # noqa: E731
+        lines.append(f"  {ARM_LABELS[a]}: {o['mean_pc_ge3']['mean']:.3f} m ({sd('mean_pc_ge3')}), "
+                     f"{100 * o['gain_vs_last_seen']['mean']:.1f} % over last-seen ({sd('gain_vs_last_seen', 100, '.1f')} "
+                     f"points), forgotten {o['forgotten']['mean']:.2f} m ({sd('forgotten', 1.0, '.2f')})")
+    g = r.get("gain_recipe_vs_plain")
+    first = g or next((v for v in r["gain_vs_last_seen"].values() if v), None) or {}
+    lines += ["", f"mean paired gain, {round(100 * r['confidence'])} % interval over {first.get('covers', '-')}:"]
+    for a in arms:
+        lines.append(f"  {ARM_LABELS[a]} vs last-seen: {pct(r['gain_vs_last_seen'][a])}")
+    if "gain_recipe_vs_plain" in r:
+        go = (g or {}).get("games_only")
+        lines.append(f"  HEADLINE recipe (network only) vs plain loop: {pct(g)}"
+                     + ("" if not go else f"   (over games only: {pct(go)})"))
+        lines.append(f"  recipe served (blend) vs plain loop: {pct(r['gain_served_vs_plain'])}")
+    worse = [(p["seed"], b["pos_count_bin"]) for p in r["per_seed"] for b in p["served_never_worse"] if b["ok"] is False]
+    lines += ["", "served recipe against last-seen per pos_count bin (t interval over games, 1 cm tolerance): "
+              + ("never worse in any bin, every seed" if not worse else
+                 "WORSE in " + ", ".join(f"seed {s} bin {b}" for s, b in worse))]
     return "\n".join(lines)
 
 
@@ -214,56 +367,58 @@ def main(argv=None) -> int:
     p.add_argument("--minutes", type=float, default=8.0, help="budget per trainer (default 8)")
     p.add_argument("--clock", choices=("cpu", "wall"), default="cpu")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", type=int, default=3, help="seeds per arm (default 3)")
+    p.add_argument("--seed", type=int, default=0, help="the first seed (default 0): seeds SEED .. SEED+SEEDS-1")
+    p.add_argument("--split", choices=("validation", "test"), default="test",
+                   help="the split that scores (default test: a choice's final figure; make choices on validation)")
     p.add_argument("--recipe", action="append", default=[], metavar="FIELD=VALUE",
                    help="override a TrainConfig field of the recipe (repeatable)")
     p.add_argument("--lookback-plain", type=int, default=None, help="plain loop lookback (default: the recipe's)")
     p.add_argument("--out", default=None, help="work folder (default <warehouse>/bench/train_recipe-<time>)")
     p.add_argument("--json", default=None, help="write the figures here")
     p.add_argument("--validation-only", action="store_true",
-                   help="score nothing on the test games: print each trainer's best validation error and throughput")
-    p.add_argument("--worker", choices=("recipe", "plain"), help=argparse.SUPPRESS)
+                   help="score nothing: print each trainer's best validation error (its own selection figure) and throughput")
+    p.add_argument("--worker", choices=ARMS, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    if args.minutes <= 0 or args.threads < 1:
-        p.error("--minutes must be > 0 and --threads >= 1")
+    if args.minutes <= 0 or args.threads < 1 or args.seeds < 1:
+        p.error("--minutes must be > 0, --threads >= 1 and --seeds >= 1")
     overrides = parse_overrides(args.recipe)
+    if "seed" in overrides:
+        p.error("--recipe seed=...: use --seed (the first seed) and --seeds")
     out = Path(args.out or Path(args.warehouse) / "bench" / f"train_recipe-{time.strftime('%Y%m%d-%H%M%S')}")
     out.mkdir(parents=True, exist_ok=True)
     if args.worker:
         torch.set_num_threads(args.threads)
         if args.worker == "plain":
-            from training.train import TrainConfig
-
-            L = args.lookback_plain or overrides.get("lookback", TrainConfig.__dataclass_fields__["lookback"].default)
+            L = args.lookback_plain or default_lookback(overrides)
             plain_loop(args.snapshot, args.warehouse, L, args.minutes, args.clock, out, args.seed)
         else:
-            recipe(args.snapshot, args.warehouse, args.minutes, args.clock, args.threads, overrides, out)
+            recipe(args.snapshot, args.warehouse, args.minutes, args.clock, args.threads, overrides, out, args.seed)
         return 0
-    env = {**os.environ, "OMP_NUM_THREADS": str(args.threads)}
-    base = [sys.executable, __file__, *(argv if argv is not None else sys.argv[1:]), "--out", str(out)]
-    t0 = time.perf_counter()
-    procs = {w: subprocess.Popen(base + ["--worker", w], env=env) for w in ("recipe", "plain")}
-    for w, pr in procs.items():
-        if pr.wait() != 0:
-            raise SystemExit(f"{w} trainer failed (exit {pr.returncode})")
-    wall = time.perf_counter() - t0
-    rec = json.loads((out / "recipe.json").read_text())
-    plain = json.loads((out / "plain.json").read_text())
-    print(throughput(rec, plain))
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    print(f"split {args.split}; seeds {', '.join(map(str, seeds))}; {args.minutes} {args.clock}-minutes per trainer, "
+          f"{args.threads} thread(s) each, recipe and plain loop side by side; overrides {overrides or 'none'}", flush=True)
+    t = train_arms(args.snapshot, args.warehouse, minutes=args.minutes, clock=args.clock, threads=args.threads,
+                   seeds=seeds, out=out, recipe_args=args.recipe, lookback_plain=args.lookback_plain)
+    runs = t["runs"]
     if args.validation_only:
-        v = (rec.get("best_val_metrics") or {}).get("pc_ge3")
-        print(f"validation error pc>=3 (best epoch): recipe {'-' if v is None else f'{v:.3f} m'} "
-              f"({rec['epochs']} epochs), plain {plain['best_val_pc_ge3']:.3f} m ({plain['epochs']} epochs); "
-              f"mirror pairs {rec.get('mirror')}; overrides {overrides or 'none'}")
+        f = lambda d: "-" if samples_per_cpu_s(d) is None else f"{samples_per_cpu_s(d):.0f}"  # noqa: E731
+        for s in seeds:
+            rec, plain = runs[s]["recipe"], runs[s]["plain"]
+            v = (rec.get("best_val_metrics") or {}).get("pc_ge3")
+            print(f"seed {s}: validation error pc>=3 (best epoch): recipe {'-' if v is None else f'{v:.3f} m'} "
+                  f"({rec['epochs']} epochs, {f(rec)} samples/CPU-s), plain {plain['best_val_pc_ge3']:.3f} m "
+                  f"({plain['epochs']} epochs, {f(plain)} samples/CPU-s); mirror pairs {rec.get('mirror')}")
         if args.json:
-            Path(args.json).write_text(json.dumps({"recipe": rec, "plain": plain, "overrides": overrides}, indent=2, default=str))
+            Path(args.json).write_text(json.dumps({"split": "validation", "runs": runs, "overrides": overrides},
+                                                  indent=2, default=str))
         return 0
-    r = score(args, out, rec, plain)
-    r.update(minutes=args.minutes, clock=args.clock, threads=args.threads, wall_s=wall,
-             load_average=os.getloadavg(), overrides=overrides)
+    r = score_seeds(args.snapshot, args.warehouse, runs, out, split=args.split, lookback_plain=args.lookback_plain)
+    r.update(minutes=args.minutes, clock=args.clock, threads=args.threads, wall_s=t["wall_s"],
+             load_average=os.getloadavg(), overrides=overrides,
+             runs={s: {a: {k: v for k, v in d.items() if k != "history"} for a, d in runs[s].items()} for s in seeds})
     print(report(r))
-    print(f"\nbudget {args.minutes} {args.clock}-minutes per trainer, {args.threads} thread(s) each, both at once "
-          f"({wall:.0f} s wall); CPU s: recipe {rec['cpu_s']:.0f}, plain {plain['cpu_s']:.0f}; overrides {overrides or 'none'}")
+    print(f"\n{t['wall_s']:.0f} s wall for {len(seeds)} seed(s); overrides {overrides or 'none'}")
     if args.json:
         Path(args.json).write_text(json.dumps(r, indent=2, default=str))
     return 0
