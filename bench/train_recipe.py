@@ -265,7 +265,7 @@ def score_seeds(snapshot: str, warehouse: str, runs: dict, out: Path, *, split: 
     res = evaluate_snapshot(snap, methods, split=split)
     rows = {r["method"]: r for r in headline(res)}
     ls = rows["last_seen"]["mean_pc_ge3"]
-    names = [m.name for m in methods]
+    names = [m.name for m in methods if m.name != "kinematic"]  # the slots last-seen and every model answer
     games, counts, sums = game_sums(res, names)
     col = dict(zip(names, sums))
     arms = ["recipe", "served"] + (["plain"] if has_plain else [])
