@@ -396,6 +396,10 @@ def main(argv=None) -> int:
             recipe(args.snapshot, args.warehouse, args.minutes, args.clock, args.threads, overrides, out, args.seed)
         return 0
     seeds = list(range(args.seed, args.seed + args.seeds))
+    if args.seeds < 3:
+        print(f"note: {args.seeds} seed(s) per arm, fewer than the protocol's 3: "
+              + ("the interval covers the games only, not the training noise" if args.seeds == 1 else
+                 "the seed term of the interval rests on 2 seeds (1 degree of freedom): wide"), flush=True)
     print(f"split {args.split}; seeds {', '.join(map(str, seeds))}; {args.minutes} {args.clock}-minutes per trainer, "
           f"{args.threads} thread(s) each, recipe and plain loop side by side; overrides {overrides or 'none'}", flush=True)
     t = train_arms(args.snapshot, args.warehouse, minutes=args.minutes, clock=args.clock, threads=args.threads,
