@@ -56,3 +56,16 @@ def test_games_without_slots_are_left_out_and_one_game_gives_none():
     g = seeds_games_gain(a, b, np.array([5, 6, 0]), confidence=CONFIDENCE)
     assert g.games == 2
     assert seeds_games_gain(a[:, :1], b[:, :1], confidence=CONFIDENCE) is None
+
+
+def test_learning_curve_sizes_are_nested_with_the_same_held_out_games():
+    from bench.learning_curve import game_order, plan_sizes
+
+    pool = [f"g{i:02d}" for i in range(12)]
+    order = game_order(pool[::-1], 0)
+    assert sorted(order) == pool and order == game_order(pool, 0) and order != game_order(pool, 1)
+    plan = plan_sizes(order, ["v1"], [], [2, 4, 8], test_from_train=3)
+    assert plan["test"] == order[:3] and plan["validation"] == ["v1"]
+    assert plan["sizes"][2] == plan["sizes"][4][:2] == plan["sizes"][8][:2]
+    assert plan["sizes"][4] == plan["sizes"][8][:4]
+    assert not set(plan["sizes"][8]) & set(plan["test"])
