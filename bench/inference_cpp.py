@@ -14,9 +14,11 @@ graph has the decoding and the blend). Both processes are pinned to the same sin
 is timed twice: wall time (what an agent waits) and the thread's CPU time (what the call costs
 without the time the scheduler gave other processes: on a busy shared machine the wall p99 is the
 scheduler's, not the model's). The C++
-is built three times, all ``-std=c++17``: with the flags the tests use (``-O2``: baseline x86-64,
-whose kernels switch to AVX2+FMA at run time where the CPU has them), with ``-march=native``
-(AVX-512 here), and SSE2 only (``-DSS2D_NO_DISPATCH``, a CPU without AVX2). Latency does not depend on the weights, so the default ``TrainConfig``
+is built four times, all ``-std=c++17``: with the flags the tests use (``-O2``: baseline x86-64,
+whose kernels switch to AVX-512 or AVX2+FMA at run time where the CPU has them: the portable
+binary), AVX2+FMA at most (``-DSS2D_NO_AVX512``, as that binary runs on a CPU without AVX-512),
+with ``-march=native`` (the build machine's own vector units), and SSE2 only
+(``-DSS2D_NO_DISPATCH``, a CPU without AVX2). Latency does not depend on the weights, so the default ``TrainConfig``
 architecture and lookback are exported untrained, with a served blend. Goal (issue 19): p99 under
 200 us.
 """
@@ -37,7 +39,8 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 GOAL_P99_US = 200.0
-FLAG_SETS = {"-O2 (AVX2 picked at run time)": ["-O2", "-std=c++17"],
+FLAG_SETS = {"-O2 (widest kernels picked at run time)": ["-O2", "-std=c++17"],
+             "-O2 -DSS2D_NO_AVX512 (AVX2+FMA at most)": ["-O2", "-std=c++17", "-DSS2D_NO_AVX512"],
              "-O2 -march=native": ["-O2", "-std=c++17", "-march=native"],
              "-O2 -DSS2D_NO_DISPATCH (SSE2 only)": ["-O2", "-std=c++17", "-DSS2D_NO_DISPATCH"]}
 
@@ -122,9 +125,12 @@ def main(argv=None) -> int:
     best = {k: percentiles(w) for k, (w, _) in runs.items()}
     cpu_best = {k: percentiles(c) for k, (_, c) in runs.items()}
     model_name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
+    flags = set(next((l.split(":", 1)[1].split() for l in open("/proc/cpuinfo") if l.startswith("flags")), []))
+    isa = "AVX-512" if "avx512f" in flags else ("AVX2+FMA" if {"avx2", "fma"} <= flags else "SSE2")
     print(f"model {d['model']} (default recipe, untrained, served blend), lookback {L}, target {d['target']}: "
           f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only ({model_name}); "
-          f"load average {load:.2f} at start, {os.getloadavg()[0]:.2f} at the end; compiler {Path(cxx).name}")
+          f"load average {load:.2f} at start, {os.getloadavg()[0]:.2f} at the end; compiler {Path(cxx).name}; "
+          f"the plain -O2 build runs its {isa} kernels on this CPU")
     print(f"C++ vs torch on synthetic rows: max diff {check.get('max_abs_diff', float('nan')):.2g} m "
           f"({check.get('windows', 0)} windows)")
     print(f"{'runtime (1 thread)':<48} {'p50 us':>8} {'p99 us':>8} {'max us':>8}   {'thread CPU time: p50':>20} {'p99':>6}")

@@ -83,11 +83,13 @@ def exported(tmp_path_factory):
         res = json.loads(stdout)
         header_dir = res["header"].rsplit("/", 1)[0]
         exe = compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}")  # g++ -O2 -std=c++17
-        # the other kernels: for this machine's vector units (AVX / AVX-512 where it has them), and
-        # SSE2 only (a plain -O2 build picks AVX2 at run time where the CPU has it)
+        # the other kernels: for this machine's vector units (AVX / AVX-512 where it has them), AVX2
+        # at most, and SSE2 only (a plain -O2 build picks AVX-512 or AVX2 at run time where the CPU
+        # has them)
         others = {label: compile_driver(header_dir, CHECK_DRIVER, tmp / f"driver-{key}-{label}",
                                         flags=("-O2", "-std=c++17", flag))
-                  for label, flag in (("native", "-march=native"), ("sse2", "-DSS2D_NO_DISPATCH"))}
+                  for label, flag in (("native", "-march=native"), ("avx2", "-DSS2D_NO_AVX512"),
+                                      ("sse2", "-DSS2D_NO_DISPATCH"))}
         out[key] = {"wh": wh, "run_id": run_id, "lookback": lookback, "res": res, "exe": exe, "others": others}
     return out
 
