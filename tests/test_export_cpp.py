@@ -225,3 +225,40 @@ def test_a_compiler_that_fails_is_one_line(tmp_path, monkeypatch):
     assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1, err
     assert "could not compile" in err and "no C++17" in err and "set CXX" in err
     assert (wh / "models" / "runs" / "cpp-badcxx" / "cpp" / "ss2d_denoiser.hpp").exists()
+
+
+def test_push_cycle_resets_as_the_python_agent_window_buffer(exported, tmp_path):
+    """The glue an agent uses (docs/agent.md, agent/sample_player.patch): push(cycle, row, xy) on
+    every PlayOn cycle. Its reset rule is training.agent.WindowBuffer's (a new sequence wherever
+    the cycle is not the previous one + 1: a gap, the same cycle again, a jump back, a sequence
+    shorter than L), and where both have a window the C++ estimate is the served model's on the
+    WindowBuffer's window."""
+    from training.agent import WindowBuffer
+    from training.export_cpp import run_driver
+    from training.registry import Registry
+
+    e = exported["lstm"]
+    L = e["lookback"]
+    raw, _ = golden_rows()
+    # runs of consecutive cycles: long, exactly L, L - 1, a repeated cycle, a jump back, a gap of 2
+    runs = [(100, 40), (141, L), (200, L - 1), (208, 3 * L), (208 + 3 * L - 1, L + 4), (50, 2 * L), (50 + 2 * L + 1, L)]
+    cycles = np.concatenate([np.arange(s, s + n) for s, n in runs])
+    rows = raw[:len(cycles)]
+    assert len(rows) == len(cycles)
+    ready, xy = run_driver(e["exe"], Registry(e["wh"]).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
+                           rows, cycles, None, tmp_path)
+
+    buf = WindowBuffer(L)
+    windows = []
+    for r, c in zip(rows, cycles):
+        w = buf.push(r, cycle=int(c))
+        windows.append(None if w is None else w.copy())  # a view, valid until the next push
+    want_ready = np.array([w is not None for w in windows])
+    assert np.array_equal(ready, want_ready)
+    # every run restarts the window: a run of n rows gives n - L + 1 estimates (none for n < L)
+    assert ready.sum() == sum(max(n - L + 1, 0) for _, n in runs)
+    model, _ = Registry(e["wh"]).load(e["run_id"])
+    x = np.concatenate([w for w in windows if w is not None])
+    with torch.no_grad():
+        want = model(torch.from_numpy(x)).numpy()
+    assert np.abs(xy[ready] - want).max() < ATOL_M
