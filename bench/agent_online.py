@@ -18,8 +18,10 @@ within ``--atol`` metres (issue 19: 1e-3).
 Cost: push() as the agent timed it (wall and the thread's CPU time) and the whole call (the row
 built from the world model, taken as written, and push), p50 / p99 / max over every PlayOn cycle;
 goal p99 under 1 ms. With ``--game-dir`` (the game's folder: the players' ``*.out`` and the
-server's output) the players' "missed" reports after kick-off are counted, the observer's
-(HB_obs unum 9, the player that runs the denoiser) against the other players'.
+server's text log ``*.rcl``) the missed cycles are counted, the observer's (HB_obs unum 9, the
+player that runs the denoiser) against the other players': the cycles in which the server's log
+holds no ``(done)`` from a player (synch mode went on without its command), with the observer's
+push() cost at each, and the players' own "missed ..." reports after kick-off.
 
 Exit status 0 when the estimates agree and the windows match, 1 otherwise.
 """
@@ -104,6 +106,31 @@ def stats(us: np.ndarray) -> dict:
             "max_us": float(us.max())}
 
 
+RECV = re.compile(r"^(\d+),(\d+)\tRecv (HB_\w+?_\d+): (.*)$")
+
+
+def cycles_without_done(game_dir: Path) -> dict[str, list[int]] | None:
+    """Per player, the cycles of play (1 .. the last but one, time not stopped) in which the
+    server's text log (``*.rcl``) holds no ``(done)`` from it: in synch mode the cycle went on
+    without that player's command (a missed cycle). None without a text log."""
+    logs = sorted(game_dir.glob("*.rcl"))
+    if not logs:
+        return None
+    done: dict[str, set[int]] = {}
+    last = 0
+    with open(logs[0], errors="replace") as f:
+        for line in f:
+            m = RECV.match(line.rstrip("\n"))
+            if not m or int(m.group(2)) != 0 or int(m.group(1)) < 1:
+                continue
+            c = int(m.group(1))
+            last = max(last, c)
+            if "(done)" in m.group(4):
+                done.setdefault(m.group(3), set()).add(c)
+    play = set(range(1, last))  # the last cycle ends the game: nobody's done counts there
+    return {who: sorted(play - got) for who, got in sorted(done.items())}
+
+
 def missed_reports(game_dir: Path) -> dict:
     """The players' "missed ..." lines after kick-off (cycle > 0), per player; the observer's apart."""
     per = {}
@@ -167,6 +194,15 @@ def main(argv=None) -> int:
         summary["first_unmatched"] = {"offline": only_off[:5], "online": only_on[:5]}
     if args.game_dir:
         summary["missed"] = missed_reports(args.game_dir)
+        nodone = cycles_without_done(args.game_dir)
+        if nodone is not None:
+            obs = nodone.pop("HB_obs_9", [])
+            at = {int(c): (w, cpu) for c, w, cpu in zip(online["cycle"], online["push_us"], online["push_cpu_us"])}
+            summary["missed_cycles"] = {
+                "observer": obs, "others_max": max((len(v) for v in nodone.values()), default=0),
+                "others_total": int(sum(len(v) for v in nodone.values())), "players_others": len(nodone),
+                "observer_push_at_missed": {str(c): {"wall_us": at[c][0], "cpu_us": at[c][1]} for c in obs if c in at},
+            }
     summary["ok"] = bool(both and not only_off and not only_on and max_diff < args.atol and nan_mismatch == 0)
     summary["ingest"] = {k: ingest[k] for k in ("games", "ok", "status") if isinstance(ingest, dict) and k in ingest}
     if args.json:
@@ -189,6 +225,13 @@ def main(argv=None) -> int:
         m = summary["missed"]
         print(f"missed reports after kick-off: observer (HB_obs 9) {m['observer_missed']}, the other "
               f"{m['players'] - 1} players {m['others_missed_total']} in all (at most {m['others_missed_max']} each)")
+        mc = summary.get("missed_cycles")
+        if mc is not None:
+            print(f"cycles without the player's (done) in the server's log (synch mode: missed): observer "
+                  f"{len(mc['observer'])} {mc['observer']}, the other {mc['players_others']} players "
+                  f"{mc['others_total']} in all (at most {mc['others_max']} each)")
+            for c, t in mc["observer_push_at_missed"].items():
+                print(f"  observer's push() at cycle {c}: wall {t['wall_us']:.0f} us, thread CPU {t['cpu_us']:.0f} us")
     return 0 if summary["ok"] else 1
 
 
