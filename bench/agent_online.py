@@ -74,10 +74,7 @@ def ingest_game(csv: Path, warehouse: Path, batch_id: str) -> dict:
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
     if r.returncode != 0:
         raise SystemExit(f"ingest failed ({r.returncode}): {r.stderr.strip()[-2000:]}")
-    try:
-        return json.loads(r.stdout)
-    except json.JSONDecodeError:
-        return {"stdout": r.stdout[-500:]}
+    return json.loads(r.stdout)
 
 
 def offline_predictions(warehouse: Path, batch_id: str, run: str):
@@ -140,9 +137,7 @@ def missed_reports(game_dir: Path) -> dict:
             if m and int(m.group(3)) > 0:
                 key = f"{m.group(1)} {m.group(2)}"
                 per[key] = per.get(key, 0) + 1
-    players = 0
-    for out in game_dir.glob("HB_*.p*.out"):
-        players += 1
+    players = len(list(game_dir.glob("HB_*.p*.out")))
     others = [v for k, v in per.items() if k != "HB_obs 9"]
     return {"players": players, "observer_missed": per.get("HB_obs 9", 0),
             "others_missed_total": int(sum(others)), "others_missed_max": int(max(others, default=0)),
@@ -163,7 +158,7 @@ def main(argv=None) -> int:
     batch_id = args.batch_id or "online-" + re.sub(r"[^A-Za-z0-9._-]", "-", args.game_csv.stem)
 
     online = read_online(args.online_csv)
-    ingest = ingest_game(args.game_csv, args.warehouse, batch_id)
+    ingest_game(args.game_csv, args.warehouse, batch_id)
     end_cycle, pred, L, snapshot_id = offline_predictions(args.warehouse, batch_id, args.model)
 
     on_cycles = online["cycle"][online["ready"]]
@@ -204,7 +199,6 @@ def main(argv=None) -> int:
                 "observer_push_at_missed": {str(c): {"wall_us": at[c][0], "cpu_us": at[c][1]} for c in obs if c in at},
             }
     summary["ok"] = bool(both and not only_off and not only_on and max_diff < args.atol and nan_mismatch == 0)
-    summary["ingest"] = {k: ingest[k] for k in ("games", "ok", "status") if isinstance(ingest, dict) and k in ingest}
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0 if summary["ok"] else 1
