@@ -20,8 +20,10 @@ def ingest_completed(report: dict, warehouse_root: str):
     emitted)."""
     from prefect.events import emit_event
 
+    from pipeline.manifest import Status
+
     counts = report["counts"]
-    new, replaced = int(counts.get("ingested", 0)), int(counts.get("replaced", 0))
+    new, replaced = int(counts.get(Status.INGESTED, 0)), int(counts.get(Status.REPLACED, 0))
     if new + replaced == 0:
         return None
     batch_id = report["batch_id"]

@@ -10,10 +10,10 @@ arrive) and ``publish_report`` - and per-file outcomes live in the manifest and 
 never in task runs.
 
 The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
-small dicts; ``ingest_files`` runs a group). Before the run ends, ``publish_report`` refreshes the
-warehouse's derived layers with the new games on its writer connection (every ingest - the CLI's,
-a deployment's, a direct call - passes through it), so the plain ``duckdb`` CLI sees them at once.
-Only this process writes to DuckDB, and it holds
+their manifest rows, ``IngestResult``; ``ingest_files`` runs a group). Before the run ends,
+``publish_report`` refreshes the warehouse's derived layers with the new games on its writer
+connection (every ingest - the CLI's, a deployment's, a direct call - passes through it), so the
+plain ``duckdb`` CLI sees them at once. Only this process writes to DuckDB, and it holds
 the database's lock only while it reads the plan or flushes manifest rows (a connection each
 time, ``pipeline.db.connect`` waits for another process's lock), so that two ingests or a query
 during an ingest take turns.
@@ -26,6 +26,7 @@ checks them (the ranges of ``pipeline.options``) and is what the tasks and worke
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 import sys
@@ -52,7 +53,8 @@ from pipeline.atomic import remove_stale_temporaries
 from pipeline.batchdir import escaped, scan_batch
 from pipeline.errors import UsageError
 from pipeline.ingest_options import DEFAULTS, IngestOptions
-from pipeline.ingest_worker import cpu_seconds, ingest_files, sweep_batch, worker_error_row
+from pipeline.ingest_worker import IngestResult, cpu_seconds, ingest_files, sweep_batch, worker_error_row
+from pipeline.manifest import ManifestRow, Status
 from pipeline.paths import Warehouse, check_id
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -183,30 +185,40 @@ def group_size(n_files: int, n_workers: int) -> int:
     return max(1, min(GROUP_MAX, n_files // (GROUP_SPREAD * max(1, n_workers))))
 
 
-def _adopt(result: dict, known: dict | None, interrupted: set[str]) -> dict:
+def _adopt(result: IngestResult, known: ManifestRow | None, interrupted: set[str]) -> IngestResult:
     """A file a killed run already finished keeps the status that run gave it, so that
     kill + re-run ends in the same manifest as one clean run."""
-    if (result["status"] == "unchanged" and known and known.get("flow_run_id") in interrupted
-            and known.get("status") in manifest.WRITTEN_STATUSES):
-        result["status"] = known["status"]
+    if (result.status == Status.UNCHANGED and known and known.flow_run_id in interrupted
+            and known.status in manifest.WRITTEN_STATUSES):
+        result.status = known.status
     return result
 
 
+def _mark_failed(rows: list[ManifestRow], rejected: list[ManifestRow]) -> None:
+    """The rows the manifest could not hold went in as failed (``manifest.upsert``): the report
+    says so too."""
+    for bad in rejected:
+        for r in rows:
+            if r.source_name == bad.source_name:
+                r.update(status=Status.FAILED, reason=None, message=bad.message)
+
+
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
-def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str, opts: IngestOptions) -> list[dict]:
+def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str,
+                  opts: IngestOptions) -> list[IngestResult]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
     files, known, interrupted = plan["files"], plan["known"], set(plan["interrupted"])
     wh = Warehouse.at(warehouse_root)
-    results: list[dict] = []
+    results: list[IngestResult] = []
     if not files:
         return results
     client, cluster = _open_client(opts.dask_address, opts.workers, dashboard=opts.dashboard)
     if opts.dashboard and cluster is not None:
         get_run_logger().info("Dask dashboard (this machine only): %s", client.dashboard_link)
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
-    pending: list[dict] = []
+    pending: list[IngestResult] = []
     last_flush = time.monotonic()
 
     def flush() -> None:
@@ -215,12 +227,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         nonlocal last_flush
         if pending:
             with closing(db.connect(wh)) as con:
-                bad_rows = manifest.upsert(con, pending)
-            for bad in bad_rows:
-                # a row the manifest could not hold went in as failed: the report says so too
-                for r in pending:
-                    if r["source_name"] == bad["source_name"]:
-                        r.update(status="failed", reason=None, message=bad["message"])
+                _mark_failed(pending, manifest.upsert(con, pending))
             pending.clear()
         last_flush = time.monotonic()
 
@@ -228,8 +235,8 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         names = [escaped(Path(f).name) for f in files]  # as the manifest records them
         # a known duplicate whose stored copy is gone is processed again in full
         with closing(db.connect(wh)) as con:
-            known = {n: (dict(k, sha256=None) if k.get("status") == "duplicate" and not
-                         (k.get("duplicate_of") and manifest.is_stored(con, k["duplicate_of"])) else k)
+            known = {n: (dataclasses.replace(k, sha256=None) if k.status == Status.DUPLICATE and not
+                         (k.duplicate_of and manifest.is_stored(con, k.duplicate_of)) else k)
                      for n, k in known.items()}
         # client.nthreads() lists every worker (scheduler_info() returns at most 5 in some
         # distributed versions)
@@ -265,7 +272,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                 name = names[i]
                 res = _adopt(res, known.get(name), interrupted)
                 results.append(res)
-                if res["status"] != "failed" or not known.get(name):
+                if res.status != Status.FAILED or not known.get(name):
                     # a file that could not be read this time keeps its previous row and outputs
                     pending.append(res)
             bar.update(len(group))
@@ -285,16 +292,16 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
             except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
                 get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
                 continue
-            j = next(j for j, r in enumerate(results) if r["source_name"] == name)
-            if res["status"] == "ingested" and results[j]["status"] in manifest.STORED_STATUSES:
-                res["status"] = results[j]["status"]  # the run's outcome for the file stays
+            j = next(j for j, r in enumerate(results) if r.source_name == name)
+            if res.status == Status.INGESTED and results[j].status in manifest.STORED_STATUSES:
+                res.status = results[j].status  # the run's outcome for the file stays
             results[j] = res
             pending.append(res)
         flush()
         # outputs no manifest row of the batch references: old versions, a killed run's leftovers
         with closing(db.connect(wh)) as con:
             known_now = manifest.read_batch(con, batch_id)
-        referenced = {v for r in known_now.values() for k, v in r.items() if k.endswith("_path") and v}
+        referenced = {p for r in known_now.values() for p in r.paths()}
         swept = sweep_batch(wh, batch_id, referenced)
         if swept:
             get_run_logger().info("removed %d unreferenced outputs of batch %s", len(swept), batch_id)
@@ -305,23 +312,23 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     return results
 
 
-def _written_by_another(r: dict, wh: Warehouse) -> bool:
+def _written_by_another(r: ManifestRow, wh: Warehouse) -> bool:
     """Whether the stored Parquet or MCAP of result ``r`` names another file in its provenance
     (copies with one content share one partition, and the last writer's name is in it)."""
     from pipeline.lake import read_provenance
 
     try:
-        if r.get("parquet_path") and read_provenance(wh.path(r["parquet_path"])).get("source_name") != r["source_name"]:
+        if r.parquet_path and read_provenance(wh.path(r.parquet_path)).get("source_name") != r.source_name:
             return True
-        if r.get("mcap_path") and archive.archive_summary(wh.path(r["mcap_path"]))["provenance"].get("source_name") \
-                != r["source_name"]:
+        if r.mcap_path and archive.archive_summary(wh.path(r.mcap_path))["provenance"].get("source_name") \
+                != r.source_name:
             return True
     except Exception:  # noqa: BLE001 - unreadable: written again
         return True
     return False
 
 
-def resolve_duplicates(results: list[dict], con, batch_id: str, wh: Warehouse) -> list[str]:
+def resolve_duplicates(results: list[IngestResult], con, batch_id: str, wh: Warehouse) -> list[str]:
     """Mark every file of this run whose content (sha256) is already stored - by a file of
     another batch, or of this batch outside this run, or by the first (by name) of this run's
     files with that content - as ``duplicate`` of that copy, with no outputs of its own (the
@@ -329,87 +336,78 @@ def resolve_duplicates(results: list[dict], con, batch_id: str, wh: Warehouse) -
     originals to ingest once more: one
     whose stored Parquet another copy wrote (its provenance would name that copy), or one that
     was itself a known duplicate and so wrote nothing."""
-    live = ("duplicate",) + manifest.STORED_STATUSES
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(results):
-        if r["status"] in live and r.get("sha256"):
-            groups.setdefault(r["sha256"], []).append(i)
+        if r.status in manifest.LIVE_STATUSES and r.sha256:
+            groups.setdefault(r.sha256, []).append(i)
     if not groups:
         return []
     others = manifest.stored_copies(con, sorted(groups), batch_id=batch_id,
-                                    exclude_names=[r["source_name"] for r in results])
+                                    exclude_names=[r.source_name for r in results])
     changed, redo = [], []
     for sha, idx in groups.items():
-        idx = sorted(idx, key=lambda i: results[i]["source_name"])
+        idx = sorted(idx, key=lambda i: results[i].source_name)
         if sha in others:
-            first, dups = others[sha]["key"], idx
+            first, dups = others[sha], idx
         else:
             orig = results[idx[0]]
-            first, dups = f"{batch_id}/{orig['source_name']}", idx[1:]
-            if orig["status"] == "duplicate":
-                redo.append(orig["source_name"])
+            first, dups = orig.key, idx[1:]
+            if orig.status == Status.DUPLICATE:
+                redo.append(orig.source_name)
             elif dups and _written_by_another(orig, wh):
-                redo.append(orig["source_name"])
+                redo.append(orig.source_name)
         for i in dups:
             r = results[i]
-            if r["status"] == "duplicate" and r.get("duplicate_of") == first:
+            if r.status == Status.DUPLICATE and r.duplicate_of == first:
                 continue
-            r.update(status="duplicate", duplicate_of=first, parquet_path=None, parquet_bytes=None, parquet_crc32=None,
-                     mcap_path=None, mcap_bytes=None, mcap_crc32=None, mcap_messages=None, quarantine_path=None,
-                     bytes_out=0, message=f"{r['source_name']}: same content (sha256 {sha[:16]}...) as {first}, "
-                                          f"stored once, under that name")
+            r.update(status=Status.DUPLICATE, duplicate_of=first, quarantine_path=None, bytes_out=0,
+                     **dict.fromkeys(manifest.OUTPUT_FIELDS),
+                     message=f"{r.source_name}: same content (sha256 {sha[:16]}...) as {first}, "
+                             f"stored once, under that name")
             changed.append(r)
-    for bad in manifest.upsert(con, changed):  # a row the manifest could not hold went in as failed
-        for r in changed:
-            if r["source_name"] == bad["source_name"]:
-                r.update(status="failed", reason=None, message=bad["message"])
+    _mark_failed(changed, manifest.upsert(con, changed))
     return redo
 
 
-#: Statuses of a file whose bytes (this version) were rejected: counted by reason, listed in the report.
-#: ``kept``: a new version of a stored game failed validation (quarantined); the stored one stays.
-REJECTED = ("quarantined", "failed", "kept")
-
-
-def build_report(results: list[dict], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
+def build_report(results: list[IngestResult], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
                  orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
                  dropped: list[str] | None = None, skipped: list[dict] | None = None,
                  warnings: list[str] | None = None) -> dict:
     """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
-    counts = Counter(r["status"] for r in results)
-    reasons = Counter(r.get("reason") for r in results if r["status"] in REJECTED)
-    worker_cpu = sum(r.get("cpu_s") or 0.0 for r in results)
-    bytes_in = sum(r.get("bytes") or 0 for r in results)
-    rows = sum(r.get("rows") or 0 for r in results if r["status"] in manifest.STORED_STATUSES)
-    processed = [r for r in results if r["status"] in manifest.WRITTEN_STATUSES]
+    counts = Counter(r.status for r in results)
+    reasons = Counter(r.reason for r in results if r.status in manifest.REJECTED_STATUSES)
+    worker_cpu = sum(r.cpu_s or 0.0 for r in results)
+    bytes_in = sum(r.bytes or 0 for r in results)
+    rows = sum(r.rows or 0 for r in results if r.status in manifest.STORED_STATUSES)
+    processed = [r for r in results if r.status in manifest.WRITTEN_STATUSES]
+    by_name = sorted(results, key=lambda r: r.source_name)
     return {
         "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
-        "files_seen": len(results), "counts": {s: counts.get(s, 0) for s in manifest.ALL_STATUSES},
+        "files_seen": len(results), "counts": {str(s): counts.get(s, 0) for s in manifest.ALL_STATUSES},
         "quarantined_by_reason": dict(sorted((str(k), v) for k, v in reasons.items())),
-        "rows": rows, "rows_written": sum(r.get("rows") or 0 for r in processed),
-        "bytes_in": bytes_in, "bytes_out": sum(r.get("bytes_out") or 0 for r in results),
-        "parquet_bytes": sum(r.get("parquet_bytes") or 0 for r in processed),
-        "mcap_bytes": sum(r.get("mcap_bytes") or 0 for r in processed),
+        "rows": rows, "rows_written": sum(r.rows or 0 for r in processed),
+        "bytes_in": bytes_in, "bytes_out": sum(r.bytes_out or 0 for r in results),
+        "parquet_bytes": sum(r.parquet_bytes or 0 for r in processed),
+        "mcap_bytes": sum(r.mcap_bytes or 0 for r in processed),
         "wall_s": wall_s, "throughput_mb_s": bytes_in / 1e6 / wall_s if wall_s else None,
         "files_per_s": len(results) / wall_s if wall_s else None,
         "worker_cpu_s": worker_cpu, "orchestration_cpu_s": orchestration_cpu_s,
         "orchestration_share": orchestration_cpu_s / (orchestration_cpu_s + worker_cpu)
         if (orchestration_cpu_s + worker_cpu) else None,
-        "worker_processes": len({r["pid"] for r in results if r.get("pid")}),
-        "peak_worker_rss_mb": max((r.get("peak_rss_mb") or 0 for r in results), default=0),
+        "worker_processes": len({r.pid for r in results if r.pid}),
+        "peak_worker_rss_mb": max((r.peak_rss_mb or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
         "moved_from": moved_from, "dropped": list(dropped or []),
         # entries of the batch directory that were not read, with why (pipeline.batchdir)
         "skipped": list(skipped or []),
         # what the user should know though nothing failed (an empty batch directory)
         "warnings": list(warnings or []),
-        "problems": [{"file": r["source_name"], "status": r["status"], "reason": r.get("reason"),
-                      "message": r.get("message")} for r in sorted(results, key=lambda r: r["source_name"])
-                     if r["status"] in REJECTED],
-        "duplicates": [{"file": r["source_name"], "duplicate_of": r.get("duplicate_of")}
-                       for r in sorted(results, key=lambda r: r["source_name"]) if r["status"] == "duplicate"],
-        "repaired": [{"file": r["source_name"], "status": r["status"], "damage": r["repaired"]}
-                     for r in sorted(results, key=lambda r: r["source_name"]) if r.get("repaired")],
+        "problems": [{"file": r.source_name, "status": str(r.status), "reason": r.reason, "message": r.message}
+                     for r in by_name if r.status in manifest.REJECTED_STATUSES],
+        "duplicates": [{"file": r.source_name, "duplicate_of": r.duplicate_of}
+                       for r in by_name if r.status == Status.DUPLICATE],
+        "repaired": [{"file": r.source_name, "status": str(r.status), "damage": r.repaired}
+                     for r in by_name if r.repaired],
     }
 
 
@@ -425,9 +423,9 @@ def format_report(report: dict) -> str:
              "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | kept "
              "| skipped |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-             f"| {report['files_seen']} | {c['ingested']} | {c['replaced']} | {c['unchanged']} | "
-             f"{c['quarantined']} | {c['failed']} | {c.get('repaired', 0)} | {c.get('duplicate', 0)} | "
-             f"{c.get('kept', 0)} | {len(report.get('skipped') or [])} |", "",
+             f"| {report['files_seen']} | {c[Status.INGESTED]} | {c[Status.REPLACED]} | {c[Status.UNCHANGED]} | "
+             f"{c[Status.QUARANTINED]} | {c[Status.FAILED]} | {c.get(Status.REPAIRED, 0)} | "
+             f"{c.get(Status.DUPLICATE, 0)} | {c.get(Status.KEPT, 0)} | {len(report.get('skipped') or [])} |", "",
              "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|",
              f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
@@ -448,8 +446,8 @@ def format_report(report: dict) -> str:
     elif derived.get("error"):
         lines.append(f"Derived views NOT refreshed: {derived['error']}")
     if report["quarantined_by_reason"]:
-        if c.get("kept"):
-            lines += ["", f"{c['kept']} stored games: kept the stored version; the new version failed validation "
+        if c.get(Status.KEPT):
+            lines += ["", f"{c[Status.KEPT]} stored games: kept the stored version; the new version failed validation "
                           f"and was quarantined (status kept, below)."]
         lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
         lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
@@ -588,8 +586,9 @@ def _run(bdir: Path, bid: str, root: str, run_id: str, opts: IngestOptions, logg
     ingest_completed(report, root)  # new or replaced games: the event that triggers ``retrain``
     c = report["counts"]
     logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d kept (new version rejected), %d quarantined, "
-                "%d failed, %d repaired, %d duplicate", bid, c["ingested"], c["replaced"], c["unchanged"], c["kept"],
-                c["quarantined"], c["failed"], c["repaired"], c["duplicate"])
+                "%d failed, %d repaired, %d duplicate", bid, c[Status.INGESTED], c[Status.REPLACED],
+                c[Status.UNCHANGED], c[Status.KEPT], c[Status.QUARANTINED], c[Status.FAILED], c[Status.REPAIRED],
+                c[Status.DUPLICATE])
     return report
 
 

@@ -19,13 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline import integrity, manifest, runlock
+from pipeline.manifest import ManifestRow, Status
 from pipeline.paths import Warehouse
 
 
 #: Kinds of finding that are news, not damage: a stored game whose new version was rejected
 #: (``kept``), a batch an ingest is writing right now (``running``). Only the others make
 #: ``ss2d doctor`` exit 1.
-NOTE_KINDS = ("kept", "running")
+NOTE_KINDS = (Status.KEPT.value, "running")
 
 
 @dataclass(frozen=True)
@@ -69,17 +70,17 @@ def _resolved(wh: Warehouse, stored: str | None) -> Path | None:
         return None
 
 
-def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[list[Finding], set[str]]:
+def check_rows(rows: list[ManifestRow], wh: Warehouse, *, full: bool = True) -> tuple[list[Finding], set[str]]:
     """Findings of the manifest rows, and every path they reference (reason files included),
     resolved against ``wh``'s root (the stored paths are relative to it)."""
     out: list[Finding] = []
     referenced: set[str] = set()
-    stored = {f"{r['batch_id']}/{r['source_name']}" for r in rows if r["status"] in manifest.STORED_STATUSES}
+    stored = {r.key for r in rows if r.status in manifest.STORED_STATUSES}
     for r in rows:
-        who = f"batch {r['batch_id']}, file {r['source_name']}"
-        if r["status"] in manifest.STORED_STATUSES:
-            for kind in ("parquet", "mcap"):
-                given = r.get(f"{kind}_path")
+        who = f"batch {r.batch_id}, file {r.source_name}"
+        if r.status in manifest.STORED_STATUSES:
+            for kind, given, size, crc32 in (("parquet", r.parquet_path, r.parquet_bytes, r.parquet_crc32),
+                                             ("mcap", r.mcap_path, r.mcap_bytes, r.mcap_crc32)):
                 if kind == "mcap" and not given:
                     continue
                 path = _resolved(wh, given)
@@ -87,32 +88,32 @@ def check_rows(rows: list[dict], wh: Warehouse, *, full: bool = True) -> tuple[l
                     out.append(Finding("missing", str(given), f"not a file of this warehouse ({who})"))
                     continue
                 referenced.add(str(path))
-                bad = integrity.check(path, kind, r.get(f"{kind}_bytes"), crc32=r.get(f"{kind}_crc32"), full=full)
+                bad = integrity.check(path, kind, size, crc32=crc32, full=full)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(path), f"{bad} ({who})"))
-            if r.get("rows") == 0:
+            if r.rows == 0:
                 # stored before a game needed a data row (a header line alone): build-training fails on it
-                out.append(Finding("invalid", who, f"a stored game of {r.get('rows')} rows ([empty_file] a game "
+                out.append(Finding("invalid", who, f"a stored game of {r.rows} rows ([empty_file] a game "
                                                    f"file holds at least one data row); a re-ingest of batch "
-                                                   f"{r['batch_id']} quarantines it"))
-            if r["status"] == "kept":
-                q = _resolved(wh, r.get("quarantine_path"))
+                                                   f"{r.batch_id} quarantines it"))
+            if r.status == Status.KEPT:
+                q = _resolved(wh, r.quarantine_path)
                 bad = _quarantine_copy(wh, q, referenced)
                 if bad:
                     out.append(Finding(_kind_of(bad), str(q), f"rejected new version's copy: {bad} ({who})"))
                 shown = wh.stored(q) if q else q
-                out.append(Finding("kept", who, f"the stored version is kept; the source's new version failed "
-                                                f"validation ([{r.get('reason')}]) and is quarantined at "
-                                                f"{shown}: fix or restore the source file"))
-        elif r["status"] == "quarantined":
-            q = _resolved(wh, r.get("quarantine_path"))
-            bad = _quarantine_copy(wh, q, referenced, r.get("bytes"), sha256=r.get("sha256"), full=full)
+                out.append(Finding(Status.KEPT.value, who, f"the stored version is kept; the source's new version "
+                                                            f"failed validation ([{r.reason}]) and is quarantined at "
+                                                            f"{shown}: fix or restore the source file"))
+        elif r.status == Status.QUARANTINED:
+            q = _resolved(wh, r.quarantine_path)
+            bad = _quarantine_copy(wh, q, referenced, r.bytes, sha256=r.sha256, full=full)
             if bad:
                 out.append(Finding(_kind_of(bad), str(q), f"quarantine copy: {bad} ({who})"))
             elif not wh.reason_of(q).is_file():
                 out.append(Finding("missing", str(wh.reason_of(q)), f"reason of a quarantine copy ({who})"))
-        elif r["status"] == "duplicate" and r.get("duplicate_of") not in stored:
-            out.append(Finding("dangling", who, f"duplicate of {r.get('duplicate_of')}, which is not stored"))
+        elif r.status == Status.DUPLICATE and r.duplicate_of not in stored:
+            out.append(Finding("dangling", who, f"duplicate of {r.duplicate_of}, which is not stored"))
     return out, referenced
 
 
@@ -133,12 +134,8 @@ def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
     running = runlock.running_batches(wh)
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)
     try:
-        cur = con.execute(f"select * from {manifest.MANIFEST_TABLE} order by batch_id, source_name")
-        names = [d[0] for d in cur.description]
-        rows = [dict(zip(names, r)) for r in cur.fetchall()]
-        runs = {b: (f, t) for b, f, t in con.execute(
-            f"select batch_id, flow_run_id, started_at from {manifest.RUNS_TABLE} where finished_at is null "
-            f"order by started_at", []).fetchall()} if running else {}
+        rows = manifest.read_rows(con)
+        runs = manifest.running_since(con) if running else {}
     finally:
         con.close()
     findings, referenced = check_rows(rows, wh, full=full)

@@ -2,7 +2,8 @@
 
 ``ingest_file`` takes a path and what the manifest knows about that (batch, file name),
 writes the outputs atomically (Parquet partition + MCAP archive, or a quarantine copy with
-a JSON reason next to it) and returns a small dict for the manifest. It never returns a
+a JSON reason next to it) and returns the file's manifest row (an ``IngestResult``: a
+``pipeline.manifest.ManifestRow`` with what the work cost). It never returns a
 table. It never raises for bad input: a schema failure is quarantined; only IO errors are
 retried (``IO_RETRIES`` times with backoff) and, if they persist, reported as ``failed``
 (the manifest then holds no sha256 for the file, so the next run tries again).
@@ -16,9 +17,9 @@ the file, rewrites identical outputs, and its sweep removes what is left of the 
 Examples
 --------
 >>> plan_status(None, "abc", ok=True)
-'ingested'
->>> plan_status({"sha256": "old", "status": "ingested"}, "new", ok=True)
-'replaced'
+<Status.INGESTED: 'ingested'>
+>>> plan_status(ManifestRow(batch_id="b", source_name="x.csv", sha256="old", status=Status.INGESTED), "new", ok=True)
+<Status.REPLACED: 'replaced'>
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import os
 import resource
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline import archive, integrity, lake, schema
@@ -40,7 +42,8 @@ from pipeline.batchdir import TooLarge, escaped, open_regular, read_regular, utf
 from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
 from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
-from pipeline.manifest import STORED_STATUSES
+from pipeline.manifest import (CONTENT_FIELDS, GAME_FIELDS, STORED_FIELDS, STORED_STATUSES, VERDICT_FIELDS,
+                               ManifestRow, Status)
 from pipeline.problems import Reason
 
 IO_RETRIES = 3
@@ -66,13 +69,31 @@ def _retry_io(fn, *args, attempts: int = IO_RETRIES):
     raise AssertionError("unreachable")
 
 
-def plan_status(known: dict | None, sha256: str, *, ok: bool) -> str:
+@dataclass(slots=True, kw_only=True)
+class IngestResult(ManifestRow):
+    """What the worker returns for one file: its manifest row, and what the work found and cost
+    (for the report; not stored)."""
+
+    #: the input file's path (escaped where not UTF-8)
+    source_path: str | None = None
+    #: bytes written (outputs or quarantine copy)
+    bytes_out: int = 0
+    io_tries: int = 1
+    #: what was wrong with the stored outputs that were rewritten (same bytes as before), or None
+    repaired: str | None = None
+    cpu_s: float | None = None
+    wall_s: float | None = None
+    peak_rss_mb: float | None = None
+    pid: int | None = None
+
+
+def plan_status(known: ManifestRow | None, sha256: str, *, ok: bool) -> Status:
     """Manifest status of a file given its previous manifest row."""
     if not ok:
-        return "quarantined"
-    if known is None or not known.get("sha256"):
-        return "ingested"
-    return "unchanged" if known["sha256"] == sha256 else "replaced"
+        return Status.QUARANTINED
+    if known is None or not known.sha256:
+        return Status.INGESTED
+    return Status.UNCHANGED if known.sha256 == sha256 else Status.REPLACED
 
 
 def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Path, Path]:
@@ -80,27 +101,27 @@ def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Pa
     return warehouse.quarantine_file(batch_id, name), warehouse.quarantine_reason(batch_id, name)
 
 
-def outputs_damage(known: dict, warehouse: Warehouse, batch_id: str) -> str | None:
+def outputs_damage(known: ManifestRow, warehouse: Warehouse, batch_id: str) -> str | None:
     """What is wrong with the outputs the manifest row ``known`` names, by the cheap checks
     (``integrity.check``: present, regular, the recorded size, magic bytes at both ends), or
     None when they are intact. A quarantine copy in the layout before issue 13 counts as
     damaged, so that a re-ingest moves it."""
-    if known.get("status") not in STORED_STATUSES and (known.get("status") == "quarantined" or known.get("reason")):
-        q = known.get("quarantine_path")
+    if known.status not in STORED_STATUSES and (known.status == Status.QUARANTINED or known.reason):
+        q = known.quarantine_path
         if not q or stored_or_none(warehouse, q) != warehouse.stored(
-                quarantine_paths(warehouse, batch_id, known["source_name"])[0]):
+                quarantine_paths(warehouse, batch_id, known.source_name)[0]):
             return "quarantine copy in an old layout"
         qp = warehouse.path(q)
-        bad = integrity.check(qp, "quarantine", known.get("bytes"))
+        bad = integrity.check(qp, "quarantine", known.bytes)
         if bad is None and not warehouse.reason_of(qp).is_file():
             bad = "reason file missing"
         return None if bad is None else f"{warehouse.stored(qp)}: {bad}"
-    for kind in ("parquet", "mcap"):
-        path = known.get(f"{kind}_path")
+    for kind, path, size in (("parquet", known.parquet_path, known.parquet_bytes),
+                             ("mcap", known.mcap_path, known.mcap_bytes)):
         if kind == "mcap" and not path:
             continue
         rel = stored_or_none(warehouse, path)
-        bad = integrity.check(warehouse.path(rel), kind, known.get(f"{kind}_bytes")) if rel else "no path recorded"
+        bad = integrity.check(warehouse.path(rel), kind, size) if rel else "no path recorded"
         if bad is not None:
             return f"{rel or path}: {bad}"
     return None
@@ -178,31 +199,30 @@ def cpu_seconds() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | None = None, *,
-                flow_run_id: str | None = None, options: IngestOptions = DEFAULTS, **changes) -> dict:
+def ingest_file(path: str, batch_id: str, warehouse_root: str, known: ManifestRow | None = None, *,
+                flow_run_id: str | None = None, options: IngestOptions = DEFAULTS, **changes) -> IngestResult:
     """Ingest one file with ``options`` (``pipeline.ingest_options``; ``changes``: some of its
-    fields given by name instead, e.g. ``mcap=False``). Returns a manifest-shaped dict (see
-    ``pipeline.manifest``) plus ``cpu_s``, ``wall_s``, ``peak_rss_mb``, ``io_tries`` and
-    ``bytes_out``. A file over ``options.max_file_bytes`` is quarantined (``too_large``) without
-    being read into memory; a symbolic link or anything but a regular file is not read
-    (``failed``, io_error)."""
+    fields given by name instead, e.g. ``mcap=False``); ``known``: the file's manifest row, if
+    any (a mapping of its columns is taken too). Returns the file's ``IngestResult``. A file
+    over ``options.max_file_bytes`` is quarantined (``too_large``) without being read into
+    memory; a symbolic link or anything but a regular file is not read (``failed``, io_error)."""
     tune_malloc()
     if changes:
         options = dataclasses.replace(options, **changes)
+    if isinstance(known, dict):
+        known = ManifestRow.of(known)
     t0, c0 = time.perf_counter(), cpu_seconds()
     wh = Warehouse.at(warehouse_root)
     p = Path(path)
     # what the manifest, the report and every message call the file: escaped when not UTF-8
     name, source = escaped(p.name), escaped(str(p))
-    out: dict = {"batch_id": batch_id, "source_name": name, "source_path": source, "flow_run_id": flow_run_id,
-                 "parquet_path": None, "parquet_bytes": None, "parquet_crc32": None, "mcap_path": None,
-                 "mcap_bytes": None, "mcap_crc32": None, "mcap_messages": None, "quarantine_path": None,
-                 "duplicate_of": None, "bytes_out": 0, "io_tries": 1}
+    # the fields of the result, gathered as the work goes (then one IngestResult)
+    out: dict = {"batch_id": batch_id, "source_name": name, "source_path": source, "flow_run_id": flow_run_id}
 
-    def done(**kw) -> dict:
+    def done(**kw) -> IngestResult:
         out.update(kw)
-        out.update(cpu_s=cpu_seconds() - c0, wall_s=time.perf_counter() - t0, peak_rss_mb=_peak_rss_mb(), pid=os.getpid())
-        return out
+        return IngestResult(**out, cpu_s=cpu_seconds() - c0, wall_s=time.perf_counter() - t0,
+                            peak_rss_mb=_peak_rss_mb(), pid=os.getpid())
 
     try:
         data, tries = _retry_io(read_regular, p, options.max_file_bytes)
@@ -210,52 +230,47 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
         try:
             return done(**_quarantine_too_large(p, exc, known, wh, batch_id, flow_run_id))
         except OSError as err:
-            return done(status="failed", reason=Reason.IO_ERROR.value, sha256=None, bytes=exc.size,
+            return done(status=Status.FAILED, reason=Reason.IO_ERROR.value, sha256=None, bytes=exc.size,
                         message=f"{source}: [io_error] cannot quarantine a too large file: {escaped(str(err))}")
     except OSError as exc:
-        return done(status="failed", reason=Reason.IO_ERROR.value, io_tries=IO_RETRIES,
+        return done(status=Status.FAILED, reason=Reason.IO_ERROR.value, io_tries=IO_RETRIES,
                     message=f"{source}: [io_error] cannot read after {IO_RETRIES} tries: {escaped(str(exc))}", sha256=None,
                     bytes=None, rows=None)
     out["io_tries"] = tries
-    # the hash decides "unchanged" only when the manifest knows the file; otherwise the
+    # the hash decides ``unchanged`` only when the manifest knows the file; otherwise the
     # parse computes it anyway (hashing 10 MB costs ~10 ms)
-    sha = hashlib.sha256(data).hexdigest() if known and known.get("sha256") else None
+    sha = hashlib.sha256(data).hexdigest() if known and known.sha256 else None
     damage = None
-    if sha is not None and known.get("sha256") == sha and known.get("status") == "duplicate":
+    if sha is not None and known.sha256 == sha and known.status == Status.DUPLICATE:
         # still the same content as the stored copy it duplicates (the flow checks that copy)
-        keep = {k: known.get(k) for k in ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
-                                          "kickoff_time", "server_port", "duplicate_of", "message")}
-        return done(status="duplicate", sha256=sha, bytes=len(data), **keep)
-    if sha is not None and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, name) == sha:
+        keep = known.fields(GAME_FIELDS + ("duplicate_of", "message"))
+        return done(status=Status.DUPLICATE, sha256=sha, bytes=len(data), **keep)
+    if sha is not None and known.status == Status.KEPT and _rejected_sha(known, wh, batch_id, name) == sha:
         # still the version rejected before, its copy in place: the stored version stays kept
         return done(**_keep_stored(known))
     # a stored game of 0 rows (an old warehouse stored a header line alone) is judged again
-    rejudge = known is not None and known.get("status") in STORED_STATUSES and known.get("rows") == 0
-    if sha is not None and known.get("sha256") == sha and not rejudge and \
-            (damage := outputs_damage(known | {"source_name": name}, wh, batch_id)) is None:
+    rejudge = known is not None and known.status in STORED_STATUSES and known.rows == 0
+    if sha is not None and known.sha256 == sha and not rejudge and \
+            (damage := outputs_damage(dataclasses.replace(known, source_name=name), wh, batch_id)) is None:
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
-        keep = {k: known.get(k) for k in KEEP_FIELDS + ("reason", "message", "quarantine_path")}
+        keep = known.fields(STORED_FIELDS + VERDICT_FIELDS + ("quarantine_path",))
         keep.update({k: stored_or_none(wh, keep[k]) for k in ("parquet_path", "mcap_path", "quarantine_path")})
-        status = "quarantined" if known.get("status") == "quarantined" else "unchanged"
-        if known.get("status") == "kept":
+        status = Status.QUARANTINED if known.status == Status.QUARANTINED else Status.UNCHANGED
+        if known.status == Status.KEPT:
             # back to the stored version: the rejected copy is no longer referenced (the sweep removes it)
             keep.update(reason=None, message=None, quarantine_path=None)
         return done(status=status, sha256=sha, bytes=len(data), **keep)
 
     gf = read_game_bytes(data, source, bad_name=utf8_problem(p.name))
     md = gf.metadata()
-    for k in ("game_id", "sha256", "bytes", "layout", "rows", "cycle_min", "cycle_max", "observer_unum",
-              "kickoff_time", "server_port", "reason", "message"):
-        out[k] = md[k]
-    if md["message"] is None:
-        out["message"] = None
+    out.update({k: md[k] for k in GAME_FIELDS + CONTENT_FIELDS + VERDICT_FIELDS})
     sha = gf.sha256
     status = plan_status(known, sha, ok=gf.ok)
     if damage is not None:
         # same bytes as before, but an output is missing or damaged: rewritten below
         out["repaired"] = damage
-        if status == "unchanged":
-            status = "repaired"
+        if status == Status.UNCHANGED:
+            status = Status.REPAIRED
     try:
         if gf.ok:
             out.update(_write_outputs(gf, md, wh, batch_id, flow_run_id, options))
@@ -268,42 +283,39 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: dict | Non
             out.update(_quarantine(data, gf, md, wh, batch_id, name, flow_run_id))
             out["game_id"] = md["game_id"] if md["sha256"] else None
     except OSError as exc:
-        return done(status="failed", reason=Reason.IO_ERROR.value,
+        return done(status=Status.FAILED, reason=Reason.IO_ERROR.value,
                     message=f"{source}: [io_error] cannot write outputs: {escaped(str(exc))}", sha256=None)
     return done(status=status)
 
 
-#: What a row keeps of a stored version it does not change (with sha256 and bytes).
-KEEP_FIELDS = ("game_id", "layout", "rows", "cycle_min", "cycle_max", "observer_unum", "kickoff_time", "server_port",
-               "parquet_path", "parquet_bytes", "parquet_crc32", "mcap_path", "mcap_bytes", "mcap_crc32",
-               "mcap_messages")
 KEPT_PREFIX = "kept the stored version"
 
 
-def _new_version_of_stored(known: dict | None, sha: str) -> bool:
+def _new_version_of_stored(known: ManifestRow | None, sha: str) -> bool:
     """Whether bytes of sha256 ``sha`` are another version of the game ``known`` stores (with
     rows: a stored game of 0 rows is no version worth keeping)."""
-    return bool(known and known.get("status") in STORED_STATUSES and known.get("sha256")
-                and known["sha256"] != sha and known.get("rows") != 0)
+    return bool(known and known.status in STORED_STATUSES and known.sha256
+                and known.sha256 != sha and known.rows != 0)
 
 
-def _keep_stored(known: dict, quarantine_path: str | None = None, reason: str | None = None,
+def _keep_stored(known: ManifestRow, quarantine_path: str | None = None, reason: str | None = None,
                  message: str | None = None) -> dict:
-    """The row of a stored file whose new version was rejected: the stored version's fields, status
-    ``kept``, the rejected copy's path, its reason, and a message that says what was kept."""
+    """The fields of a stored file's row whose new version was rejected: the stored version's
+    fields, status ``kept``, the rejected copy's path, its reason, and a message that says what
+    was kept."""
     if quarantine_path is None:  # the same rejected version as before
-        quarantine_path, reason, message = known["quarantine_path"], known["reason"], known["message"]
+        quarantine_path, reason, message = known.quarantine_path, known.reason, known.message
     else:
-        message = (f"{KEPT_PREFIX} (sha256 {known['sha256'][:16]}..., {known['rows']} rows); the new version was "
+        message = (f"{KEPT_PREFIX} (sha256 {known.sha256[:16]}..., {known.rows} rows); the new version was "
                    f"quarantined: {message}")
-    return {**{k: known.get(k) for k in KEEP_FIELDS}, "status": "kept", "sha256": known["sha256"],
-            "bytes": known.get("bytes"), "quarantine_path": quarantine_path, "reason": reason, "message": message}
+    return {**known.fields(STORED_FIELDS + CONTENT_FIELDS), "status": Status.KEPT, "quarantine_path": quarantine_path,
+            "reason": reason, "message": message}
 
 
-def _rejected_sha(known: dict, wh: Warehouse, batch_id: str, name: str) -> str | None:
+def _rejected_sha(known: ManifestRow, wh: Warehouse, batch_id: str, name: str) -> str | None:
     """The sha256 of the rejected version a ``kept`` row's quarantine copy holds (from its reason
     file), when the copy is in place; else None (the file is judged again)."""
-    q = known.get("quarantine_path")
+    q = known.quarantine_path
     if not q or stored_or_none(wh, q) != wh.stored(quarantine_paths(wh, batch_id, name)[0]):
         return None
     q = wh.path(q)
@@ -316,7 +328,8 @@ def _rejected_sha(known: dict, wh: Warehouse, batch_id: str, name: str) -> str |
     return reason.get("sha256")
 
 
-def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: list[dict | None], **kw) -> list[dict]:
+def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: list[ManifestRow | None],
+                 **kw) -> list[IngestResult]:
     """``ingest_file`` of several files in a row: one Dask task for a group of files, so that
     the scheduler's ~5 ms per task is paid once per group. A file whose ingest raises (a bug:
     bad input never raises) gets a ``failed`` row naming the error; the others go on."""
@@ -329,12 +342,11 @@ def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: l
     return out
 
 
-def worker_error_row(batch_id: str, name: str, exc: BaseException, flow_run_id: str | None) -> dict:
+def worker_error_row(batch_id: str, name: str, exc: BaseException, flow_run_id: str | None) -> IngestResult:
     """The result of a file whose ingest raised or whose worker was lost: ``failed``, with the
     error in the message (no reason code: not the file's fault)."""
-    return {"batch_id": batch_id, "source_name": name, "status": "failed", "reason": None,
-            "message": f"{name}: worker error {type(exc).__name__}: {exc}", "flow_run_id": flow_run_id,
-            "bytes": None, "bytes_out": 0}
+    return IngestResult(batch_id=batch_id, source_name=name, status=Status.FAILED, reason=None,
+                        message=f"{name}: worker error {type(exc).__name__}: {exc}", flow_run_id=flow_run_id)
 
 
 def _write_outputs(gf: GameFile, md: dict, wh: Warehouse, batch_id: str, flow_run_id: str | None,
@@ -374,10 +386,10 @@ def _write_quarantine(write_copy, size: int, md: dict, wh: Warehouse, batch_id: 
     return {"quarantine_path": wh.stored(dest), "bytes_out": size}
 
 
-def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Warehouse, batch_id: str,
+def _quarantine_too_large(p: Path, exc: TooLarge, known: ManifestRow | None, wh: Warehouse, batch_id: str,
                           flow_run_id: str | None) -> dict:
     """Quarantine a file over the size cap, reading it in 1 MB chunks (hash, then copy) so that
-    a worker's memory does not grow with the file."""
+    a worker's memory does not grow with the file. Returns the fields of its result."""
     from pipeline.problems import make_problem
 
     def chunks():
@@ -395,7 +407,7 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
                            value=exc.size)
     md = {"sha256": sha, "bytes": exc.size, "layout": None, "reason": Reason.TOO_LARGE.value,
           "message": problem.message, "problems": [problem.to_dict()]}
-    out = {"status": "quarantined", "sha256": sha, "bytes": exc.size, "game_id": game_id_for(sha), "layout": None,
+    out = {"status": Status.QUARANTINED, "sha256": sha, "bytes": exc.size, "game_id": game_id_for(sha), "layout": None,
            "rows": 0, "reason": Reason.TOO_LARGE.value, "message": problem.message}
 
     def copy(tmp: Path) -> None:
@@ -404,15 +416,15 @@ def _quarantine_too_large(p: Path, exc: TooLarge, known: dict | None, wh: Wareho
                 dst.write(chunk)
 
     # a new version of a stored game: quarantined beside it, the stored one stays (as in ingest_file)
-    if known and known.get("status") == "kept" and _rejected_sha(known, wh, batch_id, escaped(p.name)) == sha:
+    if known and known.status == Status.KEPT and _rejected_sha(known, wh, batch_id, escaped(p.name)) == sha:
         return _keep_stored(known)
     if _new_version_of_stored(known, sha):
         q = _write_quarantine(copy, exc.size, md, wh, batch_id, escaped(p.name), flow_run_id)
         return _keep_stored(known, q["quarantine_path"], out["reason"], out["message"]) | {"bytes_out": q["bytes_out"]}
     damage = None
-    if known and known.get("sha256") == sha and known.get("status") == "quarantined":
-        damage = outputs_damage(known | {"source_name": escaped(p.name)}, wh, batch_id)
+    if known and known.sha256 == sha and known.status == Status.QUARANTINED:
+        damage = outputs_damage(dataclasses.replace(known, source_name=escaped(p.name)), wh, batch_id)
         if damage is None:
-            return out | {"quarantine_path": stored_or_none(wh, known["quarantine_path"])}
+            return out | {"quarantine_path": stored_or_none(wh, known.quarantine_path)}
         out["repaired"] = damage
     return out | _write_quarantine(copy, exc.size, md, wh, batch_id, escaped(p.name), flow_run_id)

@@ -76,7 +76,7 @@ MANIFEST = Table("manifest", (
     ("observer_unum", "tinyint"),
     ("kickoff_time", "timestamp"),
     ("server_port", "integer"),
-    ("status", "varchar not null"),  # see pipeline.manifest.ALL_STATUSES
+    ("status", "varchar not null"),  # a pipeline.manifest.Status
     ("reason", "varchar"),
     ("message", "varchar"),
     ("parquet_path", "varchar"),

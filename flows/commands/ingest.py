@@ -65,7 +65,7 @@ def run(args) -> int:
     from flows.commands.server import flow_api
     from flows.ingest import check_binding, check_parameters, ingest
     from pipeline.ingest_options import IngestOptions
-    from pipeline.manifest import BatchDirConflict
+    from pipeline.manifest import BatchDirConflict, Status
 
     given = dict(scene_every=args.scene_every, compression=args.compression,
                  max_file_bytes=None if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
@@ -84,7 +84,7 @@ def run(args) -> int:
     _print(report, as_json=args.json)
     for w in report.get("warnings") or []:
         print(f"ss2d ingest: warning: {w}", file=sys.stderr)
-    return 1 if report["counts"]["failed"] else 0
+    return 1 if report["counts"][Status.FAILED] else 0
 
 
 def register(sub) -> None:
