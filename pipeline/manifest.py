@@ -4,7 +4,9 @@ Only the flow process writes here (workers return their rows). The tables (``man
 ``ingest_runs``, ``batches``) are declared in ``pipeline.tables`` and created by
 ``pipeline.db.connect``; this module holds the record of one row (``ManifestRow``, its
 ``Status``, the named groups of its fields) and what is written to the tables and read back,
-each statement a file under ``sql/manifest/``.
+each statement a file under ``sql/manifest/``. (Over 400 lines because the record, the checks
+of its values and the statements over its tables are one contract: ``pipeline.tables``'
+declaration of the three tables is its only other half.)
 
 Examples
 --------
@@ -404,6 +406,12 @@ def finish_run(con, flow_run_id: str, report: dict) -> None:
         "skipped": len(report.get("skipped") or []), "rows": report["rows"], "bytes_in": report["bytes_in"],
         "bytes_out": report["bytes_out"], "wall_s": report["wall_s"],
         "report_json": json.dumps(report, default=str), "flow_run_id": flow_run_id})
+
+
+def last_report(con, batch_id: str | None = None) -> dict | None:
+    """The report of the last finished ingest run (of ``batch_id``, or of any batch), or None."""
+    row = con.execute(statement("manifest/last_report"), [batch_id]).fetchone()
+    return None if row is None else json.loads(row[0])
 
 
 def stored_game(con, game_id: str) -> list[dict]:

@@ -30,8 +30,7 @@ def _print(report: dict, *, as_json: bool) -> None:
 def show_last(args) -> int:
     """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
     that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
-    from pipeline import db
-    from pipeline.manifest import RUNS_TABLE
+    from pipeline import db, manifest
     from pipeline.paths import Warehouse, check_id
 
     wh = Warehouse.at(args.warehouse)
@@ -40,19 +39,16 @@ def show_last(args) -> int:
     import duckdb
 
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)
-    where = "finished_at is not null" + (" and batch_id = ?" if args.batch_id else "")
     try:
-        row = con.execute(f"select report_json from {RUNS_TABLE} where {where} order by finished_at desc limit 1",
-                          [args.batch_id] if args.batch_id else []).fetchone()
+        report = manifest.last_report(con, args.batch_id or None)
     except duckdb.CatalogException:  # a warehouse no ingest has written to yet
-        row = None
+        report = None
     finally:
         con.close()
-    if row is None:
+    if report is None:
         print("no finished ingest run recorded" + (f" for batch {args.batch_id}" if args.batch_id else ""),
               file=sys.stderr)
         return 1
-    report = json.loads(row[0])
     _print(report, as_json=args.json)
     return 0
 
