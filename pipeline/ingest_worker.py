@@ -42,8 +42,8 @@ from pipeline.batchdir import TooLarge, escaped, open_regular, read_regular, utf
 from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
 from pipeline.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
-from pipeline.manifest import (CONTENT_FIELDS, GAME_FIELDS, STORED_FIELDS, STORED_STATUSES, VERDICT_FIELDS,
-                               ManifestRow, Status)
+from pipeline.manifest import (CONTENT_FIELDS, GAME_FIELDS, PATH_FIELDS, STORED_FIELDS, STORED_STATUSES,
+                               VERDICT_FIELDS, ManifestRow, Status)
 from pipeline.problems import Reason
 
 IO_RETRIES = 3
@@ -254,7 +254,7 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: ManifestRo
             (damage := outputs_damage(dataclasses.replace(known, source_name=name), wh, batch_id)) is None:
         # same bytes, outputs in place: nothing to do (a quarantined file stays quarantined)
         keep = known.fields(STORED_FIELDS + VERDICT_FIELDS + ("quarantine_path",))
-        keep.update({k: stored_or_none(wh, keep[k]) for k in ("parquet_path", "mcap_path", "quarantine_path")})
+        keep.update({k: stored_or_none(wh, keep[k]) for k in PATH_FIELDS})
         status = Status.QUARANTINED if known.status == Status.QUARANTINED else Status.UNCHANGED
         if known.status == Status.KEPT:
             # back to the stored version: the rejected copy is no longer referenced (the sweep removes it)
