@@ -136,6 +136,13 @@ class ManifestRow(Mapping):
     def __len__(self) -> int:
         return len(self.__dataclass_fields__)
 
+    def __or__(self, other: Mapping) -> dict:
+        """A dict of the fields, ``other``'s values over them (as ``dict | dict``)."""
+        return {**self, **other}
+
+    def __ror__(self, other: Mapping) -> dict:
+        return {**other, **self}
+
     def update(self, **changes) -> None:
         """Set fields by name (a name that is not a field raises ``AttributeError``)."""
         for name, value in changes.items():

@@ -118,6 +118,10 @@ def test_a_row_takes_only_its_fields():
         row["statsu"]
     with pytest.raises(TypeError):
         ManifestRow(batch_id="b", source_name="x.csv", status=Status.INGESTED, cpu_s=1.0)
+    # as a mapping of its fields (the columns as data): ``|`` makes a dict, the row stays as it is
+    merged = row | {"status": None}
+    assert isinstance(merged, dict) and merged["status"] is None and row.status is Status.INGESTED
+    assert dict(row)["source_name"] == "x.csv" and row.get("statsu") is None
 
 
 def _manifest_statements() -> set[str]:
