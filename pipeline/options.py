@@ -120,6 +120,8 @@ NON_NEGATIVE = Range("value", 0, None, integer=False)
 POSITIVE = Range("value", 0, None, integer=False, lo_open=True)
 NON_NEGATIVE_INT = Range("value", 0, 10**9)
 THREADS = Range("threads", 1, 1024)
+#: the decay per step of the trainer's average of the weights (0: none; 1 would never move)
+EMA_DECAY = Range("ema", 0, 0.99999, integer=False)
 MEGABYTES = Range("MB", 0, 10**6, integer=False, lo_open=True)
 FILE_BYTES = Range("bytes", 1, 10**12)
 #: A replay's speed: a factor of the game's pace (``ss2d replay --speed``).

@@ -30,6 +30,7 @@ ARCHITECTURES: dict[str, tuple[str, tuple[int, ...]]] = {
     "lstm8": ("lstm", (128, 64, 32)),
     "lstm9": ("lstm", (512, 256, 128, 32)),
     "transformer": ("transformer", (64,)),
+    "perop": ("perop", (128, 128)),  # one network shared by the 11 opponents (training.models.PerOpponent)
 }
 
 
@@ -37,6 +38,8 @@ SCHEDULES = ("cosine", "constant")
 BUDGET_CLOCKS = ("wall", "cpu")
 MIRROR_SWAPS = ("data", "none")  # how the mirror pairs unums: derived from the training windows, or no swap
 SERVE_MODES = ("blend", "model")
+#: the training loss: squared error per coordinate, the Euclidean distance in metres, or Huber on it
+LOSSES = ("mse", "distance", "huber")
 
 
 @dataclass
@@ -50,6 +53,10 @@ class TrainConfig:
     target: str = "split"  # "split": correction where held, absolute where forgotten (two heads)
     residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
     unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
+    loss: str = "mse"  # "mse" per coordinate, "distance" (Euclidean, metres) or "huber" (Huber on the distance)
+    huber_delta: float = 1.0  # metres where the Huber loss turns from quadratic to linear
+    pc3_weight: float = 1.0  # loss weight of held opponents at pos_count >= 3 (the headline's slots)
+    ema: float = 0.0  # decay of an exponential moving average of the weights per step (0: none); validated and saved
     mirror: bool = True  # mirror the pitch (y -> -y) for a random half of every training batch
     mirror_swap: str = "none"  # the mirror's unum pairs: "data" (paired by mean y of the training windows) or "none" (see docs/results.md)
     prefetch: str = "auto"  # read-ahead hints: "auto" (first epoch, or always if the features exceed half the RAM), "always", "never"
@@ -80,13 +87,17 @@ class TrainConfig:
             raise ValueError(f"unknown model {self.model!r}; choose one of {', '.join(ARCHITECTURES)}")
         if self.target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {self.target!r}")
-        for name, allowed in (("mirror_swap", MIRROR_SWAPS), ("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
+        for name, allowed in (("loss", LOSSES), ("mirror_swap", MIRROR_SWAPS), ("schedule", SCHEDULES), ("budget_clock", BUDGET_CLOCKS), ("serve", SERVE_MODES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.lookback < 1 or self.batch_size < 1 or self.epochs < 0 or self.eval_batches < 1 or self.val_windows < 1:
             raise ValueError("lookback, batch_size, eval_batches, val_windows must be >= 1 and epochs >= 0")
         if self.num_threads is not None and self.num_threads < 1:
             raise ValueError(f"num_threads must be >= 1, got {self.num_threads}")
+        if not 0.0 <= self.ema < 1.0:
+            raise ValueError(f"ema must lie in [0, 1), got {self.ema}")
+        if self.huber_delta <= 0 or self.pc3_weight < 0 or self.unknown_weight < 0:
+            raise ValueError("huber_delta must be > 0, pc3_weight and unknown_weight >= 0")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ValueError(f"max_minutes must be > 0, got {self.max_minutes}")
 

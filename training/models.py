@@ -1,4 +1,5 @@
-"""The paper's nine architectures, a small Transformer encoder, and the ``Denoiser`` wrapper.
+"""The paper's nine architectures, a small Transformer encoder, the per-opponent weight-shared
+network (``PerOpponent``), and the ``Denoiser`` wrapper.
 
 Every network maps a window (B, L, 184) of scaled noisy features to numbers in the scaled
 target space (22, or 44 for ``target="split"``); ``Denoiser`` turns those into metres (x, y of
@@ -101,6 +102,79 @@ class Transformer(nn.Module):
         return self.head(self.encoder(h)[:, -1, :])
 
 
+#: the observer's teammate block (the extractor is player 9 of the left team, FORMATS.md section 1)
+OBSERVER = "tm9"
+_F = len(schema.FIELDS)  # 8 fields per object
+_OBS = schema.OBJECTS.index(OBSERVER)
+_TM = [schema.OBJECTS.index(f"tm{u}") for u in range(1, schema.N_PLAYERS + 1)]
+_OPP0 = schema.OBJECTS.index("opp1")
+
+
+class PerOpponent(nn.Module):
+    """One weight-shared network applied to each of the 11 opponents (``kind="perop"``).
+
+    For opponent ``i`` it sees: its own 8 fields over the window and its position relative to the
+    observer (opponent minus observer, 0 where not held); a context shared by all opponents (the
+    ball and the observer over the window, the ball relative to the observer, and a DeepSets
+    summary - mean and max of a small per-player encoder - of the opponents and of the teammates
+    at the last row); and a learned embedding of its unum. A shared MLP maps that to ``k`` numbers
+    per opponent (``n_out / 11``: 4 for the split target, correction x, y then absolute x, y), laid
+    out as ``Denoiser`` expects: for split the 11 corrections (opp1 x, opp1 y, ...) then the 11
+    absolute positions. Without the unum embedding the outputs are equivariant under a permutation
+    of the opponents. The context and the embedding enter the first layer as a bias computed once
+    per window (or per unum), so a window costs about 11 small MLP rows."""
+
+    def __init__(self, lookback: int, hidden: tuple[int, ...] = (128, 128), *, n_out: int = N_OUT,
+                 context: int = 64, player: int = 32, embed: int = 8):
+        super().__init__()
+        if n_out % schema.N_PLAYERS:
+            raise ValueError(f"n_out must be a multiple of {schema.N_PLAYERS}, got {n_out}")
+        self.lookback, self.k = lookback, n_out // schema.N_PLAYERS
+        own = lookback * (_F + 2)  # own fields + relative position, every row
+        self.player = nn.Sequential(nn.Linear(_F + 2, player), nn.ReLU())  # the DeepSets encoder (last row)
+        self.context = nn.Sequential(nn.Linear(lookback * 2 * _F + 2 + 4 * player, context), nn.ReLU())
+        self.unum = nn.Embedding(schema.N_PLAYERS, embed)
+        self.own = nn.Linear(own, hidden[0])
+        self.ctx_in = nn.Linear(context + embed, hidden[0], bias=False)
+        layers, n = [], hidden[0]
+        for h in hidden[1:]:
+            layers += [nn.Linear(n, h), nn.ReLU()]
+            n = h
+        layers.append(nn.Linear(n, self.k))
+        self.head = nn.Sequential(*layers)
+        self.register_buffer("unums", torch.arange(schema.N_PLAYERS), persistent=False)
+
+    @staticmethod
+    def _relative(xy: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        """``xy`` minus the observer's position (scaled units), 0 where ``xy`` is not held."""
+        return (xy - obs) * held(xy[..., :1]).to(xy.dtype)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 2:  # a flat window
+            x = x.reshape(x.shape[0], -1, N_IN)
+        b, L = x.shape[0], x.shape[1]
+        o = x.reshape(b, L, schema.N_OBJECTS, _F)
+        obs_xy = o[:, :, _OBS:_OBS + 1, 0:2]  # (B, L, 1, 2)
+        opp = o[:, :, _OPP0:, :]  # (B, L, 11, 8)
+        opp_in = torch.cat([opp, self._relative(opp[..., 0:2], obs_xy)], dim=3)  # (B, L, 11, 10)
+        own = opp_in.permute(0, 2, 1, 3).reshape(b, schema.N_PLAYERS, L * (_F + 2))
+        tm = o[:, -1, _TM[0]:_TM[-1] + 1, :]  # (B, 11, 8)
+        tm_in = torch.cat([tm, self._relative(tm[..., 0:2], obs_xy[:, -1])], dim=2)
+        e_opp, e_tm = self.player(opp_in[:, -1]), self.player(tm_in)  # (B, 11, P)
+        ball, me = o[:, :, 0, :], o[:, :, _OBS, :]
+        ctx = self.context(torch.cat([ball.reshape(b, -1), me.reshape(b, -1),
+                                      self._relative(ball[:, -1, 0:2], obs_xy[:, -1, 0]),
+                                      e_opp.mean(1), e_opp.amax(1), e_tm.mean(1), e_tm.amax(1)], dim=1))  # (B, C)
+        c = self.ctx_in.weight  # (H, C + E): the context part once per window, the unum part once per unum
+        n_ctx = ctx.shape[1]
+        bias = (ctx @ c[:, :n_ctx].T).unsqueeze(1) + (self.unum(self.unums) @ c[:, n_ctx:].T).unsqueeze(0)
+        h = torch.relu(self.own(own) + bias)  # (B, 11, H)
+        out = self.head(h)  # (B, 11, k)
+        if self.k == 2:
+            return out.reshape(b, N_OUT)
+        return torch.cat([out[..., 2 * j:2 * j + 2].reshape(b, N_OUT) for j in range(self.k // 2)], dim=1)
+
+
 def build_network(name: str, lookback: int, *, dnn_window: str = "flat", n_out: int = N_OUT) -> nn.Module:
     """The bare network by name (output in the scaled target space)."""
     if name not in ARCHITECTURES:
@@ -110,6 +184,8 @@ def build_network(name: str, lookback: int, *, dnn_window: str = "flat", n_out: 
         return DNN(hidden, lookback, window=dnn_window, n_out=n_out)
     if kind == "lstm":
         return LSTM(hidden, n_out=n_out)
+    if kind == "perop":
+        return PerOpponent(lookback, hidden, n_out=n_out)
     return Transformer(lookback, d_model=hidden[0], n_out=n_out)
 
 

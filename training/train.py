@@ -46,12 +46,13 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
+from pipeline import schema
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from pipeline.snapshot import resolve_snapshot
 from training.data import NO_SWAP, MirrorPlan, WindowDataset, epoch_order, mirror_pitch
 from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
-from training.models import Denoiser, make_denoiser, n_parameters
+from training.models import N_IN, Denoiser, make_denoiser, n_parameters
 from training.registry import Registry, load_checkpoint, new_run_id, this_process
 from training.registry import now as registry_now_
 
@@ -110,31 +111,90 @@ def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.
     return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
 
 
+def loss_options(cfg: TrainConfig) -> dict:
+    """The keyword arguments of ``compute_loss`` that ``cfg`` sets."""
+    return {"unknown_weight": cfg.unknown_weight, "loss": cfg.loss, "huber_delta": cfg.huber_delta,
+            "pc3_weight": cfg.pc3_weight}
+
+
 def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weight: float = 1.0,
-                 reduction: str = "mean", out: torch.Tensor | None = None) -> torch.Tensor:
-    """Squared error, the forgotten opponents' slots weighted by ``unknown_weight``: in metres on
-    the decoded positions for the ``split`` target, else in the scaled target space (``out``: the
-    network's outputs for ``x`` when already computed)."""
+                 reduction: str = "mean", out: torch.Tensor | None = None, *, loss: str = "mse",
+                 huber_delta: float = 1.0, pc3_weight: float = 1.0) -> torch.Tensor:
+    """The training loss of ``model`` on ``x`` against positions ``y`` (metres), one term per
+    target slot (B, 22) so that ``"sum"`` over ``y.numel()`` is the mean.
+
+    ``loss="mse"``: squared error, in metres on the decoded positions for the ``split`` target,
+    else in the scaled target space. ``"distance"``: the Euclidean distance in metres between the
+    decoded and the true position of each opponent (the quantity evaluated); ``"huber"``: Huber
+    on that distance (quadratic below ``huber_delta`` metres, linear above). The forgotten
+    opponents' terms are weighted by ``unknown_weight``, the held ones at pos_count >= 3 by
+    ``pc3_weight`` (``out``: the network's outputs for ``x`` when already computed)."""
     out = model.raw(x) if out is None else out
-    if model.target == "split":
-        err = (model.decode(x, out) - y) ** 2
+    if loss == "mse":
+        err = (model.decode(x, out) - y) ** 2 if model.target == "split" else (out - model.encode(x, y)) ** 2
+    elif loss in ("distance", "huber"):
+        d2 = ((model.decode(x, out) - y) ** 2).reshape(len(y), -1, 2).sum(2)
+        dist = torch.sqrt(d2 + 1e-6)
+        if loss == "huber":
+            dist = torch.where(dist < huber_delta, 0.5 * dist ** 2 / huber_delta, dist - 0.5 * huber_delta)
+        err = dist.repeat_interleave(2, dim=1)
     else:
-        err = (out - model.encode(x, y)) ** 2
-    if unknown_weight != 1.0:
-        known = model._known(x)[1]
-        err = err * (known + (1.0 - known) * unknown_weight)
+        raise ValueError(f"unknown loss {loss!r}")
+    if unknown_weight != 1.0 or pc3_weight != 1.0:
+        err = err * slot_weights(model, x, unknown_weight, pc3_weight)
     return err.sum() if reduction == "sum" else err.mean()
+
+
+def slot_weights(model: Denoiser, x: torch.Tensor, unknown_weight: float, pc3_weight: float) -> torch.Tensor:
+    """(B, 22) loss weights: ``unknown_weight`` where forgotten, ``pc3_weight`` where held at
+    pos_count >= 3 (the headline's slots), 1 elsewhere."""
+    from training.evaluate import HEADLINE_POS_COUNT
+
+    known = model._known(x)[1]
+    w = known + (1.0 - known) * unknown_weight
+    if pc3_weight != 1.0:
+        last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
+        pc = torch.round(last.index_select(1, model.pc_index) * schema.SCALE["pos_count"]).repeat_interleave(2, dim=1)
+        w = torch.where((known > 0) & (pc >= HEADLINE_POS_COUNT), w * pc3_weight, w)
+    return w
+
+
+class WeightAverage:
+    """An exponential moving average of a network's weights (``decay`` per step; buffers copied):
+    ``update`` after every optimizer step; ``model`` is a ``Denoiser`` that holds the average."""
+
+    def __init__(self, model: Denoiser, decay: float, updates: int = 0):
+        import copy
+
+        self.decay, self.updates = decay, updates
+        self.model = copy.deepcopy(model)
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+
+    def rate(self) -> float:
+        """This update's decay: ``decay``, less in the first steps ((1 + n) / (10 + n)), so that the
+        average forgets the initial weights soon."""
+        return min(self.decay, (1.0 + self.updates) / (10.0 + self.updates))
+
+    @torch.no_grad()
+    def update(self, model: Denoiser) -> None:
+        r = self.rate()
+        self.updates += 1
+        for a, p in zip(self.model.net.parameters(), model.net.parameters()):
+            a.lerp_(p.detach(), 1.0 - r)
+        for a, b in zip(self.model.net.buffers(), model.net.buffers()):
+            a.copy_(b)
 
 
 @torch.no_grad()
 def estimate_loss(model: Denoiser, ds: WindowDataset, batches: list[np.ndarray], device: torch.device,
-                  unknown_weight: float = 1.0) -> float:
-    """Mean (weighted) squared error of ``compute_loss`` over fixed batches."""
+                  unknown_weight: float = 1.0, **loss_opts) -> float:
+    """Mean loss (``compute_loss``, with ``loss_opts``) over fixed batches."""
     model.eval()
     total, n = 0.0, 0
     for idx in batches:
         x, y = get_batch(ds, idx, device)
-        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum"))
+        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum", **loss_opts))
         n += y.numel()
     model.train()
     return total / max(n, 1)
@@ -156,7 +216,7 @@ def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.
 
 @torch.no_grad()
 def validation_pass(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device,
-                    unknown_weight: float = 1.0, batch_size: int = 2048) -> tuple[dict, float]:
+                    unknown_weight: float = 1.0, batch_size: int = 2048, **loss_opts) -> tuple[dict, float]:
     """``validate``'s errors and the loss (``compute_loss``) of the windows ``idx``, from one
     forward pass of the network (no blend: the trainer fits it after training)."""
     from training.evaluate import HEADLINE_POS_COUNT, position_errors
@@ -171,7 +231,7 @@ def validation_pass(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device:
         out = model.raw(x)
         p = model.decode(x, out)
         pred[i:i + batch_size] = (model.apply_blend(x, p) if model.blended else p).cpu().numpy()
-        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum", out=out))
+        total += float(compute_loss(model, x, y, unknown_weight, reduction="sum", out=out, **loss_opts))
     model.train(was_training)
     loss = total / max(windows.targets.size, 1)
     err = position_errors(pred, windows.targets)
@@ -232,7 +292,8 @@ def check_load(threads: int) -> str | None:
 
 
 def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int, val_loss: float,
-                    optimizer=None, state: dict | None = None, val_metrics: dict | None = None) -> None:
+                    optimizer=None, state: dict | None = None, val_metrics: dict | None = None,
+                    ema: dict | None = None) -> None:
     ck = {"model": model.net.state_dict(), "config": stored_config(cfg), "snapshot_id": cfg.snapshot_id,
           "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model),
           "val_metrics": val_metrics, "blend": model.blend_weights()}
@@ -240,6 +301,7 @@ def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int
         ck["optimizer"] = optimizer.state_dict()
         ck["state"] = state or {}
         ck["rng"] = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
+        ck["ema"] = ema
     tmp = path.with_name(path.name + ".tmp")
     torch.save(ck, tmp)
     tmp.replace(path)
@@ -338,6 +400,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
                           residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     val_idx = validation_subset(len(val_ds), cfg.val_windows, cfg.seed)
+    lo = loss_options(cfg)
 
     state = {"epoch": -1, "best_val": math.inf, "best_metrics": None, "best_epoch": -1, "bad_epochs": 0,
              "history": [], "elapsed_s": 0.0, "step": 0}
@@ -349,13 +412,18 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
         torch.set_rng_state(ck["rng"]["torch"])
         np.random.set_state(ck["rng"]["numpy"])
         random.setstate(ck["rng"]["python"])
+    ema = WeightAverage(model, cfg.ema) if cfg.ema > 0 else None
+    if ema is not None and resume and ck.get("ema") is not None:
+        ema.model.net.load_state_dict(ck["ema"]["weights"])
+        ema.updates = int(ck["ema"]["updates"])
+    judged = model if ema is None else ema.model  # the weights validated and saved
     if "mirror" not in state:  # the pairs are fixed once per run (a resume keeps them)
         state["mirror"] = mirror_plan(cfg, train_ds)
     plan = MirrorPlan.from_dict(state["mirror"])
     if state["epoch"] < 0 and not resume:
-        vm, vl = validation_pass(model, val_ds, val_idx, device, cfg.unknown_weight)
+        vm, vl = validation_pass(model, val_ds, val_idx, device, **lo)
         train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
-        state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, cfg.unknown_weight),
+        state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, **lo),
                                  "val_loss": vl, **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": None})
 
     budget = Budget(cfg.budget_clock, cfg.max_minutes, state["elapsed_s"])
@@ -385,10 +453,12 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
             lr = lr_at(cfg, max(state["step"] / total_steps, budget.fraction()))
             for group in optimizer.param_groups:
                 group["lr"] = lr
-            loss = compute_loss(model, x, y, cfg.unknown_weight)
+            loss = compute_loss(model, x, y, **lo)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            if ema is not None:
+                ema.update(model)
             state["step"] += 1
             seen += len(idx)
             lv = loss.item()
@@ -408,7 +478,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
         bar.close()
         rate = seen / max(time.perf_counter() - t0, 1e-9)
         tl = loss_sum / (step + 1)  # the mean of the epoch's steps (the weights moving, half the batch mirrored)
-        vm, vl = validation_pass(model, val_ds, val_idx, device, cfg.unknown_weight)
+        vm, vl = validation_pass(judged, val_ds, val_idx, device, **lo)
         state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl,
                                  **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": rate,
                                  "steps": step + 1, "lr": lr})
@@ -418,12 +488,13 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
         is_best = better(vm, state["best_metrics"], cfg.min_delta)
         if is_best:
             state.update(best_val=vl, best_metrics=vm, best_epoch=epoch, bad_epochs=0)
-            save_checkpoint(run_dir / "best.pt", model, cfg, epoch=epoch, val_loss=vl, val_metrics=vm)
+            save_checkpoint(run_dir / "best.pt", judged, cfg, epoch=epoch, val_loss=vl, val_metrics=vm)
         else:
             state["bad_epochs"] += 1
         state["epoch"] = epoch
         state["elapsed_s"] = budget.spent()
-        save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl, optimizer=optimizer, state=state)
+        save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl, optimizer=optimizer, state=state,
+                        ema=None if ema is None else {"weights": ema.model.net.state_dict(), "updates": ema.updates})
         if on_epoch is not None:
             on_epoch({"event": "epoch", "run_id": cfg.run_id, "epoch": epoch, "epochs": cfg.epochs, "train_loss": tl,
                       "val_loss": vl, "val_pc_ge3": vm["pc_ge3"], "val_forgotten": vm["forgotten"], "best": is_best,

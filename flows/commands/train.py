@@ -8,7 +8,7 @@ import json
 from pipeline import options
 from pipeline.errors import UsageError
 from pipeline.paths import check_id
-from training.config import ARCHITECTURES, BUDGET_CLOCKS, MIRROR_SWAPS, SCHEDULES, SERVE_MODES, SPLIT_RESIDUAL_SCALE, TARGETS, TrainConfig
+from training.config import ARCHITECTURES, BUDGET_CLOCKS, LOSSES, MIRROR_SWAPS, SCHEDULES, SERVE_MODES, SPLIT_RESIDUAL_SCALE, TARGETS, TrainConfig
 
 
 #: the options that set a TrainConfig field of the same name (dest); one left out takes the
@@ -121,6 +121,16 @@ def register(sub) -> None:
                         f"position scale 52.5 / 34 m for residual; 0: that default)")
     p.add_argument("--unknown-weight", type=options.NON_NEGATIVE.arg(), default=None,
                    help=f"loss weight of forgotten opponents' slots (default {d['unknown_weight']:g}: plain MSE)")
+    p.add_argument("--loss", default=None, choices=list(LOSSES),
+                   help=f"mse: squared error per coordinate; distance: Euclidean distance in metres; huber: Huber "
+                        f"on the distance (default {d['loss']})")
+    p.add_argument("--huber-delta", type=options.POSITIVE.arg(), default=None,
+                   help=f"metres where --loss huber turns linear (default {d['huber_delta']:g})")
+    p.add_argument("--pc3-weight", type=options.NON_NEGATIVE.arg(), default=None,
+                   help=f"loss weight of held opponents at pos_count >= 3 (default {d['pc3_weight']:g})")
+    p.add_argument("--ema", type=options.EMA_DECAY.arg(), default=None,
+                   help=f"decay per step of an average of the weights, validated and saved (default {d['ema']:g}: none; "
+                        f"e.g. 0.999)")
     p.add_argument("--no-mirror", dest="mirror", action="store_false", default=None,
                    help="do not mirror the pitch (y -> -y) for half of every batch")
     p.add_argument("--mirror-swap", default=None, choices=list(MIRROR_SWAPS),
