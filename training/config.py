@@ -45,10 +45,12 @@ LOSSES = ("mse", "distance", "huber")
 @dataclass
 class TrainConfig:
     """Everything a run depends on (stored in every checkpoint). The defaults are the recipe
-    that won ``bench/train_recipe.py`` (docs/results.md)."""
+    that won on the validation games (docs/results.md): the per-opponent network ``perop``
+    since issue 21 (its trials: "The per-opponent model"), the rest as ``bench/train_recipe.py``
+    kept it."""
 
     snapshot: str  # snapshot directory or id (resolved under the warehouse's snapshots/)
-    model: str = "lstm6"
+    model: str = "perop"
     lookback: int = 10
     target: str = "split"  # "split": correction where held, absolute where forgotten (two heads)
     residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
