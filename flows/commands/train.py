@@ -108,7 +108,7 @@ def run_models(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="train a model (DNN, LSTM, Transformer) on a training snapshot")
+    p = sub.add_parser("train", help="train a model (per-opponent, DNN, LSTM, Transformer) on a training snapshot")
     p.add_argument("--snapshot", help="snapshot directory or id (under the warehouse's snapshots/)")
     d = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     p.add_argument("--model", default=None, choices=list(ARCHITECTURES), help=f"architecture (default {d['model']})")
