@@ -52,8 +52,9 @@ def test_epoch_order_is_a_pure_function_of_seed_and_epoch():
 
 
 def _cfg(snap, tmp_path, **kw):
+    # the loss thresholds below are MSE's (the default Huber loss trains in tests/test_perop.py)
     base = dict(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=4, patience=100, eval_batches=4, batch_size=64,
-                warehouse=str(tmp_path / "wh"), progress=False, seed=0, residual_scale=None, unknown_weight=1.0)
+                warehouse=str(tmp_path / "wh"), progress=False, seed=0, residual_scale=None, unknown_weight=1.0, loss="mse")
     base.update(kw)
     return TrainConfig(**base)
 

@@ -46,8 +46,8 @@ LOSSES = ("mse", "distance", "huber")
 class TrainConfig:
     """Everything a run depends on (stored in every checkpoint). The defaults are the recipe
     that won on the validation games (docs/results.md): the per-opponent network ``perop``
-    since issue 21 (its trials: "The per-opponent model"), the rest as ``bench/train_recipe.py``
-    kept it."""
+    with a Huber loss on the distance since issue 21 (its trials: "The per-opponent model"), the
+    rest as ``bench/train_recipe.py`` kept it."""
 
     snapshot: str  # snapshot directory or id (resolved under the warehouse's snapshots/)
     model: str = "perop"
@@ -55,7 +55,7 @@ class TrainConfig:
     target: str = "split"  # "split": correction where held, absolute where forgotten (two heads)
     residual_scale: float | None = None  # metres per unit of the correction (None: 3 m for split, the position scale otherwise)
     unknown_weight: float = 1.0  # loss weight of the forgotten opponents' slots (1: plain MSE)
-    loss: str = "mse"  # "mse" per coordinate, "distance" (Euclidean, metres) or "huber" (Huber on the distance)
+    loss: str = "huber"  # "huber" (Huber on the Euclidean distance in metres), "distance" or "mse" per coordinate
     huber_delta: float = 1.0  # metres where the Huber loss turns from quadratic to linear
     pc3_weight: float = 1.0  # loss weight of held opponents at pos_count >= 3 (the headline's slots)
     ema: float = 0.0  # decay of an exponential moving average of the weights per step (0: none); validated and saved

@@ -1,6 +1,8 @@
-"""The trainer: Adam with a cosine learning rate over the budget, MSE in metres, batch 256, the
-pitch mirrored at random; validation every epoch on the quantity reported (mean error at
-pos_count >= 3 on the validation games, forgotten opponents second); early stopping; best
+"""The trainer: Adam with a cosine learning rate over the budget, a loss in metres (Huber on the
+Euclidean distance by default; the distance itself or MSE per coordinate; ``pc3_weight``), an
+optional EMA of the weights (validated and saved), batch 256, the pitch mirrored at random;
+validation every epoch on the quantity reported (mean error at pos_count >= 3 on the validation
+games, forgotten opponents second); early stopping; best
 checkpoint with the full config, the snapshot id and the served blend; deterministic by seed;
 resumable.
 
