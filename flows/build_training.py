@@ -18,7 +18,7 @@ from pipeline import warehouse as W
 from pipeline.snapshot_build import build_snapshot
 from pipeline.paths import Warehouse
 from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, check_batch_ids
-from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, SplitSpec
+from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, NO_MIN_GAMES, SplitSpec
 
 
 @task(name="check-warehouse")
@@ -49,23 +49,25 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
                    salt: str = DEFAULT_SALT,
                    validation_batches: list[str] = [], test_batches: list[str] = [],
                    validation_games: list[str] = [], test_games: list[str] = [],
-                   unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,
+                   min_games: list[int] = list(NO_MIN_GAMES), unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,
                    snapshot_id: str | None = None, row_targets: bool = False, check: bool = True) -> dict:
     """Materialize a training snapshot of the warehouse; returns its summary. A warehouse with no
-    games (of ``batches``) ends the run ``Failed`` with that one line (``flows.refusals``)."""
+    games (of ``batches``), or too few for the split's floors (``min_games``), ends the run
+    ``Failed`` with that one line (``flows.refusals``)."""
     from flows.refusals import refused
     from pipeline.errors import UsageError
     from pipeline.paths import Warehouse
     from pipeline.snapshot_plan import check_games_stored
 
     try:
-        check_games_stored(Warehouse.at(warehouse_root), batches)
+        spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
+                         validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),
+                         validation_games=tuple(validation_games), test_games=tuple(test_games),
+                         min_games=tuple(min_games))
+        check_games_stored(Warehouse.at(warehouse_root), batches, spec if games is None else None)
     except UsageError as exc:
         return refused(exc)
     log = get_run_logger()
-    spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
-                     validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),
-                     validation_games=tuple(validation_games), test_games=tuple(test_games))
     # an unknown batch id fails the run here, in one line, before the warehouse is touched
     check_batch_ids(Warehouse.at(warehouse_root), spec, batches)
     if check:

@@ -2,11 +2,19 @@
 test games beside the champion, promote it only if it is better, and record the decision.
 
 Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build``; the test games
-are a pure function of the game ids, so they stay the same from one snapshot to the next),
+are a pure function of the game ids and the split, and a game only ever leaves the test split as
+games arrive, never joins it from train: ``pipeline.splits``),
 ``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
 champion and both baselines on the same test windows; metrics into ``eval_metrics``, a report
 into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
 ``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
+
+Split: the hash of the game id at 80/10/10, with floors of ``RETRAIN_MIN_GAMES`` (train,
+validation, test: at least ``MIN_TEST_GAMES`` test games) topped up from the games ranked by
+hash; a ``split`` parameter (or a given ``snapshot``) keeps those floors, it may raise them but
+not lower them. A warehouse with too few games for them ends the run ``Failed`` with one line
+before any work (``flows.refusals``), so the flow never decides on fewer test games than the rule
+needs, the first promotion included.
 
 Rule (``training.promotion``, tested by simulation in tests/test_promotion.py): the challenger
 is promoted when there is no champion, or when (1) at least ``MIN_TEST_GAMES`` test games are
@@ -50,7 +58,7 @@ from pipeline import tables
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
-from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M
+from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M, RETRAIN_MIN_GAMES
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 #: the challenger's budget: minutes on the clock below (a deployment parameter, ``max_minutes``)
@@ -97,6 +105,34 @@ def budget_parameters(max_minutes: float | str | None = None, budget_clock: str 
     elif defaults:
         out["budget_clock"] = DEFAULT_BUDGET_CLOCK
     return out
+
+
+def retrain_split(split: dict | None = None):
+    """The retrain flow's ``SplitSpec``: ``split`` (a ``SplitSpec`` as a dict; default the hash
+    at 80/10/10) with its floors raised to at least ``RETRAIN_MIN_GAMES``. A bad dict is a
+    ``UsageError``."""
+    from pipeline.splits import SplitSpec
+
+    try:
+        spec = SplitSpec() if split is None else SplitSpec.from_dict(dict(split))
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"split {split!r}: {exc}", fix="pass a pipeline.splits.SplitSpec as a dict") from None
+    return spec.with_floors(RETRAIN_MIN_GAMES)
+
+
+def check_snapshot_floors(snapshot: str, spec) -> None:
+    """A given snapshot's splits hold at least ``spec``'s floors (else a one-line ``UsageError``)."""
+    from pipeline.snapshot import open_snapshot
+    from pipeline.splits import SplitSpec, check_split_counts
+
+    try:
+        snap = open_snapshot(snapshot)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(f"snapshot {snapshot}: cannot be read ({exc})", fix="pass a built snapshot's directory") from None
+    built = snap.manifest.parameters.get("split")
+    method = SplitSpec.from_dict(built) if built else SplitSpec(method="games")
+    check_split_counts({g.game_id: g.split for g in snap.manifest.games}, method.with_floors(spec.min_games),
+                       where=f"snapshot {snap.snapshot_id}")
 
 
 def retrain_triggers(max_minutes: float | None = None, budget_clock: str | None = None) -> list:
@@ -320,14 +356,16 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         30; None: no budget, the epochs alone); checked between steps.
     budget_clock : the clock of the budget: ``"cpu"`` (default; the training process's CPU
         time) or ``"wall"``.
-    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
+    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10),
+        its ``min_games`` raised to ``RETRAIN_MIN_GAMES`` (``retrain_split``).
     min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.
     export_onnx : export a promoted challenger to ONNX (checked against torch) beside its checkpoint.
 
     Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``). A
-    parameter out of range, or a warehouse with no games (of ``batches``) to snapshot, ends the
-    run ``Failed`` with that one line as its message (``flows.refusals``), before any work.
+    parameter out of range, a warehouse with no games (of ``batches``) to snapshot, or with too
+    few for the split's floors (or a ``snapshot`` below them), ends the run ``Failed`` with that
+    one line as its message (``flows.refusals``), before any work.
     """
     from prefect.runtime import flow_run as runtime_flow_run
 
@@ -355,8 +393,11 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         for b in batches or ():
             check_id("batch id", b)
         wh = Warehouse(wh.check_root().root.expanduser().resolve())
+        spec = retrain_split(split)
         if snapshot is None:
-            check_games_stored(wh, batches)
+            check_games_stored(wh, batches, spec)
+        else:
+            check_snapshot_floors(snapshot, spec)
     except UsageError as exc:  # one line in the run's final state, no traceback
         return refused(exc)
     logger = get_run_logger()
@@ -364,7 +405,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")
     champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
-    snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], split)
+    snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], spec.to_dict())
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
            "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}

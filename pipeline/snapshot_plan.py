@@ -48,7 +48,7 @@ from pipeline.errors import UsageError
 from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
-from pipeline.splits import SplitSpec, assign_splits
+from pipeline.splits import NO_MIN_GAMES, SplitSpec, assign_splits
 from pipeline.sqlfiles import statement
 
 DEFAULT_LOOKBACKS = (5, 10, 15)
@@ -289,22 +289,52 @@ def no_games(root, batches=None, games=None) -> UsageError:
                       fix="ingest them first, or leave the batches and games unset (every stored game)")
 
 
-def check_games_stored(warehouse: Warehouse, batches=None) -> int:
-    """The number of games the manifest stores (of ``batches``), or ``no_games``: the cheap check a
-    run makes before it builds a snapshot (read-only; nothing is created where no warehouse is)."""
+def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | None = None) -> int:
+    """The number of games the manifest stores (of ``batches``), or ``no_games``; with a ``split``
+    that has floors (``min_games``), also the split of those games checked against them
+    (``pipeline.splits.check_split_counts``): the cheap check a run makes before it builds a
+    snapshot (read-only; nothing is created where no warehouse is). The build checks its own
+    selection again (``plan_build``)."""
     from pipeline import db
     from pipeline.manifest import stored_game_count
 
-    n = 0
+    n, pairs = 0, []
     if warehouse.database.is_file():
         con = db.connect(warehouse, read_only=True, copy_when_busy=True)
         try:
             n = stored_game_count(con, batches)
+            if n and split is not None and split.min_games != NO_MIN_GAMES:
+                pairs = stored_games(con, batches)
         finally:
             con.close()
     if n == 0:
         raise no_games(warehouse.root, batches)
+    if pairs:
+        assign_splits(pairs, split, where=where_games(warehouse.root, batches))
     return n
+
+
+def stored_games(con, batches=None) -> list[tuple[str, str]]:
+    """``(game_id, batch_id)`` of every stored game (of ``batches``), one per game id, the first
+    batch winning as in ``select_games``."""
+    from pipeline.manifest import MANIFEST_TABLE, STORED_STATUSES
+
+    where = "list_contains(?, status)" + (" and list_contains(?, batch_id)" if batches is not None else "")
+    args = [list(STORED_STATUSES)] + ([list(batches)] if batches is not None else [])
+    rows = con.execute(f"select distinct game_id, batch_id from {MANIFEST_TABLE} where {where} "
+                       "order by game_id, batch_id", args).fetchall()
+    first: dict[str, str] = {}
+    for g, b in rows:
+        first.setdefault(g, b)
+    return list(first.items())
+
+
+def where_games(root, batches=None, games=None) -> str:
+    """How a refusal names the games a snapshot would take: the warehouse, and the batches or
+    games asked for."""
+    which = [f"{kind} {', '.join(sorted(ids))}" for kind, ids in (("batches", batches), ("games", games))
+             if ids is not None]
+    return f"{root}" + (f" ({'; '.join(which)})" if which else "")
 
 
 def source_row(g: dict) -> dict:
@@ -321,7 +351,8 @@ def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSp
     if not chosen:
         raise no_games(wh.root, batches, games)
     check_held_out(split, chosen)
-    split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split)
+    split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split,
+                             where=where_games(wh.root, batches, games))
     parameters = {"lookbacks": list(lookbacks), "unknown": unknown, "split": split.to_dict(),
                   "batches": sorted(batches) if batches is not None else None,
                   "games": sorted(games) if games is not None else None, "row_targets": row_targets,

@@ -69,6 +69,42 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
     assert [g[0] for g in got] == [True, True, False, False] and n_metrics == 4
 
 
+def test_retrain_never_decides_on_fewer_games_than_its_floors(prefect_harness, ingested, tmp_path):
+    """The default split tops the hash up to the floors; a warehouse with fewer games, a split or
+    a snapshot below them is refused in one line before any work (nothing built, trained or decided)."""
+    from flows.retrain import retrain
+    from pipeline.snapshot import open_snapshot
+    from training.promotion import MIN_TEST_GAMES, RETRAIN_MIN_GAMES
+
+    need = sum(RETRAIN_MIN_GAMES)
+    fast = dict(model="dnn1", lookback=5, epochs=1, max_minutes=1.0, export_onnx=False,
+                train_overrides={"eval_batches": 2})
+    small = tmp_path / "small"
+    ingest_files(golden_pieces(tmp_path / "few", need - 1), small, "b1")
+    state = retrain(warehouse_root=str(small), return_state=True, **fast)
+    assert state.is_failed() and "\n" not in state.message, state.message
+    assert f"holds {need - 1} games, fewer than the {need} the split needs" in state.message, state.message
+    assert not (small / "snapshots").exists() and Registry(small).runs() == [] and Registry(small).decisions() == []
+
+    root, split = ingested  # a split below the floors: refused (a split may raise them, never lower them)
+    short = {**split, "test_games": split["test_games"][:MIN_TEST_GAMES - 1]}
+    state = retrain(warehouse_root=str(root), split=short, return_state=True, **fast)
+    assert state.is_failed() and "below its minimum" in state.message and "short: test" in state.message, state.message
+
+    enough = tmp_path / "enough"  # just enough games, the default split: the floors, then a decision
+    ingest_files(golden_pieces(tmp_path / "all", need), enough, "b1")
+    d = retrain(warehouse_root=str(enough), **fast)
+    games = open_snapshot(enough / "snapshots" / d["snapshot_id"]).manifest.games
+    assert [sum(g.split == s for g in games) for s in ("train", "validation", "test")] == list(RETRAIN_MIN_GAMES)
+    assert d["promoted"] and d["test_games_scored"] == MIN_TEST_GAMES
+    small_snap = tmp_path / "snap"  # a given snapshot below the floors: refused too
+    from tests.helpers_snapshot import golden_snapshot
+
+    snap = golden_snapshot(small_snap, lookbacks=(5,))
+    state = retrain(warehouse_root=str(small_snap / "warehouse"), snapshot=str(snap), return_state=True, **fast)
+    assert state.is_failed() and f"snapshot {snap.name} holds 4 games, fewer than the {need}" in state.message
+
+
 def test_decide_rule_needs_the_whole_interval_above_the_bar():
     from flows.retrain import decide_rule
 

@@ -55,10 +55,10 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
     from flows.retrain import retrain_triggers
 
     batch = tmp_path / "b1"
-    gids = _game_ids(golden_pieces(batch, 4))
+    gids = _game_ids(golden_pieces(batch, 10))  # the retrain flow's floors: 3 train, 2 validation, 5 test
     root = tmp_path / "wh"
     fast = {"model": "dnn1", "lookback": 5, "epochs": 2, "max_minutes": 1.0, "export_onnx": False,
-            "split": {"method": "games", "validation_games": [gids[2]], "test_games": [gids[3]]},
+            "split": {"method": "games", "validation_games": gids[3:5], "test_games": gids[5:]},
             "train_overrides": {"eval_batches": 2, "num_threads": 1}}
     env = {**os.environ, "PREFECT_API_URL": PREFECT_API_URL.value(), "PREFECT_RUNNER_POLL_FREQUENCY": "1",
            "OMP_NUM_THREADS": "1"}
@@ -75,12 +75,12 @@ def test_new_games_trigger_one_retrain_at_a_time(prefect_harness, tmp_path):
             assert dep.global_concurrency_limit.limit == 1 and dep.parameters["warehouse_root"] == str(served)
 
             first = ingest(str(batch), warehouse_root=str(root), workers=1)
-            assert first["counts"]["ingested"] == 4
+            assert first["counts"]["ingested"] == 10
             runs = wait_for("a retrain run after the ingest of new games", lambda: _runs(client, dep.id), 90)
             assert len(runs) == 1 and runs[0].parameters["warehouse_root"] == str(root.resolve())
 
             again = ingest(str(batch), warehouse_root=str(root), workers=1)  # nothing new: no event
-            assert again["counts"]["unchanged"] == 4 and ingest_completed(again, str(root)) is None
+            assert again["counts"]["unchanged"] == 10 and ingest_completed(again, str(root)) is None
             for _ in range(2):  # two quick triggers
                 assert ingest_completed(first, str(root.resolve())) is not None
 

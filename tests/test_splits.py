@@ -80,3 +80,57 @@ def test_small_hash_split_fills_empty_splits():
     # enough games: the plain hash decides every game
     many = assign_splits([(g, "b") for g in games], SplitSpec())
     assert all(many[g] == hash_split(g) for g in games)
+
+
+def test_floors_top_up_the_hash_split_from_the_games_ranked_by_hash():
+    from pipeline.splits import split_counts
+
+    games = [(f"g{i:04d}", "b") for i in range(16)]
+    spec = SplitSpec(min_games=(3, 2, 5))
+    out = assign_splits(games, spec)
+    assert split_counts(out) == {"train": 9, "validation": 2, "test": 5}
+    ranked = sorted((g for g, _ in games), key=unit_hash, reverse=True)
+    assert [out[g] for g in ranked] == ["test"] * 5 + ["validation"] * 2 + ["train"] * 9
+    assert assign_splits(list(reversed(games)), spec) == out  # a function of the games, not their order
+    # many games: the floors are met by the hash alone, which decides every game
+    many = [(f"g{i:04d}", "b") for i in range(400)]
+    assert assign_splits(many, spec) == {g: hash_split(g) for g, _ in many}
+
+
+def test_added_games_never_move_a_game_into_test_or_validation():
+    """As games arrive, a game only moves down test -> validation -> train: a champion trained on
+    one snapshot never meets its own training games in a later snapshot's test split."""
+    rank = {"train": 0, "validation": 1, "test": 2}
+    spec = SplitSpec(min_games=(3, 2, 5))
+    prev, moved = None, 0
+    for n in range(10, 200, 3):
+        out = assign_splits([(f"g{i:04d}", "b") for i in range(n)], spec)
+        if prev is not None:
+            assert all(rank[out[g]] <= rank[s] for g, s in prev.items()), n
+            moved += sum(out[g] != s for g, s in prev.items())
+        prev = out
+    assert moved > 0  # the top-up did move games down while the hash alone was short
+
+
+def test_too_few_games_for_the_floors_are_refused_in_one_line():
+    from pipeline.errors import UsageError
+
+    spec = SplitSpec(min_games=(3, 2, 5))
+    with pytest.raises(UsageError, match=r"holds 9 games, fewer than the 10 the split needs") as exc:
+        assign_splits([(f"g{i}", "b") for i in range(9)], spec, where="wh")
+    assert "\n" not in str(exc.value) and str(exc.value).startswith("wh holds")
+    held = SplitSpec(method="games", test_games=("g1", "g2"), validation_games=("g3", "g4"), min_games=(3, 2, 5))
+    with pytest.raises(UsageError, match=r"gives 6 train, 2 validation, 2 test games, below its minimum .*short: test"):
+        assign_splits([(f"g{i}", "b") for i in range(10)], held)
+    with pytest.raises(UsageError, match="three non-negative whole numbers"):
+        SplitSpec(min_games=(1, -1, 5))
+
+
+def test_floors_are_stored_with_the_spec_and_old_specs_still_load():
+    spec = SplitSpec(min_games=(3, 2, 5))
+    assert spec.to_dict()["min_games"] == [3, 2, 5] and SplitSpec.from_dict(spec.to_dict()) == spec
+    # a manifest written before floors existed (no "min_games"): loads, with no floors
+    old = {"method": "hash", "fractions": [0.8, 0.1, 0.1], "salt": "ss2d", "validation_batches": [],
+           "test_batches": [], "validation_games": [], "test_games": []}
+    assert SplitSpec.from_dict(old) == SplitSpec() and SplitSpec().to_dict() == old  # same content ids as before
+    assert SplitSpec(min_games=(0, 4, 1)).with_floors((3, 2, 5)).min_games == (3, 4, 5)

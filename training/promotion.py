@@ -31,6 +31,12 @@ from scipy import stats
 
 #: Below this many test games the champion is kept: with fewer, no interval says much.
 MIN_TEST_GAMES = 5
+#: The retrain flow's floors on its snapshot's splits (``pipeline.splits.SplitSpec.min_games``):
+#: enough test games for the rule, two validation games so that the challenger's best epoch is
+#: not chosen on one game, and a few games to train on. A warehouse with fewer games is refused.
+MIN_VALIDATION_GAMES = 2
+MIN_TRAIN_GAMES = 3
+RETRAIN_MIN_GAMES = (MIN_TRAIN_GAMES, MIN_VALIDATION_GAMES, MIN_TEST_GAMES)
 #: A gain's lower bound must pass the bar by more than this (float noise of equal models' means).
 GAIN_TOLERANCE = 1e-6
 #: A pos_count bin fails the never-worse check when the challenger's mean error exceeds

@@ -6,6 +6,7 @@ in this process, no Prefect server: the ``sql/tests`` check unless ``--no-check`
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
@@ -31,6 +32,23 @@ def check_split_batches(warehouse, validation_batches, test_batches, batches) ->
                                                                    "test_batches": "--test-batches"})
 
 
+#: the word ``--min-games`` takes for the retrain flow's floors (``training.promotion.RETRAIN_MIN_GAMES``)
+RETRAIN_FLOORS = "retrain"
+
+
+def min_games_arg(text: str) -> list[int]:
+    """``--min-games``: three whole numbers (train, validation, test) or ``retrain``."""
+    if text.strip() == RETRAIN_FLOORS:
+        from training.promotion import RETRAIN_MIN_GAMES
+
+        return list(RETRAIN_MIN_GAMES)
+    words = [w.strip() for w in text.split(",")]
+    if len(words) != 3 or not all(w.isdigit() for w in words):
+        raise argparse.ArgumentTypeError(f"three whole numbers (train,validation,test) or {RETRAIN_FLOORS!r}, "
+                                         f"got {text!r}")
+    return [int(w) for w in words]
+
+
 def run(args) -> int:
     # every check before any work (and before Prefect starts)
     Warehouse.at(args.warehouse).check_root()
@@ -44,7 +62,7 @@ def run(args) -> int:
     params = dict(lookbacks=list(args.lookbacks), fractions=list(args.fractions), salt=args.salt,
                   validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
                   validation_games=_list(args.validation_games), test_games=_list(args.test_games),
-                  unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
+                  min_games=list(args.min_games), unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
                   snapshot_id=args.snapshot_id, row_targets=args.row_targets)
     method = args.split or ("batch" if params["validation_batches"] or params["test_batches"] else
                             "games" if params["validation_games"] or params["test_games"] else "hash")
@@ -55,7 +73,7 @@ def run(args) -> int:
 
         spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
                          **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
-                                                              "validation_games", "test_games")})
+                                                              "validation_games", "test_games", "min_games")})
         if not args.no_check:  # as the flow does: no snapshot over a lake that breaks sql/tests
             W.check_warehouse(args.warehouse)
         summary = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")),
@@ -91,6 +109,10 @@ def register(sub) -> None:
     p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=list(DEFAULT_FRACTIONS),
                    help="train,validation,test fractions of the hash split (each 0 to 1, summing to 1)")
     p.add_argument("--salt", default=DEFAULT_SALT, help="salt of the hash split")
+    p.add_argument("--min-games", type=min_games_arg, default=[0, 0, 0], metavar="TRAIN,VALIDATION,TEST",
+                   help="the fewest games per split (the hash split tops validation and test up from the games "
+                        "ranked by hash; too few games are refused); "
+                        f"{RETRAIN_FLOORS!r}: the retrain flow's floors (default 0,0,0: none)")
     p.add_argument("--validation-batches", help="batches held out for validation (comma separated)")
     p.add_argument("--test-batches", help="batches held out for test (comma separated)")
     p.add_argument("--validation-games", help="game ids for validation (comma separated)")

@@ -31,9 +31,10 @@ EPOCH_LINE = re.compile(r"epoch (\d+)/(\d+): train loss [0-9.e+-]+, validation l
 @pytest.fixture(scope="module")
 def ingested(tmp_path_factory):
     root = tmp_path_factory.mktemp("wh")
-    rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("batch"), 4), root, "b1")
+    # the retrain flow's floors (training.promotion.RETRAIN_MIN_GAMES): 3 to train, 2 to validate, 5 to test
+    rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("batch"), 10), root, "b1")
     gids = [r["game_id"] for r in rows]
-    return root, {"method": "games", "validation_games": [gids[2]], "test_games": [gids[3]]}
+    return root, {"method": "games", "validation_games": gids[3:5], "test_games": gids[5:]}
 
 
 def _logs(flow_run_id: str, want, timeout: float = 60.0) -> list[str]:
