@@ -3,7 +3,8 @@
 # simulate a small AutoTest batch -> local Prefect server + served deployments ->
 # `prefect deployment run 'ingest/batch'` -> batch report -> training snapshot ->
 # a small LSTM and DNN -> evaluation against last-seen and kinematic -> report.
-# Knobs: SS2D_DEMO_GAMES (default 16), SS2D_DEMO_MINUTES (per model, default 1.5),
+# Knobs: SS2D_DEMO_GAMES (default 16), SS2D_DEMO_MINUTES (per model, CPU minutes of one thread,
+#        default 1.5: what a budget buys does not depend on what else the machine runs),
 #        SS2D_PREFECT_PORT (default 4200).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -34,14 +35,19 @@ step "warehouse: PlayOn sequences and the pos-count distribution"
 ss2d sql sequence_lengths --limit 10
 ss2d sql samples_per_pos_count --limit 12
 
-step "build a training snapshot (L = 5, 10, 15; split by game hash)"
-SNAP=$(ss2d build-training --batches "$BATCH_ID" --json | python -c "import json,sys; print(json.load(sys.stdin)['snapshot_id'])")
+step "build a training snapshot (L = 5, 10, 15; split by game hash with the retrain flow's floors)"
+# --min-games retrain: at least 5 test games (what the promotion rule needs for an interval), 2
+# validation and 3 training games, topped up from the games ranked by hash
+SNAP=$(ss2d build-training --batches "$BATCH_ID" --min-games retrain --json \
+       | python -c "import json,sys; s=json.load(sys.stdin); print(s['snapshot_id']); print('games', s['games'], file=sys.stderr)")
 echo "snapshot $SNAP"
 
-step "train a small LSTM (lstm8) and a DNN (dnn1), $MINUTES min each"
-LSTM=$(ss2d train --snapshot "$SNAP" --model lstm8 --lookback 5 --max-minutes "$MINUTES" --threads 1 --quiet --promote \
+step "train a small LSTM (lstm8) and a DNN (dnn1), $MINUTES CPU-min each"
+LSTM=$(ss2d train --snapshot "$SNAP" --model lstm8 --lookback 5 --max-minutes "$MINUTES" --budget-clock cpu --threads 1 \
+       --quiet --promote \
        | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
-DNN=$(ss2d train --snapshot "$SNAP" --model dnn1 --lookback 5 --max-minutes "$MINUTES" --threads 1 --quiet \
+DNN=$(ss2d train --snapshot "$SNAP" --model dnn1 --lookback 5 --max-minutes "$MINUTES" --budget-clock cpu --threads 1 \
+      --quiet \
       | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
 echo "lstm $LSTM, dnn $DNN"
 
