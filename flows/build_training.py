@@ -1,12 +1,14 @@
 """The ``build-training`` flow: a warehouse -> one training snapshot (features + window index +
-split manifest), see ``pipeline.snapshot_build``.
+split manifest), through the build's one front door ``pipeline.snapshot_build.build_snapshot``.
 
-Three coarse tasks on the default runner, each a function of ``pipeline.warehouse`` or
-``pipeline.snapshot_build`` (which ``ss2d build-training --no-flow`` calls the same way):
-``check_warehouse`` (refresh the SQL layers, run the
-``sql/tests`` assertions: a snapshot is not built over a lake that breaks them), ``build``
-(the whole snapshot in this process: DuckDB for the window mart, numpy for the feature file) and
-``publish`` (a markdown artifact with the games and windows per split, the sizes and the times).
+The parameters are the flat form of ``pipeline.snapshot_spec.SnapshotSpec`` (``ss2d
+build-training`` passes its options as them, and ``--no-flow`` calls the front door with the same
+spec). Two coarse tasks: ``build`` (the whole snapshot in this process: the checks, among them
+the ``sql/tests`` assertions on the build's connection, then DuckDB for the window mart and numpy
+for the feature file) and ``publish`` (a markdown artifact with the games and windows per split,
+the sizes and the times). A refused build (a bad parameter, no games, too few for the split's
+floors, a lake that breaks the assertions) ends the run ``Failed`` with that one line
+(``flows.refusals``).
 """
 
 from __future__ import annotations
@@ -14,21 +16,16 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline import warehouse as W
-from pipeline.snapshot_build import build_snapshot
-from pipeline.paths import Warehouse
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS, check_batch_ids
-from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, NO_MIN_GAMES, SplitSpec
+from pipeline.snapshot_spec import DEFAULTS, SnapshotSpec
 
-
-@task(name="check-warehouse")
-def check_warehouse(warehouse_root: str | None) -> list[dict]:
-    return W.check_warehouse(warehouse_root)
+SPLIT = DEFAULTS.split
 
 
 @task(name="build-snapshot")
 def build(warehouse_root: str | None, parameters: dict) -> dict:
-    return build_snapshot(warehouse_root, **parameters).summary()
+    from pipeline.snapshot_build import build_snapshot
+
+    return build_snapshot(warehouse_root, SnapshotSpec.from_parameters(**parameters)).summary()
 
 
 @task(name="publish")
@@ -44,38 +41,30 @@ def publish(summary: dict) -> None:
 
 
 @flow(name="build-training", log_prints=True)
-def build_training(warehouse_root: str | None = None, lookbacks: list[int] = list(DEFAULT_LOOKBACKS),
-                   split_method: str = "hash", fractions: list[float] = list(DEFAULT_FRACTIONS),
-                   salt: str = DEFAULT_SALT,
-                   validation_batches: list[str] = [], test_batches: list[str] = [],
+def build_training(warehouse_root: str | None = None, lookbacks: list[int] = list(DEFAULTS.lookbacks),
+                   split_method: str | None = None, fractions: list[float] = list(SPLIT.fractions),
+                   salt: str = SPLIT.salt, validation_batches: list[str] = [], test_batches: list[str] = [],
                    validation_games: list[str] = [], test_games: list[str] = [],
-                   min_games: list[int] = list(NO_MIN_GAMES), unknown: str = "paper", batches: list[str] | None = None, games: list[str] | None = None,
-                   snapshot_id: str | None = None, row_targets: bool = False, check: bool = True) -> dict:
-    """Materialize a training snapshot of the warehouse; returns its summary. A warehouse with no
-    games (of ``batches``), or too few for the split's floors (``min_games``), ends the run
-    ``Failed`` with that one line (``flows.refusals``)."""
+                   min_games: list[int] = list(SPLIT.min_games), unknown: str = DEFAULTS.unknown,
+                   batches: list[str] | None = None, games: list[str] | None = None,
+                   snapshot_id: str | None = None, row_targets: bool = DEFAULTS.row_targets,
+                   check: bool = DEFAULTS.check) -> dict:
+    """Materialize a training snapshot of the warehouse; returns its summary. The parameters
+    after ``warehouse_root`` are ``SnapshotSpec.from_parameters``'s (``split_method`` None:
+    hash, or batch / games when held-out lists are given)."""
+    params = {k: v for k, v in locals().items() if k != "warehouse_root"}
     from flows.refusals import refused
     from pipeline.errors import UsageError
     from pipeline.paths import Warehouse
-    from pipeline.snapshot_plan import check_games_stored
+    from pipeline.snapshot_plan import preflight
 
-    try:
-        spec = SplitSpec(method=split_method, fractions=tuple(fractions), salt=salt,
-                         validation_batches=tuple(validation_batches), test_batches=tuple(test_batches),
-                         validation_games=tuple(validation_games), test_games=tuple(test_games),
-                         min_games=tuple(min_games))
-        check_games_stored(Warehouse.at(warehouse_root), batches, spec if games is None else None)
+    try:  # every check that only reads, before a task starts
+        spec = SnapshotSpec.from_parameters(**params)
+        preflight(Warehouse.at(warehouse_root), spec)
+        summary = build(warehouse_root, spec.parameters())
     except UsageError as exc:
         return refused(exc)
-    log = get_run_logger()
-    # an unknown batch id fails the run here, in one line, before the warehouse is touched
-    check_batch_ids(Warehouse.at(warehouse_root), spec, batches)
-    if check:
-        check_warehouse(warehouse_root)
-    summary = build(warehouse_root, {"lookbacks": tuple(lookbacks), "split": spec, "unknown": unknown,
-                                     "batches": batches, "games": games, "snapshot_id": snapshot_id,
-                                     "row_targets": row_targets})
     publish(summary)
-    log.info("snapshot %s: %d rows, games %s, windows %s", summary["snapshot_id"], summary["n_rows"],
-             summary["games"], summary["windows"])
+    get_run_logger().info("snapshot %s: %d rows, games %s, windows %s", summary["snapshot_id"], summary["n_rows"],
+                          summary["games"], summary["windows"])
     return summary

@@ -1,7 +1,8 @@
 """The ``retrain`` flow: snapshot the ingested batches, train a challenger, score it on the frozen
 test games beside the champion, promote it only if it is better, and record the decision.
 
-Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build``; the test games
+Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build.build_snapshot``, the
+build's front door, so the ``sql/tests`` assertions refuse a broken lake here too; the test games
 are a pure function of the game ids and the split, and a game only ever leaves the test split as
 games arrive, never joins it from train: ``pipeline.splits``),
 ``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
@@ -158,14 +159,17 @@ def retrain_concurrency():
 
 
 @task(name="build_training_snapshot")
-def build_training_snapshot(warehouse_root: str, batches: list[str] | None, lookbacks: list[int],
-                            split: dict | None) -> str:
+def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
+    """The snapshot of ``pipeline.snapshot_spec.SnapshotSpec.from_parameters(**parameters)``,
+    through the build's front door (the ``sql/tests`` assertions included); its directory."""
     from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot_spec import SnapshotSpec
 
+    spec = SnapshotSpec.from_parameters(**parameters)
     logger = get_run_logger()
     logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", warehouse_root,
-                "all" if batches is None else ", ".join(batches), sorted(set(lookbacks)))
-    res = build_snapshot(warehouse_root, batches=batches, lookbacks=tuple(sorted(set(lookbacks))), split=split)
+                "all" if spec.batches is None else ", ".join(spec.batches), list(spec.lookbacks))
+    res = build_snapshot(warehouse_root, spec)
     s = res.summary()
     logger.info("snapshot %s: %d rows, games %s, %.0f s", s["snapshot_id"], s["n_rows"], s["games"],
                 s["seconds"].get("total", 0.0))
@@ -372,7 +376,8 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     from flows.refusals import refused
     from pipeline import options
     from pipeline.paths import check_id
-    from pipeline.snapshot_plan import check_games_stored
+    from pipeline.snapshot_plan import preflight
+    from pipeline.snapshot_spec import DEFAULT_LOOKBACKS, SnapshotSpec
     from training.registry import Registry
     from training.config import TrainConfig
 
@@ -393,19 +398,23 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         for b in batches or ():
             check_id("batch id", b)
         wh = Warehouse(wh.check_root().root.expanduser().resolve())
-        spec = retrain_split(split)
+        split_spec = retrain_split(split)
         if snapshot is None:
-            check_games_stored(wh, batches, spec)
+            reg = Registry(str(wh.root))
+            champ = (reg.champion() or {}).get("run_id")
+            champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
+            spec = SnapshotSpec(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback), batches=batches,
+                                split=split_spec)
+            preflight(wh, spec)
+            snapshot = build_training_snapshot(str(wh.root), spec.parameters())
         else:
-            check_snapshot_floors(snapshot, spec)
+            check_snapshot_floors(snapshot, split_spec)
     except UsageError as exc:  # one line in the run's final state, no traceback
         return refused(exc)
     logger = get_run_logger()
-    root = str(wh.root)
+    root, snap = str(wh.root), snapshot
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")
-    champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
-    snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], spec.to_dict())
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
            "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}

@@ -1,7 +1,10 @@
 """Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
 
-``build_snapshot`` holds one connection (the database's lock) through three steps: **plan**
-(``refresh``, ``clean_dead_builds``, ``pipeline.snapshot_plan.plan_build``); **write**
+``build_snapshot(warehouse, spec)`` is the build's one front door (``spec``: a
+``pipeline.snapshot_spec.SnapshotSpec``). After the checks that only read
+(``pipeline.snapshot_plan.preflight``) it holds one connection (the database's lock) through
+three steps: **plan** (``refresh``, the ``sql/tests`` assertions unless ``spec.check`` is False,
+``clean_dead_builds``, ``pipeline.snapshot_plan.plan_build``); **write**
 (``write_snapshot`` into ``.tmp/snapshot-<id>-<pid>``: ``write_features``, each game checked
 against its plan, beside ``write_windows``, then the manifest); **publish** (``publish``: moved
 into place, recorded with its games in one transaction, ``fct_windows`` renewed). Until then its
@@ -32,14 +35,13 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline import db, options, paths, schema, tables, warehouse as wh_mod
+from pipeline import db, paths, schema, tables, warehouse as wh_mod
 from pipeline.features import make_features_matrix
-from pipeline.paths import Warehouse, check_id
+from pipeline.paths import Warehouse
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
-from pipeline.snapshot_plan import (DEFAULT_LOOKBACKS, BuildPlan, GamePlan, check_batch_ids, check_options,
-                                    existing_snapshot, plan_build)
-from pipeline.splits import SplitSpec
+from pipeline.snapshot_plan import BuildPlan, GamePlan, existing_snapshot, plan_build, preflight
+from pipeline.snapshot_spec import SnapshotSpec
 from pipeline.sqlfiles import statement
 
 WINDOW_ROWS_PER_GROUP = 256 * 1024
@@ -347,43 +349,37 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     return dest
 
 
-def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
-                   lookbacks=DEFAULT_LOOKBACKS, split: SplitSpec | dict | None = None, unknown: str = "paper",
-                   batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
-                   workers: int = min(2, os.cpu_count() or 1), memory_limit: str | None = db.DEFAULT_MEMORY_LIMIT,
-                   overlap: bool = True, con=None) -> BuildResult:
-    """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``.
+def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: SnapshotSpec | None = None, /,
+                   **fields) -> BuildResult:
+    """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``: the
+    one front door of the build (the flow, the command line, retraining and the evaluation
+    snapshots all call it).
 
-    Parameters
-    ----------
-    warehouse : the warehouse root (default ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``).
-    lookbacks : window lengths L; one ``windows.parquet`` row per (L, window).
-    split : ``SplitSpec`` (hash 80/10/10 by default; by batch; by explicit game lists).
-    unknown : "paper" (-105, -68) or "code" (-105, -105) for unknown positions.
-    batches, games : restrict to these batch ids / game ids (default: every game).
-    snapshot_id : default a content hash of the parameters and the games' sha256.
-    row_targets : also write the 22 targets per row into ``rows.parquet``.
-    workers : processes that compute and write the features (1: in this process).
-    overlap : build the window index while the features are written (timings then overlap).
+    ``warehouse`` is the root (default ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``); ``spec`` a
+    ``pipeline.snapshot_spec.SnapshotSpec`` (default its defaults), ``fields`` changes to it by
+    name (``build_snapshot(root, lookbacks=(5,), workers=1)``). In order, on the one connection
+    it holds: ``preflight`` (reads only: batch ids, stored games, the split's floors), the
+    refresh of the SQL layers, the ``sql/tests`` assertions (``assert_sql_tests``, unless
+    ``spec.check`` is False), then plan -> write -> publish (the module's docstring).
 
     Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
     """
-    lbs, spec = check_options(lookbacks, unknown, split)
-    if snapshot_id is not None:
-        check_id("snapshot id", snapshot_id, fix="pass a --snapshot-id (snapshot_id=) that matches it")
-    options.WORKERS.check(workers, label="workers")
+    spec = (spec or SnapshotSpec()).replace(**fields) if fields else spec or SnapshotSpec()
     wh = wh_mod.as_warehouse(warehouse)
-    check_batch_ids(wh, spec, batches, con)  # before the first write (the refresh below)
-    own = con is None
-    con = con or db.connect(wh, memory_limit=memory_limit)
+    preflight(wh, spec)  # before the first write (the refresh below)
+    con = db.connect(wh, memory_limit=spec.memory_limit)
     t = {}
     try:
         t0 = time.perf_counter()
         wh_mod.refresh(con, wh, analysis=False)
-        clean_dead_builds(wh, con)
         t["refresh"] = time.perf_counter() - t0
-        plan = plan_build(con, wh, lookbacks=lbs, split=spec, unknown=unknown, batches=batches, games=games,
-                          snapshot_id=snapshot_id, row_targets=row_targets)
+        if spec.check:
+            wh_mod.assert_sql_tests(con, wh)
+            t["checks"] = time.perf_counter() - t0 - t["refresh"]
+        clean_dead_builds(wh, con)
+        plan = plan_build(con, wh, lookbacks=spec.lookbacks, split=spec.split, unknown=spec.unknown,
+                          batches=spec.batches, games=spec.games, snapshot_id=spec.snapshot_id,
+                          row_targets=spec.row_targets)
         same = existing_snapshot(con, wh, plan)
         if same is not None:  # this content is already published under this id: nothing to do
             t["total"] = time.perf_counter() - t0
@@ -392,7 +388,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         try:
-            manifest = write_snapshot(con, wh, plan, tmp, workers=workers, overlap=overlap, seconds=t)
+            manifest = write_snapshot(con, wh, plan, tmp, workers=spec.workers, overlap=spec.overlap, seconds=t)
             dest = publish(con, wh, manifest, tmp)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -400,5 +396,4 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, *,
         sizes = {p.name: p.stat().st_size for p in dest.iterdir()}
         return BuildResult(dest, manifest, t, sizes)
     finally:
-        if own:
-            con.close()
+        con.close()

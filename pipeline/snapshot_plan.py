@@ -43,15 +43,14 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
-from pipeline import options, schema
+from pipeline import schema
 from pipeline.errors import UsageError
-from pipeline.features import UNKNOWN_VARIANTS
 from pipeline.paths import Warehouse
 from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
+from pipeline.snapshot_spec import SnapshotSpec
 from pipeline.splits import NO_MIN_GAMES, SplitSpec, assign_splits
 from pipeline.sqlfiles import statement
 
-DEFAULT_LOOKBACKS = (5, 10, 15)
 #: the builder's name in a snapshot's ``parameters`` (part of the content id: keep it)
 BUILDER = "pipeline.snapshot_build"
 #: the ingest manifest columns a snapshot keeps per game (``SnapshotManifest.sources``)
@@ -164,20 +163,6 @@ class BuildPlan:
             n_rows=self.n_rows, n_features=N_FEATURES, feature_columns=list(schema.FEATURE_COLUMNS),
             lookbacks=list(self.lookbacks), parameters=self.parameters, games=[g.entry() for g in self.games],
             windows=windows, sources=list(self.sources))
-
-
-def check_options(lookbacks, unknown, split) -> tuple[tuple[int, ...], SplitSpec]:
-    """The sorted, distinct lookbacks and a ``SplitSpec``, or a ``ValueError`` (before any IO)."""
-    lbs = tuple(sorted({options.LOOKBACK.check(L, label="lookbacks") for L in lookbacks}))
-    if not lbs:
-        raise ValueError(f"lookbacks needs at least one window length, got {lookbacks!r}")
-    if unknown not in UNKNOWN_VARIANTS:
-        raise ValueError(f"unknown must be one of {UNKNOWN_VARIANTS}, got {unknown!r}")
-    if split is None:
-        split = SplitSpec()
-    elif isinstance(split, dict):
-        split = SplitSpec.from_dict(split)
-    return lbs, split
 
 
 def known_batches(wh: Warehouse, con=None) -> list[str]:
@@ -335,6 +320,15 @@ def where_games(root, batches=None, games=None) -> str:
     which = [f"{kind} {', '.join(sorted(ids))}" for kind, ids in (("batches", batches), ("games", games))
              if ids is not None]
     return f"{root}" + (f" ({'; '.join(which)})" if which else "")
+
+
+def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = None) -> int:
+    """The checks of a build that only read, made before anything is written (the build makes
+    them first; a flow makes them before its tasks, to end ``Failed`` in one line): the batch ids
+    named are known (``check_batch_ids``), and games are stored, enough for the split's floors
+    (``check_games_stored``). Returns the number of stored games."""
+    check_batch_ids(warehouse, spec.split, spec.batches, names=names)
+    return check_games_stored(warehouse, spec.batches, spec.split if spec.games is None else None)
 
 
 def source_row(g: dict) -> dict:

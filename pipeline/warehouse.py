@@ -355,18 +355,12 @@ class AssertionsFailed(UsageError):
     line naming each failed assertion, exit code 2 on the command line)."""
 
 
-def check_warehouse(warehouse: Warehouse | str | Path | None) -> list[dict]:
-    """Refresh the SQL layers and run the ``sql/tests`` assertions: their names and times, or a
+def assert_sql_tests(con, wh: Warehouse) -> list[dict]:
+    """Run the ``sql/tests`` assertions on ``con`` (refreshed): their names and times, or an
     ``AssertionsFailed`` (a ``UsageError``, so a ``ValueError``) naming each failed one with a
-    sample of its rows. The ``build-training`` flow
-    and ``ss2d build-training --no-flow`` both call it, so neither builds over a broken lake."""
-    wh = as_warehouse(warehouse)
-    con = db.connect(wh)
-    try:
-        refresh(con, wh, analysis=False)
-        results = run_sql_tests(con)
-    finally:
-        con.close()
+    sample of its rows. The snapshot build calls it on its own connection
+    (``pipeline.snapshot_build.build_snapshot``): no snapshot is built over a lake that breaks them."""
+    results = run_sql_tests(con)
     failed = [r for r in results if not r.ok]
     if failed:
         raise AssertionsFailed(f"{wh.root}: warehouse assertions failed: " + "; ".join(

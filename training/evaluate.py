@@ -270,32 +270,28 @@ def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
         con.close()
 
 
-#: the window sets of the snapshots built to score a batch or a game
-EVAL_LOOKBACKS = (5, 10, 15)
-
-
-def batch_snapshot(warehouse: Warehouse, batch_id: str, *, lookbacks=EVAL_LOOKBACKS) -> Path:
-    """An evaluation snapshot of one ingested batch (every game of it in ``test``), built by the
-    warehouse's snapshot builder (so it is recorded like any other snapshot)."""
+def batch_snapshot(warehouse: Warehouse, batch_id: str) -> Path:
+    """An evaluation snapshot of one ingested batch (every game of it in ``test``; the default
+    lookbacks), built through the build's front door, checked and recorded like any other."""
     from pipeline.snapshot_build import build_snapshot
     from pipeline.snapshot_plan import check_batch_ids
-    from pipeline.warehouse import as_warehouse
+    from pipeline.snapshot_spec import SnapshotSpec
     from pipeline.splits import SplitSpec
+    from pipeline.warehouse import as_warehouse
 
-    check_batch_ids(as_warehouse(warehouse), SplitSpec(method="batch"), [batch_id], names={"batches": "--batch"})
-    res = build_snapshot(warehouse, batches=[batch_id], lookbacks=tuple(lookbacks),
-                         split={"method": "batch", "test_batches": [batch_id]})
-    return res.path
+    spec = SnapshotSpec(batches=(batch_id,), split=SplitSpec(method="batch", test_batches=(batch_id,)))
+    check_batch_ids(as_warehouse(warehouse), spec.split, spec.batches, names={"batches": "--batch"})
+    return build_snapshot(warehouse, spec).path
 
 
-def game_snapshot(warehouse: Warehouse, game_id: str, *, lookbacks=EVAL_LOOKBACKS) -> Path:
+def game_snapshot(warehouse: Warehouse, game_id: str) -> Path:
     """An evaluation snapshot of one ingested game (in ``test``), built like ``batch_snapshot``."""
     from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot_spec import SnapshotSpec
     from pipeline.splits import SplitSpec
 
-    res = build_snapshot(warehouse, games=[game_id], lookbacks=tuple(lookbacks),
-                         split=SplitSpec(method="games", test_games=(game_id,)))
-    return res.path
+    spec = SnapshotSpec(games=(game_id,), split=SplitSpec(method="games", test_games=(game_id,)))
+    return build_snapshot(warehouse, spec).path
 
 
 def headline(result: EvalResult) -> list[dict]:

@@ -1,7 +1,10 @@
 """``ss2d build-training``: materialize a training snapshot of the warehouse.
 
-Runs the ``build-training`` Prefect flow (``--no-flow``: the same steps of ``pipeline.build_training``
-in this process, no Prefect server: the ``sql/tests`` check unless ``--no-check``, then the builder).
+The options make one ``pipeline.snapshot_spec.SnapshotSpec`` (checked, with the reads of
+``pipeline.snapshot_plan.preflight``, before Prefect starts); it runs the ``build-training``
+Prefect flow with it, or with ``--no-flow`` the flow's one step in this process, no Prefect
+server: ``pipeline.snapshot_build.build_snapshot`` (the ``sql/tests`` assertions unless
+``--no-check``, then the build).
 """
 
 from __future__ import annotations
@@ -11,25 +14,18 @@ import json
 import sys
 
 from pipeline import options
-from pipeline.paths import ID_PATTERN, Warehouse, check_id
-from pipeline.snapshot_plan import DEFAULT_LOOKBACKS
-from pipeline.splits import DEFAULT_FRACTIONS, DEFAULT_SALT, METHODS, check_fractions
+from pipeline.paths import ID_PATTERN, Warehouse
+from pipeline.snapshot_plan import preflight
+from pipeline.snapshot_spec import DEFAULT_LOOKBACKS, DEFAULTS, SnapshotSpec
+from pipeline.splits import METHODS
 
 
 def _list(v: str | None) -> list[str]:
     return [x for x in (v or "").split(",") if x]
 
 
-def check_split_batches(warehouse, validation_batches, test_batches, batches) -> None:
-    """Every batch id given to a split option (or ``--batches``) is one the warehouse has: one
-    line naming the unknown ids and the known ones, before Prefect starts or anything is written."""
-    from pipeline.snapshot_plan import check_batch_ids
-    from pipeline.splits import SplitSpec
-
-    spec = SplitSpec(method="batch", validation_batches=tuple(validation_batches), test_batches=tuple(test_batches))
-    check_batch_ids(Warehouse.at(warehouse), spec, batches, names={"batches": "--batches",
-                                                                   "validation_batches": "--validation-batches",
-                                                                   "test_batches": "--test-batches"})
+#: the command line's names of the options ``check_batch_ids`` checks
+CLI_NAMES = {"batches": "--batches", "validation_batches": "--validation-batches", "test_batches": "--test-batches"}
 
 
 #: the word ``--min-games`` takes for the retrain flow's floors (``training.promotion.RETRAIN_MIN_GAMES``)
@@ -50,41 +46,25 @@ def min_games_arg(text: str) -> list[int]:
 
 
 def run(args) -> int:
-    # every check before any work (and before Prefect starts)
-    Warehouse.at(args.warehouse).check_root()
-    if args.snapshot_id is not None:
-        check_id("snapshot id", args.snapshot_id, fix="pass a --snapshot-id that matches it")
-    for b in _list(args.batches) + _list(args.validation_batches) + _list(args.test_batches):
-        check_id("batch id", b)
-    check_fractions(args.fractions)
-    check_split_batches(args.warehouse, _list(args.validation_batches), _list(args.test_batches),
-                        _list(args.batches) or None)
-    params = dict(lookbacks=list(args.lookbacks), fractions=list(args.fractions), salt=args.salt,
-                  validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
-                  validation_games=_list(args.validation_games), test_games=_list(args.test_games),
-                  min_games=list(args.min_games), unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
-                  snapshot_id=args.snapshot_id, row_targets=args.row_targets)
-    method = args.split or ("batch" if params["validation_batches"] or params["test_batches"] else
-                            "games" if params["validation_games"] or params["test_games"] else "hash")
-    if args.no_flow:
-        from pipeline import warehouse as W
+    # every check before any work (and before Prefect starts): the spec, then the reads
+    wh = Warehouse.at(args.warehouse).check_root()
+    spec = SnapshotSpec.from_parameters(
+        lookbacks=args.lookbacks, split_method=args.split, fractions=args.fractions, salt=args.salt,
+        validation_batches=_list(args.validation_batches), test_batches=_list(args.test_batches),
+        validation_games=_list(args.validation_games), test_games=_list(args.test_games), min_games=args.min_games,
+        unknown=args.unknown, batches=_list(args.batches) or None, games=_list(args.games) or None,
+        snapshot_id=args.snapshot_id, row_targets=args.row_targets, check=not args.no_check)
+    preflight(wh, spec, names=CLI_NAMES)
+    if args.no_flow:  # the flow's one step, in this process
         from pipeline.snapshot_build import build_snapshot
-        from pipeline.splits import SplitSpec
 
-        spec = SplitSpec(method=method, fractions=tuple(params.pop("fractions")), salt=params.pop("salt"),
-                         **{k: tuple(params.pop(k)) for k in ("validation_batches", "test_batches",
-                                                              "validation_games", "test_games", "min_games")})
-        if not args.no_check:  # as the flow does: no snapshot over a lake that breaks sql/tests
-            W.check_warehouse(args.warehouse)
-        summary = build_snapshot(args.warehouse, split=spec, lookbacks=tuple(params.pop("lookbacks")),
-                                 **params).summary()
+        summary = build_snapshot(args.warehouse, spec).summary()
     else:
         from flows.build_training import build_training
         from flows.commands.server import flow_api
 
         with flow_api("ss2d build-training"):  # the project's server, else a temporary one given time to start
-            summary = build_training(warehouse_root=args.warehouse, split_method=method, check=not args.no_check,
-                                     **params)
+            summary = build_training(warehouse_root=args.warehouse, **spec.parameters(run=False))
     if args.json:
         json.dump(summary, sys.stdout, indent=2, default=str)
         print()
@@ -106,9 +86,9 @@ def register(sub) -> None:
                         f"(default {','.join(map(str, DEFAULT_LOOKBACKS))})")
     p.add_argument("--split", choices=list(METHODS), help="split method (default: hash, or batch/games "
                    "when hold-out lists are given)")
-    p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=list(DEFAULT_FRACTIONS),
+    p.add_argument("--fractions", type=options.FRACTION.list_arg(), default=list(DEFAULTS.split.fractions),
                    help="train,validation,test fractions of the hash split (each 0 to 1, summing to 1)")
-    p.add_argument("--salt", default=DEFAULT_SALT, help="salt of the hash split")
+    p.add_argument("--salt", default=DEFAULTS.split.salt, help="salt of the hash split")
     p.add_argument("--min-games", type=min_games_arg, default=[0, 0, 0], metavar="TRAIN,VALIDATION,TEST",
                    help="the fewest games per split (the hash split tops validation and test up from the games "
                         "ranked by hash; too few games are refused); "
