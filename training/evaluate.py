@@ -379,17 +379,23 @@ def bootstrap(result: EvalResult, methods: list[str], *, slice_: str = "pos_coun
 def noise_summary(result: EvalResult, models: list[str], reference: str = "last_seen") -> dict | None:
     """What the report and ``ss2d evaluate`` say about noise, as plain data: each method's mean
     error at pos_count >= 3 with its interval, each model's gain over ``reference`` with its
-    interval (and the first model's over the second), and per model the pos_count bins where it
-    is worse than ``reference``. None without models, without ``reference`` or without shared slots."""
+    interval (and the first model's over the second) and with the promotion rule's t interval
+    over games (``training.promotion.paired_gain``: it keeps its coverage with few games), and
+    per model the pos_count bins where it is worse than ``reference``. None without models, without ``reference`` or without shared slots."""
+    from training.promotion import paired_gain
+
     if not models or reference not in result.errors:
         return None
     try:
         boot = bootstrap(result, models + [reference])
     except ValueError:
         return None
+    _, counts, sums = game_sums(result, models + [reference])
+    t_gain = {m: paired_gain(counts, sums[i], sums[-1], confidence=boot["confidence"]) for i, m in enumerate(models)}
     return {"games": boot["games"], "confidence": boot["confidence"], "reference": reference,
             "mean_pc_ge3": {m: boot["mean"][m].as_dict() for m in models + [reference]},
             "gain_over_reference": {m: boot["gain"][(m, reference)].as_dict() for m in models},
+            "gain_t_over_reference": {m: None if g is None else g.as_dict() for m, g in t_gain.items()},
             "first_over_second": boot["gain"][(models[0], models[1])].as_dict() if len(models) >= 2 else None,
             "worse_bins": {m: [r for r in never_worse(result, m, reference) if r["ok"] is False] for m in models}}
 

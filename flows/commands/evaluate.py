@@ -93,7 +93,8 @@ def noise(res, models: list[str]) -> dict:
     if n is None:
         return {}
     return {"bootstrap": {"games": n["games"], "confidence": n["confidence"], "mean_pc_ge3": n["mean_pc_ge3"],
-                          "gain_over_last_seen": n["gain_over_reference"]},
+                          "gain_over_last_seen": n["gain_over_reference"],
+                          "gain_t_over_last_seen": n["gain_t_over_reference"]},
             "worse_than_last_seen": {m: [r["pos_count_bin"] for r in rows] for m, rows in n["worse_bins"].items()}}
 
 
@@ -118,10 +119,12 @@ def format_headline(out: dict) -> str:
         lines += ["", f"{100 * b['confidence']:.0f} % intervals, paired bootstrap over {b['games']} games"
                   + (" (one game: nothing to resample, the intervals are points):" if b["games"] < 2 else ":")]
         for m, i in b["mean_pc_ge3"].items():
-            g = b["gain_over_last_seen"].get(m)
+            g, t = b["gain_over_last_seen"].get(m), b.get("gain_t_over_last_seen", {}).get(m)
             lines.append(f"  {m:<24} mean pc>=3 {i['value']:.3f} m [{i['lo']:.3f}, {i['hi']:.3f}]"
                          + ("" if g is None else f", gain over last-seen {100 * g['value']:.1f} % "
-                                                 f"[{100 * g['lo']:.1f}, {100 * g['hi']:.1f}]"))
+                                                 f"[{100 * g['lo']:.1f}, {100 * g['hi']:.1f}]")
+                         + ("" if t is None else f" (per-game t interval, the promotion rule's: "
+                                                 f"[{100 * t['lo']:.1f}, {100 * t['hi']:.1f}])"))
         for m, bins in out["worse_than_last_seen"].items():
             lines.append(f"  {m}: " + ("not worse than last-seen in any pos_count bin" if not bins
                                        else "worse than last-seen at pos_count " + ", ".join(bins)))
