@@ -400,12 +400,12 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         wh = Warehouse(wh.check_root().root.expanduser().resolve())
         split_spec = retrain_split(split)
         if snapshot is None:
+            spec = SnapshotSpec(batches=batches, split=split_spec)
+            preflight(wh, spec)  # reads only: nothing is created where the warehouse has no games
             reg = Registry(str(wh.root))
             champ = (reg.champion() or {}).get("run_id")
             champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
-            spec = SnapshotSpec(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback), batches=batches,
-                                split=split_spec)
-            preflight(wh, spec)
+            spec = spec.replace(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback))
             snapshot = build_training_snapshot(str(wh.root), spec.parameters())
         else:
             check_snapshot_floors(snapshot, split_spec)

@@ -326,8 +326,16 @@ def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = 
     """The checks of a build that only read, made before anything is written (the build makes
     them first; a flow makes them before its tasks, to end ``Failed`` in one line): the batch ids
     named are known (``check_batch_ids``), and games are stored, enough for the split's floors
-    (``check_games_stored``). Returns the number of stored games."""
-    check_batch_ids(warehouse, spec.split, spec.batches, names=names)
+    (``check_games_stored``). A warehouse with no games at all says that first. Returns the
+    number of stored games."""
+    try:
+        check_batch_ids(warehouse, spec.split, spec.batches, names=names)
+    except UsageError:
+        try:
+            check_games_stored(warehouse)
+        except UsageError:
+            raise no_games(warehouse.root, spec.batches) from None
+        raise
     return check_games_stored(warehouse, spec.batches, spec.split if spec.games is None else None)
 
 
