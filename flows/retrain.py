@@ -1,12 +1,21 @@
 """The ``retrain`` flow: snapshot the ingested batches, train a challenger, score it on the frozen
 test games beside the champion, promote it only if it is better, and record the decision.
 
-Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build``; the test games
-are a pure function of the game ids, so they stay the same from one snapshot to the next),
+Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build.build_snapshot``, the
+build's front door, so the ``sql/tests`` assertions refuse a broken lake here too; the test games
+are a pure function of the game ids and the split, and a game only ever leaves the test split as
+games arrive, never joins it from train: ``pipeline.splits``),
 ``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
 champion and both baselines on the same test windows; metrics into ``eval_metrics``, a report
 into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
 ``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
+
+Split: the hash of the game id at 80/10/10, with floors of ``RETRAIN_MIN_GAMES`` (train,
+validation, test: at least ``MIN_TEST_GAMES`` test games) topped up from the games ranked by
+hash; a ``split`` parameter (or a given ``snapshot``) keeps those floors, it may raise them but
+not lower them. A warehouse with too few games for them ends the run ``Failed`` with one line
+before any work (``flows.refusals``), so the flow never decides on fewer test games than the rule
+needs, the first promotion included.
 
 Rule (``training.promotion``, tested by simulation in tests/test_promotion.py): the challenger
 is promoted when there is no champion, or when (1) at least ``MIN_TEST_GAMES`` test games are
@@ -50,7 +59,7 @@ from pipeline import tables
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
-from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M
+from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M, RETRAIN_MIN_GAMES
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 #: the challenger's budget: minutes on the clock below (a deployment parameter, ``max_minutes``)
@@ -99,6 +108,34 @@ def budget_parameters(max_minutes: float | str | None = None, budget_clock: str 
     return out
 
 
+def retrain_split(split: dict | None = None):
+    """The retrain flow's ``SplitSpec``: ``split`` (a ``SplitSpec`` as a dict; default the hash
+    at 80/10/10) with its floors raised to at least ``RETRAIN_MIN_GAMES``. A bad dict is a
+    ``UsageError``."""
+    from pipeline.splits import SplitSpec
+
+    try:
+        spec = SplitSpec() if split is None else SplitSpec.from_dict(dict(split))
+    except (TypeError, ValueError) as exc:
+        raise UsageError(f"split {split!r}: {exc}", fix="pass a pipeline.splits.SplitSpec as a dict") from None
+    return spec.with_floors(RETRAIN_MIN_GAMES)
+
+
+def check_snapshot_floors(snapshot: str, spec) -> None:
+    """A given snapshot's splits hold at least ``spec``'s floors (else a one-line ``UsageError``)."""
+    from pipeline.snapshot import open_snapshot
+    from pipeline.splits import SplitSpec, check_split_counts
+
+    try:
+        snap = open_snapshot(snapshot)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UsageError(f"snapshot {snapshot}: cannot be read ({exc})", fix="pass a built snapshot's directory") from None
+    built = snap.manifest.parameters.get("split")
+    method = SplitSpec.from_dict(built) if built else SplitSpec(method="games")
+    check_split_counts({g.game_id: g.split for g in snap.manifest.games}, method.with_floors(spec.min_games),
+                       where=f"snapshot {snap.snapshot_id}")
+
+
 def retrain_triggers(max_minutes: float | None = None, budget_clock: str | None = None) -> list:
     """The deployment triggers of ``retrain``: an ingest that stored new or replaced games
     (``flows.events.INGEST_COMPLETED``, any batch) starts a run on that ingest's warehouse, with
@@ -122,14 +159,17 @@ def retrain_concurrency():
 
 
 @task(name="build_training_snapshot")
-def build_training_snapshot(warehouse_root: str, batches: list[str] | None, lookbacks: list[int],
-                            split: dict | None) -> str:
+def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
+    """The snapshot of ``pipeline.snapshot_spec.SnapshotSpec.from_parameters(**parameters)``,
+    through the build's front door (the ``sql/tests`` assertions included); its directory."""
     from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot_spec import SnapshotSpec
 
+    spec = SnapshotSpec.from_parameters(**parameters)
     logger = get_run_logger()
     logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", warehouse_root,
-                "all" if batches is None else ", ".join(batches), sorted(set(lookbacks)))
-    res = build_snapshot(warehouse_root, batches=batches, lookbacks=tuple(sorted(set(lookbacks))), split=split)
+                "all" if spec.batches is None else ", ".join(spec.batches), list(spec.lookbacks))
+    res = build_snapshot(warehouse_root, spec)
     s = res.summary()
     logger.info("snapshot %s: %d rows, games %s, %.0f s", s["snapshot_id"], s["n_rows"], s["games"],
                 s["seconds"].get("total", 0.0))
@@ -320,21 +360,24 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         30; None: no budget, the epochs alone); checked between steps.
     budget_clock : the clock of the budget: ``"cpu"`` (default; the training process's CPU
         time) or ``"wall"``.
-    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10).
+    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10),
+        its ``min_games`` raised to ``RETRAIN_MIN_GAMES`` (``retrain_split``).
     min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.
     export_onnx : export a promoted challenger to ONNX (checked against torch) beside its checkpoint.
 
     Returns the decision (also in ``decisions.jsonl`` and the table ``model_decisions``). A
-    parameter out of range, or a warehouse with no games (of ``batches``) to snapshot, ends the
-    run ``Failed`` with that one line as its message (``flows.refusals``), before any work.
+    parameter out of range, a warehouse with no games (of ``batches``) to snapshot, or with too
+    few for the split's floors (or a ``snapshot`` below them), ends the run ``Failed`` with that
+    one line as its message (``flows.refusals``), before any work.
     """
     from prefect.runtime import flow_run as runtime_flow_run
 
     from flows.refusals import refused
     from pipeline import options
     from pipeline.paths import check_id
-    from pipeline.snapshot_plan import check_games_stored
+    from pipeline.snapshot_plan import preflight
+    from pipeline.snapshot_spec import DEFAULT_LOOKBACKS, SnapshotSpec
     from training.registry import Registry
     from training.config import TrainConfig
 
@@ -355,16 +398,23 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         for b in batches or ():
             check_id("batch id", b)
         wh = Warehouse(wh.check_root().root.expanduser().resolve())
+        split_spec = retrain_split(split)
         if snapshot is None:
-            check_games_stored(wh, batches)
+            spec = SnapshotSpec(batches=batches, split=split_spec)
+            preflight(wh, spec)  # reads only: nothing is created where the warehouse has no games
+            reg = Registry(str(wh.root))
+            champ = (reg.champion() or {}).get("run_id")
+            champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
+            spec = spec.replace(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback))
+            snapshot = build_training_snapshot(str(wh.root), spec.parameters())
+        else:
+            check_snapshot_floors(snapshot, split_spec)
     except UsageError as exc:  # one line in the run's final state, no traceback
         return refused(exc)
     logger = get_run_logger()
-    root = str(wh.root)
+    root, snap = str(wh.root), snapshot
     reg = Registry(root)
     champ = (reg.champion() or {}).get("run_id")
-    champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
-    snap = snapshot or build_training_snapshot(root, batches, [5, 10, 15, lookback, champ_lookback], split)
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
            "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}
