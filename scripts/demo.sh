@@ -2,7 +2,7 @@
 # The main job end to end on the embedded default warehouse (./warehouse):
 # simulate a small AutoTest batch -> local Prefect server + served deployments ->
 # `prefect deployment run 'ingest/batch'` -> batch report -> training snapshot ->
-# a small LSTM and DNN -> evaluation against last-seen and kinematic -> report.
+# the default network and a small DNN -> evaluation against last-seen and kinematic -> report.
 # Knobs: SS2D_DEMO_GAMES (default 16), SS2D_DEMO_MINUTES (per model, CPU minutes of one thread,
 #        default 1.5: what a budget buys does not depend on what else the machine runs),
 #        SS2D_PREFECT_PORT (default 4200).
@@ -42,16 +42,15 @@ SNAP=$(ss2d build-training --batches "$BATCH_ID" --min-games retrain --json \
        | python -c "import json,sys; s=json.load(sys.stdin); print(s['snapshot_id']); print('games', s['games'], file=sys.stderr)")
 echo "snapshot $SNAP"
 
-step "train a small LSTM (lstm8) and a DNN (dnn1), $MINUTES CPU-min each"
-LSTM=$(ss2d train --snapshot "$SNAP" --model lstm8 --lookback 5 --max-minutes "$MINUTES" --budget-clock cpu --threads 1 \
-       --quiet --promote \
-       | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
+step "train the default network (per-opponent, lookback 10) and a small DNN (dnn1), $MINUTES CPU-min each"
+PEROP=$(ss2d train --snapshot "$SNAP" --max-minutes "$MINUTES" --budget-clock cpu --threads 1 --quiet --promote \
+        | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
 DNN=$(ss2d train --snapshot "$SNAP" --model dnn1 --lookback 5 --max-minutes "$MINUTES" --budget-clock cpu --threads 1 \
       --quiet \
       | python -c "import json,sys; print(json.load(sys.stdin)['run_id'])")
-echo "lstm $LSTM, dnn $DNN"
+echo "default (perop) $PEROP, dnn $DNN"
 
 step "evaluate both against the last-seen and kinematic baselines on the test games"
-ss2d evaluate --snapshot "$SNAP" --model "$LSTM" --model "$DNN"
+ss2d evaluate --snapshot "$SNAP" --model "$PEROP" --model "$DNN"
 
 step "done in $(( $(date +%s) - t0 )) s"
