@@ -13,10 +13,12 @@
   0      8     magic ``SS2DWTS1``
   8      4     u32 format version (``FORMAT_VERSION``)
   12     4     u32 header bytes (160)
-  16     28    u32 kind (1 DNN, 2 LSTM), flat window (1/0), lookback, 184 inputs,
-                network outputs (22 or 44), target (0 absolute, 1 residual, 2 split),
-                layers
-  44     32    u32 hidden sizes, 8 slots (unused: 0)
+  16     28    u32 kind (1 DNN, 2 LSTM, 3 per-opponent), flat window (1/0), lookback,
+                184 inputs, network outputs (22 or 44), target (0 absolute, 1 residual,
+                2 split), layers
+  44     32    u32 sizes, 8 slots: the hidden sizes (per-opponent: the shared MLP's,
+                then the widths of the player encoder, the context and the unum
+                embedding); unused: 0
   76     4     u32 blended (1/0)
   80     8     u64 number of float32 values n
   88     64    run id, NUL-padded (the header refuses another run's weights)
@@ -30,7 +32,9 @@ The check compiles a small driver (``training/cpp/check_driver.cpp``) with the m
 compiler (``$CXX``, else g++, c++ or clang++), feeds it raw rows with unknowns and sequence gaps,
 and compares its estimates with the torch model on the same windows (max difference under 1e-3
 m). Without a compiler the files are written and the check says so. DNN and LSTM networks are
-supported; a Transformer is refused (export it with ``--format onnx``).
+supported, and the per-opponent network (``perop``, ``training.models.PerOpponent``: its
+weights in the order ``weight_order`` gives); a Transformer is refused (export it with
+``--format onnx``).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ HEADER_NAME, WEIGHTS_NAME = "ss2d_denoiser.hpp", "ss2d_denoiser.weights"
 MAGIC = b"SS2DWTS1"
 FORMAT_VERSION = 1
 HEADER_BYTES, MAX_LAYERS, RUN_ID_BYTES = 160, 8, 64
-KINDS = {"dnn": 1, "lstm": 2}
+KINDS = {"dnn": 1, "lstm": 2, "perop": 3}
 TARGET_CODES = {"absolute": 0, "residual": 1, "split": 2}
 #: the architectures the C++ export carries (training.config.ARCHITECTURES kinds)
 SUPPORTED_KINDS = tuple(KINDS)
@@ -67,15 +71,21 @@ CXXFLAGS = ("-O2", "-std=c++17")
 
 @dataclass(frozen=True)
 class Architecture:
-    kind: str  # "dnn" or "lstm"
-    flat: bool  # DNN: flat window (True) or last row; LSTM: False
-    hidden: tuple[int, ...]
+    kind: str  # "dnn", "lstm" or "perop"
+    flat: bool  # DNN: flat window (True) or last row; otherwise False
+    hidden: tuple[int, ...]  # perop: the shared MLP's (its first layer, then the head's)
     n_out: int
+    widths: tuple[int, ...] = ()  # perop: the player encoder's, the context's and the unum embedding's
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        """The file header's size slots (the hidden sizes, then the widths)."""
+        return self.hidden + self.widths
 
 
 def architecture(model) -> Architecture:
     """What the C++ needs to know of ``model.net``; a ``UsageError`` for a network it cannot run."""
-    from training.models import DNN, LSTM
+    from training.models import DNN, LSTM, PerOpponent
 
     net = model.net
     if isinstance(net, DNN):
@@ -83,8 +93,33 @@ def architecture(model) -> Architecture:
         return Architecture("dnn", net.window == "flat", tuple(m.out_features for m in lin[:-1]), lin[-1].out_features)
     if isinstance(net, LSTM):
         return Architecture("lstm", False, tuple(l.hidden_size for l in net.layers), net.head.out_features)
-    raise UsageError(f"the C++ export runs {' and '.join(k.upper() for k in SUPPORTED_KINDS)} networks "
-                     f"(dnn1-dnn5, lstm6-lstm9), not {type(net).__name__}", fix="export it with --format onnx")
+    if isinstance(net, PerOpponent):
+        return _perop_architecture(net)
+    raise UsageError(f"the C++ export runs DNN, LSTM and per-opponent networks (dnn1-dnn5, lstm6-lstm9, perop), "
+                     f"not {type(net).__name__}", fix="export it with --format onnx")
+
+
+def _perop_architecture(net) -> Architecture:
+    """The sizes of a ``PerOpponent``; a ``UsageError`` where its layers are not the ones the
+    header's ``PerOpNetwork`` computes (the check against torch would fail later, less clearly)."""
+    from training.models import _F
+
+    head = [m for m in net.head if isinstance(m, torch.nn.Linear)]
+    player, context = net.player[0], net.context[0]
+    own = (net.lookback * (_F + 2), net.own.out_features)
+    ctx_in = net.lookback * 2 * _F + 2 + 4 * player.out_features
+    expected = [
+        (player.in_features, _F + 2), (type(net.player[1]), torch.nn.ReLU), (context.in_features, ctx_in),
+        (type(net.context[1]), torch.nn.ReLU), ((net.own.in_features, net.own.out_features), own),
+        (net.ctx_in.in_features, context.out_features + net.unum.embedding_dim), (net.ctx_in.bias, None),
+        (len(net.head), 2 * len(head) - 1), (head[-1].out_features, net.k),
+    ]
+    if any(a != b for a, b in expected) or not all(isinstance(m, torch.nn.ReLU) for m in list(net.head)[1::2]):
+        raise UsageError("this per-opponent network's layers are not the ones the C++ export carries",
+                         fix="export it with --format onnx")
+    return Architecture("perop", False, (net.own.out_features,) + tuple(m.out_features for m in head[:-1]),
+                        head[-1].out_features * schema.N_PLAYERS,
+                        (player.out_features, context.out_features, net.unum.embedding_dim))
 
 
 def weight_order(model) -> list[tuple[str, np.ndarray]]:
@@ -94,6 +129,15 @@ def weight_order(model) -> list[tuple[str, np.ndarray]]:
     if arch.kind == "dnn":
         for i, m in enumerate(x for x in model.net.net if isinstance(x, torch.nn.Linear)):
             out += [(f"dense{i}.weight_t", m.weight.T), (f"dense{i}.bias", m.bias)]
+    elif arch.kind == "perop":
+        net = model.net
+        out += [("player.weight_t", net.player[0].weight.T), ("player.bias", net.player[0].bias),
+                ("context.weight_t", net.context[0].weight.T), ("context.bias", net.context[0].bias),
+                ("unum.weight", net.unum.weight),  # 11 x embed, unum 1 first
+                ("own.weight_t", net.own.weight.T), ("own.bias", net.own.bias),
+                ("ctx_in.weight_t", net.ctx_in.weight.T)]  # (context + embed) x hidden: the context's rows first
+        for i, m in enumerate(x for x in net.head if isinstance(x, torch.nn.Linear)):
+            out += [(f"head{i}.weight_t", m.weight.T), (f"head{i}.bias", m.bias)]
     else:
         for i, layer in enumerate(model.net.layers):
             out += [(f"lstm{i}.weight_ih_t", layer.weight_ih_l0.T), (f"lstm{i}.weight_hh_t", layer.weight_hh_l0.T),
@@ -114,9 +158,11 @@ def _floats32(values) -> str:
 def generated_block(model, lookback: int, run_id: str, unknown: str) -> tuple[str, str]:
     """The generated parts of the header: the constants (the schema's, then the model's), and the
     network's type."""
+    from training.models import OBSERVER
+
     arch = architecture(model)
-    if len(arch.hidden) > MAX_LAYERS:
-        raise UsageError(f"{len(arch.hidden)} layers: the C++ export carries at most {MAX_LAYERS}")
+    if len(arch.sizes) > MAX_LAYERS:
+        raise UsageError(f"{len(arch.sizes)} sizes: the C++ export carries at most {MAX_LAYERS}")
     if unknown not in schema.UNKNOWN_POSITION:
         raise ValueError(f"unknown must be one of {tuple(schema.UNKNOWN_POSITION)}, got {unknown!r}")
     f = {name: i for i, name in enumerate(schema.FIELDS)}
@@ -124,16 +170,22 @@ def generated_block(model, lookback: int, run_id: str, unknown: str) -> tuple[st
     names = ",\n    ".join(f'"{c}"' for c in schema.FEATURE_COLUMNS)
     opp_x = [feature_index(o, "x") for o in schema.OPPONENTS]
     opp_pc = [feature_index(o, "pos_count") for o in schema.OPPONENTS]
-    # the header reads object o's field f at o * kFields + f: the feature order must be that
-    if [feature_index(o, x) for o in schema.OBJECTS for x in schema.FIELDS] != list(range(len(schema.FEATURE_COLUMNS))):
+    # the header reads object o's field f at o * kFields + f, the teammates and the opponents in
+    # unum order after their first: the feature order must be that
+    if [feature_index(o, x) for o in schema.OBJECTS for x in schema.FIELDS] != list(range(len(schema.FEATURE_COLUMNS))) \
+            or any(schema.OBJECTS[schema.OBJECTS.index(g[0]) + k] != o for g in (schema.TEAMMATES, schema.OPPONENTS)
+                   for k, o in enumerate(g)):
         raise RuntimeError("pipeline.schema.FEATURE_COLUMNS is no longer objects x fields in order: "
                            "training/cpp/ss2d_denoiser.hpp.in (make_features) must follow it")
     threshold = np.float32(UNKNOWN_SCALED["x"] + _HELD_MARGIN)
     scale = [float(v) for v in model.scale]
     rscale = [float(v) for v in model.rscale]
     sizes = ", ".join(str(h) for h in arch.hidden)
+    slots = list(arch.sizes) + [0] * (MAX_LAYERS - len(arch.sizes))
     if arch.kind == "dnn":
         network = f"detail::DnnNetwork<kLookback, {'true' if arch.flat else 'false'}, kNetOutputs{', ' + sizes if sizes else ''}>"
+    elif arch.kind == "perop":
+        network = f"detail::PerOpNetwork<kLookback, kNetOutputs, {', '.join(map(str, arch.widths))}, {sizes}>"
     else:
         network = f"detail::LstmNetwork<kLookback, kNetOutputs, {sizes}>"
     rid = run_id.encode()[:RUN_ID_BYTES - 1].decode(errors="ignore")
@@ -143,6 +195,8 @@ inline constexpr int kFeatures = {len(schema.FEATURE_COLUMNS)};
 inline constexpr int kObjects = {schema.N_OBJECTS};
 inline constexpr int kFields = {len(schema.FIELDS)};
 inline constexpr int kOpponents = {len(schema.OPPONENTS)};
+// the first object of each kind (the teammates and the opponents follow in unum order)
+inline constexpr int kBallObject = {schema.OBJECTS.index("ball")}, kFirstTeammate = {schema.OBJECTS.index("tm1")}, kFirstOpponent = {schema.OBJECTS.index("opp1")};
 // field positions inside an object's block ({", ".join(schema.FIELDS)})
 inline constexpr int kX = {f["x"]}, kY = {f["y"]}, kPosCount = {f["pos_count"]}, kVx = {f["vx"]}, kVy = {f["vy"]}, kVelCount = {f["vel_count"]}, kBody = {f["body"]}, kBodyCount = {f["body_count"]};
 // pipeline.features.make_features_matrix: value / scale per field, sentinels for unknowns (variant "{unknown}")
@@ -174,6 +228,11 @@ inline constexpr std::uint32_t kTargetAbsolute = 0, kTargetResidual = 1, kTarget
 inline constexpr std::uint32_t kTarget = {TARGET_CODES[model.target]};  // {model.target}
 inline constexpr int kLayers = {len(arch.hidden)};
 inline constexpr int kHidden[{max(len(arch.hidden), 1)}] = {{{sizes or "0"}}};
+// the weights file's size slots: the hidden sizes{", then the player encoder's, the context's and the unum embedding's widths" if arch.widths else ""}; 0 after them
+inline constexpr int kSizeSlots = {MAX_LAYERS};
+inline constexpr int kSizes[kSizeSlots] = {{{", ".join(str(v) for v in slots)}}};
+// training.models.OBSERVER: the observer's own block (the per-opponent network's reference point)
+inline constexpr int kObserverObject = {schema.OBJECTS.index(OBSERVER)};
 // training.models.Denoiser: metres per unit of the absolute and the correction outputs
 inline constexpr float kTargetScale[{len(scale)}] = {{{_floats32(scale)}}};
 inline constexpr float kResidualScale[{len(rscale)}] = {{{_floats32(rscale)}}};
@@ -185,7 +244,7 @@ inline constexpr bool kBlended = {"true" if model.blended else "false"};
 def weights_bytes(model, lookback: int, run_id: str) -> bytes:
     arch = architecture(model)
     values = np.concatenate([a.reshape(-1) for _, a in weight_order(model)]).astype("<f4")
-    hidden = list(arch.hidden) + [0] * (MAX_LAYERS - len(arch.hidden))
+    hidden = list(arch.sizes) + [0] * (MAX_LAYERS - len(arch.sizes))
     rid = run_id.encode()[:RUN_ID_BYTES - 1]
     head = (MAGIC + struct.pack("<II", FORMAT_VERSION, HEADER_BYTES)
             + struct.pack("<7I", KINDS[arch.kind], int(arch.flat), int(lookback), len(schema.FEATURE_COLUMNS),
