@@ -1,7 +1,10 @@
 """``ss2d models export RUN --format cpp``: the generated C++ (compiled here with g++ -O2
 -std=c++17) run over a real game's rows, reset at every PlayOn sequence start, equals the torch
-model and onnxruntime on the same windows (under 1e-3 m), for an LSTM and two DNNs (flat window,
-last row; the three target codings) with a served blend; a Transformer is refused in one line; a damaged or foreign weights file is refused."""
+model and onnxruntime on the same windows (under 1e-3 m), for an LSTM, two DNNs (flat window,
+last row; the three target codings) and two per-opponent networks (the default ``perop``: split
+and residual targets) with a served blend, and equals ``ss2d evaluate``'s predictions on the
+game's own snapshot; a Transformer is refused in one line; a damaged or foreign weights file is
+refused."""
 
 from __future__ import annotations
 
@@ -26,6 +29,8 @@ RUNS = {
     "lstm": ("cpp-lstm8", "lstm8", 5, "split", "flat", np.linspace(0.05, 1.0, 31)),
     "dnn": ("cpp-dnn1", "dnn1", 4, "residual", "flat", np.linspace(1.0, 0.2, 31)),
     "dnn-last-row": ("cpp-dnn2-last", "dnn2", 3, "absolute", "last", np.linspace(0.3, 0.9, 31)),
+    "perop": ("cpp-perop", "perop", 10, "split", "flat", np.linspace(0.1, 1.0, 31)),
+    "perop-residual": ("cpp-perop-res", "perop", 4, "residual", "flat", np.linspace(0.9, 0.2, 31)),
 }
 ATOL_M = 1e-3
 
@@ -150,6 +155,39 @@ def test_header_constants_come_from_the_schema(exported):
     assert f"kUnknownBody = {float(schema.UNKNOWN_BODY)!r}" in text
     assert all(f'"{c}"' in text for c in schema.FEATURE_COLUMNS)
     assert 'kRunId[] = "cpp-lstm8"' in text and "LstmNetwork<kLookback, kNetOutputs, 128, 64, 32>" in text
+    # the per-opponent network: its widths (player encoder, context, unum embedding) then the MLP's
+    perop = open(exported["perop"]["res"]["header"]).read()
+    assert "PerOpNetwork<kLookback, kNetOutputs, 32, 64, 8, 128, 128>" in perop and "kKind = 3;  // perop" in perop
+    assert "kSizes[kSizeSlots] = {128, 128, 32, 64, 8, 0, 0, 0}" in perop and "kObserverObject = 9;" in perop
+
+
+def test_cpp_perop_equals_ss2d_evaluate_on_the_games_snapshot(exported, tmp_path):
+    """The default network's C++ estimates on the golden game's rows are ``ss2d evaluate``'s: the
+    game ingested and built into a snapshot by the pipeline, its windows predicted by the
+    evaluation's own code (``training.evaluate.predict_windows``), matched by end cycle."""
+    from pipeline.snapshot import resolve_snapshot
+    from tests.helpers_snapshot import golden_snapshot
+    from training.data import load_windows
+    from training.evaluate import Method, predict_windows
+    from training.export_cpp import run_driver
+    from training.registry import Registry
+
+    e = exported["perop"]
+    L = e["lookback"]
+    snap = resolve_snapshot(str(golden_snapshot(tmp_path / "snap", splits=("test",), lookbacks=(L,))))
+    windows = load_windows(snap, "test", L)
+    model, cfg = Registry(e["wh"]).load(e["run_id"], served=True)
+    assert model.blended and cfg["model"] == "perop"
+    want = predict_windows(snap.features, windows, [Method(e["run_id"], "model", model, L, e["run_id"])])[e["run_id"]]
+
+    raw, cycles = golden_rows()
+    ready, xy = run_driver(e["exe"], Registry(e["wh"]).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
+                           raw, cycles, None, tmp_path)
+    # the same windows on both sides: the C++'s estimates at exactly the evaluation's end cycles
+    assert np.array_equal(np.sort(cycles[ready]), np.sort(windows.end_cycle.astype(np.int64))) and len(windows) > 100
+    row = {int(c): i for i, c in enumerate(cycles)}
+    got = xy[[row[int(c)] for c in windows.end_cycle]]
+    assert np.abs(got - want).max() < ATOL_M, np.abs(got - want).max()
 
 
 def test_damaged_or_foreign_weights_are_refused(exported, tmp_path):
@@ -176,7 +214,7 @@ def test_transformer_is_refused_in_one_line(tmp_path):
     register(wh, "cpp-tf", "transformer", 5, "split", "flat", None)
     rc, out, err = cli("models", "export", "cpp-tf", "--format", "cpp", "--warehouse", str(wh))
     assert rc == 2 and out == ""
-    assert len(err.strip().splitlines()) == 1 and "DNN and LSTM" in err and "--format onnx" in err
+    assert len(err.strip().splitlines()) == 1 and "DNN, LSTM and per-opponent" in err and "--format onnx" in err
     assert not (wh / "models" / "runs" / "cpp-tf" / "cpp").exists()
 
 
