@@ -3,10 +3,11 @@ cpp``) on one thread, against onnxruntime on one thread in the same run.
 
     python bench/inference_cpp.py                 # the default recipe's network (TrainConfig), untrained
     python bench/inference_cpp.py --calls 20000
+    python bench/inference_cpp.py --model lstm6   # another architecture the C++ export carries
 
 One cycle's whole work is timed on both sides. C++ (``bench/inference_cpp_driver.cpp``, timed
 inside the process with ``std::chrono::steady_clock``): ``Denoiser::push`` of one raw row = the
-feature scaling, the ring buffer (and the LSTM's first-layer projection of the new row), the
+feature scaling, the ring buffer (an LSTM: the first-layer projection of the new row), the
 network over the window, the target decoding and the blend. onnxruntime (``intra_op_num_threads=1``,
 sequential, as ``bench/inference.py``): the Python feature scaling of the new row
 (``make_features_matrix``), the window shifted by one row, and ``session.run`` of the window (its
@@ -19,7 +20,7 @@ whose kernels switch to AVX-512 or AVX2+FMA at run time where the CPU has them: 
 binary), AVX2+FMA at most (``-DSS2D_NO_AVX512``, as that binary runs on a CPU without AVX-512),
 with ``-march=native`` (the build machine's own vector units), and SSE2 only
 (``-DSS2D_NO_DISPATCH``, a CPU without AVX2). Latency does not depend on the weights, so the default ``TrainConfig``
-architecture and lookback are exported untrained, with a served blend. Goal (issue 19): p99 under
+architecture and lookback (or ``--model`` / ``--lookback``) are exported untrained, with a served blend. Goal (issue 19): p99 under
 200 us.
 """
 
@@ -74,9 +75,17 @@ def main(argv=None) -> int:
     p.add_argument("--calls", type=int, default=5000)
     p.add_argument("--warmup", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3, help="repeat the timing; the figures pool every call of every repeat")
+    p.add_argument("--model", help="architecture (default: TrainConfig's)")
+    p.add_argument("--lookback", type=int, help="lookback (default: TrainConfig's)")
     args = p.parse_args(argv)
     if args.calls < 100 or args.warmup < 0 or args.repeats < 1:
         p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
+    from training.config import ARCHITECTURES
+
+    if args.model is not None and args.model not in ARCHITECTURES:
+        p.error(f"--model must be one of {', '.join(ARCHITECTURES)}")
+    if args.lookback is not None and args.lookback < 1:
+        p.error("--lookback must be >= 1")
     import torch
 
     torch.set_num_threads(1)
@@ -89,7 +98,8 @@ def main(argv=None) -> int:
 
     cpu = pin_one_cpu()
     d = {f.name: f.default for f in TrainConfig.__dataclass_fields__.values()}
-    L = d["lookback"]
+    d["model"] = args.model or d["model"]
+    L = d["lookback"] = args.lookback or d["lookback"]
     model = make_denoiser(d["model"], L, target=d["target"], dnn_window=d["dnn_window"])
     model.set_blend(np.linspace(0.1, 1.0, N_BLEND))
     model.eval()
@@ -127,7 +137,8 @@ def main(argv=None) -> int:
     model_name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     flags = set(next((l.split(":", 1)[1].split() for l in open("/proc/cpuinfo") if l.startswith("flags")), []))
     isa = "AVX-512" if "avx512f" in flags else ("AVX2+FMA" if {"avx2", "fma"} <= flags else "SSE2")
-    print(f"model {d['model']} (default recipe, untrained, served blend), lookback {L}, target {d['target']}: "
+    default = "default recipe" if (args.model, args.lookback) == (None, None) else "not the default recipe"
+    print(f"model {d['model']} ({default}, untrained, served blend), lookback {L}, target {d['target']}: "
           f"one cycle = push one raw row -> 11 opponents (x, y); CPU {cpu} only ({model_name}); "
           f"load average {load:.2f} at start, {os.getloadavg()[0]:.2f} at the end; compiler {Path(cxx).name}; "
           f"the plain -O2 build runs its {isa} kernels on this CPU")
@@ -142,7 +153,8 @@ def main(argv=None) -> int:
     ort = best["onnxruntime"]
     for k in exes:
         print(f"onnxruntime / C++ ({k}): p50 {ort['p50_us'] / best[k]['p50_us']:.2f}x, "
-              f"p99 {ort['p99_us'] / best[k]['p99_us']:.2f}x; goal p99 < {GOAL_P99_US:g} us: "
+              f"p99 {ort['p99_us'] / best[k]['p99_us']:.2f}x, thread CPU time p99 "
+              f"{cpu_best['onnxruntime']['p99_us'] / cpu_best[k]['p99_us']:.2f}x; goal p99 < {GOAL_P99_US:g} us: "
               f"{'met' if best[k]['p99_us'] < GOAL_P99_US else 'NOT met'} (thread CPU time p99 "
               f"{cpu_best[k]['p99_us']:.0f} us: {'met' if cpu_best[k]['p99_us'] < GOAL_P99_US else 'NOT met'})")
     print(f"({args.calls} calls x {args.repeats} repeats, pooled)")
