@@ -31,9 +31,9 @@
 The check compiles a small driver (``training/cpp/check_driver.cpp``) with the machine's C++
 compiler (``$CXX``, else g++, c++ or clang++), feeds it raw rows with unknowns and sequence gaps,
 and compares its estimates with the torch model on the same windows (max difference under 1e-3
-m). Without a compiler the files are written and the check says so. DNN and LSTM networks are
-supported, and the per-opponent network (``perop``, ``training.models.PerOpponent``: its
-weights in the order ``weight_order`` gives); a Transformer is refused (export it with
+m). Without a compiler the files are written and the check says so. DNN and LSTM networks and
+the per-opponent network (``perop``, ``training.models.PerOpponent``, the default; its weights
+in the order ``weight_order`` gives) are supported; a Transformer is refused (export it with
 ``--format onnx``).
 """
 

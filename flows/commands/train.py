@@ -171,7 +171,7 @@ def register(sub) -> None:
     m.add_argument("--reason", default="manual (ss2d models promote)")
     m.add_argument("--format", choices=["onnx", "cpp"], default="onnx",
                    help="export: onnx (default), or cpp: header-only C++17 + weights file for a librcsc agent "
-                        "(DNN and LSTM; docs/agent.md)")
+                        "(DNN, LSTM and perop; docs/agent.md)")
     m.add_argument("--output", default=None,
                    help="export: ONNX path (default <run>/model.onnx); with --format cpp a directory (default <run>/cpp)")
     m.add_argument("--all", action="store_true",
