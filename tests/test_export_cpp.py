@@ -300,3 +300,19 @@ def test_push_cycle_resets_as_the_python_agent_window_buffer(exported, tmp_path)
     with torch.no_grad():
         want = model(torch.from_numpy(x)).numpy()
     assert np.abs(xy[ready] - want).max() < ATOL_M
+
+
+def test_a_per_opponent_network_the_header_does_not_compute_is_refused():
+    """The export reads a ``PerOpponent``'s sizes from its layers and refuses, in one line, one
+    whose layers are not the header's ``PerOpNetwork`` (rather than export weights it would
+    misread)."""
+    from pipeline.errors import UsageError
+    from training.export_cpp import architecture
+    from training.models import make_denoiser
+
+    model = make_denoiser("perop", 6)
+    arch = architecture(model)
+    assert (arch.kind, arch.hidden, arch.n_out, arch.widths) == ("perop", (128, 128), 44, (32, 64, 8))
+    model.net.player[1] = torch.nn.Tanh()  # an encoder the header does not run
+    with pytest.raises(UsageError, match="not the ones the C\\+\\+ export carries"):
+        architecture(model)
