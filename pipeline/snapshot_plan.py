@@ -274,7 +274,7 @@ def no_games(root, batches=None, games=None) -> UsageError:
                       fix="ingest them first, or leave the batches and games unset (every stored game)")
 
 
-def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | None = None) -> int:
+def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | None = None, *, con=None) -> int:
     """The number of games the manifest stores (of ``batches``), or ``no_games``; with a ``split``
     that has floors (``min_games``), also the split of those games checked against them
     (``pipeline.splits.check_split_counts``): the cheap check a run makes before it builds a
@@ -284,14 +284,17 @@ def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | No
     from pipeline.manifest import stored_game_count
 
     n, pairs = 0, []
-    if warehouse.database.is_file():
+    own = con is None and warehouse.database.is_file()
+    if own:
         con = db.connect(warehouse, read_only=True, copy_when_busy=True)
+    if con is not None:
         try:
             n = stored_game_count(con, batches)
             if n and split is not None and split.min_games != NO_MIN_GAMES:
                 pairs = stored_games(con, batches)
         finally:
-            con.close()
+            if own:
+                con.close()
     if n == 0:
         raise no_games(warehouse.root, batches)
     if pairs:
@@ -327,16 +330,25 @@ def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = 
     them first; a flow makes them before its tasks, to end ``Failed`` in one line): the batch ids
     named are known (``check_batch_ids``), and games are stored, enough for the split's floors
     (``check_games_stored``). A warehouse with no games at all says that first. Returns the
-    number of stored games."""
+    number of stored games. Both read through one read-only connection that waits silently
+    (a copy when the database is busy): the build's own writer connection says it waits."""
+    from pipeline import db
+
+    con = db.connect(warehouse, read_only=True, copy_when_busy=True, notify=None) \
+        if warehouse.database.is_file() else None
     try:
-        check_batch_ids(warehouse, spec.split, spec.batches, names=names)
-    except UsageError:
         try:
-            check_games_stored(warehouse)
+            check_batch_ids(warehouse, spec.split, spec.batches, con, names=names)
         except UsageError:
-            raise no_games(warehouse.root, spec.batches) from None
-        raise
-    return check_games_stored(warehouse, spec.batches, spec.split if spec.games is None else None)
+            try:
+                check_games_stored(warehouse, con=con)
+            except UsageError:
+                raise no_games(warehouse.root, spec.batches) from None
+            raise
+        return check_games_stored(warehouse, spec.batches, spec.split if spec.games is None else None, con=con)
+    finally:
+        if con is not None:
+            con.close()
 
 
 def source_row(g: dict) -> dict:

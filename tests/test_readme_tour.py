@@ -37,7 +37,8 @@ WALKED = {
     "build a training snapshot (features + window index + split manifest)": [("snapshot",)],
     "export a model for an agent (ONNX, onnxruntime on one thread; its latency: `bench/inference.py`)": [("onnx",)],
     "the same as header-only C++17 for a librcsc player (helios-base, Cyrus2DBase), no dependency; how to drop it in: "
-    "[docs/agent.md](docs/agent.md); its latency: `bench/inference_cpp.py`": [("ss2d_denoiser.hpp", '"checked": true',
+    "[docs/agent.md](docs/agent.md); its latency: `bench/inference_cpp.py`; into helios-base: `agent/apply.sh`, "
+    "checked in a real game by `bench/agent_online.py`": [("ss2d_denoiser.hpp", '"checked": true',
                                                                             '"ok": true')],
     "evaluate models and baselines (tables, intervals over test games, per-bin check against last-seen, figures, report)":
         [("last_seen", "kinematic", "mean pc>=3", "report")],

@@ -91,12 +91,17 @@ def test_generated_sql_is_in_sync_with_the_schema():
     assert sqlgen.generate(check=True) == [], "run: python -m pipeline.warehouse generate"
 
 
+#: statements that write (the manifest's, under sql/manifest/): lower case, but no CTE chain to end in
+WRITE_STATEMENTS = ("insert", "update", "delete")
+
+
 def test_sql_files_follow_the_conventions():
     for path in sorted(SQL_DIR.rglob("*.sql")):
         text = path.read_text()
         body = "\n".join(l for l in text.splitlines() if not l.strip().startswith("--"))
-        assert body.rstrip().rstrip(";").rstrip().endswith("select * from final"), path
-        assert "with\n" in body and "final as (" in body, path
+        if body.split(None, 1)[0] not in WRITE_STATEMENTS:  # a query: CTEs, then the final one
+            assert body.rstrip().rstrip(";").rstrip().endswith("select * from final"), path
+            assert "with\n" in body and "final as (" in body, path
         for kw in ("SELECT ", "FROM ", "WHERE ", "GROUP BY", "WITH\n", " JOIN "):
             assert kw not in body, f"{path}: upper-case keyword {kw.strip()!r}"
 

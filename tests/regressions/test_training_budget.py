@@ -93,8 +93,9 @@ def test_the_history_comes_from_the_steps_and_the_validation_pass(snap, tmp_path
     calls = []
     real = trainer.estimate_loss
     monkeypatch.setattr(trainer, "estimate_loss", lambda *a, **k: calls.append(1) or real(*a, **k))
-    r = train(TrainConfig(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=3, patience=100, eval_batches=4,
-                          batch_size=64, warehouse=str(tmp_path / "wh"), progress=False, seed=0, mirror_swap="data"))
+    cfg = TrainConfig(snapshot=str(snap.path), model="dnn1", lookback=5, epochs=3, patience=100, eval_batches=4,
+                      batch_size=64, warehouse=str(tmp_path / "wh"), progress=False, seed=0, mirror_swap="data")
+    r = train(cfg)
     assert len(calls) == 1  # the initial model's training loss only, not two per epoch
     h = r.history
     assert [e["epoch"] for e in h] == [-1, 0, 1, 2]
@@ -105,7 +106,7 @@ def test_the_history_comes_from_the_steps_and_the_validation_pass(snap, tmp_path
     val = WindowDataset.from_snapshot(snap, "validation", 5)
     model, _ = Registry(tmp_path / "wh").load(r.run_id, served=False)
     idx = trainer.validation_subset(len(val), 20000, 0)
-    _, vl = trainer.validation_pass(model, val, idx, torch.device("cpu"))
+    _, vl = trainer.validation_pass(model, val, idx, torch.device("cpu"), **trainer.loss_options(cfg))
     best = next(e for e in h if e["epoch"] == r.best_epoch)
     assert vl == pytest.approx(best["val_loss"], rel=1e-5) == pytest.approx(r.best_val_loss, rel=1e-5)
     assert load_checkpoint(r.run_dir / "best.pt", "cpu")["val_loss"] == pytest.approx(vl, rel=1e-5)
