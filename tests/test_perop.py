@@ -106,15 +106,6 @@ def test_onnx_export_matches_torch(tmp_path):
     assert check["ok"], check
 
 
-def test_the_cpp_export_refuses_perop_in_one_line(tmp_path):
-    from pipeline.errors import UsageError
-    from training.export_cpp import architecture
-
-    with pytest.raises(UsageError) as e:
-        architecture(make_denoiser("perop", L))
-    assert "PerOpponent" in str(e.value) and "\n" not in str(e.value)
-
-
 def test_loss_options():
     torch.manual_seed(3)
     d = make_denoiser("perop", L, target="split")
@@ -190,11 +181,11 @@ def test_short_perop_training_with_distance_loss_and_ema(snap, tmp_path):
         assert any(not torch.equal(v, last["model"][k]) for k, v in best["model"].items())
     model, c = reg.load(r.run_id)
     assert c["model"] == "perop" and c["loss"] == "huber" and model(torch.zeros(2, L, 184)).shape == (2, 22)
-    # ONNX exports it; the C++ export refuses it with one line and exit 2
+    # ONNX and the C++ header export it, each checked against torch by the export itself
     rc, out, err = cli("models", "export", r.run_id, "--warehouse", str(tmp_path / "wh"))
     assert rc == 0 and json.loads(out)["ok"]
     rc, out, err = cli("models", "export", r.run_id, "--format", "cpp", "--warehouse", str(tmp_path / "wh"))
-    assert rc == 2 and len(err.strip().splitlines()) == 1 and "PerOpponent" in err
+    assert rc == 0 and json.loads(out)["ok"], err
 
 
 def cli(*argv) -> tuple[int, str, str]:
