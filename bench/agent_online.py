@@ -68,7 +68,7 @@ def ingest_game(csv: Path, warehouse: Path, batch_id: str) -> dict:
         batch = Path(tmp) / batch_id
         batch.mkdir()
         shutil.copy2(csv, batch / csv.name)
-        cmd = [sys.executable, "-m", "flows.cli", "ingest", str(batch), "--batch-id", batch_id, "--warehouse",
+        cmd = [sys.executable, "-m", "cli.main", "ingest", str(batch), "--batch-id", batch_id, "--warehouse",
                str(warehouse), "--workers", "1", "--no-mcap", "--no-scene", "--no-progress", "--json",
                "--replace-batch"]
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import db  # noqa: E402
+from pipeline.warehouse import db  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
 
 LONG_VIEW_QUESTION = ("select n_pos_count, count(*) as samples, avg(error) as mean_error "

@@ -26,7 +26,7 @@ descriptor, ``foxglove_schemas_protobuf.SceneUpdate_pb2.SceneUpdate``) and
 
 Every variant runs once per round, rounds interleaved (the machine is shared): the figure is
 the median CPU over the rounds, its ratio to (a), and the bytes written. Every file written is
-checked: read back with the ``mcap`` library (CRCs on), ``pipeline.integrity.check`` (size,
+checked: read back with the ``mcap`` library (CRCs on), ``pipeline.ingest.integrity.check`` (size,
 magic, CRC-32), and ``read_world`` equal to the frames.
 """
 
@@ -43,12 +43,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from pipeline import archive, integrity, schema  # noqa: E402
+from pipeline import archive, schema  # noqa: E402
+from pipeline.ingest import integrity  # noqa: E402
 
 
 def load_game(path: Path | None):
     """The game's table and metadata: from a CSV file, or simulated in memory."""
-    from pipeline.gamefile import read_game, read_game_bytes
+    from pipeline.ingest.gamefile import read_game, read_game_bytes
 
     if path is not None:
         gf = read_game(path)

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     if args.calls < 100 or args.warmup < 0 or args.repeats < 1:
         p.error("--calls must be >= 100, --warmup >= 0, --repeats >= 1")
     torch.set_num_threads(1)
-    from pipeline.features import make_features_matrix
+    from pipeline.snapshot.features import make_features_matrix
     from training.agent import OnnxAgent, WindowBuffer
     from training.config import TrainConfig
     from training.export import check_onnx, export_onnx

@@ -56,7 +56,7 @@ def time_ort(sess, raw: np.ndarray, lookback: int, calls: int, warmup: int) -> t
     """onnxruntime's cycle as the agent runs it: the new row scaled, the window shifted by a row,
     ``session.run`` (timed by ``bench.inference.time_calls``)."""
     from bench.inference import time_calls
-    from pipeline.features import make_features_matrix
+    from pipeline.snapshot.features import make_features_matrix
 
     window = make_features_matrix(raw[:lookback].astype(np.float64))[None]
 

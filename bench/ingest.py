@@ -11,7 +11,7 @@ Three measurements:
 1. *plain*: ``polars.read_csv(schema=...)`` of every file, in this process (CPU seconds), and
    the same in a child process with ``POLARS_MAX_THREADS=1`` (the stricter floor: polars'
    own threads cost CPU too, and an ingest worker parses on one thread).
-2. *pipeline*: ``pipeline.ingest_worker.ingest_file`` of every file in this process, serially
+2. *pipeline*: ``pipeline.ingest.worker.ingest_file`` of every file in this process, serially
    (sha256, sniff, parse, validate, Parquet, MCAP) - the per-file CPU the goal is about,
    split into its stages on the first file.
 3. *flow*: the ``ingest`` Prefect flow on a Dask LocalCluster (``--workers``), for wall time,
@@ -116,7 +116,7 @@ def stages(path: Path, *, mcap: bool, compression: str) -> dict:
     import hashlib
 
     from pipeline import archive, lake
-    from pipeline.gamefile import read_game_bytes
+    from pipeline.ingest.gamefile import read_game_bytes
     from pipeline.paths import Warehouse
 
     data = path.read_bytes()
@@ -151,7 +151,7 @@ def parquet_variants(path: Path) -> dict:
     import pyarrow.parquet as pq
     import polars as pl
 
-    from pipeline.gamefile import read_game
+    from pipeline.ingest.gamefile import read_game
 
     t = read_game(path).table
     tmp = Path(tempfile.mkdtemp(prefix="bench-pq-")) / "t.parquet"
@@ -189,7 +189,7 @@ def parquet_variants(path: Path) -> dict:
 
 
 def pipeline_serial(files: list[Path], *, mcap: bool, compression: str) -> dict:
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-serial-"))
     c0, t0 = cpu(), time.perf_counter()
@@ -319,7 +319,7 @@ def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> d
     of each file's least CPU. On a shared machine noise only ever adds CPU, so the least of
     several tries is the steadiest estimate, and alternating exposes both sides to the same
     conditions."""
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
 
     sch = polars_schema()
     plain = {f: [] for f in files}

@@ -70,7 +70,7 @@ def plan_sizes(pool: list[str], validation: list[str], test: list[str], sizes: l
 
 def build_size(warehouse: str, train: list[str], validation: list[str], test: list[str], lookbacks: list[int]) -> dict:
     """One size's snapshot by ``ss2d build-training`` (its summary, from ``--json``)."""
-    cmd = [sys.executable, "-m", "flows.cli", "build-training", "--warehouse", str(warehouse),
+    cmd = [sys.executable, "-m", "cli.main", "build-training", "--warehouse", str(warehouse),
            "--games", ",".join(train + validation + test), "--validation-games", ",".join(validation),
            "--lookbacks", ",".join(map(str, lookbacks)), "--no-flow", "--json"]
     if test:

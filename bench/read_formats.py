@@ -23,8 +23,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from pipeline.formats import LAYOUTS
-from pipeline.gamefile import read_game_bytes
-from pipeline.validate import validate_table
+from pipeline.ingest.gamefile import read_game_bytes
+from pipeline.ingest.validate import validate_table
 
 REPO = Path(__file__).resolve().parent.parent
 REAL = REPO.parent / "shared" / "data" / "real"

@@ -39,9 +39,10 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from pipeline import db, manifest  # noqa: E402
+from pipeline.warehouse import db  # noqa: E402
+from pipeline.ingest import manifest  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
-from pipeline.sqlfiles import render  # noqa: E402
+from pipeline.warehouse.sqlfiles import render  # noqa: E402
 
 NEW_BATCH = "bench-new"
 
@@ -64,7 +65,7 @@ def drop_batch(con, wh, batch_id: str) -> None:
 
 
 def one_lake(root: Path, n_games: int, sim: Path, *, first: bool = True) -> dict:
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
     from windows import ensure_lake
 
     wh, made_s = ensure_lake(root, n_games, 4, sim)

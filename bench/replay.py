@@ -33,7 +33,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import replay  # noqa: E402
+from pipeline.viewing import replay  # noqa: E402
 
 RATE_GOAL = 0.99
 LAG_GOAL_CYCLES = 1.0
@@ -47,7 +47,7 @@ def _cpu() -> float:
 
 def make_archive(work: Path, *, cycles: int, real: str | None, seed: int) -> tuple[Path, dict]:
     """A game's archive written by the project's ingest worker; (path, its manifest row)."""
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
 
     if real:
         src = Path(real)

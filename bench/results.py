@@ -43,11 +43,13 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
     before, train = the other three halves."""
     import datetime as dt
 
-    from pipeline import db, manifest, schema
-    from pipeline.gamefile import format_name, parse_name
-    from pipeline.ingest_worker import ingest_file
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.splits import SplitSpec
+    from pipeline import schema
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
+    from pipeline.ingest.gamefile import format_name, parse_name
+    from pipeline.ingest.worker import ingest_file
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.splits import SplitSpec
 
     files = sorted(real_dir.glob("*.csv"))
     if len(files) < 3:

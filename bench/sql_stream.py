@@ -27,8 +27,8 @@ sys.path.insert(0, str(REPO))
 def child(mode: str, root: str, rows: int, limit: int, count: bool) -> dict:
     import resource
 
-    from flows.commands import sql as cmd
-    from pipeline import db
+    from cli.commands import sql as cmd
+    from pipeline.warehouse import db
     from pipeline import warehouse as W
 
     text = f"select * from range({rows});"

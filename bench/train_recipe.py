@@ -66,7 +66,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
-from pipeline.features import held  # noqa: E402
+from pipeline.snapshot.features import held  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------------------

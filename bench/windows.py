@@ -33,8 +33,9 @@ import pyarrow.compute as pc
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pipeline import db, schema  # noqa: E402
-from pipeline.gamefile import read_game  # noqa: E402
+from pipeline import schema  # noqa: E402
+from pipeline.warehouse import db  # noqa: E402
+from pipeline.ingest.gamefile import read_game  # noqa: E402
 from pipeline.lake import write_frames  # noqa: E402
 from pipeline.paths import Warehouse  # noqa: E402
 
@@ -143,7 +144,7 @@ class TreeMemory:
 def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
     """One snapshot build of the whole lake, with its CPU time and peak memory (parent process
     and the largest worker process; workers run two at a time)."""
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
 
     for d in Warehouse(root).snapshots.glob("*"):
         shutil.rmtree(d, ignore_errors=True)

@@ -1,7 +1,7 @@
 """The ``build-training`` flow: a warehouse -> one training snapshot (features + window index +
-split manifest), through the build's one front door ``pipeline.snapshot_build.build_snapshot``.
+split manifest), through the build's one front door ``pipeline.snapshot.build.build_snapshot``.
 
-The parameters are the flat form of ``pipeline.snapshot_spec.SnapshotSpec`` (``ss2d
+The parameters are the flat form of ``pipeline.snapshot.spec.SnapshotSpec`` (``ss2d
 build-training`` passes its options as them, and ``--no-flow`` calls the front door with the same
 spec). Two coarse tasks: ``build`` (the whole snapshot in this process: the checks, among them
 the ``sql/tests`` assertions on the build's connection, then DuckDB for the window mart and numpy
@@ -16,14 +16,14 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline.snapshot_spec import DEFAULTS, SnapshotSpec
+from pipeline.snapshot.spec import DEFAULTS, SnapshotSpec
 
 SPLIT = DEFAULTS.split
 
 
 @task(name="build-snapshot")
 def build(warehouse_root: str | None, parameters: dict) -> dict:
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
 
     return build_snapshot(warehouse_root, SnapshotSpec.from_parameters(**parameters)).summary()
 
@@ -56,7 +56,7 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
     from flows.refusals import refused
     from pipeline.errors import UsageError
     from pipeline.paths import Warehouse
-    from pipeline.snapshot_plan import preflight
+    from pipeline.snapshot.plan import preflight
 
     try:  # every check that only reads, before a task starts
         spec = SnapshotSpec.from_parameters(**params)

@@ -20,7 +20,7 @@ def ingest_completed(report: dict, warehouse_root: str):
     emitted)."""
     from prefect.events import emit_event
 
-    from pipeline.manifest import Status
+    from pipeline.ingest.manifest import Status
 
     counts = report["counts"]
     new, replaced = int(counts.get(Status.INGESTED, 0)), int(counts.get(Status.REPLACED, 0))

@@ -9,18 +9,18 @@ groups of up to ``GROUP_MAX`` files per Dask task, and upserts manifest rows as 
 arrive) and ``publish_report`` - and per-file outcomes live in the manifest and the report,
 never in task runs.
 
-The per-file work is ``pipeline.ingest_worker.ingest_file`` (workers take paths and return
+The per-file work is ``pipeline.ingest.worker.ingest_file`` (workers take paths and return
 their manifest rows, ``IngestResult``; ``ingest_files`` runs a group). Before the run ends,
 ``publish_report`` refreshes the warehouse's derived layers with the new games on its writer
 connection (every ingest - the CLI's, a deployment's, a direct call - passes through it), so the
 plain ``duckdb`` CLI sees them at once. Only this process writes to DuckDB, and it holds
 the database's lock only while it reads the plan or flushes manifest rows (a connection each
-time, ``pipeline.db.connect`` waits for another process's lock), so that two ingests or a query
+time, ``pipeline.warehouse.db.connect`` waits for another process's lock), so that two ingests or a query
 during an ingest take turns.
 
 Every parameter is checked before any work (``check_parameters``): the batch id, the default
 being the directory's name, must already match ``pipeline.paths.ID_PATTERN`` (it is refused,
-never rewritten), and the options make one ``pipeline.ingest_options.IngestOptions``, which
+never rewritten), and the options make one ``pipeline.ingest.ingest_options.IngestOptions``, which
 checks them (the ranges of ``pipeline.options``) and is what the tasks and workers take.
 """
 
@@ -47,14 +47,16 @@ from prefect.runtime import flow_run as runtime_flow_run
 from flows.events import ingest_completed
 from flows.refusals import refused
 from flows.signals import sigint_shielded
-from pipeline import archive, db, manifest, runlock
+from pipeline import archive
+from pipeline.warehouse import db
+from pipeline.ingest import manifest, runlock
 from pipeline import warehouse as W
 from pipeline.atomic import remove_stale_temporaries
-from pipeline.batchdir import escaped, scan_batch
+from pipeline.ingest.batchdir import escaped, scan_batch
 from pipeline.errors import UsageError
-from pipeline.ingest_options import DEFAULTS, IngestOptions
-from pipeline.ingest_worker import IngestResult, cpu_seconds, ingest_files, sweep_batch, worker_error_row
-from pipeline.manifest import ManifestRow, Status
+from pipeline.ingest.ingest_options import DEFAULTS, IngestOptions
+from pipeline.ingest.worker import IngestResult, cpu_seconds, ingest_files, sweep_batch, worker_error_row
+from pipeline.ingest.manifest import ManifestRow, Status
 from pipeline.paths import Warehouse, check_id
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
@@ -124,7 +126,7 @@ def _io_error_only(task, task_run, state) -> bool:
     try:
         state.result()
     except UsageError:
-        return False  # a busy warehouse was already waited for (pipeline.db)
+        return False  # a busy warehouse was already waited for (pipeline.warehouse.db)
     except (OSError, duckdb.IOException) as exc:
         return db.database_problem(exc) is None  # a damaged or read-only database stays so
     except Exception:
@@ -398,7 +400,7 @@ def build_report(results: list[IngestResult], *, batch_id: str, batch_dir: str, 
         "peak_worker_rss_mb": max((r.peak_rss_mb or 0 for r in results), default=0),
         "stale_temporaries_removed": stale_temporaries,
         "moved_from": moved_from, "dropped": list(dropped or []),
-        # entries of the batch directory that were not read, with why (pipeline.batchdir)
+        # entries of the batch directory that were not read, with why (pipeline.ingest.batchdir)
         "skipped": list(skipped or []),
         # what the user should know though nothing failed (an empty batch directory)
         "warnings": list(warnings or []),
@@ -522,7 +524,7 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
            dashboard: bool = DEFAULTS.dashboard) -> dict:
     """Ingest one AutoTest batch directory.
 
-    The parameters after ``warehouse_root`` are the fields of ``pipeline.ingest_options.IngestOptions``
+    The parameters after ``warehouse_root`` are the fields of ``pipeline.ingest.ingest_options.IngestOptions``
     (a deployment takes them by name: ``--param scene_every=1``), defaults and all; they are
     checked, into one ``IngestOptions``, before any work.
 
@@ -541,9 +543,9 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     progress : a progress bar on stderr (the ``ss2d ingest`` command sets it).
     replace_batch : move ``batch_id`` to this directory when it is bound to another one (the
         directory of its first ingest); without it such a run is refused
-        (``pipeline.manifest.BatchDirConflict``) before anything is written.
+        (``pipeline.ingest.manifest.BatchDirConflict``) before anything is written.
     max_file_bytes : a larger file is quarantined (``too_large``) before it is read (default
-        ``pipeline.gamefile.MAX_FILE_BYTES``, 100 MB).
+        ``pipeline.ingest.gamefile.MAX_FILE_BYTES``, 100 MB).
     dashboard : the LocalCluster's Dask dashboard, on 127.0.0.1 (its address is logged); off
         by default (it has no authentication).
 

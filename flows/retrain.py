@@ -1,10 +1,10 @@
 """The ``retrain`` flow: snapshot the ingested batches, train a challenger, score it on the frozen
 test games beside the champion, promote it only if it is better, and record the decision.
 
-Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot_build.build_snapshot``, the
+Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot.build.build_snapshot``, the
 build's front door, so the ``sql/tests`` assertions refuse a broken lake here too; the test games
 are a pure function of the game ids and the split, and a game only ever leaves the test split as
-games arrive, never joins it from train: ``pipeline.splits``),
+games arrive, never joins it from train: ``pipeline.snapshot.splits``),
 ``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
 champion and both baselines on the same test windows; metrics into ``eval_metrics``, a report
 into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
@@ -55,7 +55,7 @@ from pathlib import Path
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline import tables
+from pipeline.warehouse import tables
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 from training.evaluate import CONFIDENCE
@@ -112,19 +112,19 @@ def retrain_split(split: dict | None = None):
     """The retrain flow's ``SplitSpec``: ``split`` (a ``SplitSpec`` as a dict; default the hash
     at 80/10/10) with its floors raised to at least ``RETRAIN_MIN_GAMES``. A bad dict is a
     ``UsageError``."""
-    from pipeline.splits import SplitSpec
+    from pipeline.snapshot.splits import SplitSpec
 
     try:
         spec = SplitSpec() if split is None else SplitSpec.from_dict(dict(split))
     except (TypeError, ValueError) as exc:
-        raise UsageError(f"split {split!r}: {exc}", fix="pass a pipeline.splits.SplitSpec as a dict") from None
+        raise UsageError(f"split {split!r}: {exc}", fix="pass a pipeline.snapshot.splits.SplitSpec as a dict") from None
     return spec.with_floors(RETRAIN_MIN_GAMES)
 
 
 def check_snapshot_floors(snapshot: str, spec) -> None:
     """A given snapshot's splits hold at least ``spec``'s floors (else a one-line ``UsageError``)."""
     from pipeline.snapshot import open_snapshot
-    from pipeline.splits import SplitSpec, check_split_counts
+    from pipeline.snapshot.splits import SplitSpec, check_split_counts
 
     try:
         snap = open_snapshot(snapshot)
@@ -160,10 +160,10 @@ def retrain_concurrency():
 
 @task(name="build_training_snapshot")
 def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
-    """The snapshot of ``pipeline.snapshot_spec.SnapshotSpec.from_parameters(**parameters)``,
+    """The snapshot of ``pipeline.snapshot.spec.SnapshotSpec.from_parameters(**parameters)``,
     through the build's front door (the ``sql/tests`` assertions included); its directory."""
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.snapshot_spec import SnapshotSpec
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.spec import SnapshotSpec
 
     spec = SnapshotSpec.from_parameters(**parameters)
     logger = get_run_logger()
@@ -274,9 +274,9 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
 
 
 def _record_decision_table(database: Path, decision: dict) -> None:
-    from pipeline import db
+    from pipeline.warehouse import db
 
-    con = db.connect(database)  # creates the table (pipeline.tables.MODEL_DECISIONS)
+    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
     try:
         row = {n: decision.get(n) for n in tables.MODEL_DECISIONS.names if n not in ("decided_at", "detail")}
         row["detail"] = json.dumps(decision, default=str)
@@ -360,7 +360,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         30; None: no budget, the epochs alone); checked between steps.
     budget_clock : the clock of the budget: ``"cpu"`` (default; the training process's CPU
         time) or ``"wall"``.
-    split : a ``pipeline.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10),
+    split : a ``pipeline.snapshot.splits.SplitSpec`` as a dict (default: hash of the game id, 80/10/10),
         its ``min_games`` raised to ``RETRAIN_MIN_GAMES`` (``retrain_split``).
     min_improvement : the share by which the challenger's gain interval must lie above zero.
     snapshot : an existing snapshot directory instead of building one.
@@ -376,8 +376,8 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     from flows.refusals import refused
     from pipeline import options
     from pipeline.paths import check_id
-    from pipeline.snapshot_plan import preflight
-    from pipeline.snapshot_spec import DEFAULT_LOOKBACKS, SnapshotSpec
+    from pipeline.snapshot.plan import preflight
+    from pipeline.snapshot.spec import DEFAULT_LOOKBACKS, SnapshotSpec
     from training.registry import Registry
     from training.config import TrainConfig
 

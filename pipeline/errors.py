@@ -1,5 +1,5 @@
 """The one error type a user's mistake raises: ``UsageError``, a single line naming the cause
-and the fix. Library code raises it; ``flows.cli.main`` prints ``ss2d <command>: <message>`` and
+and the fix. Library code raises it; ``cli.main.main`` prints ``ss2d <command>: <message>`` and
 exits with ``EXIT_USAGE``, without a traceback.
 
 Examples

@@ -54,7 +54,7 @@ ARCHIVE_FILE = ARCHIVE_BATCH + "/{game_id}.mcap"
 #: does not reference.
 PREDICTIONS_FILE = "predictions/model_id={model_id}/batch_id={batch_id}/{game_id}.mcap"
 #: The Foxglove layout that goes with a model's predictions files (issue 18): the repository's
-#: template (``pipeline.predictions.LAYOUT_TEMPLATE``) with the model's topics, beside them; and
+#: template (``pipeline.viewing.predictions.LAYOUT_TEMPLATE``) with the model's topics, beside them; and
 #: the layout comparing two models, written when an evaluation scores two.
 PREDICTIONS_LAYOUT = "predictions/model_id={model_id}/foxglove-layout.json"
 COMPARISON_LAYOUT = "predictions/comparison/{model_a}_vs_{model_b}/foxglove-layout.json"
@@ -72,14 +72,14 @@ LEGACY_REASON_SUFFIX = ".reason.json"
 #: Longest file name (bytes) of common file systems (ext4, xfs, btrfs, tmpfs).
 NAME_MAX = 255
 DATABASE_FILE = "ss2d.duckdb"
-#: One lock file per batch that a running ingest holds (``pipeline.runlock``), so that ``ss2d
+#: One lock file per batch that a running ingest holds (``pipeline.ingest.runlock``), so that ``ss2d
 #: doctor`` knows a run is writing the batch's outputs (the kernel lets go of it when the run dies).
 INGEST_LOCK = ".ingest-locks/{batch_id}.lock"
 SNAPSHOTS_DIR = "snapshots"
 SNAPSHOT_DIR = SNAPSHOTS_DIR + "/{snapshot_id}"
 MODELS_DIR = "models"
 REPORTS_DIR = "reports"
-#: Files inside a training snapshot (see pipeline/snapshot.py).
+#: Files inside a training snapshot (see pipeline/snapshot/__init__.py).
 SNAPSHOT_FEATURES = "features.f32"
 SNAPSHOT_ROWS = "rows.parquet"
 SNAPSHOT_WINDOWS = "windows.parquet"
@@ -124,7 +124,7 @@ def layout_suffix(path: str) -> str | None:
 
 def file_pattern(relative: str) -> str:
     """A relative file path as a DuckDB pattern that matches only that file: DuckDB looks for a
-    pattern (a glob) under ``file_search_path`` only (``pipeline.db`` sets it to the root), but
+    pattern (a glob) under ``file_search_path`` only (``pipeline.warehouse.db`` sets it to the root), but
     for a plain relative path it tries the process's working directory first - another
     warehouse's files when one runs there. The file name's first character becomes a
     one-character class.

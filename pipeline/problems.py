@@ -55,7 +55,7 @@ RULES: dict[Reason, str] = {
     Reason.IO_ERROR: "the file can be read",
     Reason.BAD_NAME: "a file name is valid UTF-8 (it is stored in the manifest), and a name of the AutoTest form YYYY-MM-DD-HH-MM-SS_<unum>_E<port>.csv holds a real date "
                      "and time, an observer unum 1..11 and a server port 1..65535",
-    Reason.TOO_LARGE: "a game file is at most the size cap (pipeline.gamefile.MAX_FILE_BYTES, 100 MB; "
+    Reason.TOO_LARGE: "a game file is at most the size cap (pipeline.ingest.gamefile.MAX_FILE_BYTES, 100 MB; "
                       "a real game is about 10 MB)",
 }
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import pyarrow as pa
 
 PIPELINE_VERSION = "0.1.0"
@@ -195,3 +196,18 @@ GAME_SCHEMA = pa.schema([
     ("observer_unum", pa.int8()),
     ("server_port", pa.int32()),
 ])
+
+
+def sequence_ids(cycles: np.ndarray) -> np.ndarray:
+    """0-based PlayOn sequence number of each row of a game whose rows are in cycle order: a new
+    sequence starts at every jump in the cycle column (the Python twin of
+    ``sql/intermediate/int_playon_sequences.sql``; the snapshot builder checks they agree).
+    Here, at the bottom, because the ingest counts sequences and the snapshot cuts windows by them.
+
+    >>> sequence_ids(np.array([3, 4, 5, 9, 10, 12])).tolist()
+    [0, 0, 0, 1, 1, 2]
+    """
+    cycles = np.asarray(cycles)
+    if len(cycles) == 0:
+        return np.zeros(0, np.int32)
+    return np.concatenate([[0], np.cumsum(np.diff(cycles) != 1)]).astype(np.int32)

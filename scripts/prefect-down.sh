@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
-"$PY" -m flows.cli server stop "$@"
+"$PY" -m cli.main server stop "$@"

@@ -5,6 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-.venv/bin/python}
-"$PY" -m flows.cli server start "$@"
-"$PY" -m flows.cli server serve --detach "$@"
-"$PY" -m flows.cli server env "$@"
+"$PY" -m cli.main server start "$@"
+"$PY" -m cli.main server serve --detach "$@"
+"$PY" -m cli.main server env "$@"

@@ -1,4 +1,4 @@
-"""Test snapshots that follow pipeline/snapshot.py's contract, made from the golden fixture.
+"""Test snapshots that follow pipeline/snapshot/__init__.py's contract, made from the golden fixture.
 
 The golden file (400 rows of one real match) is cut into files of consecutive rows (distinct
 games), ingested and built into a snapshot by the real pipeline, so that a test has train,
@@ -18,8 +18,8 @@ def golden_snapshot(out: str | Path, *, splits=DEFAULT_SPLITS, lookbacks=(1, 5, 
     """A snapshot built the way users build one: the golden file cut into ``len(splits)`` CSV
     files, ingested by the real worker into a warehouse under ``out``, then the warehouse's
     snapshot builder with an explicit game split. Returns the snapshot directory."""
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.splits import SplitSpec
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.splits import SplitSpec
 
     out = Path(out)
     rows = ingest_files(golden_pieces(out / "csv", len(splits)), out / "warehouse", "golden")
@@ -49,8 +49,9 @@ def golden_pieces(folder: str | Path, n: int = 4) -> list[Path]:
 
 def ingest_files(files, warehouse_root: str | Path, batch_id: str = "b1") -> list[dict]:
     """Ingest files without Prefect (the ingest flow's worker + manifest upsert); returns rows."""
-    from pipeline import db, manifest
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
+    from pipeline.ingest.worker import ingest_file
     from pipeline.paths import Warehouse
 
     wh = Warehouse.at(warehouse_root)

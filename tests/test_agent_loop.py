@@ -11,7 +11,7 @@ import torch
 
 from pipeline import schema
 from pipeline.formats.base import to_matrix
-from pipeline.gamefile import read_game
+from pipeline.ingest.gamefile import read_game
 
 torch.set_num_threads(1)
 LOOKBACKS = (1, 5, 10)
@@ -78,8 +78,8 @@ def test_windows_equal_the_snapshots_with_resets_at_sequence_starts(snap, L):
 def test_the_whole_golden_game_through_one_buffer():
     """The uncut golden game (one buffer, several sequence starts): the windows of
     ``sequence_ids`` (rows L - 1 .. of every sequence) and the trainer's gather of its features."""
-    from pipeline.features import make_features_matrix
-    from pipeline.snapshot import sequence_ids
+    from pipeline.snapshot.features import make_features_matrix
+    from pipeline.schema import sequence_ids
     from tests.helpers_snapshot import GOLDEN
     from training.agent import WindowBuffer
     from training.data import gather

@@ -2,7 +2,7 @@
 calls them, first calls in the order the page lists them.
 
 A walk is a section ``## Walk N: ...`` whose numbered items each start with a dotted name in
-backticks (``1. `pipeline.gamefile.read_game` - ...``). Each walk has a driver here that runs
+backticks (``1. `pipeline.ingest.gamefile.read_game` - ...``). Each walk has a driver here that runs
 it on the golden fixture in this process; a profiler records the first call of every listed
 function.
 """
@@ -90,8 +90,9 @@ def test_every_name_of_a_walk_exists(n):
 
 
 def _walk1(tmp: Path):
-    from pipeline import db, manifest
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
+    from pipeline.ingest.worker import ingest_file
     from pipeline.paths import Warehouse
     from tests.helpers_snapshot import golden_pieces
 

@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 
 from pipeline import archive, schema
-from pipeline.gamefile import read_game
+from pipeline.ingest.gamefile import read_game
 
 
 def _write(tmp_path, golden_path, **kw):
@@ -262,7 +262,7 @@ def test_write_archive_refuses_what_it_cannot_write(tmp_path, golden_path):
 
 
 def test_cli_scene_every_must_be_positive(capsys):
-    from flows.cli import main
+    from cli.main import main
 
     with pytest.raises(SystemExit) as e:
         main(["ingest", "somewhere", "--scene-every", "0"])

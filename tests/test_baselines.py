@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.features import feature_index, make_features_matrix
+from pipeline.snapshot.features import feature_index, make_features_matrix
 from training.baselines import kinematic, last_seen
 
 

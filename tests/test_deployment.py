@@ -52,7 +52,7 @@ def test_serve_and_run_deployment(tmp_path):
     env.update(PREFECT_HOME=str(tmp_path / "prefect-home"), SS2D_PREFECT_PORT=str(port),
                PREFECT_SERVER_ANALYTICS_ENABLED="false")
     env.pop("SS2D_WAREHOUSE", None)
-    ss2d = [sys.executable, "-m", "flows.cli", "server"]
+    ss2d = [sys.executable, "-m", "cli.main", "server"]
     wh = (tmp_path / "wh").resolve()  # the served warehouse: no run below names it
 
     def run(cmd, timeout=200, extra=None):

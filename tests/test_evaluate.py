@@ -128,7 +128,7 @@ def test_onnx_export_matches_torch(tmp_path):
 
 
 def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
     from tests.helpers_snapshot import golden_pieces, golden_snapshot, ingest_files
     from training.registry import Registry
     from training.train import TrainConfig, train

@@ -18,8 +18,8 @@ import torch
 
 from pipeline import schema
 from pipeline.formats.base import to_matrix
-from pipeline.gamefile import read_game
-from pipeline.snapshot import sequence_ids
+from pipeline.ingest.gamefile import read_game
+from pipeline.schema import sequence_ids
 from tests.helpers_snapshot import GOLDEN
 
 torch.set_num_threads(1)
@@ -53,7 +53,7 @@ def register(wh, run_id, name, lookback, target, window, blend, seed=0):
 
 
 def cli(*argv) -> tuple[int, str, str]:
-    from flows.cli import main
+    from cli.main import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -101,7 +101,7 @@ def exported(tmp_path_factory):
 
 @pytest.mark.parametrize("key", list(RUNS))
 def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path):
-    from pipeline.features import make_features_matrix
+    from pipeline.snapshot.features import make_features_matrix
     from training.data import gather
     from training.export import export_onnx, onnx_outputs
     from training.export_cpp import run_driver

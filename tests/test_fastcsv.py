@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from pipeline.formats import LAYOUTS, ParseFailure, fastcsv
 from pipeline.formats.layout_c import CARRIED
-from pipeline.gamefile import read_game_bytes
+from pipeline.ingest.gamefile import read_game_bytes
 
 NULLS = list(fastcsv.NULL_TOKENS)
 I32, I16, F32 = pa.int32(), pa.int16(), pa.float32()

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from pipeline import schema
 from pipeline.formats import LAYOUTS, from_columns, sniff, to_matrix
 from pipeline.formats.layout_c import CARRIED
-from pipeline.gamefile import read_game_bytes
+from pipeline.ingest.gamefile import read_game_bytes
 
 
 def test_schema_shape():

@@ -15,7 +15,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import archive, db, manifest
+from pipeline import archive
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.test_ingest_batches import good_name, good_variant, make_mixed_batch
 
@@ -175,7 +177,7 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
 
 def test_cli_prints_report(prefect_harness, tmp_path, capsys):
     """`ss2d ingest DIR` runs the flow directly (here on its own LocalCluster) and prints the report."""
-    from flows.cli import main
+    from cli.main import main
 
     batch = tmp_path / "b2"
     make_mixed_batch(batch, 2, bad=False)
@@ -197,7 +199,7 @@ def test_sigkill_then_rerun_equals_clean_run(prefect_harness, dask_address, tmp_
 
     crashed = tmp_path / "crashed"
     env = dict(os.environ, PREFECT_API_URL=PREFECT_API_URL.value(), SS2D_WAREHOUSE=str(crashed))
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "ingest", str(batch), "--workers", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "ingest", str(batch), "--workers", "1",
                              "--no-progress"], cwd=REPO_ROOT, env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     want = random.Random(0).randint(2, 6)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.gamefile import read_game_bytes
+from pipeline.ingest.gamefile import read_game_bytes
 from pipeline.problems import Reason
 
 GOLDEN = Path(__file__).parent / "data" / "golden" / "2026-12-12-10-30-15_9_E6000.csv"

@@ -94,7 +94,7 @@ DOOMED = 1
 def ingest_files_killing_on_doomed(paths, *args, **kw):
     """``ingest_files``, except that a group holding the doomed file kills its worker process,
     as a segfault in a native library would. Module level: workers import it by name."""
-    from pipeline.ingest_worker import ingest_files
+    from pipeline.ingest.worker import ingest_files
 
     from tests.test_ingest_batches import good_name
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from pipeline import ingest_worker as iw
+from pipeline.ingest import worker as iw
 from pipeline.paths import Warehouse
 from tests.test_ingest_batches import bad_files, good_name, good_variant
 

@@ -10,7 +10,7 @@ from tests.badfiles import set_field
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "flows.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "cli.main", *args], capture_output=True, text=True, timeout=120)
 
 
 def test_inspect_golden(golden_path):

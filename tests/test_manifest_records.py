@@ -12,16 +12,17 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import db, manifest, tables
-from pipeline.ingest_worker import IngestResult
-from pipeline.manifest import ManifestRow, Status
+from pipeline.warehouse import db, tables
+from pipeline.ingest import manifest
+from pipeline.ingest.worker import IngestResult
+from pipeline.ingest.manifest import ManifestRow, Status
 from pipeline.paths import SQL_DIR
-from pipeline.sqlfiles import statement
+from pipeline.warehouse.sqlfiles import statement
 
 REPO = Path(__file__).resolve().parent.parent
 #: the modules that pass manifest rows hand to hand
-INGEST_MODULES = ("pipeline/ingest_worker.py", "pipeline/manifest.py", "pipeline/doctor.py", "flows/ingest.py",
-                  "flows/commands/ingest.py", "flows/events.py")
+INGEST_MODULES = ("pipeline/ingest/worker.py", "pipeline/ingest/manifest.py", "pipeline/ingest/doctor.py", "flows/ingest.py",
+                  "cli/commands/ingest.py", "flows/events.py")
 
 
 def test_the_row_has_the_table_columns_in_order():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.features import feature_index, make_features_matrix
+from pipeline.snapshot.features import feature_index, make_features_matrix
 from training.models import ARCHITECTURES, DNN, LSTM, Denoiser, build_network, make_denoiser, n_parameters
 
 torch.set_num_threads(1)

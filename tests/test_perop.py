@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from pipeline import schema
-from pipeline.features import UNKNOWN_X_SCALED, feature_index
+from pipeline.snapshot.features import UNKNOWN_X_SCALED, feature_index
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
 from training.config import ARCHITECTURES, TrainConfig
@@ -189,7 +189,7 @@ def test_short_perop_training_with_distance_loss_and_ema(snap, tmp_path):
 
 
 def cli(*argv) -> tuple[int, str, str]:
-    from flows.cli import main
+    from cli.main import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -201,7 +201,7 @@ def cli(*argv) -> tuple[int, str, str]:
 
 
 def test_cli_options_build_the_config():
-    from flows.commands.train import TRAIN_FIELDS
+    from cli.commands.train import TRAIN_FIELDS
 
     assert {"loss", "huber_delta", "pc3_weight", "ema"} <= TRAIN_FIELDS
     rc, out, _ = cli("train", "--help")

@@ -11,8 +11,9 @@ import pytest
 import torch
 from mcap.reader import make_reader
 
-from pipeline import archive, db, schema
-from pipeline import predictions as P
+from pipeline import archive, schema
+from pipeline.warehouse import db
+from pipeline.viewing import predictions as P
 from pipeline.paths import Warehouse
 
 torch.set_num_threads(1)
@@ -25,11 +26,11 @@ OPP = [schema.OBJECTS.index(f"opp{u}") for u in range(1, schema.N_PLAYERS + 1)]
 def trained(tmp_path_factory):
     """A warehouse with the golden file cut into 4 games (archives written), a snapshot of them,
     a one-epoch model trained on it and its evaluation with ``--archive``."""
-    from flows.cli import main
-    from pipeline import manifest
-    from pipeline.ingest_worker import ingest_file
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.splits import SplitSpec
+    from cli.main import main
+    from pipeline.ingest import manifest
+    from pipeline.ingest.worker import ingest_file
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.splits import SplitSpec
     from tests.helpers_snapshot import golden_pieces
     from training.train import TrainConfig, train
 
@@ -72,7 +73,7 @@ def read(path, topic):
 
 def evaluation(wh, run_id):
     """The evaluation ``ss2d evaluate --batch`` runs, repeated in-process for its arrays."""
-    from flows.commands.evaluate import model_methods
+    from cli.commands.evaluate import model_methods
     from pipeline.snapshot import open_snapshot
     from training.evaluate import Method, batch_snapshot, evaluate_snapshot
     from training.registry import Registry
@@ -205,7 +206,7 @@ def test_error_colour_goes_from_green_to_red():
 
 
 def test_predict_one_game_writes_what_evaluate_wrote_and_a_layout(trained, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     wh, run_id = trained["wh"], trained["run_id"]
     game = trained["games"][1]
@@ -242,7 +243,7 @@ def test_predict_one_game_writes_what_evaluate_wrote_and_a_layout(trained, tmp_p
 
 
 def test_usage_errors_are_one_line_and_exit_2(trained, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     wh = str(trained["wh"].root)
     assert main(["predict", "--model", trained["run_id"], "--game", "nosuchgame", "--warehouse", wh]) == 2
@@ -263,7 +264,7 @@ def test_usage_errors_are_one_line_and_exit_2(trained, capsys):
 def named_topics(layout: dict) -> set[str]:
     """The topics a layout names, read as ``tools/foxglove-check/check.mjs`` reads them (3D
     panel topics, the topic of each Plot path and of the Raw Messages topic and diff paths);
-    written apart from ``pipeline.predictions.layout_topics`` so that one does not check itself."""
+    written apart from ``pipeline.viewing.predictions.layout_topics`` so that one does not check itself."""
     out = set()
     for pid, cfg in layout["configById"].items():
         kind = pid.split("!")[0]
@@ -335,7 +336,7 @@ def test_evaluate_archive_writes_a_filled_in_layout_per_model_and_a_comparison(t
     raw = next(v for k, v in comp["configById"].items() if k.startswith("RawMessages!"))
     assert (raw["topicPath"], raw["diffTopicPath"]) == (P.topics(models[0])["errors"], P.topics(models[1])["errors"])
     # the command line prints where they are
-    from flows.commands.evaluate import format_headline
+    from cli.commands.evaluate import format_headline
 
     text = format_headline(trained["out"])
     assert all(x["path"] in text for x in layouts)

@@ -1,7 +1,7 @@
 """The README's tour works as typed (issue 18): its table is parsed, and each row's ``ss2d``
 commands that run without a display, a server or a long training are run here, in the order a
 new user would, on a small simulated batch in a temporary warehouse (``SS2D_WAREHOUSE``), each
-through the CLI's own entry point (``flows.cli.main``), checking exit 0 and the words a user
+through the CLI's own entry point (``cli.main.main``), checking exit 0 and the words a user
 expects to see. Placeholders (``DIR``, ``FILE...``, ``S``, ``G``, ...) become this walk's paths
 and ids, and the sizes shrink (``--games 1000`` -> 3 short games: one per split); nothing else
 of a command changes.
@@ -89,7 +89,7 @@ def test_every_tour_row_is_walked_or_covered():
 
 def _ss2d(argv: list[str]) -> tuple[int, str]:
     """One command through the CLI's entry point; (exit code, stdout + stderr)."""
-    from flows.cli import main
+    from cli.main import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -138,7 +138,8 @@ def test_walk_the_tour(prefect_harness, tmp_path, monkeypatch, golden_path):
 
 
 def _a_game(tmp_path) -> str:
-    from pipeline import db, manifest
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
     from pipeline.paths import Warehouse
 
     con = db.connect(Warehouse(tmp_path / "wh"), read_only=True)

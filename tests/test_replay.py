@@ -18,7 +18,9 @@ import time
 import pytest
 from mcap.reader import make_reader
 
-from pipeline import db, manifest, replay
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
+from pipeline.viewing import replay
 from pipeline.errors import UsageError
 from pipeline.paths import REPO_ROOT, Warehouse
 
@@ -37,9 +39,9 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def game(tmp_path_factory, golden_path):
     """The golden file ingested by the project's worker (Parquet + MCAP archive + manifest row),
-    two registered runs (``m1`` with a predictions file written by ``pipeline.predictions``,
+    two registered runs (``m1`` with a predictions file written by ``pipeline.viewing.predictions``,
     ``other`` without), as ``ss2d predict`` leaves them."""
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
     from training.registry import Registry
 
     root = tmp_path_factory.mktemp("wh")
@@ -60,11 +62,12 @@ def game(tmp_path_factory, golden_path):
 
 def _write_predictions(wh: Warehouse, batch_id: str, game_id: str) -> None:
     """Model ``m1``'s predictions of every other cycle of the game, written by the project's
-    writer (``pipeline.predictions``) at the archive's log times (estimates: noise around the truth)."""
+    writer (``pipeline.viewing.predictions``) at the archive's log times (estimates: noise around the truth)."""
     import numpy as np
     import pyarrow.parquet as pq
 
-    from pipeline import predictions, schema
+    from pipeline import schema
+    from pipeline.viewing import predictions
 
     t = pq.read_table(wh.frames_file(batch_id, game_id))
     cycles = t.column("cycle").to_numpy()[::2]
@@ -241,7 +244,7 @@ def test_lookup_mistakes_are_usage_errors(game, tmp_path):
 
 
 def _cli(args, capsys) -> tuple[int, list[str]]:
-    from flows.cli import main
+    from cli.main import main
 
     rc = main(args)
     return rc, [line for line in capsys.readouterr().err.splitlines() if line]
@@ -273,7 +276,7 @@ def test_sigint_stops_the_server_and_exits_0(game):
     port = _free_port()
     env = {**os.environ, "SS2D_WAREHOUSE": str(root)}
     t_first = min(t for v in _file_messages([archive]).values() for t, _d in v)
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "replay", game_id, "--port", str(port), "--loop",
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "replay", game_id, "--port", str(port), "--loop",
                              "--wait"],
                             cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -361,7 +364,7 @@ def test_cli_prints_the_link_and_each_client_that_joins_and_leaves(game):
     root, game_id, _archive = game
     port = _free_port()
     env = {**os.environ, "SS2D_WAREHOUSE": str(root)}
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "replay", game_id, "--port", str(port), "--loop"],
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "replay", game_id, "--port", str(port), "--loop"],
                             cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x.rstrip("\n")) for x in proc.stderr], daemon=True).start()

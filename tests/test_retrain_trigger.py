@@ -33,7 +33,7 @@ TERMINAL = {"COMPLETED", "CANCELLED", "FAILED", "CRASHED"}
 def _game_ids(files: list[Path]) -> list[str]:
     import hashlib
 
-    from pipeline.gamefile import game_id_for
+    from pipeline.ingest.gamefile import game_id_for
 
     return [game_id_for(hashlib.sha256(f.read_bytes()).hexdigest()) for f in files]
 

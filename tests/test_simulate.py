@@ -9,7 +9,7 @@ import pytest
 
 from pipeline import schema
 from pipeline.formats import from_columns
-from pipeline.gamefile import NAME_RE, parse_name, read_game, read_game_bytes
+from pipeline.ingest.gamefile import NAME_RE, parse_name, read_game, read_game_bytes
 from pipeline.simulate import constants as K
 from pipeline.simulate.batch import simulate_batch
 from pipeline.simulate.game import GameSpec, simulate_game
@@ -213,7 +213,7 @@ def test_full_game_statistics_look_like_real_games(full_game):
 
 
 def test_cli_writes_and_profiles(tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     out = tmp_path / "batch"
     assert main(["simulate", "--games", "2", "--out", str(out), "--seed", "1", "--cycles", "400", "--quiet"]) == 0

@@ -1,4 +1,4 @@
-"""The snapshot's one contract (pipeline/snapshot.py) and the build's plan (pipeline/snapshot_plan.py):
+"""The snapshot's one contract (pipeline/snapshot/__init__.py) and the build's plan (pipeline/snapshot/plan.py):
 the Python sequence ids equal the warehouse's, the writer refuses rows that disagree with the SQL's
 plan, the window mart yields the declared columns, the fct_windows view follows a build, and a
 reference to a snapshot resolves (or fails in one line) from pipeline.snapshot."""
@@ -13,15 +13,16 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import db, paths
+from pipeline import paths, schema
+from pipeline.warehouse import db
 from pipeline import snapshot as S
 from pipeline import warehouse as W
 from pipeline.errors import UsageError
-from pipeline.gamefile import playon_sequences
+from pipeline.ingest.gamefile import playon_sequences
 from pipeline.lake import write_frames
-from pipeline.snapshot_build import build_snapshot, windows_query, write_features
-from pipeline.snapshot_plan import GamePlan, plan_build
-from pipeline.splits import SplitSpec
+from pipeline.snapshot.build import build_snapshot, windows_query, write_features
+from pipeline.snapshot.plan import GamePlan, plan_build
+from pipeline.snapshot.splits import SplitSpec
 from tests.test_warehouse import lake_tables, make_lake
 
 
@@ -51,7 +52,7 @@ def test_python_sequence_ids_equal_the_warehouse(lake):
     assert set(want) == set(tables)
     for key, t in tables.items():
         cycles = t.column("cycle").to_numpy()
-        seq = S.sequence_ids(cycles)
+        seq = schema.sequence_ids(cycles)
         starts = np.flatnonzero(np.r_[True, np.diff(seq) != 0])
         got = list(zip(cycles[starts].tolist(), np.diff(np.r_[starts, len(seq)]).tolist()))
         assert got == want[key], key
@@ -150,6 +151,6 @@ def test_resolve_snapshot_by_id_by_directory_or_one_line(lake, built):
 
 
 def test_splits_are_declared_once():
-    import pipeline.splits
+    import pipeline.snapshot.splits
 
-    assert pipeline.splits.SPLITS is S.SPLITS
+    assert pipeline.snapshot.splits.SPLITS is S.SPLITS

@@ -9,10 +9,10 @@ import inspect
 
 import pytest
 
-from flows.cli import main
-from pipeline import db
+from cli.main import main
+from pipeline.warehouse import db
 from pipeline.paths import Warehouse
-from pipeline.snapshot_spec import DEFAULTS, SnapshotSpec
+from pipeline.snapshot.spec import DEFAULTS, SnapshotSpec
 from pipeline.warehouse import AssertionsFailed
 from tests.helpers_snapshot import golden_pieces, ingest_files
 from training.promotion import RETRAIN_MIN_GAMES
@@ -39,7 +39,7 @@ def _no_snapshot(root) -> bool:
 
 
 def test_the_function_and_the_evaluation_snapshots_refuse_a_broken_lake(broken):
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
     from training.evaluate import batch_snapshot, game_snapshot
 
     root, gids = broken

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.splits import SplitSpec, assign_splits, hash_split, unit_hash
+from pipeline.snapshot.splits import SplitSpec, assign_splits, hash_split, unit_hash
 
 IDS = [f"g{i:016x}" for i in range(6000)]
 
@@ -67,7 +67,7 @@ def test_spec_round_trips_through_json_dict():
 
 def test_small_hash_split_fills_empty_splits():
     """16 games the 80/10/10 hash puts all in train still get a validation and a test game."""
-    from pipeline.splits import SplitSpec, assign_splits, hash_split, unit_hash
+    from pipeline.snapshot.splits import SplitSpec, assign_splits, hash_split, unit_hash
 
     games = [f"g{i:04d}" for i in range(400)]
     # 16 games whose hashes all fall in the train interval
@@ -83,7 +83,7 @@ def test_small_hash_split_fills_empty_splits():
 
 
 def test_floors_top_up_the_hash_split_from_the_games_ranked_by_hash():
-    from pipeline.splits import split_counts
+    from pipeline.snapshot.splits import split_counts
 
     games = [(f"g{i:04d}", "b") for i in range(16)]
     spec = SplitSpec(min_games=(3, 2, 5))

@@ -88,7 +88,7 @@ def test_sequence_lengths_and_unknown_share(lake, answers):
 
 
 def test_ss2d_sql_file_and_list(lake, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     q = tmp_path / "q.sql"
     q.write_text("with\n\nfinal as (\n\n    select count(*) as n from stg_frames\n\n)\n\nselect * from final;\n")

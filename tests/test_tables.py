@@ -1,4 +1,4 @@
-"""One gateway to ss2d.duckdb: every table declared once (pipeline.tables), created by
+"""One gateway to ss2d.duckdb: every table declared once (pipeline.warehouse.tables), created by
 ``db.connect`` exactly as declared, old warehouses migrated, no DDL or connect elsewhere."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import duckdb
 import pyarrow as pa
 import pytest
 
-from pipeline import db, tables
+from pipeline.warehouse import db, tables
 from pipeline.paths import REPO_ROOT, Warehouse
 
 
@@ -87,13 +87,13 @@ def test_a_column_added_to_a_declaration_reaches_an_old_table(tmp_path):
 
 
 def test_no_ddl_or_connect_outside_the_gateway():
-    """Only pipeline/tables.py declares tables and only pipeline/db.py opens the file (the model
+    """Only pipeline/warehouse/tables.py declares tables and only pipeline/warehouse/db.py opens the file (the model
     runner's ``create ... as <model>`` and the snapshot builder's temporary table aside)."""
     ddl = re.compile(r"create\s+table\s+if\s+not\s+exists|alter\s+table", re.I)
     for path in sorted(p for d in ("pipeline", "flows", "training") for p in (REPO_ROOT / d).rglob("*.py")):
         text = path.read_text()
         rel = path.relative_to(REPO_ROOT).as_posix()
-        if rel != "pipeline/tables.py":
+        if rel != "pipeline/warehouse/tables.py":
             assert not ddl.search(text), rel
-        if rel != "pipeline/db.py":
+        if rel != "pipeline/warehouse/db.py":
             assert "duckdb.connect(" not in text, rel

@@ -149,7 +149,7 @@ def test_early_stopping(snap, tmp_path):
 
 
 def test_cli_train_evaluate_models(snap, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     wh = str(tmp_path / "wh")
     assert main(["train", "--snapshot", str(snap.path), "--model", "dnn1", "--epochs", "1", "--eval-batches", "2",
@@ -164,7 +164,7 @@ def test_cli_train_evaluate_models(snap, tmp_path, capsys):
 
 
 def test_evaluate_prints_a_table_by_default(snap, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     wh = str(tmp_path / "wh")
     assert main(["evaluate", "--snapshot", str(snap.path), "--warehouse", wh]) == 0

@@ -1,4 +1,4 @@
-"""One test of "unknown" in feature space (``pipeline.features.held``), used by the feature
+"""One test of "unknown" in feature space (``pipeline.snapshot.features.held``), used by the feature
 consumers alike: the baselines, the model's decoding and the pitch mirror."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pipeline import schema
-from pipeline.features import UNKNOWN_X_SCALED, feature_index, held, make_features_matrix
+from pipeline.snapshot.features import UNKNOWN_X_SCALED, feature_index, held, make_features_matrix
 
 
 @pytest.mark.parametrize("unknown", sorted(schema.UNKNOWN_POSITION))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.gamefile import read_game, read_game_bytes
+from pipeline.ingest.gamefile import read_game, read_game_bytes
 from pipeline.problems import Reason
 from tests.badfiles import BAD_FILES, set_field
 

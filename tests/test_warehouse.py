@@ -20,9 +20,10 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import db, schema, sqlgen
+from pipeline import schema
+from pipeline.warehouse import db, sqlgen
 from pipeline import warehouse as W
-from pipeline.gamefile import read_game
+from pipeline.ingest.gamefile import read_game
 from pipeline.lake import write_frames
 from pipeline.paths import SQL_DIR, Warehouse
 

@@ -12,12 +12,13 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import db, schema, sqlgen
+from pipeline import schema
+from pipeline.warehouse import db, sqlgen
 from pipeline import warehouse as W
-from pipeline.features import make_features
+from pipeline.snapshot.features import make_features
 from pipeline.snapshot import open_snapshot
-from pipeline.snapshot_build import build_snapshot
-from pipeline.splits import SplitSpec, assign_splits
+from pipeline.snapshot.build import build_snapshot
+from pipeline.snapshot.splits import SplitSpec, assign_splits
 from tests.test_warehouse import lake_tables, make_lake
 
 LOOKBACKS = (5, 10, 15)
@@ -183,7 +184,7 @@ def test_bad_options_fail_before_any_io(tmp_path):
 
 
 def test_command_line_builds_and_queries(lake, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     assert main(["build-training", "--no-flow", "--warehouse", str(lake.root), "--lookbacks", "5",
                  "--test-batches", "b1", "--json"]) == 0
@@ -209,7 +210,7 @@ def test_build_training_flow(lake, prefect_harness):
 
 
 def test_a_failed_build_leaves_nothing_behind(lake, monkeypatch):
-    import pipeline.snapshot_build as B
+    import pipeline.snapshot.build as B
 
     def broken(*a, **k):
         raise OSError("disk full")

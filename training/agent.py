@@ -4,11 +4,11 @@ An agent calls the exported ONNX model (``ss2d models export``; its graph holds 
 target decoding and the served blend) once per PlayOn cycle on the window of its last L rows.
 Rebuilding that window from L raw rows every cycle costs L times the feature scaling (~400 us at
 lookback 10, more than the session run itself); ``WindowBuffer`` scales only the new row, with
-``pipeline.features.make_features_matrix`` itself (the trainer's features, never a copy of its
+``pipeline.snapshot.features.make_features_matrix`` itself (the trainer's features, never a copy of its
 rules), into a doubled ring buffer whose window is a contiguous view: no row is copied again.
 
 A window starts at each PlayOn sequence start, as the training windows do
-(``pipeline.snapshot.sequence_ids``: a new sequence wherever the cycle is not the previous one + 1),
+(``pipeline.schema.sequence_ids``: a new sequence wherever the cycle is not the previous one + 1),
 and the first L - 1 rows of a sequence give no window (training has none there).
 
 >>> import numpy as np
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline import schema
-from pipeline.features import make_features_matrix
+from pipeline.snapshot.features import make_features_matrix
 
 N_FEATURES = len(schema.FEATURE_COLUMNS)
 

@@ -14,7 +14,7 @@ Each baseline maps gathered windows (n, L, 184) of scaled features to positions 
 Examples
 --------
 >>> import numpy as np
->>> from pipeline.features import make_features_matrix, feature_index
+>>> from pipeline.snapshot.features import make_features_matrix, feature_index
 >>> raw = np.full((3, 184), np.nan)
 >>> raw[:, feature_index("opp1", "x")] = [10.0, 10.0, 10.0]
 >>> raw[:, feature_index("opp1", "y")] = 0.0
@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline import schema
-from pipeline.features import feature_index, held
+from pipeline.snapshot.features import feature_index, held
 
 N_OPP = schema.N_PLAYERS
 

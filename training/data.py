@@ -33,7 +33,7 @@ import pyarrow.compute as pc
 import torch
 
 from pipeline import schema
-from pipeline.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index, held
+from pipeline.snapshot.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index, held
 from pipeline.snapshot import Snapshot
 
 SHAPES = ("sequence", "flat", "row")
@@ -293,7 +293,7 @@ def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor,
     (both teams, inputs and targets alike). The game is symmetric under this mirror, so it
     doubles the data; applied twice it is the identity.
 
-    >>> from pipeline.features import make_features_matrix, feature_index
+    >>> from pipeline.snapshot.features import make_features_matrix, feature_index
     >>> raw = np.full((1, 184), np.nan); i = feature_index("opp1", "x")
     >>> raw[0, i:i + 8] = [10.0, 5.0, 0, 0.5, 0.25, 0, 90.0, 0]
     >>> x = torch.from_numpy(make_features_matrix(raw))[None]

@@ -35,7 +35,8 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from pipeline import schema, tables
+from pipeline import schema
+from pipeline.warehouse import tables
 from pipeline.paths import Warehouse
 from pipeline.snapshot import Snapshot
 from training.baselines import BASELINES
@@ -50,7 +51,7 @@ DISTANCE_EDGES = [0.0, 1.5, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0, float("inf"
 MIN_CELL_SAMPLES = 100
 #: the headline slice and the promotion rule: held opponents with pos_count >= HEADLINE_POS_COUNT
 HEADLINE_POS_COUNT = 3
-#: the warehouse table of the metrics, and its rows' schema (declared in ``pipeline.tables``)
+#: the warehouse table of the metrics, and its rows' schema (declared in ``pipeline.warehouse.tables``)
 TABLE = tables.EVAL_METRICS.name
 METRICS_SCHEMA = tables.arrow_schema(tables.EVAL_METRICS)
 
@@ -246,11 +247,11 @@ def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
 
 def store_metrics(result: EvalResult, database: str | Path) -> int:
     """Append the metrics to ``eval_metrics`` in the warehouse database (created if missing); returns rows.
-    A busy database (another process writing) is waited for (``pipeline.db.connect``)."""
-    from pipeline import db
+    A busy database (another process writing) is waited for (``pipeline.warehouse.db.connect``)."""
+    from pipeline.warehouse import db
 
     t = result.table()
-    con = db.connect(database)  # creates the table (pipeline.tables.EVAL_METRICS)
+    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.EVAL_METRICS)
     try:
         con.register("new_metrics", t)
         con.execute(f"insert into {TABLE} by name select * from new_metrics")
@@ -260,7 +261,7 @@ def store_metrics(result: EvalResult, database: str | Path) -> int:
 
 
 def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
-    from pipeline import db
+    from pipeline.warehouse import db
 
     con = db.connect(database, read_only=True, copy_when_busy=True)
     try:
@@ -273,10 +274,10 @@ def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
 def batch_snapshot(warehouse: Warehouse, batch_id: str) -> Path:
     """An evaluation snapshot of one ingested batch (every game of it in ``test``; the default
     lookbacks), built through the build's front door, checked and recorded like any other."""
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.snapshot_plan import check_batch_ids
-    from pipeline.snapshot_spec import SnapshotSpec
-    from pipeline.splits import SplitSpec
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.plan import check_batch_ids
+    from pipeline.snapshot.spec import SnapshotSpec
+    from pipeline.snapshot.splits import SplitSpec
     from pipeline.warehouse import as_warehouse
 
     spec = SnapshotSpec(batches=(batch_id,), split=SplitSpec(method="batch", test_batches=(batch_id,)))
@@ -286,9 +287,9 @@ def batch_snapshot(warehouse: Warehouse, batch_id: str) -> Path:
 
 def game_snapshot(warehouse: Warehouse, game_id: str) -> Path:
     """An evaluation snapshot of one ingested game (in ``test``), built like ``batch_snapshot``."""
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.snapshot_spec import SnapshotSpec
-    from pipeline.splits import SplitSpec
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.spec import SnapshotSpec
+    from pipeline.snapshot.splits import SplitSpec
 
     spec = SnapshotSpec(games=(game_id,), split=SplitSpec(method="games", test_games=(game_id,)))
     return build_snapshot(warehouse, spec).path

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.features import UNKNOWN_X_SCALED, feature_index
+from pipeline.snapshot.features import UNKNOWN_X_SCALED, feature_index
 from training.registry import Registry
 
 

@@ -4,7 +4,7 @@
 
 - ``ss2d_denoiser.hpp``: the inference (standard library only), from ``training/cpp/ss2d_denoiser.hpp.in``
   with the schema's constants (``pipeline.schema``: feature order, scales, sentinels, the held
-  test of ``pipeline.features.held``) and the run's architecture and target coding written in;
+  test of ``pipeline.snapshot.features.held``) and the run's architecture and target coding written in;
 - ``ss2d_denoiser.weights``: the weights and the served per-pos_count blend, little-endian:
 
   ====== ===== ============================================================
@@ -53,7 +53,7 @@ import torch
 
 from pipeline import schema
 from pipeline.errors import UsageError
-from pipeline.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index
+from pipeline.snapshot.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index
 
 HERE = Path(__file__).resolve().parent / "cpp"
 TEMPLATE = HERE / "ss2d_denoiser.hpp.in"
@@ -199,13 +199,13 @@ inline constexpr int kOpponents = {len(schema.OPPONENTS)};
 inline constexpr int kBallObject = {schema.OBJECTS.index("ball")}, kFirstTeammate = {schema.OBJECTS.index("tm1")}, kFirstOpponent = {schema.OBJECTS.index("opp1")};
 // field positions inside an object's block ({", ".join(schema.FIELDS)})
 inline constexpr int kX = {f["x"]}, kY = {f["y"]}, kPosCount = {f["pos_count"]}, kVx = {f["vx"]}, kVy = {f["vy"]}, kVelCount = {f["vel_count"]}, kBody = {f["body"]}, kBodyCount = {f["body_count"]};
-// pipeline.features.make_features_matrix: value / scale per field, sentinels for unknowns (variant "{unknown}")
+// pipeline.snapshot.features.make_features_matrix: value / scale per field, sentinels for unknowns (variant "{unknown}")
 inline constexpr double kScale[kFields] = {{{_floats(schema.SCALE[x] for x in schema.FIELDS)}}};
 inline constexpr double kUnknownX = {float(ux)!r}, kUnknownY = {float(uy)!r};
 inline constexpr double kUnknownVx = {float(schema.UNKNOWN_VELOCITY[0])!r}, kUnknownVy = {float(schema.UNKNOWN_VELOCITY[1])!r};
 inline constexpr double kUnknownBody = {float(schema.UNKNOWN_BODY)!r};
 inline constexpr double kUnknownCount = {float(schema.UNKNOWN_COUNT)!r};
-// pipeline.features.held: a scaled x above this holds the object
+// pipeline.snapshot.features.held: a scaled x above this holds the object
 inline constexpr float kHeldThreshold = {float(threshold)!r}f;
 inline constexpr float kPosCountScale = {float(np.float32(schema.SCALE["pos_count"]))!r}f;
 // feature positions of the opponents' x (y follows) and pos_count
@@ -343,8 +343,8 @@ def synthetic_rows(n: int = 64, *, seed: int = 0, gaps=(20, 41)) -> tuple[np.nda
 
 def reference_outputs(model, raw: np.ndarray, cycles: np.ndarray, lookback: int, *, unknown: str = "paper"):
     """(window end rows, torch positions) for the windows the training data has on these rows."""
-    from pipeline.features import make_features_matrix
-    from pipeline.snapshot import sequence_ids
+    from pipeline.snapshot.features import make_features_matrix
+    from pipeline.schema import sequence_ids
     from training.data import gather
 
     feats = make_features_matrix(np.asarray(raw, dtype=np.float64), unknown=unknown)

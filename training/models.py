@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from pipeline import schema
-from pipeline.features import feature_index, held
+from pipeline.snapshot.features import feature_index, held
 from training.config import ARCHITECTURES, SPLIT_RESIDUAL_SCALE, TARGETS  # noqa: F401  (the models' names)
 
 N_IN = len(schema.FEATURE_COLUMNS)  # 184

@@ -1,5 +1,5 @@
 """Per-game predictions files from an evaluation: the positions ``evaluate_snapshot`` scored,
-cut by game and laid out by ``pipeline.predictions`` (one MCAP file per model and game), and the
+cut by game and laid out by ``pipeline.viewing.predictions`` (one MCAP file per model and game), and the
 Foxglove layouts that go with them (``write_layouts``: one per model beside its files, and one
 comparing the two models when two are scored).
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline import predictions as layout
+from pipeline.viewing import predictions as layout
 from pipeline.paths import Warehouse, check_id
 from pipeline.snapshot import Snapshot
 from training.evaluate import HEADLINE_POS_COUNT, N_OPP, EvalResult, Method, predict_baseline

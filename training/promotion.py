@@ -31,7 +31,7 @@ from scipy import stats
 
 #: Below this many test games the champion is kept: with fewer, no interval says much.
 MIN_TEST_GAMES = 5
-#: The retrain flow's floors on its snapshot's splits (``pipeline.splits.SplitSpec.min_games``):
+#: The retrain flow's floors on its snapshot's splits (``pipeline.snapshot.splits.SplitSpec.min_games``):
 #: enough test games for the rule, two validation games so that the challenger's best epoch is
 #: not chosen on one game, and a few games to train on. A warehouse with fewer games is refused.
 MIN_VALIDATION_GAMES = 2

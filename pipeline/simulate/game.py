@@ -22,7 +22,7 @@ import numpy as np
 from pipeline import schema
 from pipeline.atomic import write_bytes_atomic
 from pipeline.formats import LayoutA, from_columns
-from pipeline.gamefile import format_name
+from pipeline.ingest.gamefile import format_name
 from pipeline.simulate import constants as K
 from pipeline.simulate.match import Trajectory, simulate_match
 from pipeline.simulate.observer import observe

@@ -2,7 +2,7 @@
 must share with real AutoTest files.
 
 ``table_stats`` reduces one game to mergeable sufficient statistics (counts, sums and error
-histograms); ``profile_paths`` reads files with :func:`pipeline.gamefile.read_game` and merges
+histograms); ``profile_paths`` reads files with :func:`pipeline.ingest.gamefile.read_game` and merges
 them; ``summary`` turns a profile into headline figures; ``comparison_markdown`` prints them
 side by side.
 
@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import schema
-from pipeline.gamefile import read_game
+from pipeline.ingest.gamefile import read_game
 
 N_PC = schema.FORGET_COUNT  # pos_count 0..29
 ERR_BIN = 0.02  # m

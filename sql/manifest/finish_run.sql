@@ -1,5 +1,5 @@
 -- finish_run: an ingest run marked finished, with its counts (one per status of
--- pipeline.manifest.Status, a test keeps them in step), its totals and its report.
+-- pipeline.ingest.manifest.Status, a test keeps them in step), its totals and its report.
 update ingest_runs
 set
     finished_at = $finished_at,

@@ -1,5 +1,5 @@
 -- is_stored: the number of stored rows of one file of the manifest (0 or 1).
--- Parameters: $1 batch id, $2 file name, $3 stored statuses (pipeline.manifest.STORED_STATUSES).
+-- Parameters: $1 batch id, $2 file name, $3 stored statuses (pipeline.ingest.manifest.STORED_STATUSES).
 with
 
 stored as (

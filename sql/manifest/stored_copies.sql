@@ -1,5 +1,5 @@
 -- stored_copies: the stored files of the manifest with one of the given sha256 values, outside
--- this run's own files, the earliest first (pipeline.manifest.stored_copies keeps the first per sha256).
+-- this run's own files, the earliest first (pipeline.ingest.manifest.stored_copies keeps the first per sha256).
 -- Parameters: $1 sha256 values, $2 stored statuses, $3 this run's batch id, $4 its file names.
 with
 

@@ -1,5 +1,5 @@
 -- stored_game: the stored files of game $1 (one per batch that holds it), by batch id.
--- Parameters: $1 game id, $2 stored statuses (pipeline.manifest.STORED_STATUSES).
+-- Parameters: $1 game id, $2 stored statuses (pipeline.ingest.manifest.STORED_STATUSES).
 with
 
 stored as (

@@ -1,5 +1,5 @@
 -- stored_game_count: the distinct games stored in the warehouse, or (a list $2) in those batches.
--- Parameters: $1 stored statuses (pipeline.manifest.STORED_STATUSES), $2 batch ids or NULL.
+-- Parameters: $1 stored statuses (pipeline.ingest.manifest.STORED_STATUSES), $2 batch ids or NULL.
 with
 
 stored as (

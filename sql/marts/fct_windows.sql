@@ -1,6 +1,6 @@
 -- fct_windows: one row per (lookback, window) of one snapshot: an index into the snapshot's
 -- feature array (inputs are rows end_row - lookback + 1 .. end_row), not a copy.
--- materialized: snapshot (rendered by pipeline.snapshot_build, copied to windows.parquet;
+-- materialized: snapshot (rendered by pipeline.snapshot.build, copied to windows.parquet;
 -- the fct_windows view in ss2d.duckdb unions every snapshot's file)
 -- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy
 -- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,

@@ -1,4 +1,4 @@
--- bind_batches_from_runs: a batch ingested before batch ids were bound (pipeline.tables.BATCHES)
+-- bind_batches_from_runs: a batch ingested before batch ids were bound (pipeline.warehouse.tables.BATCHES)
 -- belongs to the directory of its latest run; batches bound already are left as they are.
 insert into batches
 with

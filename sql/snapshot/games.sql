@@ -1,6 +1,6 @@
 -- games: the current manifest row of every game in the lake, with its rows in the lake and the
 -- PlayOn sequences the warehouse cut it into (start cycle and length, in sequence_id order): what
--- pipeline.snapshot_build plans a snapshot from (it orders the games and chooses among them).
+-- pipeline.snapshot.build plans a snapshot from (it orders the games and chooses among them).
 with
 
 games as (

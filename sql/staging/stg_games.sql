@@ -1,4 +1,4 @@
--- stg_games: one row per game in the lake, from the ingest manifest (pipeline/manifest.py):
+-- stg_games: one row per game in the lake, from the ingest manifest (pipeline/ingest/manifest.py):
 -- the current row of each (batch, source file) whose partition was written.
 with
 

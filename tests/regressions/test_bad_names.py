@@ -11,7 +11,8 @@ import datetime as dt
 
 import pyarrow.parquet as pq
 
-from pipeline import db, manifest
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
 from pipeline.paths import Warehouse
 from pipeline.problems import Reason
 from tests.test_ingest import batch_rows

@@ -8,7 +8,8 @@ from __future__ import annotations
 import os
 
 from flows.ingest import format_report
-from pipeline import db, manifest
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
 from pipeline.paths import Warehouse
 from tests.test_ingest_batches import good_name, good_variant
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from pipeline import db, manifest
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
 from pipeline.paths import Warehouse
 from tests.test_ingest import normalized_state
 from tests.test_ingest_batches import good_name, good_variant
@@ -27,7 +28,7 @@ def _folders(tmp_path: Path) -> tuple[Path, Path]:
 
 
 def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(ingest, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     a, b = _folders(tmp_path)
     root = tmp_path / "wh"
@@ -84,7 +85,7 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
 
 def test_the_refusal_is_a_users_mistake_wherever_it_is_raised():
     # the CLI's pre-check may be skipped (a busy or older warehouse): the flow's own refusal is
-    # then one line and exit code 2 too, through the one UsageError handler of flows.cli
+    # then one line and exit code 2 too, through the one UsageError handler of cli.main
     from pipeline.errors import UsageError
 
     err = manifest.BatchDirConflict("week1", "/a/week1", "/b/week1")

@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from flows.cli import build_parser, main
+from cli.main import build_parser, main
 from pipeline.paths import REPO_ROOT
 
 
@@ -86,7 +86,7 @@ CASES = {
 
 
 def test_every_command_has_a_case():
-    """A command added to ``flows.cli.COMMANDS`` (or a server subcommand) needs a mistake here."""
+    """A command added to ``cli.main.COMMANDS`` (or a server subcommand) needs a mistake here."""
     names = command_names()
     assert {"ingest", "sql", "server start", "doctor"} <= set(names) and "server" not in names
     covered = {command_of(argv) for argv, _ in CASES.values()}
@@ -113,7 +113,7 @@ def test_real_process_prints_no_traceback(places):
     """The console script's process: one line on stderr, nothing on stdout, exit code 2."""
     for argv in (["ingest", str(places / "nope"), "--warehouse", str(places / "wh")],
                  ["sql", "../../x", "--warehouse", str(places / "afile")]):
-        p = subprocess.run([sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, capture_output=True,
+        p = subprocess.run([sys.executable, "-m", "cli.main", *argv], cwd=REPO_ROOT, capture_output=True,
                            text=True, timeout=120)
         assert p.returncode == 2, p.stderr
         assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -9,7 +9,7 @@ import sys
 
 
 def test_building_the_parser_imports_no_torch():
-    code = ("import sys; from flows.cli import build_parser; p = build_parser(); "
+    code = ("import sys; from cli.main import build_parser; p = build_parser(); "
             "p.parse_args(['train', '--snapshot', 's1']); "
             "print(sorted(m for m in ('torch', 'prefect', 'distributed') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout

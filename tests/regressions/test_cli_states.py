@@ -14,7 +14,7 @@ promises one line and exit code 2:
   exit code 130, and a rerun completes the batch;
 - ``ss2d doctor | head`` (``BrokenPipeError``): now quiet, exit code 141.
 
-``flows.cli.main`` is the one boundary that turns these into one line (``flows.cli.known``)."""
+``cli.main.main`` is the one boundary that turns these into one line (``cli.main.known``)."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import pytest
 
-from flows.cli import EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, main
+from cli.main import EXIT_BROKEN_PIPE, EXIT_INTERRUPTED, main
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.conftest import GOLDEN
 from tests.helpers_snapshot import golden_pieces, ingest_files
@@ -174,7 +174,7 @@ def _read_only(path: Path, argv: list[str], env: dict | None = None) -> subproce
     """``ss2d argv`` in a private mount namespace where ``path`` is a read-only bind mount."""
     script = 'mount --bind -o ro "$0" "$0" && exec "$@"'
     p = subprocess.run(["unshare", "-m", "--propagation", "private", "sh", "-c", script, str(path),
-                        sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, capture_output=True, text=True,
+                        sys.executable, "-m", "cli.main", *argv], cwd=REPO_ROOT, capture_output=True, text=True,
                        timeout=300, env=env)
     assert "mount:" not in p.stderr and "unshare:" not in p.stderr, f"this test needs unshare -m: {p.stderr}"
     return p
@@ -211,7 +211,7 @@ def test_the_build_training_flow_refused_is_one_line(prefect_harness, copy, tmp_
     assertions refuse and on one with no games: Prefect's failed-task records are one line too."""
     from prefect.settings import PREFECT_API_URL
 
-    from pipeline import db
+    from pipeline.warehouse import db
 
     broken = copy("broken")
     con = db.connect(Warehouse.at(broken))
@@ -223,7 +223,7 @@ def test_the_build_training_flow_refused_is_one_line(prefect_harness, copy, tmp_
     env = dict(os.environ, PREFECT_API_URL=PREFECT_API_URL.value())
     for wh, word in ((broken, "warehouse assertions failed: manifest_rows_equal_lake_rows"),
                      (tmp_path / "empty", "no games stored")):
-        p = subprocess.run([sys.executable, "-m", "flows.cli", "build-training", "--lookbacks", "1",
+        p = subprocess.run([sys.executable, "-m", "cli.main", "build-training", "--lookbacks", "1",
                             "--warehouse", str(wh)], cwd=REPO_ROOT, env=env, capture_output=True, text=True,
                            timeout=300)
         assert p.returncode == 2, p.stderr[-3000:]
@@ -255,7 +255,7 @@ def test_a_closed_stdout_is_quiet(copy):
     wh = copy()
     next((wh / "lake" / "frames").rglob("*.parquet")).unlink()  # a finding for doctor to print
     for argv in (["doctor", "--warehouse", str(wh)], ["sql", "--list"], ["inspect", str(GOLDEN)]):
-        p = subprocess.Popen([sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, stdout=subprocess.PIPE,
+        p = subprocess.Popen([sys.executable, "-m", "cli.main", *argv], cwd=REPO_ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
         p.stdout.close()
         err = p.stderr.read()
@@ -299,7 +299,7 @@ def test_ctrl_c_of_ingest_is_one_line_and_a_rerun_completes(tmp_path, prefect_ha
     env.update(PREFECT_HOME=str(tmp_path / "prefect"), SS2D_PREFECT_PORT=str(_free_port()))  # the temporary server
     log = tmp_path / "ingest.err"
     with open(log, "w") as err:
-        p = subprocess.Popen([sys.executable, "-m", "flows.cli", "ingest", str(batch), "--warehouse", str(wh),
+        p = subprocess.Popen([sys.executable, "-m", "cli.main", "ingest", str(batch), "--warehouse", str(wh),
                               "--workers", "1", "--no-progress"], cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE,
                              stderr=err, text=True, start_new_session=True)
         frames = wh / "lake" / "frames" / "batch_id=b1"

@@ -11,14 +11,16 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from pipeline import archive, db, integrity, manifest
+from pipeline import archive
+from pipeline.warehouse import db
+from pipeline.ingest import integrity, manifest
 from pipeline.paths import Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files, good_name, good_variant
 
 
 def _doctor(root: Path, capsys) -> tuple[int, list[str]]:
-    from flows.cli import main
+    from cli.main import main
 
     capsys.readouterr()
     rc = main(["doctor", "--warehouse", str(root)])

@@ -43,7 +43,7 @@ def test_local_cluster_listens_on_loopback_only(dashboard):
 
 
 def test_cli_option_documented():
-    from flows.cli import build_parser
+    from cli.main import build_parser
 
     sub = build_parser()._subparsers._group_actions[0].choices["ingest"]
     assert "--dashboard" in sub.format_help()

@@ -13,10 +13,10 @@ import numpy as np
 import torch
 
 from pipeline import schema
-from pipeline.features import make_features_matrix
+from pipeline.snapshot.features import make_features_matrix
 from pipeline.formats.base import to_matrix
-from pipeline.gamefile import read_game
-from pipeline.snapshot import sequence_ids
+from pipeline.ingest.gamefile import read_game
+from pipeline.schema import sequence_ids
 from tests.helpers_snapshot import GOLDEN
 
 RESULTS = Path(__file__).resolve().parents[2] / "docs" / "results.md"

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import pyarrow.parquet as pq
 
-from pipeline import archive, db, manifest
+from pipeline import archive
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
 from pipeline.lake import read_provenance
 from pipeline.paths import Warehouse
 from tests.test_ingest import normalized_state

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline import db, manifest
-from pipeline.doctor import check_warehouse, problems_of
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
+from pipeline.ingest.doctor import check_warehouse, problems_of
 from pipeline.formats import LAYOUTS
-from pipeline.gamefile import GameFile, read_game_bytes
-from pipeline.ingest_options import DEFAULTS
-from pipeline.ingest_worker import _write_outputs
+from pipeline.ingest.gamefile import GameFile, read_game_bytes
+from pipeline.ingest.ingest_options import DEFAULTS
+from pipeline.ingest.worker import _write_outputs
 from pipeline.paths import Warehouse
 from pipeline.problems import Reason, Report
 from tests.badfiles import set_field

@@ -2,7 +2,7 @@
 doctor`` during a running ingest reported the run's fresh outputs as orphaned and advised a
 re-ingest. Now an empty batch is a warning (the flow logs it, the CLI prints it, the report holds
 it; exit code 0: nothing failed), and an ingest holds its batch's lock file for the whole run
-(``pipeline.runlock``), so doctor says that an ingest runs instead of judging its outputs."""
+(``pipeline.ingest.runlock``), so doctor says that an ingest runs instead of judging its outputs."""
 
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ import subprocess
 import sys
 
 import flows.ingest
-from pipeline import runlock
-from pipeline.doctor import check_warehouse, problems_of
+from pipeline.ingest import runlock
+from pipeline.ingest.doctor import check_warehouse, problems_of
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.test_ingest_batches import good_name, good_variant, make_mixed_batch
 
 
 def test_an_empty_batch_directory_is_a_warning(prefect_harness, tmp_path, capsys):
-    from flows.cli import main
+    from cli.main import main
 
     batch = tmp_path / "empty"
     batch.mkdir()
@@ -47,7 +47,7 @@ def test_doctor_during_an_ingest_says_it_runs(ingest, tmp_path, monkeypatch):
     def sweep(wh_, batch_id, referenced):
         seen["running"] = runlock.running_batches(wh)
         seen["findings"] = check_warehouse(wh)
-        seen["cli"] = subprocess.run([sys.executable, "-m", "flows.cli", "doctor", "--warehouse", str(root)],
+        seen["cli"] = subprocess.run([sys.executable, "-m", "cli.main", "doctor", "--warehouse", str(root)],
                                      cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
         return real_sweep(wh_, batch_id, referenced)
 

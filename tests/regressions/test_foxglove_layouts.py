@@ -11,8 +11,10 @@ import json
 import numpy as np
 from mcap.reader import make_reader
 
-from pipeline import db, manifest, schema
-from pipeline import predictions as P
+from pipeline import schema
+from pipeline.warehouse import db
+from pipeline.ingest import manifest
+from pipeline.viewing import predictions as P
 from pipeline.paths import Warehouse
 
 
@@ -36,7 +38,7 @@ def _predictions(wh: Warehouse, model: str, batch: str, game: str) -> None:
 
 
 def test_written_layouts_name_the_files_topics_and_plot_no_nulls(tmp_path, golden_path):
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
     from training.predictions import write_layouts
 
     wh = Warehouse(tmp_path)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import duckdb
 
-from pipeline import db
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 from pipeline.paths import Warehouse
 
@@ -98,7 +98,7 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
         con.close()
 
     # `ss2d sql` stores the rows the ingest left for the views to compute; the answers stay the same
-    from flows.cli import main
+    from cli.main import main
 
     assert main(["sql", "samples_per_pos_count", "--warehouse", str(root)]) == 0
     con = db.connect(root, read_only=True)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from flows.cli import main
+from cli.main import main
 from pipeline.paths import Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
 
@@ -62,7 +62,7 @@ def test_build_training_snapshot_id_outside_the_warehouse(small_warehouse, flow,
 
 
 def test_library_builder_refuses_too(small_warehouse):
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
 
     with pytest.raises(_usage_error(), match="snapshot id"):
         build_snapshot(small_warehouse / "wh", snapshot_id="../escaped", lookbacks=(1,), workers=1)

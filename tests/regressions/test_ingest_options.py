@@ -11,7 +11,7 @@ import inspect
 import pytest
 
 from pipeline.errors import UsageError
-from pipeline.ingest_options import DEFAULTS, IngestOptions
+from pipeline.ingest.ingest_options import DEFAULTS, IngestOptions
 from tests.test_ingest_batches import GOLDEN, good_name
 
 
@@ -83,7 +83,7 @@ def test_checked_values_are_normalized_and_frozen():
 
 
 def test_the_worker_checks_options_given_by_name_before_reading(tmp_path):
-    from pipeline.ingest_worker import ingest_file
+    from pipeline.ingest.worker import ingest_file
 
     f = tmp_path / good_name(1)
     f.write_bytes(GOLDEN.read_bytes())

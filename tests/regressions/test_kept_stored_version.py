@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from pipeline.doctor import check_warehouse, problems_of
+from pipeline.ingest.doctor import check_warehouse, problems_of
 from pipeline.paths import Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import good_name, make_mixed_batch

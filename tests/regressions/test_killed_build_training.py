@@ -1,7 +1,7 @@
 """Issue 13: a killed ``build-training`` left a pre-sized temporary snapshot folder, registered
 ``dim_snapshot_games`` rows and orphaned worker processes. Now the feature workers die with the
 build, the games reach ``dim_snapshot_games`` only with the snapshot (one transaction), and the
-next build (or ``pipeline.snapshot_build.clean_dead_builds``) removes what a dead one left.
+next build (or ``pipeline.snapshot.build.clean_dead_builds``) removes what a dead one left.
 
 A real ``ss2d build-training`` process is SIGKILLed while its workers write features; then the
 next build equals a clean one."""
@@ -17,10 +17,10 @@ import time
 import psutil
 import pytest
 
-from pipeline import db
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 from pipeline.paths import REPO_ROOT, Warehouse
-from pipeline.snapshot_build import build_snapshot
+from pipeline.snapshot.build import build_snapshot
 from tests.helpers_snapshot import golden_pieces, ingest_files
 
 pytestmark = pytest.mark.timeout(300)
@@ -48,7 +48,7 @@ def _games_rows(root):
 def test_sigkill_mid_build_then_rebuild_equals_clean(lakes):
     crashed, clean = lakes / "crashed", lakes / "clean"
     tmp_root = crashed / ".tmp"
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "build-training", "--warehouse", str(crashed),
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "build-training", "--warehouse", str(crashed),
                              "--no-flow", "--no-check", "--lookbacks", "1", "--snapshot-id", "s1"],
                             cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[psutil.Process] = []
@@ -82,7 +82,7 @@ def test_sigkill_mid_build_then_rebuild_equals_clean(lakes):
 def test_clean_dead_builds_removes_leftovers(tmp_path):
     """What a build killed before these rules left: its folder, a replaced snapshot on its way out,
     games of a snapshot never recorded. A live process's folder stays."""
-    from pipeline.snapshot_build import clean_dead_builds
+    from pipeline.snapshot.build import clean_dead_builds
 
     root = tmp_path / "wh"
     ingest_files(golden_pieces(tmp_path / "csv", 2), root, "b1")

@@ -12,10 +12,10 @@ import pytest
 
 from pipeline import schema
 from pipeline.formats import LAYOUTS, fastcsv
-from pipeline.gamefile import read_game_bytes
+from pipeline.ingest.gamefile import read_game_bytes
 from pipeline.paths import Warehouse
 from pipeline.problems import Reason
-from pipeline.validate import validate_table
+from pipeline.ingest.validate import validate_table
 from tests.test_ingest import manifest_rows
 from tests.test_ingest_batches import ACC_BALL_X, GOLDEN, _join, _lines, _set
 

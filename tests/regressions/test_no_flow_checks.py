@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from flows.cli import main
-from pipeline import db
+from cli.main import main
+from pipeline.warehouse import db
 from pipeline.paths import Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
 

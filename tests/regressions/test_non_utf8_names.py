@@ -1,6 +1,6 @@
 """Issue 17: one file name that is not UTF-8 (``bad\\xffutf8.csv``) crashed the manifest upsert
 (a 219-line traceback), left 41 orphaned outputs and failed the same way on every rerun. Now such
-a name is recorded escaped (``pipeline.batchdir.escaped``: each byte that is not UTF-8 as
+a name is recorded escaped (``pipeline.ingest.batchdir.escaped``: each byte that is not UTF-8 as
 ``\\xNN``) and its file quarantined as ``bad_name``; the rest of the batch is stored, and a rerun
 changes nothing."""
 
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import os
 
-from pipeline.batchdir import escaped
-from pipeline.doctor import check_warehouse
+from pipeline.ingest.batchdir import escaped
+from pipeline.ingest.doctor import check_warehouse
 from pipeline.paths import Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import good_name, good_variant

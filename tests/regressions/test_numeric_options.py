@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from flows.cli import main
+from cli.main import main
 
 BAD = [
     ["ingest", "DIR", "--workers", "-1"],
@@ -70,7 +70,7 @@ def test_ingest_flow_parameters_checked_before_any_work(kw, word, tmp_path):
 
 def test_snapshot_builder_checks_workers_and_lookbacks(tmp_path):
     from pipeline.errors import UsageError
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
 
     with pytest.raises(UsageError, match="workers must be an integer from 1"):
         build_snapshot(tmp_path / "wh", workers=0)

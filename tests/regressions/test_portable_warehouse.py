@@ -18,7 +18,7 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from pipeline import db, tables
+from pipeline.warehouse import db, tables
 from pipeline.errors import UsageError
 from pipeline.paths import FRAMES_PATTERN, Warehouse, file_pattern, layout_suffix
 from tests.test_ingest import batch_rows
@@ -26,7 +26,7 @@ from tests.test_ingest_batches import bad_files, good_name, good_variant
 
 
 def _cli(capsys, *argv: str) -> tuple[int, str, str]:
-    from flows.cli import main
+    from cli.main import main
 
     capsys.readouterr()
     rc = main(list(argv))

@@ -38,7 +38,7 @@ def _env(tmp_path, **extra) -> dict:
 def test_temporary_server_that_cannot_start_is_one_line(tmp_path):
     batch = tmp_path / "b1"
     make_mixed_batch(batch, 1, bad=False)
-    p = subprocess.run([sys.executable, "-m", "flows.cli", "ingest", str(batch), "--workers", "1", "--no-progress"],
+    p = subprocess.run([sys.executable, "-m", "cli.main", "ingest", str(batch), "--workers", "1", "--no-progress"],
                        cwd=REPO_ROOT, env=_env(tmp_path, PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS="1"),
                        capture_output=True, text=True, timeout=240)
     assert p.returncode == 2, p.stderr[-3000:]
@@ -50,7 +50,7 @@ def test_temporary_server_that_cannot_start_is_one_line(tmp_path):
 
 def test_startup_timeout_fits_slow_machines():
     """The temporary server's wait is ours (180 s), not Prefect's 20 s, unless the user sets it."""
-    from flows.commands import server
+    from cli.commands import server
 
     assert server.START_TIMEOUT_S >= 120
     from prefect.settings import PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS
@@ -59,7 +59,7 @@ def test_startup_timeout_fits_slow_machines():
 
 
 def test_configured_api_is_used(prefect_harness):
-    from flows.commands.server import ensure_api
+    from cli.commands.server import ensure_api
     from prefect.settings import PREFECT_API_URL
 
     assert ensure_api() == (PREFECT_API_URL.value(), "configured")
@@ -73,7 +73,7 @@ def test_project_server_is_used_when_it_runs(tmp_path):
     port = env["SS2D_PREFECT_PORT"]
 
     def ss2d(*argv, timeout=240):
-        return subprocess.run([sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, env=env,
+        return subprocess.run([sys.executable, "-m", "cli.main", *argv], cwd=REPO_ROOT, env=env,
                               capture_output=True, text=True, timeout=timeout)
 
     start = ss2d("server", "start", "--port", port, "--no-services")

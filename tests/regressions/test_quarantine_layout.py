@@ -9,7 +9,7 @@ import json
 import shutil
 from pathlib import Path
 
-from pipeline import db
+from pipeline.warehouse import db
 from pipeline.paths import LEGACY_REASON_SUFFIX, Warehouse
 from tests.test_ingest import batch_rows
 from tests.test_ingest_batches import bad_files

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from pipeline import replay
+from pipeline.viewing import replay
 from pipeline.paths import Warehouse
 
 
@@ -33,8 +33,8 @@ def _until(pred, timeout=30.0) -> bool:
 def test_clients_joining_leaving_and_refused_are_reported(tmp_path, golden_path):
     import websockets
 
-    from flows.commands.replay import client_line
-    from pipeline.ingest_worker import ingest_file
+    from cli.commands.replay import client_line
+    from pipeline.ingest.worker import ingest_file
 
     row = ingest_file(str(golden_path), "b1", str(tmp_path))
     events = []

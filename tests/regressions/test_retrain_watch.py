@@ -142,7 +142,7 @@ def test_an_interrupted_challenger_is_marked_cancelled(ingested):
 
     from training.train import TrainConfig, train
 
-    from pipeline.snapshot_build import build_snapshot
+    from pipeline.snapshot.build import build_snapshot
 
     root, split = ingested
     snap = build_snapshot(root, lookbacks=(5,), split=split, workers=1).path

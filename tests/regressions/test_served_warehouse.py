@@ -16,7 +16,7 @@ import socket
 
 import pytest
 
-from flows.cli import main
+from cli.main import main
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
-from flows.cli import main
-from pipeline import db
+from cli.main import main
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 
 

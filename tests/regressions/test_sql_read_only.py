@@ -14,8 +14,8 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from flows.cli import main
-from pipeline import db
+from cli.main import main
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 from tests.test_warehouse import make_lake
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import duckdb
 import pytest
 
-from flows.cli import main
-from pipeline import db
+from cli.main import main
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 from tests.test_warehouse import make_lake
 

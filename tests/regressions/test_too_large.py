@@ -1,5 +1,5 @@
 """Issue 13: a 200 MB file made a worker peak at ~900 MB, growing with the file. Now a file over
-the cap (``pipeline.gamefile.MAX_FILE_BYTES``, 100 MB; ``--max-file-mb``) is quarantined as
+the cap (``pipeline.ingest.gamefile.MAX_FILE_BYTES``, 100 MB; ``--max-file-mb``) is quarantined as
 ``too_large`` before it is read, hashed and copied in chunks so that memory stays flat."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from pipeline.gamefile import MAX_FILE_BYTES, read_game
+from pipeline.ingest.gamefile import MAX_FILE_BYTES, read_game
 from pipeline.paths import REPO_ROOT, Warehouse
 from pipeline.problems import Reason
 from tests.test_ingest import batch_rows
@@ -18,7 +18,7 @@ from tests.test_ingest_batches import GOLDEN, good_name
 
 
 def test_the_cap_is_100_mb_and_the_option_is_checked():
-    from flows.cli import build_parser
+    from cli.main import build_parser
 
     assert MAX_FILE_BYTES == 100 * 10 ** 6
     assert build_parser().parse_args(["ingest", "d", "--max-file-mb", "0.5"]).max_file_mb == 0.5
@@ -65,7 +65,7 @@ def test_memory_stays_flat_for_a_file_over_the_cap(tmp_path):
         fh.truncate(60 * 10 ** 6)
     code = f"""
 import resource, json
-from pipeline.ingest_worker import ingest_file
+from pipeline.ingest.worker import ingest_file
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 r = ingest_file({str(f)!r}, "b", {str(tmp_path / "wh")!r}, None, max_file_bytes=5 * 10 ** 6)
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from pipeline import schema
-from pipeline.features import feature_index, make_features_matrix
+from pipeline.snapshot.features import feature_index, make_features_matrix
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
 from training import train as trainer

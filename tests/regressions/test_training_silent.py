@@ -30,7 +30,7 @@ import duckdb
 import pytest
 import torch
 
-from flows.cli import main
+from cli.main import main
 from pipeline.paths import REPO_ROOT
 from tests.helpers_snapshot import golden_pieces, ingest_files
 
@@ -56,8 +56,8 @@ def _one_line(rc: int, err: str, *words: str) -> None:
 @pytest.fixture(scope="module")
 def wh(tmp_path_factory):
     """A warehouse of 4 games in batch b1, a snapshot s1 (games split 2/1/1) and one finished run."""
-    from pipeline.snapshot_build import build_snapshot
-    from pipeline.splits import SplitSpec
+    from pipeline.snapshot.build import build_snapshot
+    from pipeline.snapshot.splits import SplitSpec
     from training.train import TrainConfig, train
 
     root = tmp_path_factory.mktemp("wh")
@@ -184,7 +184,7 @@ def test_killed_run_is_never_latest(wh, capsys):
     reg = Registry(wh)
     run_dir = reg.run_dir("20991231T000000-dnn1-killed")
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "flows.cli", "train", "--warehouse", str(wh), "--snapshot", "s1",
+    proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", "--warehouse", str(wh), "--snapshot", "s1",
                              "--model", "dnn1", "--lookback", "5", "--epochs", "100000", "--threads", "1", "--quiet",
                              "--run-id", run_dir.name], cwd=REPO_ROOT, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

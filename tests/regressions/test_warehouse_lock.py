@@ -1,6 +1,6 @@
 """Issue 13: two ``ss2d ingest`` runs on one warehouse - the second died with a DuckDB lock
 traceback; ``ss2d sql`` during an ingest printed "querying read-only" and then a traceback.
-Now every opening of ``ss2d.duckdb`` goes through ``pipeline.db.connect``: a writer waits for the
+Now every opening of ``ss2d.duckdb`` goes through ``pipeline.warehouse.db.connect``: a writer waits for the
 lock with a bounded, reported back-off, a reader reads a consistent copy when the writer keeps
 it, and a wait that runs out is one line (exit 2), never a traceback.
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import db
+from pipeline.warehouse import db
 from pipeline import warehouse as W
 from pipeline.paths import REPO_ROOT, Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
@@ -57,7 +57,7 @@ class Holder:
 
 
 def ss2d(*argv, env=None, timeout=240):
-    return subprocess.run([sys.executable, "-m", "flows.cli", *argv], cwd=REPO_ROOT, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "cli.main", *argv], cwd=REPO_ROOT, capture_output=True,
                           text=True, timeout=timeout, env={**os.environ, **(env or {})})
 
 
@@ -74,7 +74,7 @@ def test_writer_waits_for_the_lock_and_says_so(lake):
     lines = []
     with Holder(Warehouse.at(lake).database, 2.0) as h:
         t0 = time.monotonic()
-        from pipeline import db
+        from pipeline.warehouse import db
 
         con = db.connect(Warehouse.at(lake).database, wait_s=60, notify=lines.append)
         waited = time.monotonic() - t0
@@ -124,7 +124,7 @@ def test_two_ingests_on_one_warehouse(prefect_harness, tmp_path):
     env = dict(os.environ, PREFECT_API_URL=PREFECT_API_URL.value(), SS2D_WAREHOUSE=str(root))
     logs = [tmp_path / f"{b.name}.err" for b in batches]
     with Holder(Warehouse.at(root).database, 200) as holder:
-        procs = [subprocess.Popen([sys.executable, "-m", "flows.cli", "ingest", str(b), "--workers", "1",
+        procs = [subprocess.Popen([sys.executable, "-m", "cli.main", "ingest", str(b), "--workers", "1",
                                    "--no-progress", "--no-mcap"], cwd=REPO_ROOT, env=env, text=True,
                                   stdout=subprocess.PIPE, stderr=open(log, "w")) for b, log in zip(batches, logs)]
         deadline = time.monotonic() + 180

@@ -1,6 +1,6 @@
 """``ss2d replay GAME [--model M] [--speed 2] [--port 8765] [--loop] [--wait]``: serve a game's
 archive (and a model's predictions of it) over the Foxglove WebSocket protocol on 127.0.0.1
-(``pipeline.replay``); connect Foxglove to the ``ws://`` address it prints, or open the app link it
+(``pipeline.viewing.replay``); connect Foxglove to the ``ws://`` address it prints, or open the app link it
 prints beside it. Each client that connects, leaves or is refused (a viewer that offers only the
 classic ``foxglove.websocket.v1`` subprotocol) gets a line on stderr.
 
@@ -18,7 +18,7 @@ import threading
 
 
 def run(args) -> int:
-    from pipeline import replay
+    from pipeline.viewing import replay
 
     model = None
     if args.model is not None:  # a run id, a unique prefix, champion or latest, as ss2d predict takes
@@ -58,7 +58,7 @@ def run(args) -> int:
 
 def client_line(event, connected: int | None) -> str:
     """The line printed for a client that connects, leaves or is refused (``replay.ClientEvent``)."""
-    from pipeline import replay
+    from pipeline.viewing import replay
 
     now = "" if connected is None else f" ({connected} connected)"
     if event.kind == "connected":
@@ -74,7 +74,8 @@ def client_line(event, connected: int | None) -> str:
 
 
 def register(sub) -> None:
-    from pipeline import options, replay
+    from pipeline import options
+    from pipeline.viewing import replay
 
     p = sub.add_parser("replay", help="serve a game's archive (and a model's predictions) to Foxglove over WebSocket")
     p.add_argument("game", metavar="GAME", help="game id (looked up in the manifest) or path of an .mcap file")

@@ -1,4 +1,4 @@
-"""``ss2d doctor``: check a warehouse against its manifest (see ``pipeline.doctor``).
+"""``ss2d doctor``: check a warehouse against its manifest (see ``pipeline.ingest.doctor``).
 
 One line per problem (``missing``, ``damaged``, ``orphaned``, ``dangling``, ``invalid``), exit 1
 when there is any, 0 when the warehouse is sound, 2 when there is no warehouse to check. Notes
@@ -12,7 +12,7 @@ import sys
 
 
 def run(args) -> int:
-    from pipeline.doctor import check_warehouse, problems_of
+    from pipeline.ingest.doctor import check_warehouse, problems_of
     from pipeline.paths import Warehouse
 
     wh = Warehouse.at(args.warehouse).check_root()  # a file given as the warehouse: one line saying so

@@ -7,7 +7,7 @@ import sys
 
 
 from pipeline import schema
-from pipeline.gamefile import playon_sequences, read_game
+from pipeline.ingest.gamefile import playon_sequences, read_game
 
 
 def inspect_file(path: str) -> dict:

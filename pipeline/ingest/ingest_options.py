@@ -1,7 +1,7 @@
 """The options of an ingest, declared once: ``IngestOptions``, frozen, checked when made.
 
 The ingest flow's parameters (``flows.ingest.ingest``), the ``ss2d ingest`` command line and
-the per-file worker (``pipeline.ingest_worker.ingest_file``) all take their defaults from here
+the per-file worker (``pipeline.ingest.worker.ingest_file``) all take their defaults from here
 and pass one ``IngestOptions`` along. Making one checks every value (the ranges of
 ``pipeline.options``), so that a bad value - from the command line, a deployment's
 ``--param`` or a Python call - is one ``UsageError`` line before any work starts, never a
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from pipeline import archive, lake, options
 from pipeline.errors import UsageError
-from pipeline.gamefile import MAX_FILE_BYTES
+from pipeline.ingest.gamefile import MAX_FILE_BYTES
 
 
 @dataclass(frozen=True, kw_only=True)

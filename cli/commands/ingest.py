@@ -2,7 +2,7 @@
 
 With ``PREFECT_API_URL`` (see docs/operations.md) the run is recorded on that server; without
 it on the project's server when one runs (``ss2d server start``), else on a throw-away server
-Prefect starts for the run (10-30 s here; ``flows.commands.server.ensure_api``). Every argument
+Prefect starts for the run (10-30 s here; ``cli.commands.server.ensure_api``). Every argument
 is checked first (``flows.ingest.check_parameters``): a mistake is one line and exit code 2.
 """
 
@@ -30,7 +30,8 @@ def _print(report: dict, *, as_json: bool) -> None:
 def show_last(args) -> int:
     """Print the report of the last finished ingest run (of ``--batch-id`` if given), e.g. one
     that a deployment ran: it is stored in the warehouse's ``ingest_runs`` table."""
-    from pipeline import db, manifest
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
     from pipeline.paths import Warehouse, check_id
 
     wh = Warehouse.at(args.warehouse)
@@ -58,10 +59,10 @@ def run(args) -> int:
         return show_last(args)
     if args.batch_dir is None:
         raise UsageError("a batch directory is required", fix="ss2d ingest DIR (or --show-last)")
-    from flows.commands.server import flow_api
+    from cli.commands.server import flow_api
     from flows.ingest import check_binding, check_parameters, ingest
-    from pipeline.ingest_options import IngestOptions
-    from pipeline.manifest import BatchDirConflict, Status
+    from pipeline.ingest.ingest_options import IngestOptions
+    from pipeline.ingest.manifest import BatchDirConflict, Status
 
     given = dict(scene_every=args.scene_every, compression=args.compression,
                  max_file_bytes=None if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
@@ -108,7 +109,7 @@ def register(sub) -> None:
                    help="Parquet compression (default: pipeline.lake.COMPRESSION)")
     p.add_argument("--max-file-mb", type=options.MEGABYTES.arg(), default=None, metavar="MB",
                    help="a larger file is quarantined (too_large) before it is read (default "
-                        "pipeline.gamefile.MAX_FILE_BYTES: 100 MB; a real game is ~10 MB)")
+                        "pipeline.ingest.gamefile.MAX_FILE_BYTES: 100 MB; a real game is ~10 MB)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)

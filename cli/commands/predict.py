@@ -1,5 +1,5 @@
 """``ss2d predict``: one model's predictions of one ingested game as an MCAP file for Foxglove,
-beside the game's archive (``pipeline.predictions``), and the model's filled-in Foxglove layout
+beside the game's archive (``pipeline.viewing.predictions``), and the model's filled-in Foxglove layout
 beside its predictions. The game is scored the way ``ss2d evaluate --batch`` scores a batch (a
 snapshot of the game, ``evaluate_snapshot``), so the file holds the very positions an
 evaluation scores; no metrics are stored."""
@@ -15,7 +15,9 @@ from pipeline.errors import UsageError
 def check_game(wh, game_id: str) -> None:
     """A ``UsageError`` unless the manifest stores ``game_id`` (in any batch): the lookup
     ``ss2d replay`` makes (``manifest.stored_game``)."""
-    from pipeline import db, manifest, paths
+    from pipeline import paths
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
 
     paths.check_id("game id", game_id)
     if wh.database.is_file():
@@ -31,13 +33,13 @@ def check_game(wh, game_id: str) -> None:
 
 def run(args) -> int:
     from pipeline.paths import Warehouse
-    from pipeline.predictions import topics, write_layout
+    from pipeline.viewing.predictions import topics, write_layout
     from pipeline.snapshot import open_snapshot
     from training.evaluate import Method, evaluate_snapshot, game_snapshot
     from training.predictions import REFERENCE, write_game_predictions, write_layouts
     from training.registry import Registry
 
-    from flows.commands.evaluate import model_methods
+    from cli.commands.evaluate import model_methods
 
     wh = Warehouse.at(args.warehouse)
     check_game(wh, args.game)

@@ -5,7 +5,7 @@ nothing here raises on bad input, the ``report`` says what is wrong.
 
 Examples
 --------
->>> from pipeline.gamefile import parse_name
+>>> from pipeline.ingest.gamefile import parse_name
 >>> parse_name("2023-02-15-17-02-33_9_E6000.csv").observer_unum
 9
 """
@@ -26,8 +26,8 @@ from pipeline import schema
 from pipeline.formats import LAYOUTS, Layout, ParseFailure, sniff
 from pipeline.formats.layout_c import CARRIED as C_CARRIED
 from pipeline.problems import Reason, Report, make_problem
-from pipeline.snapshot import sequence_ids
-from pipeline.validate import validate_table
+from pipeline.schema import sequence_ids
+from pipeline.ingest.validate import validate_table
 
 NAME_RE = re.compile(r"^(?P<ts>\d{4}-\d{2}-\d{2}-\d{2}-\d{2}-\d{2})_(?P<unum>\d{1,2})_E(?P<port>\d+)\.csv$")
 NAME_TEMPLATE = "{ts:%Y-%m-%d-%H-%M-%S}_{unum}_E{port}.csv"
@@ -198,7 +198,7 @@ def check_bytes(data: bytes, source: str) -> tuple[bytes, Layout | None, Report]
 def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False, bad_name: str | None = None) -> GameFile:
     """Check, sniff, parse and validate one file's bytes. ``bad_name``: what is wrong with the
     file's name that ``source`` cannot show (a name that is not UTF-8, given escaped:
-    ``pipeline.batchdir.utf8_problem``)."""
+    ``pipeline.ingest.batchdir.utf8_problem``)."""
     sha = hashlib.sha256(data).hexdigest()
     size = len(data)
     info = parse_name(source)
@@ -242,7 +242,7 @@ def read_game_bytes(data: bytes, source: str, *, use_threads: bool = False, bad_
 def read_game(path: str | Path, *, use_threads: bool = False, max_bytes: int = MAX_FILE_BYTES) -> GameFile:
     """Read one game file from disk (see ``read_game_bytes``). IO errors are reported, not
     raised; a file over ``max_bytes`` is reported ``too_large`` without being read."""
-    from pipeline.batchdir import TooLarge, read_regular
+    from pipeline.ingest.batchdir import TooLarge, read_regular
 
     path = Path(path)
     try:
@@ -260,5 +260,5 @@ def read_game(path: str | Path, *, use_threads: bool = False, max_bytes: int = M
 
 
 def playon_sequences(cycles: np.ndarray) -> int:
-    """Number of maximal runs of consecutive cycles (``pipeline.snapshot.sequence_ids``)."""
+    """Number of maximal runs of consecutive cycles (``pipeline.schema.sequence_ids``)."""
     return int(sequence_ids(cycles)[-1]) + 1 if len(cycles) else 0

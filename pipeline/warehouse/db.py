@@ -24,7 +24,7 @@ read-only. So:
 A missing database is created by a writer; a reader is told how to make one. Every connection
 gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root, ``file_search_path``
 the root: the views name their files relative to it), and one that may write has every table of
-``pipeline.tables`` created and migrated (``tables.ensure``); a view an older version wrote with
+``pipeline.warehouse.tables`` created and migrated (``tables.ensure``); a view an older version wrote with
 absolute paths is re-created relative (on a reader, as a temporary view over it:
 ``tables.portable_views``). This is the one way to open the warehouse database, for every module,
 flow, command and test.
@@ -43,7 +43,7 @@ from typing import Callable
 
 import duckdb
 
-from pipeline import tables
+from pipeline.warehouse import tables
 from pipeline.errors import UsageError, WarehouseBusy
 from pipeline.paths import DATABASE_FILE, Warehouse
 
@@ -161,7 +161,7 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
             memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None,
             confined: bool = False) -> duckdb.DuckDBPyConnection:
     """A connection to the warehouse database (``<root>/ss2d.duckdb``), waiting for another
-    process's lock; a writer's has every table of ``pipeline.tables`` (created, migrated).
+    process's lock; a writer's has every table of ``pipeline.warehouse.tables`` (created, migrated).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """The options of a snapshot build, declared once: ``SnapshotSpec``, frozen, checked when made.
 
-``pipeline.snapshot_build.build_snapshot(warehouse, spec)`` is the one front door of the build;
+``pipeline.snapshot.build.build_snapshot(warehouse, spec)`` is the one front door of the build;
 the ``build-training`` flow's parameters, ``ss2d build-training`` (with or without ``--no-flow``),
 the retrain flow and the evaluation snapshots of ``training.evaluate`` all make one
 ``SnapshotSpec`` and pass it there. Making one checks every value (lookbacks, ids, the split),
@@ -32,11 +32,11 @@ import os
 from dataclasses import dataclass, field
 
 from pipeline import options
-from pipeline.db import DEFAULT_MEMORY_LIMIT
+from pipeline.warehouse.db import DEFAULT_MEMORY_LIMIT
 from pipeline.errors import UsageError
-from pipeline.features import UNKNOWN_VARIANTS
+from pipeline.snapshot.features import UNKNOWN_VARIANTS
 from pipeline.paths import check_id
-from pipeline.splits import SplitSpec
+from pipeline.snapshot.splits import SplitSpec
 
 #: the window lengths of a snapshot unless asked otherwise (the trainer's and the evaluation's)
 DEFAULT_LOOKBACKS = (5, 10, 15)
@@ -57,7 +57,7 @@ class SnapshotSpec:
 
     #: window lengths L (sorted, distinct); one ``windows.parquet`` row per (L, window)
     lookbacks: tuple[int, ...] = DEFAULT_LOOKBACKS
-    #: train / validation / test by game (``pipeline.splits``; a dict is taken as ``SplitSpec.to_dict``)
+    #: train / validation / test by game (``pipeline.snapshot.splits``; a dict is taken as ``SplitSpec.to_dict``)
     split: SplitSpec = field(default_factory=SplitSpec)
     #: "paper" (-105, -68) or "code" (-105, -105) for unknown positions
     unknown: str = "paper"

@@ -1,11 +1,11 @@
 """The ingest manifest: one row per input file, in the embedded DuckDB warehouse.
 
 Only the flow process writes here (workers return their rows). The tables (``manifest``,
-``ingest_runs``, ``batches``) are declared in ``pipeline.tables`` and created by
-``pipeline.db.connect``; this module holds the record of one row (``ManifestRow``, its
+``ingest_runs``, ``batches``) are declared in ``pipeline.warehouse.tables`` and created by
+``pipeline.warehouse.db.connect``; this module holds the record of one row (``ManifestRow``, its
 ``Status``, the named groups of its fields) and what is written to the tables and read back,
 each statement a file under ``sql/manifest/``. (Over 400 lines because the record, the checks
-of its values and the statements over its tables are one contract: ``pipeline.tables``'
+of its values and the statements over its tables are one contract: ``pipeline.warehouse.tables``'
 declaration of the three tables is its only other half.)
 
 Examples
@@ -23,11 +23,11 @@ import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from pipeline import tables
+from pipeline.warehouse import tables
 from pipeline.errors import UsageError
-from pipeline.sqlfiles import statement
+from pipeline.warehouse.sqlfiles import statement
 
-#: (name, DuckDB type) in table order (declared in ``pipeline.tables``).
+#: (name, DuckDB type) in table order (declared in ``pipeline.warehouse.tables``).
 MANIFEST_COLUMNS = tables.MANIFEST.columns
 MANIFEST_TABLE = tables.MANIFEST.name
 MANIFEST_NAMES = tables.MANIFEST.names
@@ -89,7 +89,7 @@ PATH_FIELDS = tables.MANIFEST.paths
 
 @dataclass(slots=True, kw_only=True)
 class ManifestRow(Mapping):
-    """One row of the ``manifest`` table: its columns in table order (``pipeline.tables.MANIFEST``;
+    """One row of the ``manifest`` table: its columns in table order (``pipeline.warehouse.tables.MANIFEST``;
     a test checks the two agree). ``first_seen_at`` and ``updated_at`` are set by ``upsert``.
 
     The code reads and sets the fields as attributes; the row is also a read-only mapping of its
@@ -323,7 +323,7 @@ def _utf8(v: str) -> bool:
 
 
 def _escaped(v):
-    from pipeline.batchdir import escaped
+    from pipeline.ingest.batchdir import escaped
 
     return escaped(v) if isinstance(v, str) else v
 

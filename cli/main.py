@@ -10,7 +10,7 @@ traceback: argparse errors print ``ss2d <command>: <message> (see ss2d <command>
 ``main`` is the one boundary for the other states a user meets, for every command (``known``):
 
 - a warehouse database DuckDB cannot use (damaged, cut, on a read-only file system, immutable:
-  ``pipeline.db.database_problem``) and a file the system refuses to write (``OSError``
+  ``pipeline.warehouse.db.database_problem``) and a file the system refuses to write (``OSError``
   read-only, permission, immutable, disk full): one line naming the file, the problem and the
   fix, exit code 2;
 - Ctrl-C (``KeyboardInterrupt``): ``ss2d <command>: interrupted; ...`` saying how to resume,
@@ -50,17 +50,17 @@ _FULL = {errno.ENOSPC, errno.EDQUOT}
 
 #: subcommand modules, in the order ``ss2d --help`` lists them
 COMMANDS = [
-    "flows.commands.inspect",
-    "flows.commands.train",
-    "flows.commands.evaluate",
-    "flows.commands.predict",
-    "flows.commands.ingest",
-    "flows.commands.server",
-    "flows.commands.sql",
-    "flows.commands.build_training",
-    "flows.commands.simulate",
-    "flows.commands.replay",
-    "flows.commands.doctor",
+    "cli.commands.inspect",
+    "cli.commands.train",
+    "cli.commands.evaluate",
+    "cli.commands.predict",
+    "cli.commands.ingest",
+    "cli.commands.server",
+    "cli.commands.sql",
+    "cli.commands.build_training",
+    "cli.commands.simulate",
+    "cli.commands.replay",
+    "cli.commands.doctor",
 ]
 
 
@@ -149,7 +149,7 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
     except Exception:  # noqa: BLE001 - only a name for the message
         root = None
     if "duckdb" in sys.modules:  # a DuckDB error exists only once duckdb is imported
-        from pipeline import db
+        from pipeline.warehouse import db
 
         problem = db.database_problem(exc, None if root is None else Warehouse(root).database)
         if problem is not None:
@@ -157,7 +157,7 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
     if isinstance(exc, OSError) and exc.filename is not None:
         name = os.fsdecode(exc.filename)
         if exc.errno in _WRITE_REFUSED:
-            from pipeline.db import write_fix
+            from pipeline.warehouse.db import write_fix
 
             inside = root is not None and os.path.abspath(name).startswith(str(root) + os.sep)
             fix = write_fix(exc.strerror or "") if inside else "give a path this user can write to"

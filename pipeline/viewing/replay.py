@@ -224,7 +224,8 @@ def game_files(game: str, *, model: str | None = None, warehouse_root: str | Pat
     the manifest), then, with ``model``, that model's predictions of it
     (``Warehouse.predictions_file``). ``game`` may also be the path of an ``.mcap`` file (then
     without ``model``). Anything missing is a ``UsageError`` naming it and the fix."""
-    from pipeline import db, manifest
+    from pipeline.warehouse import db
+    from pipeline.ingest import manifest
     from pipeline.paths import Warehouse, check_id
 
     path = Path(game).expanduser()

@@ -1,9 +1,9 @@
 """``ss2d build-training``: materialize a training snapshot of the warehouse.
 
-The options make one ``pipeline.snapshot_spec.SnapshotSpec`` (checked, with the reads of
-``pipeline.snapshot_plan.preflight``, before Prefect starts); it runs the ``build-training``
+The options make one ``pipeline.snapshot.spec.SnapshotSpec`` (checked, with the reads of
+``pipeline.snapshot.plan.preflight``, before Prefect starts); it runs the ``build-training``
 Prefect flow with it, or with ``--no-flow`` the flow's one step in this process, no Prefect
-server: ``pipeline.snapshot_build.build_snapshot`` (the ``sql/tests`` assertions unless
+server: ``pipeline.snapshot.build.build_snapshot`` (the ``sql/tests`` assertions unless
 ``--no-check``, then the build).
 """
 
@@ -15,9 +15,9 @@ import sys
 
 from pipeline import options
 from pipeline.paths import ID_PATTERN, Warehouse
-from pipeline.snapshot_plan import preflight
-from pipeline.snapshot_spec import DEFAULT_LOOKBACKS, DEFAULTS, SnapshotSpec
-from pipeline.splits import METHODS
+from pipeline.snapshot.plan import preflight
+from pipeline.snapshot.spec import DEFAULT_LOOKBACKS, DEFAULTS, SnapshotSpec
+from pipeline.snapshot.splits import METHODS
 
 
 def _list(v: str | None) -> list[str]:
@@ -56,12 +56,12 @@ def run(args) -> int:
         snapshot_id=args.snapshot_id, row_targets=args.row_targets, check=not args.no_check)
     preflight(wh, spec, names=CLI_NAMES)
     if args.no_flow:  # the flow's one step, in this process
-        from pipeline.snapshot_build import build_snapshot
+        from pipeline.snapshot.build import build_snapshot
 
         summary = build_snapshot(args.warehouse, spec).summary()
     else:
         from flows.build_training import build_training
-        from flows.commands.server import flow_api
+        from cli.commands.server import flow_api
 
         with flow_api("ss2d build-training"):  # the project's server, else a temporary one given time to start
             summary = build_training(warehouse_root=args.warehouse, **spec.parameters(run=False))

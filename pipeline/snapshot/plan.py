@@ -1,10 +1,10 @@
 """The plan of a snapshot build: every decision made before a file is written (the first step of
-``pipeline.snapshot_build``: plan -> write -> publish).
+``pipeline.snapshot.build``: plan -> write -> publish).
 
 ``plan_build`` reads the games from the refreshed warehouse (``sql/snapshot/games.sql``: current
 manifest rows whose partition is in the lake, with the PlayOn sequences ``int_playon_sequences``
 cut them into), keeps the batches or games asked for, orders them by game id, gives each its
-split (``pipeline.splits``) and its first row in the feature array, and names the snapshot. The
+split (``pipeline.snapshot.splits``) and its first row in the feature array, and names the snapshot. The
 result is a frozen ``BuildPlan`` of ``GamePlan`` rows; the writers only follow it.
 
 Checks of the plan step: ``check_batch_ids`` (a pure read, before the build writes anything:
@@ -16,7 +16,7 @@ another content under a recorded id is refused; ``content_id``).
 The warehouse decides row order and sequences: the window mart's ``end_row`` is a game's
 ``row_start`` plus the row's number in cycle order, and ``sequence_id`` is the SQL's.
 ``GamePlan.check_rows`` holds the feature writer to that: a game whose rows (read from its
-partition, put in cycle order, cut by ``pipeline.snapshot.sequence_ids``) differ from its plan
+partition, put in cycle order, cut by ``pipeline.schema.sequence_ids``) differ from its plan
 fails the build, naming the game and the first sequence that differs.
 
 Examples
@@ -46,13 +46,14 @@ import pyarrow as pa
 from pipeline import schema
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
-from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest, sequence_ids
-from pipeline.snapshot_spec import SnapshotSpec
-from pipeline.splits import NO_MIN_GAMES, SplitSpec, assign_splits
-from pipeline.sqlfiles import statement
+from pipeline.schema import sequence_ids
+from pipeline.snapshot import N_FEATURES, SPLITS, SnapshotGame, SnapshotManifest
+from pipeline.snapshot.spec import SnapshotSpec
+from pipeline.snapshot.splits import NO_MIN_GAMES, SplitSpec, assign_splits
+from pipeline.warehouse.sqlfiles import statement
 
 #: the builder's name in a snapshot's ``parameters`` (part of the content id: keep it)
-BUILDER = "pipeline.snapshot_build"
+BUILDER = "pipeline.snapshot.build"
 #: the ingest manifest columns a snapshot keeps per game (``SnapshotManifest.sources``)
 SOURCE_COLUMNS = ("batch_id", "source_name", "game_id", "sha256", "layout", "rows", "cycle_min", "cycle_max",
                   "observer_unum", "kickoff_time", "server_port", "status", "parquet_path", "flow_run_id",
@@ -168,7 +169,7 @@ class BuildPlan:
 def known_batches(wh: Warehouse, con=None) -> list[str]:
     """The batch ids the warehouse's manifest records (sorted; none without a database). Read
     through ``con`` or a read-only connection, so that a check made with it writes nothing."""
-    from pipeline import db
+    from pipeline.warehouse import db
 
     if con is None and not wh.database.exists():
         return []
@@ -277,11 +278,11 @@ def no_games(root, batches=None, games=None) -> UsageError:
 def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | None = None, *, con=None) -> int:
     """The number of games the manifest stores (of ``batches``), or ``no_games``; with a ``split``
     that has floors (``min_games``), also the split of those games checked against them
-    (``pipeline.splits.check_split_counts``): the cheap check a run makes before it builds a
+    (``pipeline.snapshot.splits.check_split_counts``): the cheap check a run makes before it builds a
     snapshot (read-only; nothing is created where no warehouse is). The build checks its own
     selection again (``plan_build``)."""
-    from pipeline import db
-    from pipeline.manifest import stored_game_count
+    from pipeline.warehouse import db
+    from pipeline.ingest.manifest import stored_game_count
 
     n, pairs = 0, []
     own = con is None and warehouse.database.is_file()
@@ -305,7 +306,7 @@ def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | No
 def stored_games(con, batches=None) -> list[tuple[str, str]]:
     """``(game_id, batch_id)`` of every stored game (of ``batches``), one per game id, the first
     batch winning as in ``select_games``."""
-    from pipeline.manifest import MANIFEST_TABLE, STORED_STATUSES
+    from pipeline.ingest.manifest import MANIFEST_TABLE, STORED_STATUSES
 
     where = "list_contains(?, status)" + (" and list_contains(?, batch_id)" if batches is not None else "")
     args = [list(STORED_STATUSES)] + ([list(batches)] if batches is not None else [])
@@ -332,7 +333,7 @@ def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = 
     (``check_games_stored``). A warehouse with no games at all says that first. Returns the
     number of stored games. Both read through one read-only connection that waits silently
     (a copy when the database is busy): the build's own writer connection says it waits."""
-    from pipeline import db
+    from pipeline.warehouse import db
 
     con = db.connect(warehouse, read_only=True, copy_when_busy=True, notify=None) \
         if warehouse.database.is_file() else None

@@ -1,12 +1,12 @@
 """Every table of ``ss2d.duckdb`` that Python writes: its columns, types and key, declared once,
 and the migrations that bring an older warehouse up to them.
 
-This module owns the DDL; ``pipeline.db.connect`` runs ``ensure`` on every connection that may
+This module owns the DDL; ``pipeline.warehouse.db.connect`` runs ``ensure`` on every connection that may
 write, so a table exists (in its current shape) before any module reads or writes it. The
 modules that write a table import its ``Table`` here and hold only the statements that fill it:
 
-- ``manifest``, ``ingest_runs``, ``batches``: ``pipeline.manifest`` (the ingest flow)
-- ``dim_snapshots``, ``dim_snapshot_games``: ``pipeline.snapshot_build``
+- ``manifest``, ``ingest_runs``, ``batches``: ``pipeline.ingest.manifest`` (the ingest flow)
+- ``dim_snapshots``, ``dim_snapshot_games``: ``pipeline.snapshot.build``
 - ``eval_metrics``: ``training.evaluate.store_metrics``
 - ``model_decisions``: ``flows.retrain``
 
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import duckdb
 import pyarrow as pa
 
-from pipeline.sqlfiles import statement
+from pipeline.warehouse.sqlfiles import statement
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ MANIFEST = Table("manifest", (
     ("observer_unum", "tinyint"),
     ("kickoff_time", "timestamp"),
     ("server_port", "integer"),
-    ("status", "varchar not null"),  # a pipeline.manifest.Status
+    ("status", "varchar not null"),  # a pipeline.ingest.manifest.Status
     ("reason", "varchar"),
     ("message", "varchar"),
     ("parquet_path", "varchar"),
@@ -91,7 +91,7 @@ MANIFEST = Table("manifest", (
     ("flow_run_id", "varchar"),
     ("first_seen_at", "timestamp"),
     ("updated_at", "timestamp"),
-), key=("batch_id", "source_name"), writer="pipeline.manifest",
+), key=("batch_id", "source_name"), writer="pipeline.ingest.manifest",
     doc="one row per input file and batch, written by the ingest flow",
     paths=("parquet_path", "mcap_path", "quarantine_path"))
 
@@ -117,7 +117,7 @@ INGEST_RUNS = Table("ingest_runs", (
     ("wall_s", "double"),
     ("report_json", "varchar"),
     ("kept", "integer"),  # stored games whose new version failed validation: the stored one kept
-), key=("flow_run_id",), writer="pipeline.manifest",
+), key=("flow_run_id",), writer="pipeline.ingest.manifest",
     doc="one row per ingest flow run (finished_at NULL while it runs or when it was killed), its counts and report")
 
 #: a batch id is bound to the directory it was first ingested from, so that another folder of
@@ -127,7 +127,7 @@ BATCHES = Table("batches", (
     ("batch_dir", "varchar not null"),  # the input directory (outside the warehouse): absolute, resolved
     ("bound_at", "timestamp"),
     ("flow_run_id", "varchar"),  # the run that bound (or moved) it
-), key=("batch_id",), writer="pipeline.manifest",
+), key=("batch_id",), writer="pipeline.ingest.manifest",
     doc="each batch id and the directory it is bound to: a batch id reused by another directory is refused")
 
 DIM_SNAPSHOTS = Table("dim_snapshots", (
@@ -137,7 +137,7 @@ DIM_SNAPSHOTS = Table("dim_snapshots", (
     ("n_rows", "bigint"),
     ("n_games", "integer"),
     ("parameters", "json"),
-), key=("snapshot_id",), writer="pipeline.snapshot_build", doc="one row per training snapshot built",
+), key=("snapshot_id",), writer="pipeline.snapshot.build", doc="one row per training snapshot built",
     paths=("path",))
 
 DIM_SNAPSHOT_GAMES = Table("dim_snapshot_games", (
@@ -150,7 +150,7 @@ DIM_SNAPSHOT_GAMES = Table("dim_snapshot_games", (
     ("split", "varchar not null"),
     ("rows", "bigint not null"),
     ("row_start", "bigint not null"),
-), key=("snapshot_id", "game_id"), writer="pipeline.snapshot_build",
+), key=("snapshot_id", "game_id"), writer="pipeline.snapshot.build",
     doc="the games of each snapshot with their frozen split and their first row in the feature array")
 
 #: (the types an earlier version inferred from its Arrow table: old tables match them)
@@ -280,7 +280,7 @@ FILE_VIEWS = ("stg_frames", "fct_windows")
 def portable_views(con, *, temporary: bool = False) -> list[str]:
     """Views an older version created over absolute paths (``stg_frames``' lake glob,
     ``fct_windows``' window files) re-created over the same files relative to the root
-    (``pipeline.db`` sets ``file_search_path`` to it), so that a copy of the warehouse reads its
+    (``pipeline.warehouse.db`` sets ``file_search_path`` to it), so that a copy of the warehouse reads its
     own files, never the original's. ``temporary`` (a read-only connection): as temporary views
     of the same names, which shadow the stored ones for this connection. Returns their names."""
     from pipeline.paths import FRAMES_PATTERN, file_pattern, layout_suffix

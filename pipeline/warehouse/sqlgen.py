@@ -155,7 +155,7 @@ def window_columns_sql() -> list[tuple[str, str]]:
 def gen_fct_windows() -> str:
     header = ("-- fct_windows: one row per (lookback, window) of one snapshot: an index into the snapshot's\n"
               "-- feature array (inputs are rows end_row - lookback + 1 .. end_row), not a copy.\n"
-              "-- materialized: snapshot (rendered by pipeline.snapshot_build, copied to windows.parquet;\n"
+              "-- materialized: snapshot (rendered by pipeline.snapshot.build, copied to windows.parquet;\n"
               "-- the fct_windows view in ss2d.duckdb unions every snapshot's file)\n"
               "-- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy\n"
               f"-- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,\n"

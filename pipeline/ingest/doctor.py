@@ -10,7 +10,7 @@ A re-ingest of the batch repairs what is damaged or missing and removes the orph
 A stored game of 0 rows (stored before a game needed a data row) is ``invalid``. Two findings are
 notes, not damage (``NOTE_KINDS``): ``kept``, a stored game whose new version failed validation
 and sits in the quarantine beside it; ``running``, a batch an ingest writes now
-(``pipeline.runlock``), whose files are then not judged as orphaned.
+(``pipeline.ingest.runlock``), whose files are then not judged as orphaned.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline import integrity, manifest, runlock
-from pipeline.manifest import ManifestRow, Status
+from pipeline.ingest import integrity, manifest, runlock
+from pipeline.ingest.manifest import ManifestRow, Status
 from pipeline.paths import Warehouse
 
 
@@ -129,7 +129,7 @@ def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
     """Every problem of warehouse ``wh`` (raises ``FileNotFoundError`` without a database)."""
     if not wh.database.is_file():
         raise FileNotFoundError(f"no warehouse database at {wh.database}")
-    from pipeline import db
+    from pipeline.warehouse import db
 
     running = runlock.running_batches(wh)
     con = db.connect(wh.database, read_only=True, copy_when_busy=True)

@@ -3,7 +3,7 @@
 ``ingest_file`` takes a path and what the manifest knows about that (batch, file name),
 writes the outputs atomically (Parquet partition + MCAP archive, or a quarantine copy with
 a JSON reason next to it) and returns the file's manifest row (an ``IngestResult``: a
-``pipeline.manifest.ManifestRow`` with what the work cost). It never returns a
+``pipeline.ingest.manifest.ManifestRow`` with what the work cost). It never returns a
 table. It never raises for bad input: a schema failure is quarantined; only IO errors are
 retried (``IO_RETRIES`` times with backoff) and, if they persist, reported as ``failed``
 (the manifest then holds no sha256 for the file, so the next run tries again).
@@ -36,13 +36,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline import archive, integrity, lake, schema
+from pipeline import archive, lake, schema
+from pipeline.ingest import integrity
 from pipeline.atomic import TMP_MARK, atomic_path, write_bytes_atomic
-from pipeline.batchdir import TooLarge, escaped, open_regular, read_regular, utf8_problem
-from pipeline.gamefile import GameFile, game_id_for, read_game_bytes
-from pipeline.ingest_options import DEFAULTS, IngestOptions
+from pipeline.ingest.batchdir import TooLarge, escaped, open_regular, read_regular, utf8_problem
+from pipeline.ingest.gamefile import GameFile, game_id_for, read_game_bytes
+from pipeline.ingest.ingest_options import DEFAULTS, IngestOptions
 from pipeline.paths import FRAMES_FILE, LEGACY_REASON_SUFFIX, QUARANTINE_FILES, QUARANTINE_REASONS, Warehouse
-from pipeline.manifest import (CONTENT_FIELDS, GAME_FIELDS, PATH_FIELDS, STORED_FIELDS, STORED_STATUSES,
+from pipeline.ingest.manifest import (CONTENT_FIELDS, GAME_FIELDS, PATH_FIELDS, STORED_FIELDS, STORED_STATUSES,
                                VERDICT_FIELDS, ManifestRow, Status)
 from pipeline.problems import Reason
 
@@ -201,7 +202,7 @@ def cpu_seconds() -> float:
 
 def ingest_file(path: str, batch_id: str, warehouse_root: str, known: ManifestRow | None = None, *,
                 flow_run_id: str | None = None, options: IngestOptions = DEFAULTS, **changes) -> IngestResult:
-    """Ingest one file with ``options`` (``pipeline.ingest_options``; ``changes``: some of its
+    """Ingest one file with ``options`` (``pipeline.ingest.ingest_options``; ``changes``: some of its
     fields given by name instead, e.g. ``mcap=False``); ``known``: the file's manifest row, if
     any (a mapping of its columns is taken too). Returns the file's ``IngestResult``. A file
     over ``options.max_file_bytes`` is quarantined (``too_large``) without being read into

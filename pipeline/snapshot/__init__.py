@@ -3,11 +3,11 @@
 A snapshot directory (``paths.SNAPSHOT_DIR``) holds the files named in ``pipeline.paths``:
 
 - ``features.f32`` (``SNAPSHOT_FEATURES``): one contiguous C-order float32 array of shape
-  (n_rows, 184): the scaled, imputed noisy features (``pipeline.features``), rows in (game, cycle)
+  (n_rows, 184): the scaled, imputed noisy features (``pipeline.snapshot.features``), rows in (game, cycle)
   order, games in the order of ``manifest.games``; row ``r`` starts at byte ``feature_offset(r)``.
 - ``rows.parquet`` (``SNAPSHOT_ROWS``, ``rows_schema``): one row per feature row: ``row`` (int64),
   ``game_id``, ``batch_id``, ``cycle``, ``sequence_id`` (int32, 0-based PlayOn sequence number
-  within the game: unique with ``game_id``; ``sequence_ids`` here, ``int_playon_sequences`` in
+  within the game: unique with ``game_id``; ``pipeline.schema.sequence_ids`` in Python, ``int_playon_sequences`` in
   the warehouse) and the observer's accurate position ``a_obs_x/y``; the 22 targets
   ``a_opp<u>_x/y`` (raw metres) only when built with ``row_targets=True`` (``parameters``
   says; they are in ``windows.parquet`` anyway and would cost ~8 % of the feature array).
@@ -22,14 +22,12 @@ A snapshot directory (``paths.SNAPSHOT_DIR``) holds the files named in ``pipelin
 - ``manifest.json`` (``SNAPSHOT_MANIFEST``): ``SnapshotManifest`` (``sources``: the ingest
   manifest row of every game, with the CSV's sha256, so that a model traces back to its files).
 
-The one writer: ``pipeline.snapshot_build.build_snapshot`` (from a warehouse); tests and
+The one writer: ``pipeline.snapshot.build.build_snapshot`` (from a warehouse); tests and
 benchmarks ingest their files into a temporary warehouse and build through it too. Readers open
 a snapshot with ``open_snapshot`` (a directory) or ``resolve_snapshot`` (a directory or an id).
 
 Examples
 --------
->>> sequence_ids(np.array([3, 4, 5, 9, 10, 12])).tolist()
-[0, 0, 0, 1, 1, 2]
 >>> feature_offset(2)
 1472
 """
@@ -48,7 +46,7 @@ from pipeline import paths, schema
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
 
-#: The splits a game can be in (``pipeline.splits`` assigns them), in report order.
+#: The splits a game can be in (``pipeline.snapshot.splits`` assigns them), in report order.
 SPLITS = ("train", "validation", "test")
 
 #: ``features.f32``: dtype and row width (row ``r`` starts at ``feature_offset(r)``).
@@ -87,15 +85,6 @@ def feature_offset(row: int) -> int:
     """Byte offset of feature row ``row`` in ``features.f32``."""
     return row * N_FEATURES * FEATURE_DTYPE.itemsize
 
-
-def sequence_ids(cycles: np.ndarray) -> np.ndarray:
-    """0-based PlayOn sequence number of each row of a game whose rows are in cycle order: a new
-    sequence starts at every jump in the cycle column (the Python twin of
-    ``sql/intermediate/int_playon_sequences.sql``; the snapshot builder checks they agree)."""
-    cycles = np.asarray(cycles)
-    if len(cycles) == 0:
-        return np.zeros(0, np.int32)
-    return np.concatenate([[0], np.cumsum(np.diff(cycles) != 1)]).astype(np.int32)
 
 
 @dataclass

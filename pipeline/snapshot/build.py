@@ -1,10 +1,10 @@
 """Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
 
 ``build_snapshot(warehouse, spec)`` is the build's one front door (``spec``: a
-``pipeline.snapshot_spec.SnapshotSpec``). After the checks that only read
-(``pipeline.snapshot_plan.preflight``) it holds one connection (the database's lock) through
+``pipeline.snapshot.spec.SnapshotSpec``). After the checks that only read
+(``pipeline.snapshot.plan.preflight``) it holds one connection (the database's lock) through
 three steps: **plan** (``refresh``, the ``sql/tests`` assertions unless ``spec.check`` is False,
-``clean_dead_builds``, ``pipeline.snapshot_plan.plan_build``); **write**
+``clean_dead_builds``, ``pipeline.snapshot.plan.plan_build``); **write**
 (``write_snapshot`` into ``.tmp/snapshot-<id>-<pid>``: ``write_features``, each game checked
 against its plan, beside ``write_windows``, then the manifest); **publish** (``publish``: moved
 into place, recorded with its games in one transaction, ``fct_windows`` renewed). Until then its
@@ -35,14 +35,15 @@ import polars as pl
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline import db, paths, schema, tables, warehouse as wh_mod
-from pipeline.features import make_features_matrix
+from pipeline import paths, schema, warehouse as wh_mod
+from pipeline.warehouse import db, tables
+from pipeline.snapshot.features import make_features_matrix
 from pipeline.paths import Warehouse
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
                                rows_schema, window_schema)
-from pipeline.snapshot_plan import BuildPlan, GamePlan, existing_snapshot, plan_build, preflight
-from pipeline.snapshot_spec import SnapshotSpec
-from pipeline.sqlfiles import statement
+from pipeline.snapshot.plan import BuildPlan, GamePlan, existing_snapshot, plan_build, preflight
+from pipeline.snapshot.spec import SnapshotSpec
+from pipeline.warehouse.sqlfiles import statement
 
 WINDOW_ROWS_PER_GROUP = 256 * 1024
 WINDOW_GAMES_PER_QUERY = 50
@@ -356,7 +357,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: Snapsh
     snapshots all call it).
 
     ``warehouse`` is the root (default ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``); ``spec`` a
-    ``pipeline.snapshot_spec.SnapshotSpec`` (default its defaults), ``fields`` changes to it by
+    ``pipeline.snapshot.spec.SnapshotSpec`` (default its defaults), ``fields`` changes to it by
     name (``build_snapshot(root, lookbacks=(5,), workers=1)``). In order, on the one connection
     it holds: ``preflight`` (reads only: batch ids, stored games, the split's floors), the
     refresh of the SQL layers, the ``sql/tests`` assertions (``assert_sql_tests``, unless

@@ -1,7 +1,7 @@
 """``ss2d sql NAME``: run ``sql/analysis/NAME.sql`` (or ``--file F``) on the warehouse, print a table.
 
 ``NAME`` is one of ``ss2d sql --list`` (a name, never a path). Queries run on a read-only,
-confined connection (the refresh before them writes; ``pipeline.db.confine``): without
+confined connection (the refresh before them writes; ``pipeline.warehouse.db.confine``): without
 ``--write`` no statement writes or deletes a file anywhere - only SELECT statements run (DuckDB's
 parser says which kind each one is), and DuckDB's settings keep every file outside the lake's
 frames and the snapshots out of reach (so a query reads the warehouse's own data, not other files
@@ -209,7 +209,7 @@ def print_stream(reader, out, *, limit: int | None, count: bool) -> int:
 
 
 def run(args) -> int:
-    from pipeline import db
+    from pipeline.warehouse import db
     from pipeline import warehouse as W
 
     if args.list:
@@ -230,7 +230,7 @@ def run(args) -> int:
     if text is not None and not args.write:
         try:
             # no statement that could write runs read-only (the connection's settings are the
-            # first guard: pipeline.db.confine)
+            # first guard: pipeline.warehouse.db.confine)
             W.check_reads_only(text, str(path))
         except duckdb.ParserException as exc:
             raise UsageError(f"{path}: {str(exc).splitlines()[0]}",
@@ -301,7 +301,7 @@ def _query_error(exc: Exception, args, path: Path, wh) -> None:
 
     first = str(exc).splitlines()[0]
     if isinstance(exc, duckdb.PermissionException):
-        # a file outside the lake and the snapshots (pipeline.db.confine)
+        # a file outside the lake and the snapshots (pipeline.warehouse.db.confine)
         raise UsageError(f"{path}: {first}",
                          fix="without --write a query reads only the warehouse's lake and snapshots and "
                              "writes no file; pass --write to run it as it is") from None
