@@ -69,7 +69,7 @@ def wing_of(module: str) -> tuple[int, str] | None:
 
 
 def targets(module: str, names: list[str], known: set[str]) -> list[str]:
-    """The modules an import reaches: ``from pipeline import db`` reaches ``pipeline.db``."""
+    """The modules an import reaches: ``from pipeline.warehouse import db`` reaches ``pipeline.warehouse.db``."""
     subs = [f"{module}.{n}" for n in names if f"{module}.{n}" in known]
     return subs or [module]
 

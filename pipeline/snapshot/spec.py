@@ -66,7 +66,7 @@ class SnapshotSpec:
     games: tuple[str, ...] | None = None
     #: also write the 22 targets per row into ``rows.parquet``
     row_targets: bool = False
-    #: default: a content hash of the parameters and the games' sha256 (``snapshot_plan.content_id``)
+    #: default: a content hash of the parameters and the games' sha256 (``pipeline.snapshot.plan.content_id``)
     snapshot_id: str | None = None
     #: run the ``sql/tests`` assertions on the build's connection first (False only when asked:
     #: ``--no-check``, ``check=False``)

@@ -69,7 +69,7 @@ def test_doctor_during_an_ingest_says_it_runs(ingest, tmp_path, monkeypatch):
 def test_a_killed_run_leaves_no_lock(tmp_path):
     """The kernel lets go of the lock with the process: a SIGKILLed ingest is not 'running'."""
     wh = Warehouse.at(tmp_path / "wh")
-    code = ("import sys, time; from pipeline import runlock; from pipeline.paths import Warehouse\n"
+    code = ("import sys, time; from pipeline.ingest import runlock; from pipeline.paths import Warehouse\n"
             "with runlock.holding(Warehouse.at(sys.argv[1]), 'b'):\n    print('held', flush=True); time.sleep(60)")
     p = subprocess.Popen([sys.executable, "-c", code, str(wh.root)], cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
     try:
