@@ -29,7 +29,7 @@ failed: too few games, no interval, a gain inside the noise, or a worse bin.
 
 The challenger's budget is ``max_minutes`` (default ``DEFAULT_MAX_MINUTES``) on ``budget_clock``
 (``"cpu"``, the default: the process's CPU time, fair when other jobs share the cores, as on a
-served machine at night; or ``"wall"``; ``training.train.Budget``). ``train_challenger`` logs one line per epoch through the
+served machine at night; or ``"wall"``; ``training.host.Budget``). ``train_challenger`` logs one line per epoch through the
 run's Prefect logger (``training.train.epoch_line``: epoch, train loss, validation error at
 pos_count >= 3, elapsed, budget left; a progress line at least every minute inside a long
 epoch), and the flow logs the decision record. A challenger whose training fails or is

@@ -39,8 +39,8 @@ def register(wh, run_id, name, lookback, target, window, blend, seed=0):
     """A run in the warehouse's registry with random weights and a served blend, stored the way
     the trainer stores its best checkpoint."""
     from training.models import make_denoiser
-    from training.registry import Registry
-    from training.train import TrainConfig, save_checkpoint
+    from training.registry import Registry, save_checkpoint
+    from training.train import TrainConfig
 
     torch.manual_seed(seed)
     model = make_denoiser(name, lookback, target=target, dnn_window=window, blend=blend)

@@ -15,8 +15,9 @@ from pipeline.snapshot.features import UNKNOWN_X_SCALED, feature_index
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
 from training.config import ARCHITECTURES, TrainConfig
-from training.models import N_OUT, OBSERVER, Denoiser, PerOpponent, build_network, make_denoiser, n_parameters
-from training.train import WeightAverage, compute_loss, train
+from training.models import (N_OUT, OBSERVER, Denoiser, PerOpponent, WeightAverage, build_network, make_denoiser,
+                             n_parameters)
+from training.train import compute_loss, train
 
 torch.set_num_threads(1)
 L = 5
@@ -72,7 +73,7 @@ def test_output_layout_is_the_split_targets():
         last.bias[2] -= 1.0
         last.bias[1] += 1.0  # the correction's y
     pos = d(x) - d.decode(x, base)
-    held_ = d._known(x)[1]
+    held_ = d.known_mask(x)
     # held opponents move by residual_scale metres in y, forgotten ones not at all
     assert torch.allclose(pos[:, 1::2], held_[:, 1::2] * d.rscale[1], atol=1e-4)
     assert torch.allclose(pos[:, 0::2], torch.zeros_like(pos[:, 0::2]), atol=1e-4)
@@ -122,7 +123,7 @@ def test_loss_options():
     assert torch.isclose(compute_loss(d, x, y, out=out, loss="distance", reduction="sum") / y.numel(), dist.mean(), rtol=1e-4)
     # pc3_weight multiplies the held slots at pos_count >= 3 only
     pc = x[:, -1, [feature_index(f"opp{u}", "pos_count") for u in range(1, 12)]] * 30
-    held_ = d._known(x)[1][:, 0::2] > 0
+    held_ = d.known_mask(x)[:, 0::2] > 0
     ge3 = held_ & (torch.round(pc) >= 3)
     assert ge3.any() and (~ge3).any()
     w = torch.where(ge3, 4.0, 1.0)

@@ -108,7 +108,7 @@ def test_cosine_learning_rate_over_the_budget_or_the_epochs(snap, tmp_path):
 def test_default_threads_leave_the_machine_room():
     import os
 
-    from training.train import check_load, default_threads
+    from training.host import check_load, default_threads
 
     n = default_threads()
     assert 1 <= n <= max(1, (os.cpu_count() or 1) // 2)

@@ -34,5 +34,5 @@ def test_consumers_agree_with_the_predicate():
     assert want.any() and not want.all()
     assert np.array_equal(~np.isnan(last_seen(x)[:, 0::2]), want)
     d = make_denoiser("dnn1", 3)
-    _, known = d._known(torch.from_numpy(x))
+    known = d.known_mask(torch.from_numpy(x))
     assert np.array_equal(known[:, 0::2].numpy() == 1.0, want)

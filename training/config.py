@@ -1,7 +1,9 @@
 """What a training run is configured by, without torch: ``TrainConfig`` (stored in every
 checkpoint), the architectures' names and sizes, the targets, schedules, budget clocks and
-serving modes. The command line builds its options from here, so ``ss2d`` starts without
-importing torch; ``training.models`` and ``training.train`` import it.
+serving modes; and the config as a run stores it and reads it back (``stored_config``,
+``resume_config``: no warehouse root in what is stored). The command line builds its options
+from here, so ``ss2d`` starts without importing torch; ``training.models`` and
+``training.train`` import it.
 
 Examples
 --------
@@ -12,7 +14,12 @@ True
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline import paths
+from pipeline.paths import Warehouse
 
 TARGETS = ("absolute", "residual", "split")
 #: metres per unit of the correction head of the split target (the trainer's default)
@@ -78,7 +85,7 @@ class TrainConfig:
     serve: str = "blend"  # "blend": per pos_count blend with the noisy position fitted on validation; "model"
     seed: int = 0
     device: str = "auto"  # "auto": CUDA when present, else CPU
-    num_threads: int | None = None  # None: default_threads()
+    num_threads: int | None = None  # None: training.host.default_threads()
     warehouse: str | None = None
     run_id: str | None = None
     snapshot_id: str | None = None  # filled in from the snapshot
@@ -105,3 +112,41 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def stored_config(cfg: TrainConfig) -> dict:
+    """The config as config.json and the checkpoints hold it: without the warehouse root (the
+    run lives in it; a copied or moved warehouse is its own) - ``resume_config`` puts the
+    current one back."""
+    return {**cfg.to_dict(), "warehouse": None}
+
+
+def config_from_json(path: str | Path) -> TrainConfig:
+    return TrainConfig(**json.loads(Path(path).read_text()))
+
+
+def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
+    """How a run names its snapshot (a ``pipeline.snapshot.Snapshot``) in what the registry
+    stores (nothing inside the warehouse absolute): its id when it is this warehouse's
+    ``snapshots/<id>``, its path relative to the root when elsewhere inside it, else (a
+    snapshot outside the warehouse) what the user gave."""
+    wh = Warehouse.at(warehouse)
+    inside = wh.inside(snap.path)
+    if inside is None:
+        return given
+    return snap.snapshot_id if inside == wh.stored(wh.snapshot_dir(snap.snapshot_id)) else inside
+
+
+def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
+    """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
+    snapshot by its id where this warehouse holds it, a stored relative path against this root
+    - never a root the run was stored under (a config written before runs were portable names one)."""
+    cfg = config_from_json(path)
+    wh = Warehouse.at(warehouse)
+    cfg.warehouse = None if warehouse is None else str(warehouse)
+    if cfg.snapshot_id and paths.is_id(cfg.snapshot_id) and \
+            (wh.snapshot_dir(cfg.snapshot_id) / paths.SNAPSHOT_MANIFEST).exists():
+        cfg.snapshot = cfg.snapshot_id
+    elif not Path(cfg.snapshot).is_absolute() and not paths.is_id(cfg.snapshot):
+        cfg.snapshot = str(wh.root / cfg.snapshot)
+    return cfg

@@ -1,5 +1,6 @@
 """The paper's nine architectures, a small Transformer encoder, the per-opponent weight-shared
-network (``PerOpponent``), and the ``Denoiser`` wrapper.
+network (``PerOpponent``), the ``Denoiser`` wrapper and ``WeightAverage`` (an EMA of a
+``Denoiser``'s weights).
 
 Every network maps a window (B, L, 184) of scaled noisy features to numbers in the scaled
 target space (22, or 44 for ``target="split"``); ``Denoiser`` turns those into metres (x, y of
@@ -216,12 +217,29 @@ class Denoiser(nn.Module):
         self.register_buffer("blend", torch.ones(N_BLEND), persistent=False)
         self.blended = False
 
+    @staticmethod
+    def _last(x: torch.Tensor) -> torch.Tensor:
+        """The window's last row (B, 184), of a sequence (B, L, 184) or a flat window."""
+        return x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
+
     def _known(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(noisy x, y of the opponents at the last step in metres, 1.0 where held else 0.0), (B, 22) each."""
-        last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
-        noisy = last.index_select(1, self.xy_index)
-        known = held(noisy[:, 0::2]).to(noisy.dtype).repeat_interleave(2, dim=1)
+        """(noisy x, y of the opponents at the last step in metres, ``known_mask``), (B, 22) each."""
+        noisy = self._last(x).index_select(1, self.xy_index)
+        known = self._held(noisy)
         return noisy * self.scale * known, known
+
+    @staticmethod
+    def _held(noisy_xy: torch.Tensor) -> torch.Tensor:
+        return held(noisy_xy[:, 0::2]).to(noisy_xy.dtype).repeat_interleave(2, dim=1)
+
+    def known_mask(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 22): 1.0 on both coordinates of an opponent the observer holds at the window's last
+        row (``pipeline.features.held``), 0.0 where it has forgotten it."""
+        return self._held(self._last(x).index_select(1, self.xy_index))
+
+    def pos_count(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, 11): the opponents' pos_count at the window's last row (a whole number of cycles)."""
+        return torch.round(self._last(x).index_select(1, self.pc_index) * schema.SCALE["pos_count"])
 
     def encode(self, x: torch.Tensor, y_metres: torch.Tensor) -> torch.Tensor:
         """The training target of ``y_metres`` (B, 22) for inputs ``x`` (not for ``split``, whose
@@ -263,10 +281,8 @@ class Denoiser(nn.Module):
 
     def apply_blend(self, x: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
         """Positions ``pred`` (B, 22) pulled towards the noisy ones by the per-pos_count blend."""
-        last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
         noisy, known = self._known(x)
-        pc = torch.round(last.index_select(1, self.pc_index) * schema.SCALE["pos_count"])
-        w = self.blend[pc.clamp(0, N_BLEND - 1).long()].repeat_interleave(2, dim=1)
+        w = self.blend[self.pos_count(x).clamp(0, N_BLEND - 1).long()].repeat_interleave(2, dim=1)
         return pred + known * (1.0 - w) * (noisy - pred)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -284,3 +300,38 @@ def make_denoiser(name: str, lookback: int, *, target: str = "split", dnn_window
 
 def n_parameters(m: nn.Module) -> int:
     return sum(p.numel() for p in m.parameters())
+
+
+class WeightAverage:
+    """An exponential moving average of a network's weights (``decay`` per step; buffers copied):
+    ``update`` after every optimizer step; ``model`` is a ``Denoiser`` that holds the average."""
+
+    def __init__(self, model: Denoiser, decay: float, updates: int = 0):
+        import copy
+
+        self.decay, self.updates = decay, updates
+        self.model = copy.deepcopy(model)
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+
+    def rate(self) -> float:
+        """This update's decay: ``decay``, less in the first steps ((1 + n) / (10 + n)), so that the
+        average forgets the initial weights soon."""
+        return min(self.decay, (1.0 + self.updates) / (10.0 + self.updates))
+
+    @torch.no_grad()
+    def update(self, model: Denoiser) -> None:
+        r = self.rate()
+        self.updates += 1
+        for a, p in zip(self.model.net.parameters(), model.net.parameters()):
+            a.lerp_(p.detach(), 1.0 - r)
+        for a, b in zip(self.model.net.buffers(), model.net.buffers()):
+            a.copy_(b)
+
+    def state_dict(self) -> dict:
+        """What a checkpoint keeps of the average (``load_state_dict`` puts it back)."""
+        return {"weights": self.model.net.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.net.load_state_dict(state["weights"])
+        self.updates = int(state["updates"])

@@ -5,7 +5,7 @@
     models/
       runs/<run_id>/config.json       the full training config (incl. snapshot id)
       runs/<run_id>/status.json       running | finished | failed | cancelled, the process (pid, host)
-      runs/<run_id>/best.pt           best checkpoint (model state + config + snapshot id)
+      runs/<run_id>/best.pt           best checkpoint (model state + config + snapshot id; save_checkpoint)
       runs/<run_id>/last.pt           latest state for resuming (model, optimizer, epoch, ...)
       runs/<run_id>/metrics.json      training history and evaluation summary
       runs/<run_id>/model.onnx        ONNX export (when exported)
@@ -119,6 +119,29 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
         raise DamagedCheckpoint(f"damaged checkpoint {path} (not a training checkpoint)",
                                 fix="restore the file or train the run again")
     return ck
+
+
+def save_checkpoint(path: Path, model, cfg, *, epoch: int, val_loss: float, val_metrics: dict | None = None,
+                    resume: dict | None = None) -> None:
+    """Write a checkpoint that ``load_checkpoint`` and ``Registry.load`` read: the weights of
+    ``model`` (a ``Denoiser``) and its served blend, the stored config (``TrainConfig``, without
+    the warehouse root), the snapshot id, the epoch and its validation figures; ``resume`` adds
+    what ``last.pt`` needs to continue the run (``optimizer``, ``state``, ``rng``, ``ema``)."""
+    from training.config import stored_config
+    from training.models import n_parameters
+
+    ck = {"model": model.net.state_dict(), "config": stored_config(cfg), "snapshot_id": cfg.snapshot_id,
+          "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model),
+          "val_metrics": val_metrics, "blend": model.blend_weights()}
+    write_checkpoint(path, {**ck, **(resume or {})})
+
+
+def write_checkpoint(path: Path, ck: dict) -> None:
+    """``torch.save`` under a temporary name, then renamed over ``path``: a reader sees the old
+    checkpoint or the new one, never a part."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(ck, tmp)
+    tmp.replace(path)
 
 
 def now() -> str:

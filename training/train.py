@@ -6,25 +6,33 @@ games, forgotten opponents second); early stopping; best
 checkpoint with the full config, the snapshot id and the served blend; deterministic by seed;
 resumable.
 
-Read top to bottom (after nanoGPT): ``TrainConfig`` (in ``training.config``, without torch) -> ``get_batch`` -> ``compute_loss`` ->
-``validate`` -> ``train``. The history takes nothing extra from the budget: an epoch's training
-loss is the mean of its steps' losses, its validation loss and errors come from the one
-validation pass that selects the model (only the initial model's training loss is estimated, over
-``eval_batches`` fixed batches). With ``mirror_swap="data"`` the mirror also swaps the unums that
-are each other's mirror image (``training.data.MirrorPlan``, paired once per run from the training
-windows, recorded in the metrics).
+Read top to bottom (after nanoGPT's ``train.py``): the config (``TrainConfig``, in
+``training.config``, without torch) -> the batch (``get_batch``) -> the loss (``compute_loss``)
+-> the loss estimate and the validation pass (``estimate_loss``, ``validation_pass``) -> the
+model kept (``better``) -> the schedule (``lr_at``) -> what the loop carries (``LoopState``)
+and the history row (``history_row``) -> ``train`` and its one loop (``train_loop``). What the
+trainer asks of the machine (device, threads, load, random states, read-ahead, the budget's
+clock) is ``training.host``; the checkpoint files are ``training.registry``'s.
+
+The history takes nothing extra from the budget: an epoch's training loss is the mean of its
+steps' losses, its validation loss and errors come from the one validation pass that selects
+the model (only the initial model's training loss is estimated, over ``eval_batches`` fixed
+batches). With ``mirror_swap="data"`` the mirror also swaps the unums that are each other's
+mirror image (``training.data.MirrorPlan``, paired once per run from the training windows,
+recorded in the metrics).
 
 A run's status lives in the registry (``training.registry``): ``running`` from the moment it is
 created, then ``finished``, ``failed`` (the trainer raised) or ``cancelled`` (interrupted: Ctrl-C,
 SIGTERM, a cancelled flow run); a process killed outright stays ``running`` on disk and is shown
-as ``killed``. ``on_epoch``, a callable given to ``train``, receives one ``EpochLog`` record per
-epoch (and a ``progress`` record at most every ``PROGRESS_EVERY_S`` seconds inside a long epoch):
-the retrain flow logs them through Prefect's logger; the trainer imports no Prefect.
+as ``killed``. ``on_epoch``, a callable given to ``train``, receives one record (a dict) per
+epoch (``"event": "epoch"``, and a ``"progress"`` record at most every ``PROGRESS_EVERY_S``
+seconds inside a long epoch): the retrain flow logs them through Prefect's logger
+(``epoch_line``); the trainer imports no Prefect.
 
 The budget (``max_minutes``) is wall-clock time by default, or the process's CPU time with
 ``budget_clock="cpu"`` (fair when other jobs share the cores). The learning rate decays over
 whichever runs out first, the epochs or the budget. The CPU thread count defaults to what does
-not oversubscribe the machine (``default_threads``).
+not oversubscribe the machine (``training.host.default_threads``).
 
 Examples
 --------
@@ -35,10 +43,8 @@ Examples
 
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
-import os
-import random
 import sys
 import time
 from dataclasses import dataclass, field
@@ -48,56 +54,26 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from pipeline import schema
 from pipeline.errors import UsageError
-from pipeline.paths import Warehouse
 from pipeline.snapshot import resolve_snapshot
+from training import host
+from training.config import TrainConfig, portable_snapshot, stored_config
+from training.config import resume_config  # noqa: F401  (training.train.resume_config, as before)
 from training.data import NO_SWAP, MirrorPlan, WindowDataset, epoch_order, mirror_pitch
-from training.config import TrainConfig  # noqa: F401  (training.train.TrainConfig, as before)
-from training.models import N_IN, Denoiser, make_denoiser, n_parameters
-from training.registry import Registry, load_checkpoint, new_run_id, this_process
+from training.evaluate.scoring import position_errors
+from training.evaluate.slices import HEADLINE_POS_COUNT
+from training.models import Denoiser, WeightAverage, make_denoiser
+from training.registry import Registry, load_checkpoint, new_run_id, save_checkpoint, this_process, write_checkpoint
 from training.registry import now as registry_now_
+
+__all__ = ["PROGRESS_EVERY_S", "LoopState", "TrainConfig", "TrainResult", "better", "compute_loss", "epoch_line",
+           "estimate_loss", "get_batch", "history_row", "lr_at", "resume_config", "train", "validation_pass"]
 
 #: the longest wait between two ``on_epoch`` records while an epoch runs (seconds, wall clock)
 PROGRESS_EVERY_S = 50.0
 
-@dataclass
-class TrainResult:
-    run_id: str
-    run_dir: Path
-    best_val_loss: float
-    best_epoch: int
-    epochs_run: int
-    history: list[dict] = field(default_factory=list)
-    stopped: str = ""
-    best_val_metrics: dict | None = None
 
-
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
-def seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def use_prefetch(mode: str, epoch: int, features: np.ndarray) -> bool:
-    """Whether to send read-ahead hints this epoch: they cost ~5 us a window, worth it only when the
-    rows may not be in the page cache (the first epoch, or a snapshot larger than half the RAM)."""
-    if mode in ("always", "never"):
-        return mode == "always"
-    if epoch == 0:
-        return True
-    try:
-        ram = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):
-        return False
-    return features.nbytes > ram // 2
-
+# --- the batch -------------------------------------------------------------------------------
 
 def get_batch(ds: WindowDataset, idx: np.ndarray, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """Inputs (B, L, 184) and targets in metres (B, 22) of the windows ``idx``, on ``device``."""
@@ -107,11 +83,7 @@ def get_batch(ds: WindowDataset, idx: np.ndarray, device: torch.device) -> tuple
     return x, y
 
 
-def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.ndarray]:
-    """The fixed batches ``estimate_loss`` uses (same every epoch)."""
-    order = np.random.default_rng([seed, 10**6]).permutation(n)[: batch_size * n_batches]
-    return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
-
+# --- the loss --------------------------------------------------------------------------------
 
 def loss_options(cfg: TrainConfig) -> dict:
     """The keyword arguments of ``compute_loss`` that ``cfg`` sets."""
@@ -150,42 +122,20 @@ def compute_loss(model: Denoiser, x: torch.Tensor, y: torch.Tensor, unknown_weig
 def slot_weights(model: Denoiser, x: torch.Tensor, unknown_weight: float, pc3_weight: float) -> torch.Tensor:
     """(B, 22) loss weights: ``unknown_weight`` where forgotten, ``pc3_weight`` where held at
     pos_count >= 3 (the headline's slots), 1 elsewhere."""
-    from training.evaluate import HEADLINE_POS_COUNT
-
-    known = model._known(x)[1]
+    known = model.known_mask(x)
     w = known + (1.0 - known) * unknown_weight
     if pc3_weight != 1.0:
-        last = x[:, -1, :] if x.dim() == 3 else x[:, -N_IN:]
-        pc = torch.round(last.index_select(1, model.pc_index) * schema.SCALE["pos_count"]).repeat_interleave(2, dim=1)
+        pc = model.pos_count(x).repeat_interleave(2, dim=1)
         w = torch.where((known > 0) & (pc >= HEADLINE_POS_COUNT), w * pc3_weight, w)
     return w
 
 
-class WeightAverage:
-    """An exponential moving average of a network's weights (``decay`` per step; buffers copied):
-    ``update`` after every optimizer step; ``model`` is a ``Denoiser`` that holds the average."""
+# --- the loss estimate and the validation pass -----------------------------------------------
 
-    def __init__(self, model: Denoiser, decay: float, updates: int = 0):
-        import copy
-
-        self.decay, self.updates = decay, updates
-        self.model = copy.deepcopy(model)
-        for p in self.model.parameters():
-            p.requires_grad_(False)
-
-    def rate(self) -> float:
-        """This update's decay: ``decay``, less in the first steps ((1 + n) / (10 + n)), so that the
-        average forgets the initial weights soon."""
-        return min(self.decay, (1.0 + self.updates) / (10.0 + self.updates))
-
-    @torch.no_grad()
-    def update(self, model: Denoiser) -> None:
-        r = self.rate()
-        self.updates += 1
-        for a, p in zip(self.model.net.parameters(), model.net.parameters()):
-            a.lerp_(p.detach(), 1.0 - r)
-        for a, b in zip(self.model.net.buffers(), model.net.buffers()):
-            a.copy_(b)
+def eval_indices(n: int, batch_size: int, n_batches: int, seed: int) -> list[np.ndarray]:
+    """The fixed batches ``estimate_loss`` uses (same every epoch)."""
+    order = np.random.default_rng([seed, 10**6]).permutation(n)[: batch_size * n_batches]
+    return [order[i:i + batch_size] for i in range(0, len(order), batch_size)]
 
 
 @torch.no_grad()
@@ -210,19 +160,12 @@ def validation_subset(n: int, limit: int, seed: int) -> np.ndarray:
 
 
 @torch.no_grad()
-def validate(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device) -> dict:
-    """The quantities the model is selected on, in metres: mean error at pos_count >= 3 (held
-    opponents), of the forgotten opponents, and of every held one."""
-    return validation_pass(model, ds, idx, device)[0]
-
-
-@torch.no_grad()
 def validation_pass(model: Denoiser, ds: WindowDataset, idx: np.ndarray, device: torch.device,
                     unknown_weight: float = 1.0, batch_size: int = 2048, **loss_opts) -> tuple[dict, float]:
-    """``validate``'s errors and the loss (``compute_loss``) of the windows ``idx``, from one
-    forward pass of the network (no blend: the trainer fits it after training)."""
-    from training.evaluate import HEADLINE_POS_COUNT, position_errors
-
+    """The quantities the model is selected on, in metres - mean error at pos_count >= 3 (held
+    opponents), of the forgotten opponents, and of every held one - and the loss
+    (``compute_loss``) of the windows ``idx``, from one forward pass of the network (no blend: the
+    trainer fits it after training)."""
     windows = ds.windows.subset(idx)
     was_training = model.training
     model.eval()
@@ -259,6 +202,8 @@ def better(new: dict, best: dict | None, rel_tol: float) -> bool:
     return False
 
 
+# --- the schedule ----------------------------------------------------------------------------
+
 def lr_at(cfg: TrainConfig, progress: float) -> float:
     """The learning rate at ``progress`` (0..1 of the epochs or the budget, whichever is further)."""
     if cfg.schedule == "constant":
@@ -267,80 +212,60 @@ def lr_at(cfg: TrainConfig, progress: float) -> float:
     return cfg.lr * (0.02 + 0.98 * 0.5 * (1.0 + math.cos(math.pi * p)))
 
 
-def default_threads() -> int:
-    """Torch CPU threads that do not oversubscribe the machine: half the cores (at least 1, at
-    most 4: an LSTM step on a small batch gains little beyond), fewer when the load average says
-    other jobs hold the cores."""
-    cores = os.cpu_count() or 1
-    n = max(1, min(4, cores // 2))
-    try:
-        free = cores - os.getloadavg()[0]
-    except OSError:
-        return n
-    return max(1, min(n, int(free))) if free >= 1 else 1
+# --- what the loop carries -------------------------------------------------------------------
+
+@dataclass
+class LoopState:
+    """What the loop carries from epoch to epoch; ``last.pt`` keeps it (``as_dict``) for a resume."""
+
+    epoch: int = -1  # the last finished epoch (-1: none yet)
+    step: int = 0  # optimizer steps so far, over the whole run
+    best_val: float = math.inf  # the validation loss of the epoch kept
+    best_metrics: dict | None = None  # its validation errors (``validation_pass``)
+    best_epoch: int = -1
+    bad_epochs: int = 0  # epochs since the last one kept (early stopping)
+    elapsed_s: float = 0.0  # the budget spent at the end of the last epoch (``budget_clock``)
+    history: list[dict] = field(default_factory=list)  # one ``history_row`` per epoch, the initial model's first
+    mirror: dict | None = None  # the run's mirror pairs (``mirror_plan``), fixed once per run
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> LoopState:
+        """The state a checkpoint holds (a field it lacks keeps its default)."""
+        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls) if f.name in d})
+
+    def end_epoch(self, row: dict, metrics: dict, kept: bool, elapsed_s: float) -> None:
+        """Record a finished epoch: its history row, the kept model's figures, the budget spent."""
+        self.history.append(row)
+        if kept:
+            self.best_val, self.best_metrics, self.best_epoch, self.bad_epochs = row["val_loss"], metrics, row["epoch"], 0
+        else:
+            self.bad_epochs += 1
+        self.epoch, self.elapsed_s = row["epoch"], elapsed_s
 
 
-def check_load(threads: int) -> str | None:
-    """A warning when the load average says other jobs already use the cores ``threads`` would take."""
-    cores = os.cpu_count() or 1
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        return None
-    if load + threads > cores + 0.5:
-        return (f"load average {load:.1f} on {cores} cores: {threads} torch thread(s) will compete with other jobs "
-                f"(threads spinning against each other cost far more CPU per step); consider --threads 1 or a quieter time")
-    return None
+def history_row(epoch: int, train_loss: float, val_loss: float, val_metrics: dict, *,
+                samples_per_s: float | None = None, steps: int | None = None, lr: float | None = None) -> dict:
+    """One row of the run's history (epoch -1: the initial model, no steps and no rate)."""
+    return {"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss,
+            **{f"val_{k}": v for k, v in val_metrics.items()}, "samples_per_s": samples_per_s, "steps": steps, "lr": lr}
 
 
-def save_checkpoint(path: Path, model: Denoiser, cfg: TrainConfig, *, epoch: int, val_loss: float,
-                    optimizer=None, state: dict | None = None, val_metrics: dict | None = None,
-                    ema: dict | None = None) -> None:
-    ck = {"model": model.net.state_dict(), "config": stored_config(cfg), "snapshot_id": cfg.snapshot_id,
-          "epoch": epoch, "val_loss": val_loss, "n_parameters": n_parameters(model),
-          "val_metrics": val_metrics, "blend": model.blend_weights()}
-    if optimizer is not None:
-        ck["optimizer"] = optimizer.state_dict()
-        ck["state"] = state or {}
-        ck["rng"] = {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()}
-        ck["ema"] = ema
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(ck, tmp)
-    tmp.replace(path)
+@dataclass
+class TrainResult:
+    run_id: str
+    run_dir: Path
+    best_val_loss: float
+    best_epoch: int
+    epochs_run: int
+    history: list[dict] = field(default_factory=list)
+    stopped: str = ""
+    best_val_metrics: dict | None = None
 
 
-class Budget:
-    """Seconds spent on ``clock`` ("wall" or "cpu": this process's CPU time), carried over a resume."""
-
-    def __init__(self, clock: str, minutes: float | None, spent: float = 0.0):
-        self._now = time.perf_counter if clock == "wall" else time.process_time
-        self.seconds = 60.0 * minutes if minutes else None
-        self._t0 = self._now() - spent
-
-    def spent(self) -> float:
-        return self._now() - self._t0
-
-    def fraction(self) -> float:
-        return self.spent() / self.seconds if self.seconds else 0.0
-
-    def out(self) -> bool:
-        return self.seconds is not None and self.spent() > self.seconds
-
-    def left(self) -> float | None:
-        return None if self.seconds is None else max(0.0, self.seconds - self.spent())
-
-
-def epoch_line(rec: dict) -> str:
-    """One line of an ``on_epoch`` record, as the retrain flow logs it."""
-    left = rec.get("budget_left_s")
-    budget = "no budget" if left is None else f"budget left {left:.0f} s ({rec.get('clock')})"
-    if rec.get("event") == "progress":
-        return (f"{rec['run_id']} epoch {rec['epoch']}: step {rec['step']}/{rec['steps']}, train loss "
-                f"{rec['train_loss']:.4g} (running), elapsed {rec['elapsed_s']:.0f} s, {budget}")
-    return (f"{rec['run_id']} epoch {rec['epoch']}/{rec['epochs']}: train loss {rec['train_loss']:.4g}, "
-            f"validation loss {rec['val_loss']:.4g}, validation error pc>=3 {_m(rec['val_pc_ge3'])}"
-            f"{' (best)' if rec.get('best') else ''}, elapsed {rec['elapsed_s']:.0f} s, {budget}")
-
+# --- the run ---------------------------------------------------------------------------------
 
 def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None = None,
           on_epoch=None, run_info: dict | None = None) -> TrainResult:
@@ -350,11 +275,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     finished one, with the optimizer, the early-stopping state and the RNG states).
     ``on_epoch(record)`` is called after every epoch (``record["event"] == "epoch"``) and inside
     a long one (``"progress"``); ``run_info`` is recorded in the run's status (e.g. the flow run)."""
-    threads = cfg.num_threads or default_threads()
-    torch.set_num_threads(threads)
-    warning = check_load(threads) if pick_device(cfg.device).type == "cpu" else None
-    if warning and cfg.progress:
-        print(f"warning: {warning}", file=sys.stderr)
+    threads, warning = host.claim_threads(cfg.num_threads, cfg.device, say=cfg.progress)
     snap = resolve_snapshot(cfg.snapshot, cfg.warehouse)
     cfg.snapshot_id = snap.snapshot_id
     cfg.snapshot = portable_snapshot(snap, cfg.warehouse, given=cfg.snapshot)
@@ -381,7 +302,8 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     else:
         registry.create_run(cfg.run_id, stored_config(cfg), **(run_info or {}))
     try:
-        result = _train(cfg, snap, registry, run_dir, train_ds, val_ds, threads, warning, resume, on_epoch)
+        result = train_loop(cfg, registry, run_dir, train_ds, val_ds, resume=resume, on_epoch=on_epoch,
+                            host_info={"threads": threads, "load_warning": warning})
     except Exception as exc:
         registry.set_status(cfg.run_id, "failed", error=f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"[:300])
         raise
@@ -393,42 +315,38 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     return result
 
 
-def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: WindowDataset, val_ds: WindowDataset,
-           threads: int, warning: str | None, resume: bool, on_epoch) -> TrainResult:
-    """The training loop of ``train`` (its run created, its datasets loaded)."""
-    device = pick_device(cfg.device)
-    seed_everything(cfg.seed)
+def train_loop(cfg: TrainConfig, registry: Registry, run_dir: Path, train_ds: WindowDataset, val_ds: WindowDataset,
+               *, resume: bool, on_epoch, host_info: dict) -> TrainResult:
+    """The model, the optimizer and the one loop of ``train`` (its run created, its datasets
+    loaded); ``host_info`` (threads, load warning) goes into the metrics."""
+    device = host.pick_device(cfg.device)
+    host.seed_everything(cfg.seed)
     model = make_denoiser(cfg.model, cfg.lookback, target=cfg.target, dnn_window=cfg.dnn_window,
                           residual_scale=cfg.residual_scale).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     val_idx = validation_subset(len(val_ds), cfg.val_windows, cfg.seed)
     lo = loss_options(cfg)
 
-    state = {"epoch": -1, "best_val": math.inf, "best_metrics": None, "best_epoch": -1, "bad_epochs": 0,
-             "history": [], "elapsed_s": 0.0, "step": 0}
+    state, ck = LoopState(), None
     if resume:
         ck = load_checkpoint(registry.checkpoint(cfg.run_id, "last"), device)
         model.net.load_state_dict(ck["model"])
         optimizer.load_state_dict(ck["optimizer"])
-        state = {**state, **ck["state"]}
-        torch.set_rng_state(ck["rng"]["torch"])
-        np.random.set_state(ck["rng"]["numpy"])
-        random.setstate(ck["rng"]["python"])
+        state = LoopState.from_dict(ck["state"])
+        host.restore_rng_states(ck["rng"])
     ema = WeightAverage(model, cfg.ema) if cfg.ema > 0 else None
-    if ema is not None and resume and ck.get("ema") is not None:
-        ema.model.net.load_state_dict(ck["ema"]["weights"])
-        ema.updates = int(ck["ema"]["updates"])
+    if ema is not None and ck is not None and ck.get("ema") is not None:
+        ema.load_state_dict(ck["ema"])
     judged = model if ema is None else ema.model  # the weights validated and saved
-    if "mirror" not in state:  # the pairs are fixed once per run (a resume keeps them)
-        state["mirror"] = mirror_plan(cfg, train_ds)
-    plan = MirrorPlan.from_dict(state["mirror"])
-    if state["epoch"] < 0 and not resume:
+    if state.mirror is None:  # the pairs are fixed once per run (a resume keeps them)
+        state.mirror = mirror_plan(cfg, train_ds)
+    plan = MirrorPlan.from_dict(state.mirror)
+    if state.epoch < 0 and not resume:
         vm, vl = validation_pass(model, val_ds, val_idx, device, **lo)
         train_eval = eval_indices(len(train_ds), cfg.batch_size, cfg.eval_batches, cfg.seed)
-        state["history"].append({"epoch": -1, "train_loss": estimate_loss(model, train_ds, train_eval, device, **lo),
-                                 "val_loss": vl, **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": None})
+        state.history.append(history_row(-1, estimate_loss(model, train_ds, train_eval, device, **lo), vl, vm))
 
-    budget = Budget(cfg.budget_clock, cfg.max_minutes, state["elapsed_s"])
+    budget = host.Budget(cfg.budget_clock, cfg.max_minutes, state.elapsed_s)
     stopped = "epochs"
     steps_per_epoch = -(-len(train_ds) // cfg.batch_size)
     if cfg.max_steps_per_epoch:
@@ -436,12 +354,12 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
     total_steps = max(1, steps_per_epoch * cfg.epochs)
     mirror_rng = torch.Generator().manual_seed(cfg.seed + 1)
     model.train()
-    for epoch in range(state["epoch"] + 1, cfg.epochs):
+    for epoch in range(state.epoch + 1, cfg.epochs):
         order = epoch_order(len(train_ds), cfg.seed, epoch)
         bar = tqdm(range(steps_per_epoch), desc=f"{cfg.model} epoch {epoch}", disable=not cfg.progress, leave=False)
         t0, seen, running, loss_sum = time.perf_counter(), 0, None, 0.0
         said = t0
-        hint = use_prefetch(cfg.prefetch, epoch, train_ds.features)
+        hint = host.use_prefetch(cfg.prefetch, epoch, train_ds.features)
         out_of_time = False
         mirror_rng.manual_seed(cfg.seed * 100003 + epoch)  # the flips are a pure function of (seed, epoch)
         for step in bar:
@@ -452,7 +370,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
             if cfg.mirror:
                 flip = torch.rand(len(idx), generator=mirror_rng) < 0.5
                 x, y = mirror_pitch(x, y, flip.to(x.device), plan)
-            lr = lr_at(cfg, max(state["step"] / total_steps, budget.fraction()))
+            lr = lr_at(cfg, max(state.step / total_steps, budget.fraction()))
             for group in optimizer.param_groups:
                 group["lr"] = lr
             loss = compute_loss(model, x, y, **lo)
@@ -461,7 +379,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
             optimizer.step()
             if ema is not None:
                 ema.update(model)
-            state["step"] += 1
+            state.step += 1
             seen += len(idx)
             lv = loss.item()
             loss_sum += lv
@@ -472,8 +390,7 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
             if on_epoch is not None and time.perf_counter() - said >= PROGRESS_EVERY_S:
                 said = time.perf_counter()
                 on_epoch({"event": "progress", "run_id": cfg.run_id, "epoch": epoch, "step": step + 1,
-                          "steps": steps_per_epoch, "train_loss": running, "elapsed_s": budget.spent(),
-                          "budget_s": budget.seconds, "budget_left_s": budget.left(), "clock": cfg.budget_clock})
+                          "steps": steps_per_epoch, "train_loss": running, **budget.fields()})
             if budget.out():
                 out_of_time = True
                 break
@@ -481,49 +398,46 @@ def _train(cfg: TrainConfig, snap, registry: Registry, run_dir: Path, train_ds: 
         rate = seen / max(time.perf_counter() - t0, 1e-9)
         tl = loss_sum / (step + 1)  # the mean of the epoch's steps (the weights moving, half the batch mirrored)
         vm, vl = validation_pass(judged, val_ds, val_idx, device, **lo)
-        state["history"].append({"epoch": epoch, "train_loss": tl, "val_loss": vl,
-                                 **{f"val_{k}": v for k, v in vm.items()}, "samples_per_s": rate,
-                                 "steps": step + 1, "lr": lr})
+        row = history_row(epoch, tl, vl, vm, samples_per_s=rate, steps=step + 1, lr=lr)
         if cfg.progress:
             tqdm.write(f"{cfg.model} epoch {epoch}: train {tl:.4f} val {vl:.4f}, validation error pc>=3 "
                        f"{_m(vm['pc_ge3'])} forgotten {_m(vm['forgotten'])} ({rate:.0f} samples/s)", file=sys.stderr)
-        is_best = better(vm, state["best_metrics"], cfg.min_delta)
-        if is_best:
-            state.update(best_val=vl, best_metrics=vm, best_epoch=epoch, bad_epochs=0)
+        kept = better(vm, state.best_metrics, cfg.min_delta)
+        state.end_epoch(row, vm, kept, budget.spent())
+        if kept:
             save_checkpoint(run_dir / "best.pt", judged, cfg, epoch=epoch, val_loss=vl, val_metrics=vm)
-        else:
-            state["bad_epochs"] += 1
-        state["epoch"] = epoch
-        state["elapsed_s"] = budget.spent()
-        save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl, optimizer=optimizer, state=state,
-                        ema=None if ema is None else {"weights": ema.model.net.state_dict(), "updates": ema.updates})
+        save_checkpoint(run_dir / "last.pt", model, cfg, epoch=epoch, val_loss=vl,
+                        resume={"optimizer": optimizer.state_dict(), "state": state.as_dict(), "rng": host.rng_states(),
+                                "ema": None if ema is None else ema.state_dict()})
         if on_epoch is not None:
-            on_epoch({"event": "epoch", "run_id": cfg.run_id, "epoch": epoch, "epochs": cfg.epochs, "train_loss": tl,
-                      "val_loss": vl, "val_pc_ge3": vm["pc_ge3"], "val_forgotten": vm["forgotten"], "best": is_best,
-                      "steps": step + 1, "samples_per_s": rate, "elapsed_s": state["elapsed_s"],
-                      "budget_s": budget.seconds, "budget_left_s": budget.left(), "clock": cfg.budget_clock})
-        if state["bad_epochs"] >= cfg.patience:
+            on_epoch({"event": "epoch", "run_id": cfg.run_id, "epochs": cfg.epochs, "best": kept,
+                      **{k: row[k] for k in ("epoch", "train_loss", "val_loss", "val_pc_ge3", "val_forgotten",
+                                             "steps", "samples_per_s")},
+                      **budget.fields(state.elapsed_s)})
+        if state.bad_epochs >= cfg.patience:
             stopped = "early_stopping"
             break
         if out_of_time:
             stopped = "time_budget"
             break
     if not (run_dir / "best.pt").exists():  # epochs=0: keep the initial model as "best"
-        save_checkpoint(run_dir / "best.pt", model, cfg, epoch=-1, val_loss=state["history"][0]["val_loss"])
-        state["best_val"] = state["history"][0]["val_loss"]
+        save_checkpoint(run_dir / "best.pt", model, cfg, epoch=-1, val_loss=state.history[0]["val_loss"])
+        state.best_val = state.history[0]["val_loss"]
     serve = fit_served_blend(run_dir / "best.pt", model, val_ds, device) if cfg.serve == "blend" else None
-    registry.write_metrics(cfg.run_id, {"training": {"history": state["history"], "best_val_loss": state["best_val"],
-                                                     "best_val_metrics": state["best_metrics"],
-                                                     "best_epoch": state["best_epoch"], "stopped": stopped,
+    registry.write_metrics(cfg.run_id, {"training": {"history": state.history, "best_val_loss": state.best_val,
+                                                     "best_val_metrics": state.best_metrics,
+                                                     "best_epoch": state.best_epoch, "stopped": stopped,
                                                      "validation_is_train": val_ds is train_ds,
                                                      "n_train_windows": len(train_ds), "n_val_windows": len(val_ds),
-                                                     "device": str(device), "threads": threads,
-                                                     "budget_clock": cfg.budget_clock, "elapsed_s": state["elapsed_s"],
-                                                     "load_warning": warning, "serve": serve,
-                                                     "mirror": state["mirror"] if cfg.mirror else None}})
-    return TrainResult(cfg.run_id, run_dir, state["best_val"], state["best_epoch"], state["epoch"] + 1,
-                       state["history"], stopped, state["best_metrics"])
+                                                     "device": str(device), "threads": host_info["threads"],
+                                                     "budget_clock": cfg.budget_clock, "elapsed_s": state.elapsed_s,
+                                                     "load_warning": host_info["load_warning"], "serve": serve,
+                                                     "mirror": state.mirror if cfg.mirror else None}})
+    return TrainResult(cfg.run_id, run_dir, state.best_val, state.best_epoch, state.epoch + 1,
+                       state.history, stopped, state.best_metrics)
 
+
+# --- the loop's helpers ----------------------------------------------------------------------
 
 def mirror_plan(cfg: TrainConfig, train_ds: WindowDataset) -> dict:
     """The run's mirror pairs (``MirrorPlan.as_dict`` with the mean y per unum they came from):
@@ -532,10 +446,6 @@ def mirror_plan(cfg: TrainConfig, train_ds: WindowDataset) -> dict:
         return {**NO_SWAP.as_dict(), "swap": cfg.mirror_swap if cfg.mirror else None}
     plan, mean_y = MirrorPlan.from_data(train_ds.features, train_ds.windows, seed=cfg.seed)
     return {**plan.as_dict(), "swap": "data", "mean_y_m": mean_y}
-
-
-def _m(v: float | None) -> str:
-    return "-" if v is None else f"{v:.3f} m"
 
 
 def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device: torch.device) -> dict:
@@ -548,48 +458,21 @@ def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device:
     model.set_blend(None)
     fit = fit_blend(model, val_ds.features, val_ds.windows, device=str(device))
     model.set_blend(fit["weights"])
-    ck["blend"] = model.blend_weights()
-    tmp = best.with_name(best.name + ".tmp")
-    torch.save(ck, tmp)
-    tmp.replace(best)
+    write_checkpoint(best, {**ck, "blend": model.blend_weights()})
     return fit
 
 
-def config_from_json(path: str | Path) -> TrainConfig:
-    return TrainConfig(**json.loads(Path(path).read_text()))
+def epoch_line(rec: dict) -> str:
+    """One line of an ``on_epoch`` record, as the retrain flow logs it."""
+    left = rec.get("budget_left_s")
+    budget = "no budget" if left is None else f"budget left {left:.0f} s ({rec.get('clock')})"
+    if rec.get("event") == "progress":
+        return (f"{rec['run_id']} epoch {rec['epoch']}: step {rec['step']}/{rec['steps']}, train loss "
+                f"{rec['train_loss']:.4g} (running), elapsed {rec['elapsed_s']:.0f} s, {budget}")
+    return (f"{rec['run_id']} epoch {rec['epoch']}/{rec['epochs']}: train loss {rec['train_loss']:.4g}, "
+            f"validation loss {rec['val_loss']:.4g}, validation error pc>=3 {_m(rec['val_pc_ge3'])}"
+            f"{' (best)' if rec.get('best') else ''}, elapsed {rec['elapsed_s']:.0f} s, {budget}")
 
 
-def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
-    """How a run names its snapshot in what the registry stores (issue 17: nothing inside the
-    warehouse absolute): its id when it is this warehouse's ``snapshots/<id>``, its path
-    relative to the root when elsewhere inside it, else (a snapshot outside the warehouse)
-    what the user gave."""
-    wh = Warehouse.at(warehouse)
-    inside = wh.inside(snap.path)
-    if inside is None:
-        return given
-    return snap.snapshot_id if inside == wh.stored(wh.snapshot_dir(snap.snapshot_id)) else inside
-
-
-def stored_config(cfg: TrainConfig) -> dict:
-    """The config as config.json and the checkpoints hold it: without the warehouse root (the
-    run lives in it; a copied or moved warehouse is its own) - ``resume_config`` puts the
-    current one back."""
-    return {**cfg.to_dict(), "warehouse": None}
-
-
-def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
-    """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
-    snapshot by its id where this warehouse holds it, a stored relative path against this root
-    - never a root the run was stored under (a config written before issue 17 names one)."""
-    from pipeline import paths
-
-    cfg = config_from_json(path)
-    wh = Warehouse.at(warehouse)
-    cfg.warehouse = None if warehouse is None else str(warehouse)
-    if cfg.snapshot_id and paths.is_id(cfg.snapshot_id) and \
-            (wh.snapshot_dir(cfg.snapshot_id) / paths.SNAPSHOT_MANIFEST).exists():
-        cfg.snapshot = cfg.snapshot_id
-    elif not Path(cfg.snapshot).is_absolute() and not paths.is_id(cfg.snapshot):
-        cfg.snapshot = str(wh.root / cfg.snapshot)
-    return cfg
+def _m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3f} m"
