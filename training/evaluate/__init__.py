@@ -23,10 +23,8 @@ headline table, never worse per pos_count bin). Callers import the names from he
 
 Examples
 --------
->>> import numpy as np
->>> pred = np.zeros((2, 22)); truth = np.zeros((2, 22)); truth[:, 0] = [3.0, 4.0]
->>> position_errors(pred, truth)[:, 0].tolist()
-[3.0, 4.0]
+>>> HEADLINE_POS_COUNT, PC_LABELS[HEADLINE_POS_COUNT:HEADLINE_POS_COUNT + 2]
+(3, ['3', '4'])
 """
 
 from __future__ import annotations
