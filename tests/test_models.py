@@ -118,3 +118,19 @@ def test_blend_pulls_held_opponents_towards_the_noisy_position_by_pos_count():
     assert torch.allclose(served[0, 2:], bare[0, 2:])  # forgotten ones: the network's estimate
     with pytest.raises(ValueError):
         d.set_blend([1.0] * 5)
+
+
+@pytest.mark.parametrize("shape", ["sequence", "flat"])
+def test_known_mask_and_pos_count_read_the_last_row(shape):
+    d = make_denoiser("dnn1", 2, target="split")
+    x = _window()  # opp1 held at the last step (pos_count 1), opp2..11 forgotten
+    x = x if shape == "sequence" else x.reshape(1, -1)
+    want = torch.zeros(1, 22)
+    want[0, :2] = 1.0
+    assert torch.equal(d.known_mask(x), want)
+    assert d.pos_count(x)[0, 0].item() == 1.0
+    # the mask is the one the target coding uses: the correction head moves held slots only
+    out = torch.zeros(1, 44)
+    out[0, :22] = 1.0
+    moved = d.decode(x, out) - d.decode(x, torch.zeros(1, 44))
+    assert torch.equal(moved != 0, d.known_mask(x) > 0)

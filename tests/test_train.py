@@ -115,6 +115,39 @@ def test_default_threads_leave_the_machine_room():
     assert check_load(10 * (os.cpu_count() or 1)) is not None  # more threads than cores: warned
 
 
+def test_budget_on_the_cpu_clock_and_its_record_fields():
+    import time
+
+    from training.host import Budget
+
+    b = Budget("cpu", 1.0, spent=59.0)
+    assert not b.out() and 0.98 < b.fraction() < 1.0
+    t = time.process_time()
+    while time.process_time() - t < 1.1:  # burn a little more than the second left
+        pass
+    assert b.out() and b.left() == 0.0
+    f = b.fields(30.0)
+    assert f == {"elapsed_s": 30.0, "budget_s": 60.0, "budget_left_s": 30.0, "clock": "cpu"}
+    assert Budget("wall", None).fields(5.0)["budget_left_s"] is None
+
+
+def test_loop_state_round_trips_through_a_checkpoint_and_every_history_row_has_one_shape(snap, tmp_path):
+    from training.registry import load_checkpoint
+    from training.train import LoopState, history_row
+
+    r = train(_cfg(snap, tmp_path, epochs=2))
+    assert len({tuple(h) for h in r.history}) == 1  # the initial model's row and the epochs' rows: one shape
+    assert tuple(r.history[0]) == tuple(history_row(0, 1.0, 1.0, {"pc_ge3": 1.0, "forgotten": 1.0, "known": 1.0}))
+    assert r.history[0]["steps"] is None and r.history[1]["steps"] >= 1
+    saved = load_checkpoint(r.run_dir / "last.pt")["state"]
+    state = LoopState.from_dict(saved)
+    assert state.as_dict() == saved and state.epoch == 1 and state.history == r.history
+    assert state.best_epoch == r.best_epoch and state.best_val == pytest.approx(r.best_val_loss)
+    # a state written before a field existed (a last.pt without the mirror pairs) keeps its default
+    old = LoopState.from_dict({k: v for k, v in saved.items() if k != "mirror"})
+    assert old.mirror is None and old.step == state.step
+
+
 def test_mirror_keeps_sentinels_and_doubles_nothing_else(snap):
     from training.data import mirror_pitch
 

@@ -60,14 +60,10 @@ from training import host
 from training.config import TrainConfig, portable_snapshot, stored_config
 from training.config import resume_config  # noqa: F401  (training.train.resume_config, as before)
 from training.data import NO_SWAP, MirrorPlan, WindowDataset, epoch_order, mirror_pitch
-from training.evaluate.scoring import position_errors
-from training.evaluate.slices import HEADLINE_POS_COUNT
+from training.evaluate import HEADLINE_POS_COUNT, position_errors
 from training.models import Denoiser, WeightAverage, make_denoiser
 from training.registry import Registry, load_checkpoint, new_run_id, save_checkpoint, this_process, write_checkpoint
 from training.registry import now as registry_now_
-
-__all__ = ["PROGRESS_EVERY_S", "LoopState", "TrainConfig", "TrainResult", "better", "compute_loss", "epoch_line",
-           "estimate_loss", "get_batch", "history_row", "lr_at", "resume_config", "train", "validation_pass"]
 
 #: the longest wait between two ``on_epoch`` records while an epoch runs (seconds, wall clock)
 PROGRESS_EVERY_S = 50.0
