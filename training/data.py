@@ -285,6 +285,16 @@ class MirrorPlan:
 NO_SWAP = MirrorPlan()
 
 
+def mirror_plan(cfg, train_ds: WindowDataset) -> dict:
+    """A run's mirror pairs (``MirrorPlan.as_dict`` with the mean y per unum they came from), for
+    a ``TrainConfig`` ``cfg``: derived from the training windows for ``mirror_swap="data"``, none
+    for ``"none"``."""
+    if not cfg.mirror or cfg.mirror_swap == "none":
+        return {**NO_SWAP.as_dict(), "swap": cfg.mirror_swap if cfg.mirror else None}
+    plan, mean_y = MirrorPlan.from_data(train_ds.features, train_ds.windows, seed=cfg.seed)
+    return {**plan.as_dict(), "swap": "data", "mean_y_m": mean_y}
+
+
 def mirror_pitch(x: torch.Tensor, y: torch.Tensor, flip: torch.Tensor,
                  plan: MirrorPlan = NO_SWAP) -> tuple[torch.Tensor, torch.Tensor]:
     """The windows ``flip`` (bool, (B,)) mirrored across the pitch's long axis: y -> -y, vy -> -vy

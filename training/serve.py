@@ -19,13 +19,16 @@ Examples
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 
 from pipeline import schema
-from training.data import Windows
+from training.data import Windows, WindowDataset
 from training.evaluate import POS_COUNT_BINS, PC_LABELS
 from training.models import N_BLEND, Denoiser
+from training.registry import load_checkpoint, write_checkpoint
 
 #: candidate weights of the network's correction (0: last-seen, 1: the network)
 BLEND_GRID = tuple(np.round(np.linspace(0.0, 1.0, 11), 2))
@@ -67,3 +70,16 @@ def fit_blend(model: Denoiser, features: np.ndarray, windows: Windows, *, device
                      "served": errs[w]})
     weights[POS_COUNT_BINS[-1][1]:] = weights[POS_COUNT_BINS[-1][1] - 1]
     return {"weights": [float(v) for v in weights], "bins": bins}
+
+
+def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device: torch.device) -> dict:
+    """Fit the per-pos_count blend of the best checkpoint (``best``, the trainer's ``best.pt``) on
+    every validation window and store it in the checkpoint; returns the fitted weights with their
+    validation errors (``fit_blend``)."""
+    ck = load_checkpoint(best, device)
+    model.net.load_state_dict(ck["model"])
+    model.set_blend(None)
+    fit = fit_blend(model, val_ds.features, val_ds.windows, device=str(device))
+    model.set_blend(fit["weights"])
+    write_checkpoint(best, {**ck, "blend": model.blend_weights()})
+    return fit

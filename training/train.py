@@ -12,7 +12,9 @@ Read top to bottom (after nanoGPT's ``train.py``): the config (``TrainConfig``, 
 model kept (``better``) -> the schedule (``lr_at``) -> what the loop carries (``LoopState``)
 and the history row (``history_row``) -> ``train`` and its one loop (``train_loop``). What the
 trainer asks of the machine (device, threads, load, random states, read-ahead, the budget's
-clock) is ``training.host``; the checkpoint files are ``training.registry``'s.
+clock) is ``training.host``; the checkpoint files are ``training.registry``'s, the served blend
+``training.serve``'s, the mirror pairs ``training.data``'s. The module stays one (past 400
+lines): it is the one story of a run, read in the order it runs.
 
 The history takes nothing extra from the budget: an epoch's training loss is the mean of its
 steps' losses, its validation loss and errors come from the one validation pass that selects
@@ -59,10 +61,11 @@ from pipeline.snapshot import resolve_snapshot
 from training import host
 from training.config import TrainConfig, portable_snapshot, stored_config
 from training.config import resume_config  # noqa: F401  (training.train.resume_config, as before)
-from training.data import NO_SWAP, MirrorPlan, WindowDataset, epoch_order, mirror_pitch
+from training.data import MirrorPlan, WindowDataset, epoch_order, mirror_pitch, mirror_plan
 from training.evaluate import HEADLINE_POS_COUNT, position_errors
 from training.models import Denoiser, WeightAverage, make_denoiser
-from training.registry import Registry, load_checkpoint, new_run_id, save_checkpoint, this_process, write_checkpoint
+from training.serve import fit_served_blend
+from training.registry import Registry, load_checkpoint, new_run_id, save_checkpoint, this_process
 from training.registry import now as registry_now_
 
 #: the longest wait between two ``on_epoch`` records while an epoch runs (seconds, wall clock)
@@ -433,30 +436,7 @@ def train_loop(cfg: TrainConfig, registry: Registry, run_dir: Path, train_ds: Wi
                        state.history, stopped, state.best_metrics)
 
 
-# --- the loop's helpers ----------------------------------------------------------------------
-
-def mirror_plan(cfg: TrainConfig, train_ds: WindowDataset) -> dict:
-    """The run's mirror pairs (``MirrorPlan.as_dict`` with the mean y per unum they came from):
-    derived from the training windows for ``mirror_swap="data"``, none for ``"none"``."""
-    if not cfg.mirror or cfg.mirror_swap == "none":
-        return {**NO_SWAP.as_dict(), "swap": cfg.mirror_swap if cfg.mirror else None}
-    plan, mean_y = MirrorPlan.from_data(train_ds.features, train_ds.windows, seed=cfg.seed)
-    return {**plan.as_dict(), "swap": "data", "mean_y_m": mean_y}
-
-
-def fit_served_blend(best: Path, model: Denoiser, val_ds: WindowDataset, device: torch.device) -> dict:
-    """Fit the per-pos_count blend of the best checkpoint on every validation window and store it
-    in the checkpoint (``training.serve``); returns the fitted weights with their validation errors."""
-    from training.serve import fit_blend
-
-    ck = load_checkpoint(best, device)
-    model.net.load_state_dict(ck["model"])
-    model.set_blend(None)
-    fit = fit_blend(model, val_ds.features, val_ds.windows, device=str(device))
-    model.set_blend(fit["weights"])
-    write_checkpoint(best, {**ck, "blend": model.blend_weights()})
-    return fit
-
+# --- the records of a run -------------------------------------------------------------------
 
 def epoch_line(rec: dict) -> str:
     """One line of an ``on_epoch`` record, as the retrain flow logs it."""
