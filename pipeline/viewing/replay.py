@@ -12,7 +12,7 @@ HTTP 400 in the handshake (no release of foxglove-sdk speaks both; the classic s
 
 Clients joining and leaving: the SDK's Python listener has no connect callback, and its server
 logs each client it registers, unregisters or drops in the handshake (logger
-``foxglove.websocket.server``); ``ClientLog`` turns those records into ``ClientEvent``s for every
+``foxglove.websocket.server``); ``ClientLog`` (``pipeline.viewing.replay_clients``) turns those records into ``ClientEvent``s for every
 running ``Replay`` (``Replay.clients``, and ``on_client``).
 
 The files are read with the ``mcap`` library and the schemas stored in them; messages pass
@@ -20,6 +20,9 @@ through undecoded (the bytes of the file are the bytes on the wire), one channel
 with the file's schema name, encoding and data. Several files (the archive, then the
 predictions) are merged by log time; at equal log times the earlier file's message goes first.
 A topic that an earlier file already serves is skipped in a later one (``Replay.skipped``).
+
+Over 400 lines on purpose: the files' merge, the pacing loop, its statistics and the server's
+life are one story (``Replay``), read in the order a replay runs.
 
 Pacing: message ``i`` is due at ``start + (log_time_i - log_time_0) / speed`` on a monotonic
 clock; the loop sleeps until a message is due and never when it is late (a late message goes
@@ -36,8 +39,6 @@ Examples
 from __future__ import annotations
 
 import heapq
-import logging
-import re
 import threading
 import time
 from contextlib import ExitStack, closing
@@ -47,6 +48,7 @@ from typing import Callable, Iterator
 
 from pipeline.errors import UsageError
 from pipeline.options import SPEED
+from pipeline.viewing.replay_clients import ClientEvent, ClientLog
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -63,13 +65,6 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
 #: the Foxglove app's address for a WebSocket data source (used when the SDK gives no ``app_url``)
 APP_URL = "https://app.foxglove.dev"
-#: the SDK's logger of the server's clients, and its lines: (pattern, ``ClientEvent.kind``)
-SDK_SERVER_LOGGER = "foxglove.websocket.server"
-SDK_CLIENT_LINES = ((re.compile(r"^Registered client (\S+)$"), "connected"),
-                    (re.compile(r"^Unregistered client (\S+)$"), "left"),
-                    (re.compile(r"^Dropping client (\S+?): (.+)$"), "refused"))
-
-
 def app_url(ws_url: str) -> str:
     """The Foxglove app's link that opens ``ws_url`` as a Foxglove WebSocket data source, as
     foxglove-sdk writes it (``WebSocketServer.app_url``).
@@ -80,73 +75,6 @@ def app_url(ws_url: str) -> str:
     from urllib.parse import urlencode
 
     return f"{APP_URL}?{urlencode({'ds': 'foxglove-websocket', 'ds.url': ws_url})}"
-
-
-@dataclass(frozen=True)
-class ClientEvent:
-    """A client joined (``connected``), left (``left``) or was refused in the handshake
-    (``refused``; ``detail``: the SDK's reason, e.g. ``handshake failed``: most often a client
-    that offers only ``LEGACY_SUBPROTOCOL``). ``address``: the client's host:port."""
-
-    kind: str
-    address: str
-    detail: str = ""
-
-
-class ClientLog(logging.Handler):
-    """The SDK's log records of clients, as ``ClientEvent``s to every registered listener; its
-    other records of level WARNING and above as ``ClientEvent("sdk", "", message)``. Installed
-    once per process (``ClientLog.install``) on the ``foxglove`` logger, which then no longer
-    propagates to the root logger (so the SDK prints nothing by itself)."""
-
-    _installed: "ClientLog | None" = None
-    _lock = threading.Lock()
-
-    def __init__(self) -> None:
-        super().__init__(level=logging.INFO)
-        self.listeners: list[Callable[[ClientEvent], None]] = []
-
-    @classmethod
-    def install(cls) -> "ClientLog":
-        with cls._lock:
-            if cls._installed is None:
-                import foxglove
-
-                handler = cls()
-                logger = logging.getLogger("foxglove")
-                logger.addHandler(handler)
-                logger.propagate = False
-                if logger.level == logging.NOTSET or logger.level > logging.INFO:
-                    logger.setLevel(logging.INFO)
-                # the SDK logs through Python's logging once enabled; its first call also runs
-                # logging.basicConfig unless the root logger has a handler: give it one meanwhile
-                # (FOXGLOVE_LOG_LEVEL above INFO would silence the client lines)
-                root, guard = logging.getLogger(), logging.NullHandler()
-                root.addHandler(guard)
-                try:
-                    foxglove.set_log_level("INFO")
-                finally:
-                    root.removeHandler(guard)
-                cls._installed = handler
-            return cls._installed
-
-    def emit(self, record: logging.LogRecord) -> None:
-        try:
-            msg = record.getMessage()
-        except Exception:  # noqa: BLE001 - a record that cannot be formatted is not ours to report
-            return
-        event = None
-        if record.name == SDK_SERVER_LOGGER:
-            for rx, kind in SDK_CLIENT_LINES:
-                m = rx.match(msg)
-                if m:
-                    event = ClientEvent(kind, m.group(1), m.group(2) if kind == "refused" else "")
-                    break
-        if event is None and record.levelno >= logging.WARNING:
-            event = ClientEvent("sdk", "", msg)
-        if event is not None:
-            for listener in list(self.listeners):
-                listener(event)
 
 
 def pace_due(start: float, offset_ns: int, speed: float) -> float:
