@@ -35,6 +35,9 @@ m). Without a compiler the files are written and the check says so. DNN and LSTM
 the per-opponent network (``perop``, ``training.models.PerOpponent``, the default; its weights
 in the order ``weight_order`` gives) are supported; a Transformer is refused (export it with
 ``--format onnx``).
+
+Over 400 lines on purpose: the weights file's layout, the header's generated constants and the
+compiled check are one contract with ``training/cpp/``; each half is only right with the other.
 """
 
 from __future__ import annotations
