@@ -166,9 +166,8 @@ def wide_alternative(res, n_games: int = 10, lookback: int = 15) -> dict:
 
     snap = open_snapshot(res.path)
     games = {g.game_id for g in snap.manifest.games[:n_games]}
-    w = snap.windows
-    mask = pc.and_(pc.equal(w.column("lookback"), lookback), pc.is_in(w.column("game_id"), pa.array(sorted(games))))
-    ends = w.filter(mask).column("end_row").to_numpy()
+    w = snap.windows(None, lookback)
+    ends = w.filter(pc.is_in(w.column("game_id"), pa.array(sorted(games)))).column("end_row").to_numpy()
     t0 = time.perf_counter()
     rows = ends[:, None] + np.arange(-lookback + 1, 1)[None, :]
     wide = np.asarray(snap.features[rows]).reshape(len(ends), lookback * snap.features.shape[1])

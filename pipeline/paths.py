@@ -79,10 +79,8 @@ SNAPSHOTS_DIR = "snapshots"
 SNAPSHOT_DIR = SNAPSHOTS_DIR + "/{snapshot_id}"
 MODELS_DIR = "models"
 REPORTS_DIR = "reports"
-#: Files inside a training snapshot (see pipeline/snapshot/__init__.py).
-SNAPSHOT_FEATURES = "features.f32"
-SNAPSHOT_ROWS = "rows.parquet"
-SNAPSHOT_WINDOWS = "windows.parquet"
+#: The manifest of a training snapshot: the file that makes a directory a snapshot. It names the
+#: snapshot's other files itself (``pipeline.snapshot.SnapshotManifest.files``).
 SNAPSHOT_MANIFEST = "manifest.json"
 
 

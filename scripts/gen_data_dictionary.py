@@ -22,7 +22,7 @@ from pipeline import paths, schema  # noqa: E402
 from pipeline.ingest import manifest  # noqa: E402
 from pipeline.warehouse import sqlgen, tables  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
-from pipeline.snapshot import rows_schema, window_schema  # noqa: E402
+from pipeline.snapshot import FILES, rows_schema, window_schema  # noqa: E402
 
 OUT = paths.REPO_ROOT / "docs" / "data-dictionary.md"
 
@@ -212,7 +212,7 @@ def writer_of(name: str, kind: str) -> str:
     if name in tables.BY_NAME:
         return f"`{tables.BY_NAME[name].writer}`"
     if name == "fct_windows":
-        return "`pipeline.warehouse.refresh` (view); its files: `pipeline.snapshot.build`"
+        return "`pipeline.snapshot.view.renew_windows_view` (view; empty before any snapshot: `pipeline.warehouse.declare_windows`); its files: `pipeline.snapshot.build`"
     f = sql_file_of(name)
     how = W.materialization(f.read_text(), f.parent.name) if f else kind
     return "`pipeline.warehouse.refresh`" + (" (per game)" if how == "incremental" else "")
@@ -274,7 +274,9 @@ def render() -> str:
           "migrated by `pipeline.warehouse.db.connect`, the one way to open the file. The SQL models are created by",
           "`pipeline.warehouse.refresh` (run by every ingest that stores or removes games, `ss2d sql`, `ss2d build-training`,",
           "`python -m pipeline.warehouse refresh`). Staging objects are views over the lake; `fct_windows` is a",
-          "view over every snapshot's `windows.parquet`.", ""]
+          "view over every recorded snapshot's `windows.parquet`, made by the snapshot build when it publishes one",
+          "and by `ss2d sql`'s refresh (`pipeline.snapshot.view`; an empty relation with the mart's columns before",
+          "the first snapshot).", ""]
     extra = {t.name: t.doc[0].upper() + t.doc[1:] + (f", key ({', '.join(t.key)})" if t.key else "") + "."
              for t in tables.TABLES}
     extra["fct_windows"] = ("View over `snapshots/*/windows.parquet`: "
@@ -305,23 +307,26 @@ def render() -> str:
     L += ["## Training snapshot files", "",
           f"`warehouse/{paths.SNAPSHOT_DIR}/` (contract: `pipeline/snapshot/__init__.py`; writer: "
           "`pipeline.snapshot.build.build_snapshot`).", "",
-          f"### {paths.SNAPSHOT_FEATURES}", "",
+          f"### {FILES['features']}", "",
           f"C-order float32 array, shape (n_rows, {len(schema.FEATURE_COLUMNS)}): the noisy columns in storage "
           "order, scaled and imputed (FORMATS.md 5): x / 52.5, y / 34, velocity / 3, body / 180, counts / 30.",
           "An unknown object's position is (-105, -68) (`unknown=\"paper\"`, i.e. (-2, -2) scaled) or (-105, -105)",
           "(`\"code\"`), its pos_count 30; an unknown velocity (-6, -6) with count 30, an unknown body -360 with",
           "count 30. Rows in (game, cycle) order, games in the order of `manifest.games`.", "",
-          f"### {paths.SNAPSHOT_ROWS}", ""]
+          f"### {FILES['rows']}", ""]
     L += table_md([(f.name, str(f.type)) for f in rows_schema(True)])
     L += ["", "The 22 targets `a_opp<u>_x/y` are in this file only when built with `row_targets=True`.", "",
-          f"### {paths.SNAPSHOT_WINDOWS}", ""]
+          f"### {FILES['windows']}", ""]
     L += table_md([(f.name, str(f.type)) for f in window_schema()])
     L += ["", f"### {paths.SNAPSHOT_MANIFEST}", "",
           "`SnapshotManifest`: `snapshot_id`, `created_at`, `n_rows`, `n_features`, `feature_columns`, `lookbacks`,",
           "`parameters` (lookbacks, unknown, split spec, batches, games, row_targets, builder, pipeline_version),",
           "`games` (game_id, batch_id, sha256, source_name, split, rows, row_start), `windows` (count per lookback",
-          "and split) and `sources` (each game's ingest manifest row: the CSV's name and sha256, layout, rows,",
-          "flow run), so that a model traces back to its CSV files.", ""]
+          "and split), `files` (the other files by role: features, rows, windows), `window_schema` (the columns",
+          "of the window index with their types, its groups `targets`, `pos_counts`, `distances`, the file's row",
+          "`order` and the distance step `dist_step`, metres) and `sources` (each game's ingest manifest row: the",
+          "CSV's name and sha256, layout, rows, flow run), so that a model traces back to its CSV files. A",
+          "manifest without `files` or `window_schema` (an older build) reads as the contract's defaults.", ""]
     return "\n".join(L)
 
 

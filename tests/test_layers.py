@@ -31,10 +31,7 @@ WING_LAYERS: tuple[dict[str, tuple[str, ...]], ...] = (
 )
 
 #: imports that run against the layers, each with the reason it is still there
-EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("pipeline.warehouse.sqlgen", "pipeline.snapshot"):
-        "the empty fct_windows relation is built from the snapshot contract's window columns",
-}
+EXCEPTIONS: dict[tuple[str, str], str] = {}
 
 #: modules that may import Prefect (the flows, and the CLI's server command)
 PREFECT_PACKAGES = ("flows", "cli")

@@ -61,7 +61,7 @@ def test_python_sequence_ids_equal_the_warehouse(lake):
 
 
 def test_rows_file_takes_the_sequences_of_the_warehouse(lake, built):
-    rows = pq.read_table(built.path / paths.SNAPSHOT_ROWS)
+    rows = pq.read_table(built.path / S.FILES["rows"])
     con = db.connect(lake, read_only=True)
     want = _sql_sequences(con)
     con.close()
@@ -120,7 +120,7 @@ def test_window_mart_yields_the_declared_columns(lake, built):
         con.close()
     assert names == [n for n, _ in S.WINDOW_COLUMNS]
     assert types == [t for _, t in S.WINDOW_COLUMNS]
-    assert pq.read_schema(built.path / paths.SNAPSHOT_WINDOWS).equals(S.window_schema(), check_metadata=False)
+    assert pq.read_schema(built.path / S.FILES["windows"]).equals(S.window_schema(), check_metadata=False)
 
 
 def test_fct_windows_follows_a_build_without_a_refresh(lake, built):

@@ -13,7 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import schema
-from pipeline.warehouse import db, sqlgen
+from pipeline.warehouse import db
+from pipeline import snapshot as S
 from pipeline import warehouse as W
 from pipeline.snapshot.features import make_features
 from pipeline.snapshot import open_snapshot
@@ -57,7 +58,7 @@ def numpy_windows(table: pa.Table, lookback: int, observer: int, row_start: int)
 def test_window_counts_and_targets_equal_numpy(lake, built):
     snap = open_snapshot(built.path)
     tables = lake_tables(lake)
-    w = snap.windows
+    w = snap.window_index
     for g in snap.manifest.games:
         t = tables[(g.batch_id, g.game_id)]
         assert g.rows == t.num_rows
@@ -74,7 +75,7 @@ def test_window_counts_and_targets_equal_numpy(lake, built):
             for o in schema.OPPONENTS:
                 np.testing.assert_array_equal(_f(mine, f"n_{o}_pos_count"), ref[f"n_{o}_pos_count"])
                 np.testing.assert_allclose(mine.column(f"dist_{o}").to_numpy(), ref[f"dist_{o}"],
-                                           atol=sqlgen.DIST_STEP / 2 + 1e-4)
+                                           atol=S.DIST_STEP / 2 + 1e-4)
             assert set(mine.column("split").to_pylist()) == {g.split}
     total = {str(L): sum(snap.manifest.windows[str(L)].values()) for L in LOOKBACKS}
     assert total == {str(L): int(pc.sum(pc.equal(w.column("lookback"), L)).as_py()) for L in LOOKBACKS}
@@ -84,7 +85,7 @@ def test_gathered_inputs_equal_the_lake_rows(lake, built):
     snap = open_snapshot(built.path)
     tables = lake_tables(lake)
     games = {g.game_id: g for g in snap.manifest.games}
-    w = snap.windows.filter(pc.equal(snap.windows.column("lookback"), 15))
+    w = snap.window_index.filter(pc.equal(snap.window_index.column("lookback"), 15))
     rng = np.random.default_rng(0)
     for i in rng.choice(w.num_rows, size=40, replace=False):
         r = {k: w.column(k)[int(i)].as_py() for k in ("game_id", "end_row", "end_cycle")}

@@ -28,13 +28,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
 import torch
 
 from pipeline import schema
 from pipeline.snapshot.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index, held
-from pipeline.snapshot import Snapshot
+from pipeline.snapshot import Snapshot, column_array
 
 SHAPES = ("sequence", "flat", "row")
 N_OPP = schema.N_PLAYERS
@@ -63,36 +61,20 @@ class Windows:
                        self.game_id[idx], self.end_cycle[idx])
 
 
-def _np(col: pa.ChunkedArray, dtype) -> np.ndarray:
-    if col.null_count:
-        col = col.cast(pa.float64()).fill_null(np.nan)
-    return col.to_numpy(zero_copy_only=False).astype(dtype)
-
-
 def load_windows(snapshot: Snapshot, split: str | None, lookback: int, *, index_lookback: int | None = None) -> Windows:
     """Windows of one split (None: all) read with ``lookback``, taken from the index rows of
     ``index_lookback`` (default: ``lookback``; a larger one gives the same windows to models
-    of different lookbacks)."""
+    of different lookbacks): ``Snapshot.windows``, its column groups as the manifest's
+    ``window_schema`` names them."""
     index_lookback = index_lookback or lookback
     if lookback > index_lookback:
         raise ValueError(f"lookback {lookback} exceeds index lookback {index_lookback}")
-    t = snapshot.windows
-    have = sorted(set(t.column("lookback").to_pylist())) if t.num_rows else []
-    if index_lookback not in have:
-        raise ValueError(f"snapshot {snapshot.snapshot_id} has no windows of lookback {index_lookback}; it has {have}")
-    mask = pc.equal(t.column("lookback"), index_lookback)
-    if split is not None:
-        mask = pc.and_(mask, pc.equal(t.column("split"), split))
-    t = t.filter(mask).sort_by("end_row")
-    targets = np.stack([_np(t.column(c), np.float32) for c in schema.TARGET_COLUMNS], axis=1) if t.num_rows else \
-        np.zeros((0, 2 * N_OPP), np.float32)
-    pcs = np.stack([_np(t.column(f"n_opp{u}_pos_count"), np.float32) for u in range(1, N_OPP + 1)], axis=1) \
-        if t.num_rows else np.zeros((0, N_OPP), np.float32)
-    dist = np.stack([_np(t.column(f"dist_opp{u}"), np.float32) for u in range(1, N_OPP + 1)], axis=1) \
-        if t.num_rows else np.zeros((0, N_OPP), np.float32)
-    return Windows(_np(t.column("end_row"), np.int64), lookback, targets.reshape(-1, 2 * N_OPP), pcs.reshape(-1, N_OPP),
-                   dist.reshape(-1, N_OPP), np.asarray(t.column("game_id").to_pylist(), dtype=object),
-                   _np(t.column("end_cycle"), np.int64))
+    t = snapshot.windows(split, index_lookback)
+    ws = snapshot.window_schema
+    return Windows(column_array(t, ["end_row"], np.int64)[:, 0], lookback, column_array(t, ws.targets),
+                   column_array(t, ws.pos_counts), column_array(t, ws.distances),
+                   np.asarray(t.column("game_id").to_pylist(), dtype=object),
+                   column_array(t, ["end_cycle"], np.int64)[:, 0])
 
 
 def gather(features: np.ndarray, end_rows: np.ndarray, lookback: int) -> np.ndarray:

@@ -213,7 +213,7 @@ def evaluate_snapshot(snapshot: Snapshot, methods: list[Method], *, split: str =
     (default: the largest lookback any model needs, at least 5 if the snapshot has it), and every
     model reads its own last L rows of them, so all methods see the same (window, opponent) slots."""
     t0 = time.perf_counter()
-    have = sorted(snapshot.manifest.lookbacks) or sorted(set(snapshot.windows.column("lookback").to_pylist()))
+    have = snapshot.lookbacks
     need = max([m.lookback or 1 for m in methods] + [1])
     if lookback is None:
         cands = [L for L in have if L >= max(need, 5)] or [L for L in have if L >= need]

@@ -211,6 +211,7 @@ def print_stream(reader, out, *, limit: int | None, count: bool) -> int:
 def run(args) -> int:
     from pipeline.warehouse import db
     from pipeline import warehouse as W
+    from pipeline.snapshot.view import renew_windows_view
 
     if args.list:
         for n in W.analysis_names():
@@ -250,6 +251,7 @@ def run(args) -> int:
         else:
             try:
                 W.refresh(con, wh)
+                renew_windows_view(con, wh)  # fct_windows over the snapshots there now
             finally:
                 con.close()
     # queries read: read-only and confined (a copy of the last committed state while another

@@ -3,11 +3,13 @@
 ``build_snapshot(warehouse, spec)`` is the build's one front door (``spec``: a
 ``pipeline.snapshot.spec.SnapshotSpec``). After the checks that only read
 (``pipeline.snapshot.plan.preflight``) it holds one connection (the database's lock) through
-three steps: **plan** (``refresh``, the ``sql/tests`` assertions unless ``spec.check`` is False,
+three steps: **plan** (``refresh``, ``fct_windows`` renewed (``pipeline.snapshot.view``), the
+``sql/tests`` assertions unless ``spec.check`` is False,
 ``clean_dead_builds``, ``pipeline.snapshot.plan.plan_build``); **write**
 (``write_snapshot`` into ``.tmp/snapshot-<id>-<pid>``: ``write_features``, each game checked
-against its plan, beside ``write_windows``, then the manifest); **publish** (``publish``: moved
-into place, recorded with its games in one transaction, ``fct_windows`` renewed). Until then its
+against its plan, beside ``write_windows``, then the manifest, which records the files and the
+window schema it wrote); **publish** (``publish``: moved into place, recorded with its games in
+one transaction, ``fct_windows`` renewed over its window file). Until then its
 games are in a temporary table of the connection: a killed build leaves at most its folder, which
 the next build's ``clean_dead_builds`` removes; the feature workers exit with the build
 (``_exit_with_parent``: PR_SET_PDEATHSIG on Linux, a parent watch elsewhere).
@@ -39,10 +41,11 @@ from pipeline import paths, schema, warehouse as wh_mod
 from pipeline.warehouse import db, tables
 from pipeline.snapshot.features import make_features_matrix
 from pipeline.paths import Warehouse
-from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
-                               rows_schema, window_schema)
+from pipeline.snapshot import (FEATURE_DTYPE, FILES, SPLITS, WindowSchema, SnapshotManifest,
+                               feature_offset, rows_schema)
 from pipeline.snapshot.plan import BuildPlan, GamePlan, existing_snapshot, plan_build, preflight
 from pipeline.snapshot.spec import SnapshotSpec
+from pipeline.snapshot.view import renew_windows_view
 from pipeline.warehouse.sqlfiles import statement
 
 WINDOW_ROWS_PER_GROUP = 256 * 1024
@@ -214,7 +217,7 @@ def write_features(wh: Warehouse, plan: BuildPlan, out: Path, *, workers: int = 
     """Every game's features into ``features.f32`` (pre-sized; each worker process writes its
     games in place, so no array crosses a process and memory stays at a few games per worker)
     and its rows into ``rows.parquet`` (in game order). ``workers=1`` runs in this process."""
-    feat_path, rows_path = out / paths.SNAPSHOT_FEATURES, out / paths.SNAPSHOT_ROWS
+    feat_path, rows_path = out / FILES["features"], out / FILES["rows"]
     with open(feat_path, "wb") as f:
         f.truncate(feature_offset(plan.n_rows))
     args = (str(wh.root), plan.unknown, plan.row_targets, str(feat_path))
@@ -247,32 +250,33 @@ def write_features(wh: Warehouse, plan: BuildPlan, out: Path, *, workers: int = 
 
 
 def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tuple[str, str]] | None = None, *,
-                  games_table: str = "dim_snapshot_games") -> str:
+                  games_table: str = "dim_snapshot_games", window_schema: WindowSchema = WindowSchema()) -> str:
     """The window mart of one snapshot (optionally of some of its games), in file order
-    (``WINDOWS_ORDER``); its games from ``games_table`` (the builder's temporary table while it
-    builds)."""
+    (``window_schema.order``), its distances rounded to ``window_schema.dist_step``; its games
+    from ``games_table`` (the builder's temporary table while it builds)."""
     q = statement("marts/fct_windows", snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
-                  snapshot_games=games_table,
+                  snapshot_games=games_table, dist_steps_per_m=round(1 / window_schema.dist_step),
                   games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
     # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
     # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).
-    return f"select * from (\n{q}\n) order by {', '.join(WINDOWS_ORDER)}"
+    return f"select * from (\n{q}\n) order by {', '.join(window_schema.order)}"
 
 
 def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WINDOW_GAMES_PER_QUERY) -> dict:
     """Stream the window mart of one snapshot into ``windows.parquet``, a few dozen games per
     query (a sort of the whole mart would cost ~5x more); counts per (L, split)."""
-    sch = window_schema()
+    ws = WindowSchema()
+    sch = ws.arrow()
     counts = {str(L): {s: 0 for s in SPLITS} for L in plan.lookbacks}
-    path = out / paths.SNAPSHOT_WINDOWS
+    path = out / FILES["windows"]
     keys = [(g.batch_id, g.game_id) for g in plan.games]
     with pq.ParquetWriter(path, sch, compression="zstd",
                           use_dictionary=["snapshot_id", "game_id", "batch_id", "split", "lookback"],
-                          use_byte_stream_split=[n for n, t in WINDOW_COLUMNS if t == "float"]) as writer:
+                          use_byte_stream_split=[n for n, t in ws.columns if t == "float"]) as writer:
         take = _RowGroups(writer)
         for i in range(0, len(keys), games_per_query):
             q = windows_query(plan.snapshot_id, plan.lookbacks, keys[i:i + games_per_query],
-                              games_table=BUILD_GAMES_TABLE)
+                              games_table=BUILD_GAMES_TABLE, window_schema=ws)
             for b in con.sql(q).to_arrow_reader(WINDOW_ROWS_PER_GROUP):
                 take.add(pa.Table.from_batches([b]).cast(sch))
         take.flush()
@@ -346,7 +350,7 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
         con.execute("rollback")
         raise
     con.execute(f"drop table if exists {BUILD_GAMES_TABLE}")
-    wh_mod.create_windows_view(con, wh)
+    renew_windows_view(con, wh)
     return dest
 
 
@@ -373,6 +377,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: Snapsh
     try:
         t0 = time.perf_counter()
         wh_mod.refresh(con, wh, analysis=False)
+        renew_windows_view(con, wh)  # a snapshot deleted by hand leaves the assertions' view
         t["refresh"] = time.perf_counter() - t0
         if spec.check:
             wh_mod.assert_sql_tests(con, wh)

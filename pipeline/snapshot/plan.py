@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from pipeline import schema
 from pipeline.errors import UsageError
@@ -400,7 +401,9 @@ def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
         return None
     try:
         snap = open_snapshot(dest)
-    except (OSError, ValueError, KeyError, TypeError):
+        pq.read_schema(snap.file("windows"))  # its files are there (a damaged one: built again)
+        snap.file("rows").stat()
+    except (OSError, ValueError, KeyError, TypeError, pa.ArrowException):
         return None
     old = snap.manifest
     if content_id(old.parameters, old.games) == plan.content_id:

@@ -3,14 +3,16 @@ assertions and the analyses.
 
 ``warehouse/ss2d.duckdb`` (opened by ``pipeline.warehouse.db.connect``, which also creates the tables
 declared in ``pipeline.warehouse.tables``) holds the staging views over the Parquet lake, the intermediate
-objects and the ``fct_windows`` view over every snapshot's ``windows.parquet``. The SQL lives in
-``sql/``:
+objects and the ``fct_windows`` view over every snapshot's ``windows.parquet`` (the snapshot
+wing's: ``pipeline.snapshot.view``; this runner declares it empty where no snapshot made it yet,
+``declare_windows``). The SQL lives in ``sql/``:
 
 - ``sql/staging/stg_*.sql``       views, rename and cast only
 - ``sql/intermediate/int_*.sql``  logic; a file whose first lines say ``-- materialized: table``
   becomes a table, ``incremental`` a view over a table kept per game (``<name>__kept``) and the
   games not in it yet (``refresh_incremental``), the others views
-- ``sql/marts/fct_windows.sql``   rendered per snapshot by ``pipeline.snapshot.build``
+- ``sql/marts/fct_windows.sql``   rendered per snapshot by ``pipeline.snapshot.build`` (and over no
+  snapshot by ``declare_windows``, for its columns)
 - ``sql/analysis/*.sql``          plain queries, runnable by ``ss2d sql <name>``
 - ``sql/tests/*.sql``             assertions: each must return zero rows
 - ``sql/<module>/*.sql``          statements a module runs (``pipeline.warehouse.sqlfiles.statement``)
@@ -19,9 +21,9 @@ A view over the lake or the snapshots names its files relative to the warehouse 
 patterns (``pipeline.paths.FRAMES_PATTERN``, ``file_pattern``): every connection sets DuckDB's
 ``file_search_path`` to the root (``pipeline.warehouse.db.connect``), under which DuckDB looks for a
 pattern, and only there - so a copied, moved or restored warehouse reads its own files, and
-never the original's (issue 17). ``refresh`` re-creates every view (``ss2d sql`` refreshes by
-default, so do every ingest and every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only
-that).
+never the original's (issue 17). ``refresh`` re-creates every view of the model layers (``ss2d sql``
+refreshes by default, so do every ingest and every snapshot build; ``python -m pipeline.warehouse refresh ROOT``
+does only that).
 
 ``int_observation_cells`` (what the analyses read) and ``int_playon_sequences`` are kept per game:
 a refresh adds the games new to the lake and drops those gone (the first one over a 1000-game lake
@@ -53,7 +55,7 @@ import pyarrow as pa
 from pipeline.warehouse import db, sqlgen, tables
 from pipeline.warehouse.db import quote_path
 from pipeline.errors import DamagedLake, UsageError
-from pipeline.paths import FRAMES_PATTERN, SNAPSHOT_WINDOWS, SQL_DIR, Warehouse, file_pattern
+from pipeline.paths import FRAMES_PATTERN, SQL_DIR, Warehouse
 from pipeline.warehouse.sqlfiles import render, statement
 
 LAYERS = ("staging", "intermediate")
@@ -100,37 +102,40 @@ def frames_source(wh: Warehouse, *, absolute: bool = False) -> str:
             "hive_types = {'batch_id': varchar, 'game_id': varchar})")
 
 
-def windows_source(wh: Warehouse, con: duckdb.DuckDBPyConnection | None = None, *, absolute: bool = False) -> str:
-    """The window files of the snapshots this warehouse built (``dim_snapshots``) that are on disk,
-    found under this root (a moved warehouse still finds them). Other directories under
-    ``snapshots/`` (e.g. ad-hoc snapshots of the trainer) are not part of ``fct_windows``."""
-    ids = []
-    if con is not None and object_kind(con, "dim_snapshots") == "table":
-        ids = [r[0] for r in con.execute("select snapshot_id from dim_snapshots order by snapshot_id").fetchall()]
-    files = [wh.snapshot_dir(i) / SNAPSHOT_WINDOWS for i in ids]
-    files = [str(f.absolute()) if absolute else file_pattern(wh.stored(f)) for f in files if f.exists()]
-    if not files:
-        return sqlgen.empty_relation(sqlgen.window_columns_sql())
-    return f"read_parquet([{', '.join(quote_path(f) for f in files)}], union_by_name = true)"
+#: the window mart rendered over no snapshot (``declare_windows``): its columns and types, no row
+EMPTY_MART = {"snapshot_games": "dim_snapshot_games", "snapshot_id": "", "lookbacks": "[]",
+              "games_filter": "false", "dist_steps_per_m": 1}
 
 
-def create_windows_view(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
-    """(Re)create the ``fct_windows`` view over the recorded snapshots' window files (the one
-    place it is made: by ``refresh``, and by the snapshot builder once it records a snapshot)."""
-    con.execute(f"create or replace view fct_windows as select * from {windows_source(wh, con)}")
+def declare_windows(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> bool:
+    """``fct_windows`` where no snapshot has made it yet (a new warehouse; one whose view an old
+    copy's migration dropped): an empty relation with the columns and types of the window mart
+    (``sql/marts/fct_windows.sql``, its declaration), so that the ``sql/tests`` assertions over it
+    answer. A view that is there is the snapshot wing's (``pipeline.snapshot.view``) and stays as
+    it is. Returns whether it made one."""
+    if object_kind(con, "fct_windows") is not None:
+        return False
+    cols = con.execute("describe " + statement("marts/fct_windows", **EMPTY_MART)).fetchall()
+    con.execute("create view fct_windows as select * from "
+                + sqlgen.empty_relation([(r[0], r[1].lower()) for r in cols]))
+    return True
 
 
 def confined_views(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> None:
     """On a confined connection (``pipeline.warehouse.db.confine``) DuckDB checks a relative pattern
     against ``allowed_directories`` before ``file_search_path`` resolves it, so the stored views
-    that read files (``stg_frames``, ``fct_windows``: they name them relative to the root) are
-    shadowed, on this connection only, by temporary views naming this root's files absolutely
-    (a copied or moved warehouse still reads only its own files). Every view over them resolves
-    to these."""
+    that read files (``tables.FILE_VIEWS``: they name them relative to the root) are shadowed, on
+    this connection only, by temporary views naming this root's files absolutely (a copied or
+    moved warehouse still reads only its own files). Every view over them resolves to these.
+    ``stg_frames`` is its SQL file rendered over this lake; the others are their stored SQL with
+    each relative file pattern under the root made absolute (one whose file is gone: a view that
+    says to refresh, as ``tables.portable_views`` does)."""
     path = SQL_DIR / "staging" / "stg_frames.sql"
     con.execute("create or replace temp view stg_frames as\n"
                 + render(path.read_text(), frames_source=frames_source(wh, absolute=True)))
-    con.execute(f"create or replace temp view fct_windows as select * from {windows_source(wh, con, absolute=True)}")
+    for name in tables.FILE_VIEWS:
+        if name != "stg_frames":
+            tables.absolute_view(con, name, wh.root)
 
 
 def object_kind(con: duckdb.DuckDBPyConnection, name: str) -> str | None:
@@ -222,8 +227,9 @@ class RefreshResult:
 def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR,
             analysis: bool = True, store: bool = True) -> RefreshResult:
     """(Re)create every staging and intermediate object in layer order (the incremental tables
-    last: they read the views), and the ``fct_windows`` view over the snapshots' window files
-    (the tables they read are ``db.connect``'s).
+    last: they read the views), and ``fct_windows`` where no snapshot made it yet
+    (``declare_windows``; the snapshot wing renews it over the window files,
+    ``pipeline.snapshot.view``). The tables they read are ``db.connect``'s.
     ``analysis=False`` leaves the new games of the incremental models only the analyses read
     (``ANALYSIS_ONLY``) pending: their views compute those games' rows at query time, so they
     answer for the whole lake at once, and the next full refresh (``ss2d sql``) stores them.
@@ -284,8 +290,8 @@ def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path
     for name, text in incremental:
         objects[name] = refresh_incremental(con, warehouse, name, text, params,
                                             compute=store and (analysis or name not in ANALYSIS_ONLY))
-    create_windows_view(con, warehouse)
-    objects["fct_windows"] = "view"
+    if declare_windows(con, warehouse):
+        objects["fct_windows"] = "view (empty: no snapshot yet)"
     return objects
 
 

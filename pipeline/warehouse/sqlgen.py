@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from pipeline import schema, snapshot
+from pipeline import schema
 from pipeline.paths import SQL_DIR
 
 GENERATED_NOTE = "-- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit."
@@ -29,8 +29,6 @@ GENERATED_NOTE = "-- Generated from pipeline/schema.py by `python -m pipeline.wa
 #: Observer distance bands (metres): 3 m is the sense-anything radius, 20 m and 40 m the
 #: distances beyond which a player may lose its number and then its team (FORMATS.md 6).
 DISTANCE_BANDS = (0.0, 3.0, 20.0, 40.0)
-#: Window strata: distances are rounded to this step (metres) so that the column compresses.
-DIST_STEP = 1.0 / 128
 
 
 def sql_type(t: pa.DataType) -> str:
@@ -146,20 +144,15 @@ def gen_int_observation_cells() -> str:
     return _model(header, [("observations", observations), ("cells", cells), ("final", final)])
 
 
-def window_columns_sql() -> list[tuple[str, str]]:
-    """(name, DuckDB type) of a snapshot's ``windows.parquet`` (the ``fct_windows`` rows), declared
-    by the snapshot's contract (``pipeline.snapshot.WINDOW_COLUMNS``)."""
-    return list(snapshot.WINDOW_COLUMNS)
-
-
 def gen_fct_windows() -> str:
     header = ("-- fct_windows: one row per (lookback, window) of one snapshot: an index into the snapshot's\n"
               "-- feature array (inputs are rows end_row - lookback + 1 .. end_row), not a copy.\n"
               "-- materialized: snapshot (rendered by pipeline.snapshot.build, copied to windows.parquet;\n"
               "-- the fct_windows view in ss2d.duckdb unions every snapshot's file)\n"
               "-- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy\n"
-              f"-- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,\n"
-              f"-- rounded to 1/{round(1 / DIST_STEP)} m).\n" + GENERATED_NOTE)
+              "-- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,\n"
+              "-- rounded to 1 / dist_steps_per_m m: the snapshot contract's pipeline.snapshot.DIST_STEP).\n"
+              + GENERATED_NOTE)
     opp_t = [f"frames.{c}" for c in schema.TARGET_COLUMNS]
     opp_pc = [f"frames.n_{o}_pos_count" for o in schema.OPPONENTS]
     frames = ("select\n    frames.batch_id,\n    frames.game_id,\n    frames.cycle,\n"
@@ -170,7 +163,7 @@ def gen_fct_windows() -> str:
               + "\nfrom stg_frames as frames\njoin snapshot_games using (batch_id, game_id)"
               "\n-- the builder renders constant game filters here (DuckDB then opens only those partitions)"
               "\nwhere {{ games_filter }}")
-    step = round(1 / DIST_STEP)
+    step = "{{ dist_steps_per_m }}"  # the builder renders the contract's 1 / DIST_STEP
     dx = lambda o: f"(frames.a_{o}_x - frames.obs_x)"
     dy = lambda o: f"(frames.a_{o}_y - frames.obs_y)"
     dists = [f"    (round(sqrt({dx(o)} * {dx(o)} + {dy(o)} * {dy(o)}) * {step}) / {step})::float as dist_{o}"

@@ -11,7 +11,8 @@ modules that write a table import its ``Table`` here and hold only the statement
 - ``model_decisions``: ``flows.retrain``
 
 The SQL models (``sql/staging``, ``sql/intermediate``, the ``fct_windows`` view) are not declared
-here: their SQL is their declaration, and ``pipeline.warehouse.refresh`` builds them.
+here: their SQL is their declaration, and ``pipeline.warehouse.refresh`` builds them (``fct_windows``
+over the snapshots' files: ``pipeline.snapshot.view``).
 
 Examples
 --------
@@ -271,9 +272,9 @@ def migrate_paths(con) -> int:
 
 #: a SQL string literal (``''`` escapes a quote)
 _LITERAL = re.compile(r"'((?:[^']|'')*)'")
-#: the views ``pipeline.warehouse`` makes over files (the lake's, the snapshots' windows): the
-#: only ones whose stored SQL names paths (a test keeps this in step with a refresh); a user's
-#: own view is never rewritten
+#: the views made over files (the lake's by ``pipeline.warehouse``, the snapshots' windows by
+#: ``pipeline.snapshot.view``): the only ones whose stored SQL names paths (a test keeps this in
+#: step with a refresh); a user's own view is never rewritten
 FILE_VIEWS = ("stg_frames", "fct_windows")
 
 
@@ -318,3 +319,39 @@ def portable_views(con, *, temporary: bool = False) -> list[str]:
                 con.execute(f"drop view {name}")
         done.append(name)
     return done
+
+
+def absolute_view(con, name: str, root) -> bool:
+    """A temporary view ``name`` (it shadows the stored one on this connection) that is the stored
+    view with each relative file pattern under ``root`` made absolute: what a confined
+    connection reads (``pipeline.warehouse.confined_views``). A pattern that matches no file (a
+    snapshot deleted by hand, say) gives a view that says to refresh. False when the stored view
+    names no file (it needs no shadow) or is not there."""
+    from pathlib import Path
+
+    row = con.execute("select sql from duckdb_views() where not internal and not temporary "
+                      "and schema_name = 'main' and view_name = ?", [name]).fetchone()
+    if row is None or not row[0].startswith("CREATE VIEW "):
+        return False
+    root = Path(root).absolute()
+    found, gone = [], []
+
+    def absolute(m: re.Match) -> str:
+        value = m.group(1).replace("''", "'")
+        if value.startswith("/") or "/" not in value:
+            return m.group(0)
+        found.append(value)
+        if next(root.glob(value), None) is None:
+            gone.append(value)
+        return "'" + str(root / value).replace("'", "''") + "'"
+
+    new = _LITERAL.sub(absolute, row[0])
+    if not found:
+        return False
+    if gone:
+        con.execute(f"create or replace temp view {name} as select * from range(1) where error("
+                    f"'view {name} is out of date ({gone[0]} is gone): refresh it with ss2d sql "
+                    "(without --no-refresh)') is null")
+    else:
+        con.execute("CREATE OR REPLACE TEMP VIEW " + new[len("CREATE VIEW "):])
+    return True

@@ -4,7 +4,7 @@
 -- the fct_windows view in ss2d.duckdb unions every snapshot's file)
 -- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy
 -- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,
--- rounded to 1/128 m).
+-- rounded to 1 / dist_steps_per_m m: the snapshot contract's pipeline.snapshot.DIST_STEP).
 -- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit.
 with
 
@@ -82,17 +82,17 @@ steps as (
         frames.*,
         sequences.sequence_id,
         frames.cycle - sequences.start_cycle as step,
-        (round(sqrt((frames.a_opp1_x - frames.obs_x) * (frames.a_opp1_x - frames.obs_x) + (frames.a_opp1_y - frames.obs_y) * (frames.a_opp1_y - frames.obs_y)) * 128) / 128)::float as dist_opp1,
-        (round(sqrt((frames.a_opp2_x - frames.obs_x) * (frames.a_opp2_x - frames.obs_x) + (frames.a_opp2_y - frames.obs_y) * (frames.a_opp2_y - frames.obs_y)) * 128) / 128)::float as dist_opp2,
-        (round(sqrt((frames.a_opp3_x - frames.obs_x) * (frames.a_opp3_x - frames.obs_x) + (frames.a_opp3_y - frames.obs_y) * (frames.a_opp3_y - frames.obs_y)) * 128) / 128)::float as dist_opp3,
-        (round(sqrt((frames.a_opp4_x - frames.obs_x) * (frames.a_opp4_x - frames.obs_x) + (frames.a_opp4_y - frames.obs_y) * (frames.a_opp4_y - frames.obs_y)) * 128) / 128)::float as dist_opp4,
-        (round(sqrt((frames.a_opp5_x - frames.obs_x) * (frames.a_opp5_x - frames.obs_x) + (frames.a_opp5_y - frames.obs_y) * (frames.a_opp5_y - frames.obs_y)) * 128) / 128)::float as dist_opp5,
-        (round(sqrt((frames.a_opp6_x - frames.obs_x) * (frames.a_opp6_x - frames.obs_x) + (frames.a_opp6_y - frames.obs_y) * (frames.a_opp6_y - frames.obs_y)) * 128) / 128)::float as dist_opp6,
-        (round(sqrt((frames.a_opp7_x - frames.obs_x) * (frames.a_opp7_x - frames.obs_x) + (frames.a_opp7_y - frames.obs_y) * (frames.a_opp7_y - frames.obs_y)) * 128) / 128)::float as dist_opp7,
-        (round(sqrt((frames.a_opp8_x - frames.obs_x) * (frames.a_opp8_x - frames.obs_x) + (frames.a_opp8_y - frames.obs_y) * (frames.a_opp8_y - frames.obs_y)) * 128) / 128)::float as dist_opp8,
-        (round(sqrt((frames.a_opp9_x - frames.obs_x) * (frames.a_opp9_x - frames.obs_x) + (frames.a_opp9_y - frames.obs_y) * (frames.a_opp9_y - frames.obs_y)) * 128) / 128)::float as dist_opp9,
-        (round(sqrt((frames.a_opp10_x - frames.obs_x) * (frames.a_opp10_x - frames.obs_x) + (frames.a_opp10_y - frames.obs_y) * (frames.a_opp10_y - frames.obs_y)) * 128) / 128)::float as dist_opp10,
-        (round(sqrt((frames.a_opp11_x - frames.obs_x) * (frames.a_opp11_x - frames.obs_x) + (frames.a_opp11_y - frames.obs_y) * (frames.a_opp11_y - frames.obs_y)) * 128) / 128)::float as dist_opp11
+        (round(sqrt((frames.a_opp1_x - frames.obs_x) * (frames.a_opp1_x - frames.obs_x) + (frames.a_opp1_y - frames.obs_y) * (frames.a_opp1_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp1,
+        (round(sqrt((frames.a_opp2_x - frames.obs_x) * (frames.a_opp2_x - frames.obs_x) + (frames.a_opp2_y - frames.obs_y) * (frames.a_opp2_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp2,
+        (round(sqrt((frames.a_opp3_x - frames.obs_x) * (frames.a_opp3_x - frames.obs_x) + (frames.a_opp3_y - frames.obs_y) * (frames.a_opp3_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp3,
+        (round(sqrt((frames.a_opp4_x - frames.obs_x) * (frames.a_opp4_x - frames.obs_x) + (frames.a_opp4_y - frames.obs_y) * (frames.a_opp4_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp4,
+        (round(sqrt((frames.a_opp5_x - frames.obs_x) * (frames.a_opp5_x - frames.obs_x) + (frames.a_opp5_y - frames.obs_y) * (frames.a_opp5_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp5,
+        (round(sqrt((frames.a_opp6_x - frames.obs_x) * (frames.a_opp6_x - frames.obs_x) + (frames.a_opp6_y - frames.obs_y) * (frames.a_opp6_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp6,
+        (round(sqrt((frames.a_opp7_x - frames.obs_x) * (frames.a_opp7_x - frames.obs_x) + (frames.a_opp7_y - frames.obs_y) * (frames.a_opp7_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp7,
+        (round(sqrt((frames.a_opp8_x - frames.obs_x) * (frames.a_opp8_x - frames.obs_x) + (frames.a_opp8_y - frames.obs_y) * (frames.a_opp8_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp8,
+        (round(sqrt((frames.a_opp9_x - frames.obs_x) * (frames.a_opp9_x - frames.obs_x) + (frames.a_opp9_y - frames.obs_y) * (frames.a_opp9_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp9,
+        (round(sqrt((frames.a_opp10_x - frames.obs_x) * (frames.a_opp10_x - frames.obs_x) + (frames.a_opp10_y - frames.obs_y) * (frames.a_opp10_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp10,
+        (round(sqrt((frames.a_opp11_x - frames.obs_x) * (frames.a_opp11_x - frames.obs_x) + (frames.a_opp11_y - frames.obs_y) * (frames.a_opp11_y - frames.obs_y)) * {{ dist_steps_per_m }}) / {{ dist_steps_per_m }})::float as dist_opp11
     from frames
     join sequences
         on frames.batch_id = sequences.batch_id
