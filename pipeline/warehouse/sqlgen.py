@@ -151,7 +151,7 @@ def gen_fct_windows() -> str:
               "-- the fct_windows view in ss2d.duckdb unions every snapshot's file)\n"
               "-- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy\n"
               "-- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,\n"
-              "-- rounded to 1 / dist_steps_per_m m: the snapshot contract's pipeline.snapshot.DIST_STEP).\n"
+              "-- rounded to the snapshot contract's pipeline.snapshot.DIST_STEP: dist_steps_per_m is its inverse).\n"
               + GENERATED_NOTE)
     opp_t = [f"frames.{c}" for c in schema.TARGET_COLUMNS]
     opp_pc = [f"frames.n_{o}_pos_count" for o in schema.OPPONENTS]

@@ -322,16 +322,19 @@ def portable_views(con, *, temporary: bool = False) -> list[str]:
 
 
 def absolute_view(con, name: str, root) -> bool:
-    """A temporary view ``name`` (it shadows the stored one on this connection) that is the stored
-    view with each relative file pattern under ``root`` made absolute: what a confined
+    """A temporary view ``name`` (it shadows the stored one on this connection) that is the view
+    (the connection's temporary one if any, else the stored one) with each relative file pattern
+    under ``root`` made absolute: what a confined
     connection reads (``pipeline.warehouse.confined_views``). A pattern that matches no file (a
     snapshot deleted by hand, say) gives a view that says to refresh. False when the stored view
     names no file (it needs no shadow) or is not there."""
     from pathlib import Path
 
-    row = con.execute("select sql from duckdb_views() where not internal and not temporary "
-                      "and schema_name = 'main' and view_name = ?", [name]).fetchone()
-    if row is None or not row[0].startswith("CREATE VIEW "):
+    # the connection's own view first (``portable_views``' relative one over an older stored view)
+    row = con.execute("select sql from duckdb_views() where not internal and schema_name = 'main' "
+                      "and view_name = ? order by temporary desc limit 1", [name]).fetchone()
+    head = next((h for h in ("CREATE TEMP VIEW ", "CREATE VIEW ") if row and row[0].startswith(h)), None)
+    if head is None:
         return False
     root = Path(root).absolute()
     found, gone = [], []
@@ -353,5 +356,5 @@ def absolute_view(con, name: str, root) -> bool:
                     f"'view {name} is out of date ({gone[0]} is gone): refresh it with ss2d sql "
                     "(without --no-refresh)') is null")
     else:
-        con.execute("CREATE OR REPLACE TEMP VIEW " + new[len("CREATE VIEW "):])
+        con.execute("CREATE OR REPLACE TEMP VIEW " + new[len(head):])
     return True

@@ -4,7 +4,7 @@
 -- the fct_windows view in ss2d.duckdb unions every snapshot's file)
 -- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy
 -- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,
--- rounded to 1 / dist_steps_per_m m: the snapshot contract's pipeline.snapshot.DIST_STEP).
+-- rounded to the snapshot contract's pipeline.snapshot.DIST_STEP: dist_steps_per_m is its inverse).
 -- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit.
 with
 
