@@ -52,7 +52,7 @@ def renew_windows_view(con, wh: Warehouse) -> int:
     files = windows_files(con, wh)
     if not files:
         con.execute(f"drop view if exists {VIEW}")
-        declare_windows(con, wh)
+        declare_windows(con)
         return 0
     names = ", ".join(quote_path(file_pattern(wh.stored(f))) for f in files)
     con.execute(f"create or replace view {VIEW} as select * from read_parquet([{names}], union_by_name = true)")

@@ -107,7 +107,7 @@ EMPTY_MART = {"snapshot_games": "dim_snapshot_games", "snapshot_id": "", "lookba
               "games_filter": "false", "dist_steps_per_m": 1}
 
 
-def declare_windows(con: duckdb.DuckDBPyConnection, wh: Warehouse) -> bool:
+def declare_windows(con: duckdb.DuckDBPyConnection) -> bool:
     """``fct_windows`` where no snapshot has made it yet (a new warehouse; one whose view an old
     copy's migration dropped): an empty relation with the columns and types of the window mart
     (``sql/marts/fct_windows.sql``, its declaration), so that the ``sql/tests`` assertions over it
@@ -290,7 +290,7 @@ def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path
     for name, text in incremental:
         objects[name] = refresh_incremental(con, warehouse, name, text, params,
                                             compute=store and (analysis or name not in ANALYSIS_ONLY))
-    if declare_windows(con, warehouse):
+    if declare_windows(con):
         objects["fct_windows"] = "view (empty: no snapshot yet)"
     return objects
 
