@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline import paths, schema  # noqa: E402
 from pipeline.ingest import manifest  # noqa: E402
-from pipeline.warehouse import sqlgen, tables  # noqa: E402
+from pipeline.warehouse import sqlfiles, tables  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
 from pipeline.snapshot import rows_schema, window_schema  # noqa: E402
 
@@ -260,7 +260,7 @@ def render() -> str:
          "| field | type | unit | meaning | noisy domain | accurate domain |", "|---|---|---|---|---|---|"]
     for f in schema.FIELDS:
         cn, ca = schema.COLUMN_BY_NAME[f"n_opp1_{f}"], schema.COLUMN_BY_NAME[f"a_opp1_{f}"]
-        L.append(f"| `{f}` | {sqlgen.sql_type(cn.type)} | {FIELD_UNITS[f]} | {FIELD_NOTES[f]} | "
+        L.append(f"| `{f}` | {sqlfiles.sql_type(cn.type)} | {FIELD_UNITS[f]} | {FIELD_NOTES[f]} | "
                  f"[{cn.domain.lo:g}, {cn.domain.hi:g}] | [{ca.domain.lo:g}, {ca.domain.hi:g}] |")
     L += ["", "The ball's noisy pos_count is never capped (0-1000); its `body`, `body_count` are 0. Accurate counts",
           "are always 0. Noisy values are NULL where the world model does not hold the object; the accurate block",

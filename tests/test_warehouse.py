@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline import schema
-from pipeline.warehouse import db, sqlgen
+from pipeline.warehouse import db, sqlfiles
 from pipeline import warehouse as W
 from pipeline.ingest.gamefile import read_game
 from pipeline.lake import write_frames
@@ -88,8 +88,19 @@ def lake_tables(wh: Warehouse) -> dict[tuple[str, str], pa.Table]:
     return out
 
 
-def test_generated_sql_is_in_sync_with_the_schema():
-    assert sqlgen.generate(check=True) == [], "run: python -m pipeline.warehouse generate"
+def test_every_sql_file_renders_and_parses():
+    """Nothing in sql/ is generated: every file is a template that renders from the schema and
+    its parameters, and DuckDB parses what it renders (``python -m pipeline.warehouse check``)."""
+    assert W.check_templates() == []
+    assert W.main(["check"]) == 0
+
+
+def test_check_names_a_file_that_does_not_render(tmp_path):
+    (tmp_path / "staging").mkdir()
+    (tmp_path / "staging" / "stg_bad.sql").write_text("with\n\nfinal as (select {% for x in %}{{ x }}{% endfor %})\n\nselect * from final\n")
+    (tmp_path / "staging" / "stg_bad2.sql").write_text("with\n\nfinal as (selec 1)\n\nselect * from final\n")
+    bad = W.check_templates(tmp_path)
+    assert [b.split(":")[0] for b in bad] == ["staging/stg_bad.sql", "staging/stg_bad2.sql"], bad
 
 
 #: statements that write (the manifest's, under sql/manifest/): lower case, but no CTE chain to end in
@@ -98,6 +109,8 @@ WRITE_STATEMENTS = ("insert", "update", "delete")
 
 def test_sql_files_follow_the_conventions():
     for path in sorted(SQL_DIR.rglob("*.sql")):
+        if path.parent.name == "macros":  # Jinja macros, imported by the models
+            continue
         text = path.read_text()
         body = "\n".join(l for l in text.splitlines() if not l.strip().startswith("--"))
         if body.split(None, 1)[0] not in WRITE_STATEMENTS:  # a query: CTEs, then the final one
@@ -111,10 +124,10 @@ def test_staging_views_rename_and_cast_to_the_schema(lake):
     con = W.open_warehouse(lake)
     desc = con.execute("describe stg_frames").fetchall()
     con.close()
-    assert [r[0] for r in desc] == [n for n, _ in sqlgen.frame_columns_sql()]
+    assert [r[0] for r in desc] == [n for n, _ in sqlfiles.frame_columns_sql()]
     types = {r[0]: r[1].lower() for r in desc}
     for c in schema.COLUMNS:
-        assert types[c.name] == sqlgen.sql_type(c.type), c.name
+        assert types[c.name] == sqlfiles.sql_type(c.type), c.name
 
 
 def numpy_sequences(cycles: np.ndarray) -> list[tuple[int, int, int, int | None]]:

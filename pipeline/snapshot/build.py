@@ -36,7 +36,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from pipeline import paths, schema, warehouse as wh_mod
-from pipeline.warehouse import db, tables
+from pipeline.warehouse import db, sqlgen, tables
 from pipeline.snapshot.features import make_features_matrix
 from pipeline.paths import Warehouse
 from pipeline.snapshot import (FEATURE_DTYPE, SPLITS, WINDOW_COLUMNS, WINDOWS_ORDER, SnapshotManifest, feature_offset,
@@ -252,7 +252,7 @@ def windows_query(snapshot_id: str, lookbacks: tuple[int, ...], games: list[tupl
     (``WINDOWS_ORDER``); its games from ``games_table`` (the builder's temporary table while it
     builds)."""
     q = statement("marts/fct_windows", snapshot_id=snapshot_id.replace("'", "''"), lookbacks=list(lookbacks),
-                  snapshot_games=games_table,
+                  snapshot_games=games_table, dist_scale=round(1 / sqlgen.DIST_STEP),
                   games_filter="true" if games is None else wh_mod.games_filter(games, prefix="frames."))
     # Grouped by sequence then lookback: the targets of the L = 10 windows of a sequence repeat those
     # of its L = 5 windows a few pages earlier, which zstd then stores once (~40 % smaller).

@@ -1,4 +1,4 @@
-"""``python -m pipeline.warehouse generate|check|refresh [ROOT]|test [ROOT]``."""
+"""``python -m pipeline.warehouse check|refresh [ROOT]|test [ROOT]``."""
 
 import sys
 

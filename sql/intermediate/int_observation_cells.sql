@@ -3,7 +3,7 @@
 -- analyses over a 1000-game lake answer in seconds. Built per game, incrementally: refresh
 -- adds the games new to the lake and drops those that left it.
 -- materialized: incremental
--- Generated from pipeline/schema.py by `python -m pipeline.warehouse generate`; do not edit.
+{% import "macros/objects.sql" as objects_of %}
 with
 
 observations as (
@@ -38,10 +38,7 @@ final as (
     select
         batch_id,
         game_id,
-        case when slot = 0 then 'ball' when slot <= 11 then 'tm' else 'opp' end as object,
-        (case when slot = 0 then null when slot <= 11 then slot else slot - 11 end)::tinyint as unum,
-        case when slot = 0 then 'ball' else 'player' end as object_class,
-        case when slot = 0 then null when slot <= 11 then 'teammate' else 'opponent' end as team,
+        {{ objects_of.slot_columns() }}
         is_observer,
         is_unknown,
         n_pos_count::smallint as pos_count,
