@@ -211,10 +211,7 @@ def stored_copies(con, shas: list[str], *, batch_id: str, exclude_names: list[st
         return {}
     rows = con.execute(statement("manifest/stored_copies"),
                        [shas, _values(STORED_STATUSES), batch_id, exclude_names]).fetchall()
-    out: dict[str, str] = {}
-    for sha, b, name in rows:
-        out.setdefault(sha, f"{b}/{name}")
-    return out
+    return {sha: f"{b}/{name}" for sha, b, name in rows}
 
 
 def is_stored(con, key: str) -> bool:

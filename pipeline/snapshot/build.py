@@ -380,7 +380,7 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: Snapsh
         clean_dead_builds(wh, con)
         plan = plan_build(con, wh, lookbacks=spec.lookbacks, split=spec.split, unknown=spec.unknown,
                           batches=spec.batches, games=spec.games, snapshot_id=spec.snapshot_id,
-                          row_targets=spec.row_targets)
+                          row_targets=spec.row_targets, asserted=spec.check)
         same = existing_snapshot(con, wh, plan)
         if same is not None:  # this content is already published under this id: nothing to do
             t["total"] = time.perf_counter() - t0

@@ -1,16 +1,18 @@
 """The plan of a snapshot build: every decision made before a file is written (the first step of
 ``pipeline.snapshot.build``: plan -> write -> publish).
 
-``plan_build`` reads the games from the refreshed warehouse (``sql/snapshot/games.sql``: current
-manifest rows whose partition is in the lake, with the PlayOn sequences ``int_playon_sequences``
-cut them into), keeps the batches or games asked for, orders them by game id, gives each its
-split (``pipeline.snapshot.splits``) and its first row in the feature array, and names the snapshot. The
-result is a frozen ``BuildPlan`` of ``GamePlan`` rows; the writers only follow it.
+``plan_build`` reads the games from the refreshed warehouse as ``sql/snapshot/games.sql`` chooses
+and orders them (current manifest rows whose partition is in the lake, of the batches or games
+asked for, one per game id - the first batch wins - by game id, with the PlayOn sequences
+``int_playon_sequences`` cut them into), gives each its split (``pipeline.snapshot.splits``) and
+its first row in the feature array, and names the snapshot. The result is a frozen ``BuildPlan``
+of ``GamePlan`` rows; the writers only follow it.
 
 Checks of the plan step: ``check_batch_ids`` (a pure read, before the build writes anything:
 every batch id of ``validation_batches``, ``test_batches`` or ``batches`` is one the manifest
-knows), ``check_held_out`` (a held-out batch or game has a stored game in the selection) and
-``existing_snapshot`` (a snapshot id names one content: the same content again is a no-op,
+knows), ``check_held_out`` (a held-out batch or game has a stored game in the selection),
+``check_rows_match`` (where the build skipped the ``sql/tests`` assertions: the chosen games pass
+the one that compares the manifest's rows with the lake's) and ``existing_snapshot`` (a snapshot id names one content: the same content again is a no-op,
 another content under a recorded id is refused; ``content_id``).
 
 The warehouse decides row order and sequences: the window mart's ``end_row`` is a game's
@@ -235,33 +237,39 @@ def check_held_out(split: SplitSpec, chosen: list[dict]) -> None:
 
 
 def select_games(con, *, batches=None, games=None) -> list[dict]:
-    """Current manifest rows of the games in the lake, one per game id (first batch wins),
-    ordered by game id, with their sequences (``sql/snapshot/games.sql``). Raises when the
-    manifest's row count disagrees with the lake's."""
-    rel = con.execute(statement("snapshot/games"))
+    """Current manifest rows of the games in the lake (of ``batches`` and ``games``), one per game
+    id, in the snapshot's order, with their sequences: the choice and the order are the SQL's
+    (``sql/snapshot/games.sql``: the first batch wins, by game id). A game asked for that is not
+    stored is refused."""
+    rel = con.execute(statement("snapshot/games"), [None if batches is None else list(batches),
+                                                    None if games is None else list(games)])
     cols = [d[0] for d in rel.description]
-    rows = sorted((dict(zip(cols, r)) for r in rel.fetchall()), key=lambda r: (r["game_id"], r["batch_id"]))
-    if batches is not None:
-        bs = set(batches)
-        rows = [r for r in rows if r["batch_id"] in bs]
+    rows = [dict(zip(cols, r)) for r in rel.fetchall()]
     if games is not None:
-        gs = set(games)
-        rows = [r for r in rows if r["game_id"] in gs]
-        missing = gs - {r["game_id"] for r in rows}
+        missing = set(games) - {r["game_id"] for r in rows}
         if missing:
             raise UsageError(f"games not in the warehouse (manifest + lake): {sorted(missing)[:10]}",
                              fix="give game ids of stored games (the ingest report lists them)")
-    seen, out = set(), []
-    for r in rows:
-        if r["game_id"] in seen:
-            continue
-        seen.add(r["game_id"])
-        if r["rows"] is not None and int(r["rows"]) != int(r["lake_rows"]):
-            raise UsageError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
-                             f"says {r['rows']} rows, the lake partition holds {r['lake_rows']}",
-                             fix=f"`ss2d doctor` checks the warehouse; a re-ingest of batch {r['batch_id']} repairs it")
-        out.append(r)
-    return out
+    return rows
+
+
+#: the assertion a game's rows are checked by: a snapshot never takes a game whose manifest row
+#: and lake partition disagree, even when the build skips the assertions (``spec.check`` False)
+ROWS_ASSERTION = "tests/manifest_rows_equal_lake_rows"
+
+
+def check_rows_match(con, chosen: list[dict]) -> None:
+    """The ``ROWS_ASSERTION``'s rows of the ``chosen`` games: a ``UsageError`` naming the first
+    (by game id), none when it holds for all of them."""
+    rel = con.execute(statement(ROWS_ASSERTION))
+    cols = [d[0] for d in rel.description]
+    keys = {(g["batch_id"], g["game_id"]) for g in chosen}
+    bad = [r for r in (dict(zip(cols, row)) for row in rel.fetchall()) if (r["batch_id"], r["game_id"]) in keys]
+    if bad:
+        r = min(bad, key=lambda r: (r["game_id"], r["batch_id"]))
+        raise UsageError(f"game {r['game_id']} (batch {r['batch_id']}, {r['source_name']}): the manifest "
+                         f"says {r['manifest_rows']} rows, the lake partition holds {r['lake_rows']}",
+                         fix=f"`ss2d doctor` checks the warehouse; a re-ingest of batch {r['batch_id']} repairs it")
 
 
 def no_games(root, batches=None, games=None) -> UsageError:
@@ -305,17 +313,11 @@ def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | No
 
 def stored_games(con, batches=None) -> list[tuple[str, str]]:
     """``(game_id, batch_id)`` of every stored game (of ``batches``), one per game id, the first
-    batch winning as in ``select_games``."""
-    from pipeline.ingest.manifest import MANIFEST_TABLE, STORED_STATUSES
+    batch winning as in ``select_games`` (``sql/snapshot/stored_games.sql``)."""
+    from pipeline.ingest.manifest import STORED_STATUSES
 
-    where = "list_contains(?, status)" + (" and list_contains(?, batch_id)" if batches is not None else "")
-    args = [list(STORED_STATUSES)] + ([list(batches)] if batches is not None else [])
-    rows = con.execute(f"select distinct game_id, batch_id from {MANIFEST_TABLE} where {where} "
-                       "order by game_id, batch_id", args).fetchall()
-    first: dict[str, str] = {}
-    for g, b in rows:
-        first.setdefault(g, b)
-    return list(first.items())
+    args = [[str(s) for s in STORED_STATUSES], None if batches is None else list(batches)]
+    return [tuple(r) for r in con.execute(statement("snapshot/stored_games"), args).fetchall()]
 
 
 def where_games(root, batches=None, games=None) -> str:
@@ -359,12 +361,17 @@ def source_row(g: dict) -> dict:
 
 
 def plan_build(con, wh: Warehouse, *, lookbacks: tuple[int, ...], split: SplitSpec, unknown: str,
-               batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False) -> BuildPlan:
+               batches=None, games=None, snapshot_id: str | None = None, row_targets: bool = False,
+               asserted: bool = False) -> BuildPlan:
     """The games of the snapshot in file order, their splits, rows and sequences, and its id (on a
-    refreshed connection; options already checked)."""
+    refreshed connection; options already checked). ``asserted``: the ``sql/tests`` assertions
+    passed on ``con`` (the build's checks), else the chosen games are checked by the row
+    assertion here (``check_rows_match``)."""
     chosen = select_games(con, batches=batches, games=games)
     if not chosen:
         raise no_games(wh.root, batches, games)
+    if not asserted:
+        check_rows_match(con, chosen)
     check_held_out(split, chosen)
     split_of = assign_splits(((g["game_id"], g["batch_id"]) for g in chosen), split,
                              where=where_games(wh.root, batches, games))

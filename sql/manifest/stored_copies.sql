@@ -1,5 +1,5 @@
--- stored_copies: the stored files of the manifest with one of the given sha256 values, outside
--- this run's own files, the earliest first (pipeline.ingest.manifest.stored_copies keeps the first per sha256).
+-- stored_copies: for each of the given sha256 values, the first stored file of the manifest with
+-- that content outside this run's own files: the earliest first seen (then batch id, file name).
 -- Parameters: $1 sha256 values, $2 stored statuses, $3 this run's batch id, $4 its file names.
 with
 
@@ -24,7 +24,8 @@ final as (
         batch_id,
         source_name
     from stored
-    order by first_seen_at, batch_id, source_name
+    qualify row_number() over (partition by sha256 order by first_seen_at, batch_id, source_name) = 1
+    order by sha256
 
 )
 
