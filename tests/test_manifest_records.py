@@ -140,7 +140,7 @@ def test_every_manifest_statement_is_a_file_and_every_file_is_run():
 
 
 def test_the_manifest_module_runs_no_inline_sql():
-    text = (REPO / "pipeline" / "manifest.py").read_text()
+    text = (REPO / "pipeline" / "ingest" / "manifest.py").read_text()
     inline = re.findall(r"""con\.execute\(\s*f?["'](?!begin|commit|rollback)""", text)
     assert inline == []
 

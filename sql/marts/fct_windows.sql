@@ -4,7 +4,7 @@
 -- the fct_windows view in ss2d.duckdb unions every snapshot's file)
 -- Targets: accurate x, y of the opponents at the last step (metres). Strata: the noisy
 -- pos_count at the last step (NULL = unknown) and the accurate observer distance (metres,
--- rounded to 1/{{ dist_scale }} m: pipeline.snapshot.build passes the contract's step).
+-- rounded to the step DIST_STEP: pipeline.snapshot.build passes its inverse as dist_scale).
 {% import "macros/objects.sql" as objects_of %}
 with
 

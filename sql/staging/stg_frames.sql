@@ -1,7 +1,7 @@
 -- stg_frames: one row per (batch, game, cycle): the lake's frames, renamed and cast only.
 -- Units: metres, metres per cycle, degrees, counts in cycles (1000 = never known); NULL = unknown.
--- The columns are the partition keys, then every column of pipeline/schema.py in its order, each
--- cast to its DuckDB type (`frame_columns`: (name, type) pairs, docs/data-dictionary.md lists them).
+-- The columns: the partition keys, then every column of pipeline/schema.py in its order, each
+-- cast to its DuckDB type (the loop runs over frame_columns, (name, type) pairs).
 with
 
 source as (
