@@ -50,3 +50,13 @@ def test_a_model_gives_the_rows_and_types_of_its_generated_file(con, model):
         differ = con.execute(f"select count(*) from (select * from {a} except all select * from {b})").fetchone()[0]
         assert differ == 0, (model, a, b, differ)
 
+
+@pytest.mark.parametrize("model", list(MODELS))
+def test_a_model_runs_the_physical_plan_of_its_generated_file(con, model):
+    """Not slower by construction: DuckDB plans today's file exactly as the generated one (the
+    loops render the same expressions; ``columns(...)`` binds to the same columns)."""
+    con, params = con
+    plans = [con.execute("explain " + render(p.read_text(), **params)).fetchall()[0][1]
+             for p in (SQL_DIR / f"{MODELS[model]}.sql", BEFORE / f"{model}.sql")]
+    assert plans[0] == plans[1]
+
