@@ -15,7 +15,7 @@ BATCH_RESOURCE = "ss2d.batch."
 
 
 def ingest_completed(report: dict, warehouse_root: str):
-    """Emit ``INGEST_COMPLETED`` for an ingest report (``flows.ingest.build_report``) when its
+    """Emit ``INGEST_COMPLETED`` for an ingest report (``pipeline.ingest.batch_report.build_report``) when its
     batch has new or replaced games; returns the event, or None when there were none (nothing
     emitted)."""
     from prefect.events import emit_event

@@ -18,7 +18,7 @@ the database's lock only while it reads the plan or flushes manifest rows (a con
 time, ``pipeline.warehouse.db.connect`` waits for another process's lock), so that two ingests or a query
 during an ingest take turns.
 
-Every parameter is checked before any work (``check_parameters``): the batch id, the default
+Every parameter is checked before any work (``pipeline.ingest.parameters.check_parameters``): the batch id, the default
 being the directory's name, must already match ``pipeline.paths.ID_PATTERN`` (it is refused,
 never rewritten), and the options make one ``pipeline.ingest.ingest_options.IngestOptions``, which
 checks them (the ranges of ``pipeline.options``) and is what the tasks and workers take.
@@ -32,7 +32,6 @@ import re
 import sys
 import time
 import uuid
-from collections import Counter
 from contextlib import closing
 from pathlib import Path
 
@@ -47,7 +46,6 @@ from prefect.runtime import flow_run as runtime_flow_run
 from flows.events import ingest_completed
 from flows.refusals import refused
 from flows.signals import sigint_shielded
-from pipeline import archive
 from pipeline.warehouse import db
 from pipeline.ingest import manifest, runlock
 from pipeline import warehouse as W
@@ -55,9 +53,12 @@ from pipeline.atomic import remove_stale_temporaries
 from pipeline.ingest.batchdir import escaped, scan_batch
 from pipeline.errors import UsageError
 from pipeline.ingest.ingest_options import DEFAULTS, IngestOptions
-from pipeline.ingest.worker import IngestResult, cpu_seconds, ingest_files, sweep_batch, worker_error_row
+from pipeline.ingest.batch_report import build_report, format_report
+from pipeline.ingest.duplicates import mark_failed, resolve_duplicates
 from pipeline.ingest.manifest import ManifestRow, Status
-from pipeline.paths import Warehouse, check_id
+from pipeline.ingest.parameters import check_parameters
+from pipeline.ingest.worker import IngestResult, cpu_seconds, ingest_files, sweep_batch, worker_error_row
+from pipeline.paths import Warehouse
 
 #: Manifest rows are upserted in groups: every FLUSH_EVERY results or FLUSH_SECONDS.
 FLUSH_EVERY = 100
@@ -77,47 +78,6 @@ LOCAL_CLUSTER_CONFIG = {"distributed.admin.tick.interval": "1s", "distributed.ad
 
 #: the scheduler's HTTP server listens here only: the dashboard, when asked for, has no authentication
 DASHBOARD_ADDRESS = "127.0.0.1:0"
-
-
-def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None,
-                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Path, IngestOptions]:
-    """(batch directory, batch id, warehouse root, options), resolved and checked, or a
-    ``UsageError`` naming the parameter, what is wrong and the fix. ``options``: the fields of
-    ``IngestOptions`` by name, when ``opts`` is not given. Runs before any work (the CLI calls it
-    before Prefect)."""
-    opts = IngestOptions(**options) if opts is None else opts
-    bdir = Path(batch_dir).expanduser().resolve()
-    if not bdir.is_dir():
-        what = "is not a directory" if bdir.exists() else "does not exist"
-        raise UsageError(f"batch directory {bdir} {what}", fix="give the folder that holds the match CSV files")
-    if batch_id is None:
-        bid = check_id("batch id", bdir.name,
-                       fix="the folder's name is the default batch id: pass --batch-id ID (batch_id=) with a safe one")
-    else:
-        bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
-    root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
-    return bdir, bid, root, opts
-
-
-def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
-    """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
-    directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
-    Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
-
-    bdir = Path(batch_dir).expanduser().resolve()
-    wh = Warehouse.at(warehouse_root)
-    if replace_batch or not wh.database.is_file():
-        return
-    try:
-        con = db.connect(wh.database, read_only=True, wait_s=0, notify=None)
-    except (duckdb.Error, UsageError):  # busy now: the flow decides when it holds the lock
-        return
-    try:
-        manifest.check_batch_dir(con, batch_id or bdir.name, str(bdir))
-    except duckdb.Error:  # a warehouse from before batches were bound: the flow migrates it
-        return
-    finally:
-        con.close()
 
 
 def _io_error_only(task, task_run, state) -> bool:
@@ -196,15 +156,6 @@ def _adopt(result: IngestResult, known: ManifestRow | None, interrupted: set[str
     return result
 
 
-def _mark_failed(rows: list[ManifestRow], rejected: list[ManifestRow]) -> None:
-    """The rows the manifest could not hold went in as failed (``manifest.upsert``): the report
-    says so too."""
-    for bad in rejected:
-        for r in rows:
-            if r.source_name == bad.source_name:
-                r.update(status=Status.FAILED, reason=None, message=bad.message)
-
-
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
 def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str,
                   opts: IngestOptions) -> list[IngestResult]:
@@ -229,7 +180,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         nonlocal last_flush
         if pending:
             with closing(db.connect(wh)) as con:
-                _mark_failed(pending, manifest.upsert(con, pending))
+                mark_failed(pending, manifest.upsert(con, pending))
             pending.clear()
         last_flush = time.monotonic()
 
@@ -314,162 +265,6 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
     return results
 
 
-def _written_by_another(r: ManifestRow, wh: Warehouse) -> bool:
-    """Whether the stored Parquet or MCAP of result ``r`` names another file in its provenance
-    (copies with one content share one partition, and the last writer's name is in it)."""
-    from pipeline.lake import read_provenance
-
-    try:
-        if r.parquet_path and read_provenance(wh.path(r.parquet_path)).get("source_name") != r.source_name:
-            return True
-        if r.mcap_path and archive.archive_summary(wh.path(r.mcap_path))["provenance"].get("source_name") \
-                != r.source_name:
-            return True
-    except Exception:  # noqa: BLE001 - unreadable: written again
-        return True
-    return False
-
-
-def resolve_duplicates(results: list[IngestResult], con, batch_id: str, wh: Warehouse) -> list[str]:
-    """Mark every file of this run whose content (sha256) is already stored - by a file of
-    another batch, or of this batch outside this run, or by the first (by name) of this run's
-    files with that content - as ``duplicate`` of that copy, with no outputs of its own (the
-    sweep removes what its worker wrote). Upserts the changed rows. Returns the names of the
-    originals to ingest once more: one
-    whose stored Parquet another copy wrote (its provenance would name that copy), or one that
-    was itself a known duplicate and so wrote nothing."""
-    groups: dict[str, list[int]] = {}
-    for i, r in enumerate(results):
-        if r.status in manifest.LIVE_STATUSES and r.sha256:
-            groups.setdefault(r.sha256, []).append(i)
-    if not groups:
-        return []
-    others = manifest.stored_copies(con, sorted(groups), batch_id=batch_id,
-                                    exclude_names=[r.source_name for r in results])
-    changed, redo = [], []
-    for sha, idx in groups.items():
-        idx = sorted(idx, key=lambda i: results[i].source_name)
-        if sha in others:
-            first, dups = others[sha], idx
-        else:
-            orig = results[idx[0]]
-            first, dups = orig.key, idx[1:]
-            if orig.status == Status.DUPLICATE:
-                redo.append(orig.source_name)
-            elif dups and _written_by_another(orig, wh):
-                redo.append(orig.source_name)
-        for i in dups:
-            r = results[i]
-            if r.status == Status.DUPLICATE and r.duplicate_of == first:
-                continue
-            r.update(status=Status.DUPLICATE, duplicate_of=first, quarantine_path=None, bytes_out=0,
-                     **dict.fromkeys(manifest.OUTPUT_FIELDS),
-                     message=f"{r.source_name}: same content (sha256 {sha[:16]}...) as {first}, "
-                             f"stored once, under that name")
-            changed.append(r)
-    _mark_failed(changed, manifest.upsert(con, changed))
-    return redo
-
-
-def build_report(results: list[IngestResult], *, batch_id: str, batch_dir: str, flow_run_id: str, wall_s: float,
-                 orchestration_cpu_s: float, stale_temporaries: int = 0, moved_from: str | None = None,
-                 dropped: list[str] | None = None, skipped: list[dict] | None = None,
-                 warnings: list[str] | None = None) -> dict:
-    """The per-batch report: counts by status, quarantined by reason, rows, bytes, throughput."""
-    counts = Counter(r.status for r in results)
-    reasons = Counter(r.reason for r in results if r.status in manifest.REJECTED_STATUSES)
-    worker_cpu = sum(r.cpu_s or 0.0 for r in results)
-    bytes_in = sum(r.bytes or 0 for r in results)
-    rows = sum(r.rows or 0 for r in results if r.status in manifest.STORED_STATUSES)
-    processed = [r for r in results if r.status in manifest.WRITTEN_STATUSES]
-    by_name = sorted(results, key=lambda r: r.source_name)
-    return {
-        "batch_id": batch_id, "batch_dir": batch_dir, "flow_run_id": flow_run_id,
-        "files_seen": len(results), "counts": {str(s): counts.get(s, 0) for s in manifest.ALL_STATUSES},
-        "quarantined_by_reason": dict(sorted((str(k), v) for k, v in reasons.items())),
-        "rows": rows, "rows_written": sum(r.rows or 0 for r in processed),
-        "bytes_in": bytes_in, "bytes_out": sum(r.bytes_out or 0 for r in results),
-        "parquet_bytes": sum(r.parquet_bytes or 0 for r in processed),
-        "mcap_bytes": sum(r.mcap_bytes or 0 for r in processed),
-        "wall_s": wall_s, "throughput_mb_s": bytes_in / 1e6 / wall_s if wall_s else None,
-        "files_per_s": len(results) / wall_s if wall_s else None,
-        "worker_cpu_s": worker_cpu, "orchestration_cpu_s": orchestration_cpu_s,
-        "orchestration_share": orchestration_cpu_s / (orchestration_cpu_s + worker_cpu)
-        if (orchestration_cpu_s + worker_cpu) else None,
-        "worker_processes": len({r.pid for r in results if r.pid}),
-        "peak_worker_rss_mb": max((r.peak_rss_mb or 0 for r in results), default=0),
-        "stale_temporaries_removed": stale_temporaries,
-        "moved_from": moved_from, "dropped": list(dropped or []),
-        # entries of the batch directory that were not read, with why (pipeline.ingest.batchdir)
-        "skipped": list(skipped or []),
-        # what the user should know though nothing failed (an empty batch directory)
-        "warnings": list(warnings or []),
-        "problems": [{"file": r.source_name, "status": str(r.status), "reason": r.reason, "message": r.message}
-                     for r in by_name if r.status in manifest.REJECTED_STATUSES],
-        "duplicates": [{"file": r.source_name, "duplicate_of": r.duplicate_of}
-                       for r in by_name if r.status == Status.DUPLICATE],
-        "repaired": [{"file": r.source_name, "status": str(r.status), "damage": r.repaired}
-                     for r in by_name if r.repaired],
-    }
-
-
-def _mb(n: float) -> str:
-    return f"{n / 1e6:,.1f} MB"
-
-
-def format_report(report: dict) -> str:
-    """Markdown (also readable as plain text) of a batch report."""
-    c = report["counts"]
-    lines = [f"# Ingest report: batch `{report['batch_id']}`", "",
-             f"Flow run `{report['flow_run_id']}`, from `{report['batch_dir']}`.", "",
-             "| files seen | ingested | replaced | unchanged | quarantined | failed | repaired | duplicate | kept "
-             "| skipped |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-             f"| {report['files_seen']} | {c[Status.INGESTED]} | {c[Status.REPLACED]} | {c[Status.UNCHANGED]} | "
-             f"{c[Status.QUARANTINED]} | {c[Status.FAILED]} | {c.get(Status.REPAIRED, 0)} | "
-             f"{c.get(Status.DUPLICATE, 0)} | {c.get(Status.KEPT, 0)} | {len(report.get('skipped') or [])} |", "",
-             "| rows (accepted) | rows written | bytes in | bytes out | Parquet | MCAP | wall | throughput |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|",
-             f"| {report['rows']:,} | {report['rows_written']:,} | {_mb(report['bytes_in'])} | "
-             f"{_mb(report['bytes_out'])} | {_mb(report['parquet_bytes'])} | {_mb(report['mcap_bytes'])} | "
-             f"{report['wall_s']:.1f} s | {report['throughput_mb_s'] or 0:.1f} MB/s |", ""]
-    if report.get("moved_from"):
-        lines += [f"Batch moved here from `{report['moved_from']}` (--replace-batch); "
-                  f"{len(report.get('dropped') or [])} of its files that this directory lacks were removed: "
-                  + (", ".join(report["dropped"][:20]) or "none") + ".", ""]
-    lines += [f"Warning: {w}." for w in report.get("warnings") or []] + ([""] if report.get("warnings") else [])
-    share = report["orchestration_share"]
-    lines.append(f"Worker CPU {report['worker_cpu_s']:.1f} s, orchestration CPU {report['orchestration_cpu_s']:.1f} s"
-                 + (f" ({100 * share:.1f} %)" if share is not None else "")
-                 + f", peak worker RSS {report['peak_worker_rss_mb']:.0f} MB.")
-    derived = report.get("derived") or {}
-    if derived.get("refreshed"):
-        lines.append(f"Derived views refreshed in {derived['seconds']:.1f} s: the DuckDB CLI sees this batch.")
-    elif derived.get("error"):
-        lines.append(f"Derived views NOT refreshed: {derived['error']}")
-    if report["quarantined_by_reason"]:
-        if c.get(Status.KEPT):
-            lines += ["", f"{c[Status.KEPT]} stored games: kept the stored version; the new version failed validation "
-                          f"and was quarantined (status kept, below)."]
-        lines += ["", "## Quarantined by reason", "", "| reason | files |", "|---|---:|"]
-        lines += [f"| {k} | {v} |" for k, v in report["quarantined_by_reason"].items()]
-        lines += ["", "## Files", "", "| file | status | reason | message |", "|---|---|---|---|"]
-        for p in report["problems"][:200]:
-            msg = (p["message"] or "").replace("|", "\\|")
-            lines.append(f"| {p['file']} | {p['status']} | {p['reason']} | {msg[:300]} |")
-    if report.get("duplicates"):
-        lines += ["", "## Duplicates (same content as a stored file: not stored again)", "",
-                  "| file | duplicate of |", "|---|---|"]
-        lines += [f"| {d['file']} | {d['duplicate_of']} |" for d in report["duplicates"][:200]]
-    if report.get("repaired"):
-        lines += ["", "## Repaired (outputs missing or damaged, rewritten)", "", "| file | status | was |", "|---|---|---|"]
-        lines += [f"| {d['file']} | {d['status']} | {d['damage'].replace('|', '/')} |" for d in report["repaired"][:200]]
-    if report.get("skipped"):
-        lines += ["", "## Skipped entries of the batch directory (not read)", "", "| entry | reason |", "|---|---|"]
-        lines += [f"| {d['file']} | {d['reason']}: {d['message']} |" for d in report["skipped"][:200]]
-    return "\n".join(lines) + "\n"
-
-
 def _artifact_key(batch_id: str) -> str:
     return ("ingest-" + re.sub(r"[^a-z0-9-]+", "-", batch_id.lower())).strip("-")[:100]
 
@@ -549,7 +344,7 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     dashboard : the LocalCluster's Dask dashboard, on 127.0.0.1 (its address is logged); off
         by default (it has no authentication).
 
-    Returns the batch report (see ``build_report``).
+    Returns the batch report (``pipeline.ingest.batch_report.build_report``).
     """
     t0, c0 = time.perf_counter(), cpu_seconds()
     try:

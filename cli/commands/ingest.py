@@ -3,7 +3,7 @@
 With ``PREFECT_API_URL`` (see docs/operations.md) the run is recorded on that server; without
 it on the project's server when one runs (``ss2d server start``), else on a throw-away server
 Prefect starts for the run (10-30 s here; ``cli.commands.server.ensure_api``). Every argument
-is checked first (``flows.ingest.check_parameters``): a mistake is one line and exit code 2.
+is checked first (``pipeline.ingest.parameters.check_parameters``): a mistake is one line and exit code 2.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from pipeline.paths import ID_PATTERN
 
 
 def _print(report: dict, *, as_json: bool) -> None:
-    """A batch report on stdout: as JSON, or as ``flows.ingest.format_report`` gives it."""
-    from flows.ingest import format_report
+    """A batch report on stdout: as JSON, or as ``pipeline.ingest.batch_report.format_report`` gives it."""
+    from pipeline.ingest.batch_report import format_report
 
     if as_json:
         json.dump(report, sys.stdout, indent=2, default=str)
@@ -60,9 +60,9 @@ def run(args) -> int:
     if args.batch_dir is None:
         raise UsageError("a batch directory is required", fix="ss2d ingest DIR (or --show-last)")
     from cli.commands.server import flow_api
-    from flows.ingest import check_binding, check_parameters, ingest
     from pipeline.ingest.ingest_options import IngestOptions
     from pipeline.ingest.manifest import BatchDirConflict, Status
+    from pipeline.ingest.parameters import check_binding, check_parameters
 
     given = dict(scene_every=args.scene_every, compression=args.compression,
                  max_file_bytes=None if args.max_file_mb is None else int(args.max_file_mb * 10 ** 6))
@@ -75,6 +75,8 @@ def run(args) -> int:
     except BatchDirConflict as exc:
         print(f"ss2d ingest: {exc}", file=sys.stderr)
         return 2
+    from flows.ingest import ingest
+
     with flow_api("ss2d ingest"):
         report = ingest(batch_dir=args.batch_dir, batch_id=args.batch_id, warehouse_root=args.warehouse,
                         **opts.parameters())

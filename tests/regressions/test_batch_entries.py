@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import os
 
-from flows.ingest import format_report
+from pipeline.ingest.batch_report import format_report
 from pipeline.warehouse import db
 from pipeline.ingest import manifest
 from pipeline.paths import Warehouse

@@ -78,4 +78,4 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     assert len(list((root / "archive" / "batch_id=b2").glob("*.mcap"))) == 1
     total = sum(pq.read_metadata(p).num_rows for p in wh.frames.glob("*/*/part-0.parquet"))
     assert total == sum(good_variant(i).count(b"\n") for i in range(3))
-    assert "## Duplicates" in __import__("flows.ingest", fromlist=["format_report"]).format_report(report)
+    assert "## Duplicates" in __import__("pipeline.ingest.batch_report", fromlist=["format_report"]).format_report(report)

@@ -43,7 +43,7 @@ def test_a_cut_new_version_keeps_the_stored_game(ingest, tmp_path):
     assert _outputs(row, root) == stored  # byte-identical
     problem = next(p for p in report["problems"] if p["file"] == name)
     assert problem["status"] == "kept" and "kept the stored version" in problem["message"]
-    from flows.ingest import format_report
+    from pipeline.ingest.batch_report import format_report
     assert "kept the stored version" in format_report(report)
     # the rejected version sits in the quarantine, with its reason
     wh = Warehouse.at(root)

@@ -57,7 +57,7 @@ def test_build_training_fractions_must_sum_to_one(tmp_path, capsys):
 def test_ingest_flow_parameters_checked_before_any_work(kw, word, tmp_path):
     """The flow's own check (deployments take parameters without the CLI): raised before Prefect
     runs a task or anything is written."""
-    from flows.ingest import check_parameters
+    from pipeline.ingest.parameters import check_parameters
     from pipeline.errors import UsageError
 
     batch = tmp_path / "b1"
