@@ -5,10 +5,11 @@ Four coarse tasks: ``build_training_snapshot`` (``pipeline.snapshot.build.build_
 build's front door, so the ``sql/tests`` assertions refuse a broken lake here too; the test games
 are a pure function of the game ids and the split, and a game only ever leaves the test split as
 games arrive, never joins it from train: ``pipeline.snapshot.splits``),
-``train_challenger`` (``training.train``), ``score`` (``training.evaluate``: challenger,
-champion and both baselines on the same test windows; metrics into ``eval_metrics``, a report
-into ``warehouse/reports/``) and ``decide`` (the rule below; the decision goes to the registry's
-``decisions.jsonl``, the DuckDB table ``model_decisions`` and a Prefect artifact).
+``train_challenger`` (``training.train``), ``score`` (``training.challenge.score_challenger``:
+challenger, champion and both baselines on the same test windows; metrics into ``eval_metrics``, a
+report into ``warehouse/reports/``) and ``decide`` (``training.challenge.decide_and_record``: the
+rule below; the decision goes to the registry's ``decisions.jsonl``, the DuckDB table
+``model_decisions``), and the flow publishes it as a Prefect artifact.
 
 Split: the hash of the game id at 80/10/10, with floors of ``RETRAIN_MIN_GAMES`` (train,
 validation, test: at least ``MIN_TEST_GAMES`` test games) topped up from the games ranked by
@@ -50,32 +51,24 @@ triggered it are in the next run's snapshot (the next ingest's, or the nightly o
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
-from pipeline.warehouse import tables
 from pipeline.errors import UsageError
 from pipeline.paths import Warehouse
-from training.evaluate import CONFIDENCE
-from training.promotion import MIN_TEST_GAMES, NEVER_WORSE_TOLERANCE_M, RETRAIN_MIN_GAMES
+from training.promotion import RETRAIN_MIN_GAMES
 
 DEFAULT_CRON = "0 2 * * *"  # nightly, 02:00
 #: the challenger's budget: minutes on the clock below (a deployment parameter, ``max_minutes``)
 DEFAULT_MAX_MINUTES = 30.0
 #: "wall" (elapsed time) or "cpu" (the training process's CPU time): ``budget_clock``
-#: (issue 21: a challenger's budget is on the CPU clock, so a busy machine does not shrink it)
+#: (the CPU clock by default, so that a busy machine does not shrink a challenger's budget)
 DEFAULT_BUDGET_CLOCK = "cpu"
 #: environment variables of the served deployment's budget: (minutes, clock) of the cron and manual
 #: runs, and of the triggered runs
 BUDGET_ENV = ("SS2D_RETRAIN_MINUTES", "SS2D_RETRAIN_CLOCK")
 TRIGGER_BUDGET_ENV = ("SS2D_RETRAIN_TRIGGER_MINUTES", "SS2D_RETRAIN_TRIGGER_CLOCK")
-DECISIONS_TABLE = tables.MODEL_DECISIONS.name
-RULE = (f"gain of the mean position error at pos_count >= 3 on the snapshot's test games (all opponents), "
-        f"promoted when at least {MIN_TEST_GAMES} test games are scored, its {100 * CONFIDENCE:g} % t interval "
-        f"over test games lies above min_improvement, and no pos_count bin is worse than last-seen by more than "
-        f"{NEVER_WORSE_TOLERANCE_M:g} m with its whole interval")
 
 
 def budget_parameters(max_minutes: float | str | None = None, budget_clock: str | None = None, *,
@@ -197,147 +190,22 @@ def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flo
 
 @task(name="score")
 def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | None) -> dict:
-    from pipeline.snapshot import open_snapshot
-    from training.evaluate import Method, bootstrap, evaluate_snapshot, store_metrics
-    from training.registry import Registry
-    from training.report import write_report
+    """Challenger, champion and both baselines on the snapshot's test games
+    (``training.challenge.score_challenger``)."""
+    from training.challenge import score_challenger
 
-    wh = Warehouse.at(warehouse_root)
-    reg = Registry(wh.root)
-    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
-    names = {}
-    for role, run_id in (("challenger", challenger), ("champion", champion)):
-        if run_id is None:
-            continue
-        model, cfg = reg.load(run_id)
-        names[role] = f"{role}:{cfg['model']}"
-        methods.append(Method(names[role], "model", model, int(cfg["lookback"]), run_id))
-    get_run_logger().info("scoring %s on the test games", ", ".join(m.name for m in methods))
-    res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
-    store_metrics(res, wh.database)
-    report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
-    # relative to the root, like every path the warehouse stores (issue 17)
-    out = {"eval_id": res.eval_id, "report": reg.stored(report), "n_test_windows": len(res.windows)}
-    for role, name in names.items():
-        out[role] = {"name": name, "mean_pc_ge3": res.metric(name), "median_pc_ge3": res.metric(name, stat="median"),
-                     "mean_known": res.metric(name, "known"), "mean_unknown": res.metric(name, "unknown")}
-    try:
-        boot = bootstrap(res, list(names.values()) + ["last_seen"])
-    except ValueError:  # no slot at pos_count >= 3 that every method answers: no intervals
-        boot = None
-    if boot is not None:
-        out["bootstrap"] = {"games": boot["games"], "slots": boot["slots"], "confidence": boot["confidence"]}
-        for role, name in names.items():
-            out[role]["interval_pc_ge3"] = boot["mean"][name].as_dict()
-    out.update(promotion_evidence(res, names["challenger"], names.get("champion")))
-    out["last_seen"] = {"mean_pc_ge3": res.metric("last_seen")}
-    out["kinematic"] = {"mean_pc_ge3": res.metric("kinematic")}
-    for role in names:
-        run_id = challenger if role == "challenger" else champion
-        reg.write_metrics(run_id, {"evaluation": {"eval_id": res.eval_id, "snapshot_id": res.snapshot_id, **out[role]}})
-    return out
-
-
-def promotion_evidence(res, challenger: str, champion: str | None) -> dict:
-    """What the promotion rule reads from an evaluation: the number of test games scored at
-    pos_count >= 3, the challenger's gain over the champion with its t interval over games, and
-    the challenger's per-bin difference to last-seen (``training.promotion``)."""
-    from training.evaluate import PC_LABELS, game_sums
-    from training.promotion import never_worse_bins, paired_gain
-
-    methods = [challenger] + ([champion] if champion else [])
-    _, counts, sums = game_sums(res, methods)
-    out = {"test_games_scored": int((counts > 0).sum())}
-    if champion:
-        gain = paired_gain(counts, sums[0], sums[1], confidence=CONFIDENCE)
-        out["gain"] = None if gain is None else gain.as_dict()
-    per_bin = {}
-    for label in PC_LABELS:
-        _, c, s = game_sums(res, [challenger, "last_seen"], "pos_count", pos_count_bin=label)
-        per_bin[label] = (c, s[0], s[1])
-    out["never_worse"] = never_worse_bins(per_bin, confidence=CONFIDENCE)
-    return out
-
-
-def decide_rule(challenger: float | None, champion: float | None, min_improvement: float = 0.0,
-                gain: dict | None = None, *, games: int = 0, never_worse: list[dict] | None = None,
-                min_test_games: int | None = None) -> tuple[bool, str]:
-    """(promote?, why): ``training.promotion.decide`` on the two mean errors at pos_count >= 3,
-    the interval of the challenger's gain (``{"value", "lo", "hi", "games"}``, fractions), the
-    number of test games scored and the per-bin never-worse rows."""
-    from training.promotion import Ratio, decide
-
-    return decide(champion=champion is not None, gain=Ratio(**gain) if gain else None, games=games,
-                  worse_bins=[r for r in never_worse or () if r["ok"] is False], min_improvement=min_improvement,
-                  min_test_games=MIN_TEST_GAMES if min_test_games is None else min_test_games,
-                  challenger_mean=challenger, champion_mean=champion)
-
-
-def _record_decision_table(database: Path, decision: dict) -> None:
-    from pipeline.warehouse import db
-
-    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
-    try:
-        row = {n: decision.get(n) for n in tables.MODEL_DECISIONS.names if n not in ("decided_at", "detail")}
-        row["detail"] = json.dumps(decision, default=str)
-        cols = ", ".join(row)
-        con.execute(f"insert into {DECISIONS_TABLE} (decided_at, {cols}) values (current_timestamp"
-                    f"{', ?' * len(row)})", list(row.values()))
-    finally:
-        con.close()
+    return score_challenger(snapshot, Warehouse.at(warehouse_root), challenger, champion,
+                            log=get_run_logger().info)
 
 
 @task(name="decide")
 def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | None, scores: dict,
            min_improvement: float, flow_run_id: str | None, export_onnx: bool = True) -> dict:
-    from pipeline.snapshot import open_snapshot
-    from training.registry import Registry
+    """The promotion rule, the promotion and the decision's record (``training.challenge.decide_and_record``)."""
+    from training.challenge import decide_and_record
 
-    reg = Registry(warehouse_root)
-    ch = scores.get("challenger", {}).get("mean_pc_ge3")
-    cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
-    promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None,
-                               games=scores.get("test_games_scored", 0), never_worse=scores.get("never_worse"))
-    onnx = None
-    if promote:
-        reg.promote(challenger, reason=f"retrain: {why}")
-        if export_onnx:
-            from training.export import export_registered
-
-            try:
-                onnx = export_registered(reg, challenger)
-                onnx["path"] = reg.stored(onnx["path"])
-            except Exception as exc:  # the promotion stands; the failed export is recorded
-                onnx = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
-    decision = {"flow_run_id": flow_run_id, "snapshot_id": open_snapshot(snapshot).snapshot_id,
-                "challenger": challenger, "champion_before": champion,
-                "champion_after": challenger if promote else champion, "promoted": promote, "reason": why,
-                "rule": RULE, "min_improvement": min_improvement, "challenger_mean_pc_ge3": ch,
-                "champion_mean_pc_ge3": cp, "gain": scores.get("gain") if champion else None,
-                "challenger_interval_pc_ge3": scores.get("challenger", {}).get("interval_pc_ge3"),
-                "champion_interval_pc_ge3": scores.get("champion", {}).get("interval_pc_ge3") if champion else None,
-                "bootstrap": scores.get("bootstrap"), "last_seen_mean_pc_ge3": scores["last_seen"]["mean_pc_ge3"],
-                "kinematic_mean_pc_ge3": scores["kinematic"]["mean_pc_ge3"], "eval_id": scores["eval_id"],
-                "test_games_scored": scores.get("test_games_scored"), "never_worse": scores.get("never_worse"),
-                "report": scores["report"], "onnx": onnx}
-    reg.record_decision(decision)
-    _record_decision_table(Warehouse.at(warehouse_root).database, decision)
-    return decision
-
-
-def _markdown(d: dict) -> str:
-    f = lambda v: "-" if v is None else f"{v:.3f} m"  # noqa: E731
-    ci = lambda i: "-" if not i else f"[{i['lo']:.3f}, {i['hi']:.3f}]"  # noqa: E731
-    b = d.get("bootstrap") or {}
-    return "\n".join([f"# retrain: {'PROMOTED' if d['promoted'] else 'kept champion'}", "",
-                      f"{d['reason']} (rule: {d['rule']})", "",
-                      f"intervals: {100 * b.get('confidence', 0.95):.0f} % over {d.get('test_games_scored', '-')} test games "
-                      "(means: paired bootstrap; gain: t interval)",
-                      "", "| | mean error pc>=3 | interval |", "|---|---|---|",
-                      f"| challenger `{d['challenger']}` | {f(d['challenger_mean_pc_ge3'])} | {ci(d.get('challenger_interval_pc_ge3'))} |",
-                      f"| champion `{d['champion_before']}` | {f(d['champion_mean_pc_ge3'])} | {ci(d.get('champion_interval_pc_ge3'))} |",
-                      f"| last-seen | {f(d['last_seen_mean_pc_ge3'])} | |", f"| kinematic | {f(d['kinematic_mean_pc_ge3'])} | |",
-                      "", f"snapshot `{d['snapshot_id']}`, eval `{d['eval_id']}`, report `{d['report']}`"])
+    return decide_and_record(Warehouse.at(warehouse_root), snapshot, challenger, champion, scores, min_improvement,
+                             flow_run_id, export_onnx)
 
 
 @flow(name="retrain", log_prints=True)
@@ -378,8 +246,9 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     from pipeline.paths import check_id
     from pipeline.snapshot.plan import preflight
     from pipeline.snapshot.spec import DEFAULT_LOOKBACKS, SnapshotSpec
-    from training.registry import Registry
+    from training.challenge import decision_markdown
     from training.config import TrainConfig
+    from training.registry import Registry
 
     given = {"model": model, "lookback": lookback, "target": target, "epochs": epochs}
     defaults = {k: TrainConfig.__dataclass_fields__[k].default for k in given}
@@ -423,7 +292,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
     logger.info("challenger %s trained; champion %s", challenger, champ)
     scores = score(snap, root, challenger, champ)
     decision = decide(root, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
-    create_markdown_artifact(_markdown(decision), key="retrain-decision",
+    create_markdown_artifact(decision_markdown(decision), key="retrain-decision",
                              description="retrain: challenger vs champion")
     logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])
     logger.info("decision record: %s", json.dumps(decision, default=str, sort_keys=True))

@@ -25,7 +25,8 @@ def ingested(tmp_path_factory):
 
 
 def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
-    from flows.retrain import DECISIONS_TABLE, retrain
+    from flows.retrain import retrain
+    from training.challenge import DECISIONS_TABLE
     from training.promotion import MIN_TEST_GAMES
 
     root, split = ingested
@@ -106,7 +107,7 @@ def test_retrain_never_decides_on_fewer_games_than_its_floors(prefect_harness, i
 
 
 def test_decide_rule_needs_the_whole_interval_above_the_bar():
-    from flows.retrain import decide_rule
+    from training.challenge import decide_rule
 
     from training.promotion import MIN_TEST_GAMES
 

@@ -191,7 +191,7 @@ MODEL_DECISIONS = Table("model_decisions", (
     ("champion_mean_pc_ge3", "double"),
     ("eval_id", "varchar"),
     ("detail", "json"),
-), writer="flows.retrain", doc="one row per retrain decision: challenger against champion, promoted or not, why")
+), writer="training.challenge", doc="one row per retrain decision: challenger against champion, promoted or not, why")
 
 #: every table, in creation order
 TABLES: tuple[Table, ...] = (MANIFEST, INGEST_RUNS, BATCHES, DIM_SNAPSHOTS, DIM_SNAPSHOT_GAMES, EVAL_METRICS,
