@@ -1,7 +1,7 @@
-"""The deployments that ``flows/serve.py`` serves, listed explicitly in one place.
+"""The deployments that ``flows/serving.py`` serves, listed explicitly in one place.
 
 A new deployment is one factory in ``DEPLOYMENTS`` (the retrain flow adds its own here). Each
-factory takes the served warehouse (``ss2d server serve --warehouse W``; ``flows.serve`` passes
+factory takes the served warehouse (``ss2d server serve --warehouse W``; ``flows.serving`` passes
 it, resolved) and makes it the deployment's default ``warehouse_root``: the cron's runs, a
 manual ``prefect deployment run 'ingest/batch' --param batch_dir=DIR`` and a triggered run all
 use W unless a run names another (the trigger passes its event's warehouse).

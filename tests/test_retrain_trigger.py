@@ -19,7 +19,7 @@ from tests.waiting import wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
-#: the project's deployment, served as ``flows/serve.py`` does, with a tiny training recipe
+#: the project's deployment, served as ``flows/serving.py`` does, with a tiny training recipe
 SERVE = """import json, sys
 from prefect import serve
 from flows.deployments import retrain_deployment

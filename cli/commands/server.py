@@ -4,7 +4,7 @@ process that serves its deployments.
 - ``start``: ``prefect server start`` on 127.0.0.1 (SQLite under ``PREFECT_HOME``, default
   ``<repo>/.prefect``, analytics off), detached, logs in ``$PREFECT_HOME/server.log``; returns
   once ``/api/health`` answers (not after a sleep). Prints the ``PREFECT_API_URL`` to export.
-- ``serve``: ``python -m flows.serve`` with that URL; ``--detach`` runs it in the background
+- ``serve``: ``python -m flows.serving`` with that URL; ``--detach`` runs it in the background
   (logs in ``$PREFECT_HOME/serve.log``). ``--warehouse W`` (default ``$SS2D_WAREHOUSE``, else
   ``<repo>/warehouse``; made absolute here) is the served warehouse: every deployment's default
   ``warehouse_root`` (``flows.deployments``), so the cron, a manual ``prefect deployment run``
@@ -311,8 +311,8 @@ def serve(args) -> int:
     from flows.deployments import warehouse_parameters
 
     env = server_env(args.host, args.port)
-    env.update(PREFECT_API_URL=url, **{ENV_ROOT: root})  # flows.serve makes it every deployment's default
-    cmd = [sys.executable, "-m", "flows.serve"]
+    env.update(PREFECT_API_URL=url, **{ENV_ROOT: root})  # flows.serving makes it every deployment's default
+    cmd = [sys.executable, "-m", "flows.serving"]
     if args.detach:
         proc = _spawn("serve", cmd, env)
         _warehouse_file().write_text(root + "\n")

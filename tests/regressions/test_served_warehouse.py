@@ -40,7 +40,7 @@ def test_every_served_deployment_defaults_to_the_served_warehouse(tmp_path):
 
 
 def test_the_serve_process_serves_its_environments_warehouse_made_absolute(tmp_path, monkeypatch):
-    from flows.serve import served_warehouse
+    from flows.serving import served_warehouse
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("SS2D_WAREHOUSE", "rel/wh")
