@@ -185,19 +185,6 @@ def empty_table() -> pa.Table:
     return FRAME_SCHEMA.empty_table()
 
 
-# ----------------------------------------------------------------------------------------
-# Game metadata: one row per ingested file.
-GAME_SCHEMA = pa.schema([
-    ("game_id", pa.string()),
-    ("source_name", pa.string()),
-    ("sha256", pa.string()),
-    ("layout", pa.string()),
-    ("kickoff_time", pa.timestamp("s")),
-    ("observer_unum", pa.int8()),
-    ("server_port", pa.int32()),
-])
-
-
 def sequence_ids(cycles: np.ndarray) -> np.ndarray:
     """0-based PlayOn sequence number of each row of a game whose rows are in cycle order: a new
     sequence starts at every jump in the cycle column (the Python twin of
