@@ -1,4 +1,4 @@
-"""Check of the denoiser inside a real agent (issue 19): the estimates a patched helios-base
+"""Check of the denoiser inside a real agent: the estimates a patched helios-base
 player logged online against the offline evaluation of the same game, the per-cycle cost inside
 the agent, and the missed cycles.
 
@@ -13,7 +13,7 @@ an evaluation snapshot of that batch is built as ``ss2d evaluate --batch`` build
 served model predicts every window of the run's lookback with the evaluation's own code
 (``training.evaluate.predict_windows``). Each window's end cycle is matched with the online row of
 that cycle: the windows and the online estimates must be the same cycles, and the positions equal
-within ``--atol`` metres (issue 19: 1e-3).
+within ``--atol`` metres (default 1e-3).
 
 Cost: push() as the agent timed it (wall and the thread's CPU time) and the whole call (the row
 built from the world model, taken as written, and push), p50 / p99 / max over every PlayOn cycle;

@@ -1,5 +1,5 @@
 """Benchmark: the archive's hand-written parts against the maintained ones, on the same game
-in the same run (issue 11, part 4; issue 12, "maintained parts over copies").
+in the same run (maintained parts over copies).
 
     python bench/archive_writers.py [GAME.csv] [--repeat 7] [--scene-every K]
 

@@ -15,7 +15,7 @@ unknown objects, velocities and bodies as NaN), pushed with consecutive cycles. 
 are POOLED over all calls of all repeats (microseconds, wall time), with the thread's CPU time
 (``time.thread_time_ns``: the call without the time the scheduler gave other processes) next to
 them. onnxruntime ``intra_op_num_threads=1``, sequential (``training.agent.agent_session``);
-torch ``torch.set_num_threads(1)``. The goal (issue 21): the pooled p99 of the whole cycle under
+torch ``torch.set_num_threads(1)``. The goal: the pooled p99 of the whole cycle under
 1 ms.
 """
 
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
         windows = [padded[None, k:k + L] for k in range(len(raw))]
         history: list[np.ndarray] = []
 
-        def old_loop(row):  # the loop docs/results.md showed before issue 21: L rows scaled every cycle
+        def old_loop(row):  # the loop docs/results.md showed before the ring buffer: L rows scaled every cycle
             history.append(row)
             del history[:-L]
             rows = np.stack([history[0]] * (L - len(history)) + history)

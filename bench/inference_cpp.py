@@ -20,7 +20,7 @@ whose kernels switch to AVX-512 or AVX2+FMA at run time where the CPU has them: 
 binary), AVX2+FMA at most (``-DSS2D_NO_AVX512``, as that binary runs on a CPU without AVX-512),
 with ``-march=native`` (the build machine's own vector units), and SSE2 only
 (``-DSS2D_NO_DISPATCH``, a CPU without AVX2). Latency does not depend on the weights, so the default ``TrainConfig``
-architecture and lookback (or ``--model`` / ``--lookback``) are exported untrained, with a served blend. Goal (issue 19): p99 under
+architecture and lookback (or ``--model`` / ``--lookback``) are exported untrained, with a served blend. Goal: p99 under
 200 us.
 """
 
@@ -131,7 +131,7 @@ def main(argv=None) -> int:
             wall, cpu_t = time_ort(sess, raw, L, args.calls, args.warmup)
             runs["onnxruntime"][0].extend(wall)
             runs["onnxruntime"][1].extend(cpu_t)
-    # pooled over all calls of all repeats (issue 21: a best repeat hides the slow calls an agent meets)
+    # pooled over all calls of all repeats (a best repeat hides the slow calls an agent meets)
     best = {k: percentiles(w) for k, (w, _) in runs.items()}
     cpu_best = {k: percentiles(c) for k, (_, c) in runs.items()}
     model_name = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")

@@ -1,5 +1,5 @@
-"""Benchmark: the default recipe's gain against the number of training games (issue 21, "Many
-more real games"), on one warehouse.
+"""Benchmark: the default recipe's gain against the number of training games, on one
+warehouse.
 
     python bench/learning_curve.py --warehouse W --snapshot BASE --sizes 6,13,26,48 --minutes 8 --seeds 1 --json lc8.json
 

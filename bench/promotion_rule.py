@@ -1,5 +1,5 @@
 """The promotion rule by simulation: how often equal models are promoted (false promotions) and
-how often a better one is, at 1, 3, 6 and 12 test games, for the rule before issue 21 (a 95 %
+how often a better one is, at 1, 3, 6 and 12 test games, for the older rule (a 95 %
 percentile bootstrap over test games of the pooled gain, no minimum of games) and the rule now
 (``training.promotion``: at least MIN_TEST_GAMES games, a t interval over per-game log ratios).
 Both judge the same simulated splits (``training.promotion.simulate_split``) in the same run.
@@ -21,7 +21,7 @@ from training.promotion import GAIN_TOLERANCE, MIN_TEST_GAMES, decide, paired_ga
 
 
 def old_rule(rng, counts, sums_a, sums_b, samples: int = BOOTSTRAP_SAMPLES) -> bool:
-    """The rule before issue 21 (training.evaluate.bootstrap's percentile interval of the pooled
+    """The older rule (training.evaluate.bootstrap's percentile interval of the pooled
     gain, promoted when its lower end lies above 0; one game gives a point)."""
     g = len(counts)
     draws = rng.multinomial(g, np.full(g, 1.0 / g), size=samples).astype(np.float64)

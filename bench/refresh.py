@@ -1,4 +1,4 @@
-"""Benchmark: what keeping the warehouse fresh after every ingest costs (issue 18): the refresh an
+"""Benchmark: what keeping the warehouse fresh after every ingest costs: the refresh an
 ingest runs on its writer connection (``pipeline.warehouse.keep_fresh``), on lakes of 300 and
 1000 games, against the ingest of the same new games measured in the same run.
 

@@ -11,7 +11,7 @@ warehouse. This process (the replay server: the pacing loop and the SDK's thread
 core ``--cpu``; the client is a separate process (``--client`` mode of this script) on the
 other cores, so that its decoding is not counted against the server's core.
 
-Goal (issue 12): a 6000-cycle game at 10x speed on one core without falling behind: the achieved
+Goal: a 6000-cycle game at 10x speed on one core without falling behind: the achieved
 rate within 1 % of the target, and the largest lag under one cycle of the game at that speed
 (``LAG_GOAL_CYCLES``) apart from rare scheduler stalls of a shared machine, which the count of
 late messages shows.

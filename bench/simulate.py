@@ -9,7 +9,7 @@ extrapolation to a 1000-game batch, and peak memory per worker.
 2. *batch*: ``--games`` games with ``--workers`` processes (as ``ss2d simulate`` runs them): wall
    time, worker CPU per game, peak RSS per worker, extrapolated to 1000 games.
 
-Goal (issue 3): a 1000-game batch in at most 30 minutes on this 2-core machine, i.e. about
+Goal: a 1000-game batch in at most 30 minutes on this 2-core machine, i.e. about
 3.5 CPU-s per game including ~10 MB of text; memory per worker flat in the number of games.
 """
 

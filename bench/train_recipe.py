@@ -1,5 +1,5 @@
 """Benchmark: the project's default training recipe against a plain torch loop, an honest
-protocol (issue 21): several seeds per arm, both arms scored the same way, the split named.
+protocol: several seeds per arm, both arms scored the same way, the split named.
 
     python bench/train_recipe.py --snapshot SNAPSHOT --warehouse WAREHOUSE --minutes 8 --seeds 3 --split test
     python bench/train_recipe.py ... --split validation --recipe lookback=5     # a choice: validation only
@@ -15,7 +15,7 @@ each, on each process's CPU clock (``--clock cpu``, the default: the machine is 
 CPU-minute is the same work whatever else runs) or the wall clock (``--clock wall``). The seeds
 run one after another.
 
-The plain loop is the reference of issue 10, written out here in plain torch so that nothing of
+The plain loop is the project's reference loop, written out here in plain torch so that nothing of
 the project's trainer is shared with it: LSTM(184 -> 256) over the window, its last state ->
 128 -> ReLU -> 44 outputs; for a held opponent the estimate is the noisy position plus 3 m x the
 first two outputs of its slot, for a forgotten one (52.5, 34) m x the other two; MSE in metres

@@ -1,6 +1,6 @@
 """Benchmark: build a training snapshot of a 1000-game batch (L = 5, 10, 15 together).
 
-Goal (issue 5): under 2 minutes and 4 GB of memory, output under 1.2x the feature array. Also
+Goal: under 2 minutes and 4 GB of memory, output under 1.2x the feature array. Also
 prints the wide-table alternative (L x 184 floats copied per window) on a small sample, and the
 time of every ``sql/analysis`` query on the same warehouse.
 

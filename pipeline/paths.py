@@ -11,7 +11,7 @@ Examples
 '/tmp/wh/lake/frames/batch_id=b1/game_id=g0123'
 
 Every path the warehouse stores (manifest columns, ``dim_snapshots.path``, the views' file
-patterns, the registry's files) is relative to its root (issue 17): ``Warehouse.stored`` makes
+patterns, the registry's files) is relative to its root (portable roots): ``Warehouse.stored`` makes
 one, ``Warehouse.path`` resolves one against the current root, so that a copy, a move or a
 restored backup works as the original and never reads or touches it. An absolute path of an
 older warehouse - under this root, or under the root of the warehouse it was copied from -
@@ -49,11 +49,11 @@ FRAMES_PATTERN = FRAMES_DIR + "/*/*/" + FRAMES_FILE
 ARCHIVE_DIR = "archive"
 ARCHIVE_BATCH = ARCHIVE_DIR + "/batch_id={batch_id}"
 ARCHIVE_FILE = ARCHIVE_BATCH + "/{game_id}.mcap"
-#: A model's estimates of one game, for Foxglove beside the game's archive (issue 12). Kept in
+#: A model's estimates of one game, for Foxglove beside the game's archive. Kept in
 #: its own tree, not under ``archive/``: a re-ingest removes every file there that the manifest
 #: does not reference.
 PREDICTIONS_FILE = "predictions/model_id={model_id}/batch_id={batch_id}/{game_id}.mcap"
-#: The Foxglove layout that goes with a model's predictions files (issue 18): the repository's
+#: The Foxglove layout that goes with a model's predictions files: the repository's
 #: template (``pipeline.viewing.predictions.LAYOUT_TEMPLATE``) with the model's topics, beside them; and
 #: the layout comparing two models, written when an evaluation scores two.
 PREDICTIONS_LAYOUT = "predictions/model_id={model_id}/foxglove-layout.json"
@@ -66,7 +66,7 @@ QUARANTINE_FILES, QUARANTINE_REASONS = "files", "reasons"
 QUARANTINE_FILE = QUARANTINE_DIR + "/" + QUARANTINE_FILES + "/{name}"
 QUARANTINE_REASON = QUARANTINE_DIR + "/" + QUARANTINE_REASONS + "/{name}"  # {name}: fit_name(file name, REASON_SUFFIX)
 REASON_SUFFIX = ".json"
-#: Layout of quarantines written before issue 13 (copy and reason side by side), still read
+#: Layout of quarantines of older versions (copy and reason side by side), still read
 #: where a manifest row points there; a re-ingest moves them to the layout above.
 LEGACY_REASON_SUFFIX = ".reason.json"
 #: Longest file name (bytes) of common file systems (ext4, xfs, btrfs, tmpfs).
@@ -87,8 +87,8 @@ SNAPSHOT_MANIFEST = "manifest.json"
 
 
 #: The files a warehouse stores the paths of, as templates: ``layout_suffix`` finds one at the
-#: end of an absolute path of an older (or another) warehouse. The quarantine's layout before
-#: issue 13 (copy and reason side by side) is one of them.
+#: end of an absolute path of an older (or another) warehouse. The quarantine's older
+#: layout (copy and reason side by side) is one of them.
 STORED_LAYOUTS = (FRAMES_PARTITION + "/" + FRAMES_FILE, ARCHIVE_FILE, QUARANTINE_FILE, QUARANTINE_REASON,
                   QUARANTINE_DIR + "/{name}", SNAPSHOT_DIR, SNAPSHOT_DIR + "/{name}", PREDICTIONS_FILE,
                   MODELS_DIR + "/runs/{run_id}/{name}", REPORTS_DIR + "/{name}", REPORTS_DIR + "/{eval_id}/{name}")
@@ -248,7 +248,7 @@ class Warehouse:
 
     def path(self, stored: str | Path | None) -> Path | None:
         """A stored path resolved against this (the current) root (None stays None). An absolute
-        one (written before issue 17, perhaps by the warehouse this one was copied from) is
+        one (written by an older version, perhaps by the warehouse this one was copied from) is
         read by its layout suffix under this root; one that names no file of the layout raises
         ``ValueError`` rather than being read where it points."""
         if stored is None or stored == "":

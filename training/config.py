@@ -46,7 +46,7 @@ LOSSES = ("mse", "distance", "huber")
 class TrainConfig:
     """Everything a run depends on (stored in every checkpoint). The defaults are the recipe
     that won on the validation games (docs/results.md): the per-opponent network ``perop``
-    with a Huber loss on the distance since issue 21 (its trials: "The per-opponent model"), the
+    with a Huber loss on the distance (its trials: "The per-opponent model"), the
     rest as ``bench/train_recipe.py`` kept it."""
 
     snapshot: str  # snapshot directory or id (resolved under the warehouse's snapshots/)

@@ -1,4 +1,4 @@
-"""The promotion rule of retraining: when a challenger replaces the champion (issue 21).
+"""The promotion rule of retraining: when a challenger replaces the champion.
 
 Pure numpy and scipy over per-game sums, so that the rule itself can be tested by simulation
 (tests/test_promotion.py): equal models must be promoted at most at the nominal rate, at the

@@ -144,7 +144,7 @@ class Registry:
 
     def stored(self, path: str | Path) -> str:
         """How the registry writes a path into its files (metrics, decisions): relative to the
-        warehouse root when inside it (issue 17: a copied or moved warehouse is its own), else
+        warehouse root when inside it (a copied or moved warehouse is its own), else
         as given (a file the user put elsewhere)."""
         inside = self.warehouse.inside(path)
         return str(path) if inside is None else inside

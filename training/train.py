@@ -560,7 +560,7 @@ def config_from_json(path: str | Path) -> TrainConfig:
 
 
 def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
-    """How a run names its snapshot in what the registry stores (issue 17: nothing inside the
+    """How a run names its snapshot in what the registry stores (nothing inside the
     warehouse absolute): its id when it is this warehouse's ``snapshots/<id>``, its path
     relative to the root when elsewhere inside it, else (a snapshot outside the warehouse)
     what the user gave."""
@@ -581,7 +581,7 @@ def stored_config(cfg: TrainConfig) -> dict:
 def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
     """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
     snapshot by its id where this warehouse holds it, a stored relative path against this root
-    - never a root the run was stored under (a config written before issue 17 names one)."""
+    - never a root the run was stored under (a config of an older version names one)."""
     from pipeline import paths
 
     cfg = config_from_json(path)

@@ -105,7 +105,7 @@ def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Pa
 def outputs_damage(known: ManifestRow, warehouse: Warehouse, batch_id: str) -> str | None:
     """What is wrong with the outputs the manifest row ``known`` names, by the cheap checks
     (``integrity.check``: present, regular, the recorded size, magic bytes at both ends), or
-    None when they are intact. A quarantine copy in the layout before issue 13 counts as
+    None when they are intact. A quarantine copy in the older layout counts as
     damaged, so that a re-ingest moves it."""
     if known.status not in STORED_STATUSES and (known.status == Status.QUARANTINED or known.reason):
         q = known.quarantine_path
@@ -169,7 +169,7 @@ def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> li
         for f in [*q.iterdir(), *(q / QUARANTINE_FILES).glob("*"), *(q / QUARANTINE_REASONS).glob("*")]:
             if f.name.startswith(TMP_MARK) or not f.is_file() or f.is_symlink():
                 continue
-            # the layout before issue 13: <name> and <name>.reason.json side by side
+            # the older layout: <name> and <name>.reason.json side by side
             base = str(f)[: -len(LEGACY_REASON_SUFFIX)] if f.name.endswith(LEGACY_REASON_SUFFIX) else str(f)
             if str(f) not in keep and base not in referenced:
                 f.unlink(missing_ok=True)

@@ -19,7 +19,7 @@ A view over the lake or the snapshots names its files relative to the warehouse 
 patterns (``pipeline.paths.FRAMES_PATTERN``, ``file_pattern``): every connection sets DuckDB's
 ``file_search_path`` to the root (``pipeline.warehouse.db.connect``), under which DuckDB looks for a
 pattern, and only there - so a copied, moved or restored warehouse reads its own files, and
-never the original's (issue 17). ``refresh`` re-creates every view (``ss2d sql`` refreshes by
+never the original's. ``refresh`` re-creates every view (``ss2d sql`` refreshes by
 default, so do every ingest and every snapshot build; ``python -m pipeline.warehouse refresh ROOT`` does only
 that).
 

@@ -187,7 +187,7 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
         if threads:
             con.execute(f"set threads = {int(threads)}")
         con.execute(f"set temp_directory = {quote_path(database.parent / '.duckdb_tmp')}")
-        # the views name the lake's and the snapshots' files relative to the root (issue 17):
+        # the views name the lake's and the snapshots' files relative to the root:
         # DuckDB finds them under this root, wherever the warehouse was copied or moved
         con.execute(f"set file_search_path = {quote_path(search_path(database.parent))}")
         if not read_only:

@@ -49,7 +49,7 @@ class Table:
     writer: str = ""
     doc: str = ""
     #: the columns that hold a path of a file inside the warehouse: stored relative to its root
-    #: (``pipeline.paths.Warehouse.stored``; issue 17), absolute ones of older versions migrated
+    #: (``pipeline.paths.Warehouse.stored``), absolute ones of older versions migrated
     paths: tuple[str, ...] = ()
 
     @property
@@ -241,7 +241,7 @@ def migrate(con) -> None:
 
 
 def migrate_paths(con) -> int:
-    """Rewrite every absolute path of a ``Table.paths`` column (written before issue 17) as the
+    """Rewrite every absolute path of a ``Table.paths`` column (written by an older version) as the
     layout path it ends in (``pipeline.paths.layout_suffix``): relative to the root it was
     stored under - this warehouse's, or the original's when this one is a copy - so that it
     resolves under this root. Only the strings are read; never the files they name. A path

@@ -1,6 +1,6 @@
 """Issue 11, part 5: ``ss2d build-training --no-flow`` skipped the ``sql/tests`` assertions that
 the flow runs before building, and so built a snapshot over a lake that breaks them. Both now
-call the same ``pipeline.build_training`` steps. Issue 17: the refusal is one line, exit code 2
+go through the same front door, ``pipeline.snapshot.build.build_snapshot``. Issue 17: the refusal is one line, exit code 2
 (it was a traceback)."""
 
 from __future__ import annotations
