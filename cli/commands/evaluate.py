@@ -47,7 +47,7 @@ def run(args) -> int:
     out = {"eval_id": res.eval_id, "metrics_rows": n, "database": str(wh.database), "report": str(report),
            "headline": headline(res), **noise(res, [m.name for m in methods if m.kind == "model"])}
     if args.archive:
-        from training.predictions import write_game_predictions, write_layouts
+        from training.game_predictions import write_game_predictions, write_layouts
 
         files = write_game_predictions(res, snap, wh, methods)
         out["predictions"] = [p["path"] for p in files]

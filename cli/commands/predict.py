@@ -36,7 +36,7 @@ def run(args) -> int:
     from pipeline.viewing.predictions import topics, write_layout
     from pipeline.snapshot import open_snapshot
     from training.evaluate import Method, evaluate_snapshot, game_snapshot
-    from training.predictions import REFERENCE, write_game_predictions, write_layouts
+    from training.game_predictions import REFERENCE, write_game_predictions, write_layouts
     from training.registry import Registry
 
     from cli.commands.evaluate import model_methods

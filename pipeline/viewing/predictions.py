@@ -34,7 +34,7 @@ Log time is the archive's for the same cycle (``pipeline.archive.time_base_ns`` 
 kick-off and first cycle, plus ``cycle * CYCLE_NS``), so the two files line up in Foxglove. A
 metadata record ``ss2d.predictions`` carries the provenance (model id, snapshot id, evaluation
 id, game, batch). This module lays the file out; what goes in it (the estimates and errors the
-evaluation scored) comes from ``training.predictions``.
+evaluation scored) comes from ``training.game_predictions``.
 
 Examples
 --------

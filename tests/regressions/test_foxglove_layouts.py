@@ -39,7 +39,7 @@ def _predictions(wh: Warehouse, model: str, batch: str, game: str) -> None:
 
 def test_written_layouts_name_the_files_topics_and_plot_no_nulls(tmp_path, golden_path):
     from pipeline.ingest.worker import ingest_file
-    from training.predictions import write_layouts
+    from training.game_predictions import write_layouts
 
     wh = Warehouse(tmp_path)
     row = ingest_file(str(golden_path), "b1", str(tmp_path))
