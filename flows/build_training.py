@@ -5,7 +5,7 @@ The parameters are the flat form of ``pipeline.snapshot.spec.SnapshotSpec`` (``s
 build-training`` passes its options as them, and ``--no-flow`` calls the front door with the same
 spec). Two coarse tasks: ``build`` (the whole snapshot in this process: the checks, among them
 the ``sql/tests`` assertions on the build's connection, then DuckDB for the window mart and numpy
-for the feature file) and ``publish`` (a markdown artifact with the games and windows per split,
+for the feature file) and ``publish`` (``publish_summary``: a markdown artifact with the games and windows per split,
 the sizes and the times). A refused build (a bad parameter, no games, too few for the split's
 floors, a lake that breaks the assertions) ends the run ``Failed`` with that one line
 (``flows.refusals``).
@@ -29,7 +29,7 @@ def build(warehouse_root: str | None, parameters: dict) -> dict:
 
 
 @task(name="publish")
-def publish(summary: dict) -> None:
+def publish_summary(summary: dict) -> None:
     lines = [f"# Training snapshot `{summary['snapshot_id']}`", "", f"`{summary['path']}`, {summary['n_rows']} rows", "",
              "| split | games | " + " | ".join(f"windows L={L}" for L in summary["windows"]) + " |",
              "|---|---|" + "---|" * len(summary["windows"])]
@@ -64,7 +64,7 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
         summary = build(warehouse_root, spec.parameters())
     except UsageError as exc:
         return refused(exc)
-    publish(summary)
+    publish_summary(summary)
     get_run_logger().info("snapshot %s: %d rows, games %s, windows %s", summary["snapshot_id"], summary["n_rows"],
                           summary["games"], summary["windows"])
     return summary

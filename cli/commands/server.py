@@ -209,7 +209,7 @@ def _warehouse_file() -> Path:
     return prefect_home() / "serve.warehouse"
 
 
-def served_warehouse() -> str | None:
+def recorded_warehouse() -> str | None:
     """The warehouse the running serve process serves (as ``ss2d server serve`` recorded it),
     None when no serve process runs (or one started without the record)."""
     if _read_pid("serve") is None:
@@ -298,7 +298,7 @@ def serve(args) -> int:
     root = str(Warehouse.at(args.warehouse).check_root().root.expanduser().resolve())
     pid = _read_pid("serve")
     if pid is not None:
-        running = served_warehouse()
+        running = recorded_warehouse()
         if running is not None and running != root:
             raise UsageError(f"serve is already running (pid {pid}) for the warehouse {running}",
                              fix=f"stop it first (ss2d server stop), then ss2d server serve --warehouse {root}")
@@ -345,7 +345,7 @@ def stop(args) -> int:
 def status(args) -> int:
     url = os.environ.get("PREFECT_API_URL") or api_url(args.host, args.port)
     info = {"api_url": url, "healthy": healthy(url), "server_pid": _read_pid("server"),
-            "serve_pid": _read_pid("serve"), "served_warehouse": served_warehouse(),
+            "serve_pid": _read_pid("serve"), "served_warehouse": recorded_warehouse(),
             "prefect_home": str(prefect_home())}
     print(json.dumps(info, indent=2))
     return 0 if info["healthy"] else 1
