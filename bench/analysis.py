@@ -18,13 +18,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.warehouse import db  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
+from pipeline.paths import Warehouse  # noqa: E402
 
 LONG_VIEW_QUESTION = ("select n_pos_count, count(*) as samples, avg(error) as mean_error "
                       "from int_observations where object = 'opp' and unum = 5 group by all")
 
 
 def time_analyses(root: Path, *, cold: bool = True) -> dict:
-    wh = W.as_warehouse(root)
+    wh = Warehouse(root)
     con = db.connect(wh)
     out = {}
     if cold:

@@ -138,7 +138,7 @@ def main(argv=None) -> int:
                      "stopped": r.stopped, "train_s": round(secs, 1), "best_val_loss": r.best_val_loss})
         print(f"trained {label_m}: {r.epochs_run} epochs in {secs:.0f} s, stopped by {r.stopped}", flush=True)
     res = evaluate_snapshot(snap, methods, split="test")
-    store_metrics(res, Warehouse(wh).database)
+    store_metrics(res, Warehouse(wh))
     from training.report import write_report
     report = write_report(res, Warehouse(wh).reports / res.eval_id)
     head = {h["method"]: h for h in headline(res)}

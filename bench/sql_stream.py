@@ -30,9 +30,10 @@ def child(mode: str, root: str, rows: int, limit: int, count: bool) -> dict:
     from cli.commands import sql as cmd
     from pipeline.warehouse import db
     from pipeline import warehouse as W
+    from pipeline.paths import Warehouse
 
     text = f"select * from range({rows});"
-    con = db.connect(root, read_only=True, confined=True)
+    con = db.connect(Warehouse(root), read_only=True, confined=True)
     t0, c0 = time.perf_counter(), time.process_time()
     out = io.StringIO()
     if mode == "stream":
@@ -61,9 +62,10 @@ def main(argv=None) -> int:
         print(json.dumps(child(args.child[0], args.child[1], args.rows, args.limit, args.count)))
         return 0
     from pipeline import warehouse as W
+    from pipeline.paths import Warehouse
 
     root = Path(tempfile.mkdtemp(prefix="ss2d-bench-sql-")) / "wh"
-    W.open_warehouse(root).close()
+    W.open_warehouse(Warehouse(root)).close()
     results: dict[str, list[dict]] = {"full fetch (before)": [], "stream (now)": [], "stream + --count": []}
     for _ in range(args.repeat):
         for label, mode, extra in (("full fetch (before)", "full", []), ("stream (now)", "stream", []),

@@ -214,7 +214,7 @@ def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | N
         methods.append(Method(names[role], "model", model, int(cfg["lookback"]), run_id))
     get_run_logger().info("scoring %s on the test games", ", ".join(m.name for m in methods))
     res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
-    store_metrics(res, wh.database)
+    store_metrics(res, wh)
     report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
     # relative to the root, like every path the warehouse stores (issue 17)
     out = {"eval_id": res.eval_id, "report": reg.stored(report), "n_test_windows": len(res.windows)}
@@ -273,10 +273,10 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
                   challenger_mean=challenger, champion_mean=champion)
 
 
-def _record_decision_table(database: Path, decision: dict) -> None:
+def _record_decision_table(wh: Warehouse, decision: dict) -> None:
     from pipeline.warehouse import db
 
-    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
+    con = db.connect(wh)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
     try:
         row = {n: decision.get(n) for n in tables.MODEL_DECISIONS.names if n not in ("decided_at", "detail")}
         row["detail"] = json.dumps(decision, default=str)
@@ -321,7 +321,7 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
                 "test_games_scored": scores.get("test_games_scored"), "never_worse": scores.get("never_worse"),
                 "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
-    _record_decision_table(Warehouse.at(warehouse_root).database, decision)
+    _record_decision_table(Warehouse.at(warehouse_root), decision)
     return decision
 
 

@@ -56,7 +56,7 @@ def ingest_files(files, warehouse_root: str | Path, batch_id: str = "b1") -> lis
 
     wh = Warehouse.at(warehouse_root)
     rows = [ingest_file(str(f), batch_id, str(wh.root), mcap=False) for f in files]
-    con = db.connect(wh.database)
+    con = db.connect(wh)
     try:
         manifest.upsert(con, rows)
     finally:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from pipeline.paths import Warehouse
 from training.data import Windows
 from training.evaluate import (MIN_CELL_SAMPLES, Method, evaluate_snapshot, position_errors, read_metrics,
                                store_metrics, summarize)
@@ -89,8 +90,8 @@ def test_on_a_snapshot_with_models_baselines_warehouse_figures_report(tmp_path):
     assert res.metric("zero", "known") == pytest.approx(res.metric("last_seen", "known"), abs=1e-4)
     assert res.metric("zero", "pos_count_ge3") == pytest.approx(res.metric("last_seen", "pos_count_ge3"), abs=1e-4)
     assert res.metric("last_seen", "unknown", stat="coverage") in (0.0, None)
-    n = store_metrics(res, tmp_path / "wh" / "ss2d.duckdb")
-    t = read_metrics(tmp_path / "wh" / "ss2d.duckdb", res.eval_id)
+    n = store_metrics(res, Warehouse(tmp_path / "wh"))
+    t = read_metrics(Warehouse(tmp_path / "wh"), res.eval_id)
     assert t.num_rows == n > 0
     assert set(t.column("method").to_pylist()) == {"last_seen", "kinematic", "zero"}
     report = write_report(res, tmp_path / "report")
@@ -142,7 +143,7 @@ def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     methods = {h["method"] for h in out["headline"]}
     assert {"last_seen", "kinematic"} <= methods and len(methods) == 3
-    t = read_metrics(wh / "ss2d.duckdb", out["eval_id"])
+    t = read_metrics(Warehouse(wh), out["eval_id"])
     assert set(t.column("source_kind").to_pylist()) == {"batch"} and set(t.column("source_id").to_pylist()) == {"b2"}
     assert Registry(wh).runs()[0]["metrics"]["evaluation"]["eval_id"] == out["eval_id"]
 

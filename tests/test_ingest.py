@@ -40,7 +40,7 @@ def run_flow(batch, root, address=None, **kw):
 
 def batch_rows(root: Path, batch_id: str) -> dict[str, dict]:
     """The manifest rows of one batch, by file name."""
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         return manifest.read_batch(con, batch_id)
     finally:
@@ -48,7 +48,7 @@ def batch_rows(root: Path, batch_id: str) -> dict[str, dict]:
 
 
 def manifest_rows(root: Path) -> dict[str, dict]:
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         rows = {}
         for b in [r[0] for r in con.execute("select distinct batch_id from manifest").fetchall()]:
@@ -125,7 +125,7 @@ def test_mixed_batch(prefect_harness, dask_address, tmp_path):
     assert report["quarantined_by_reason"]["not_text"] == 2
     assert not list(root.rglob(".tmp-*"))
     # the run is recorded as finished, with its report
-    con = db.connect(wh.database)
+    con = db.connect(wh)
     try:
         fin = con.execute("select finished_at, ingested from ingest_runs where flow_run_id = ?",
                           [report["flow_run_id"]]).fetchone()

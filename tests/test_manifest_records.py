@@ -18,6 +18,7 @@ from pipeline.ingest.worker import IngestResult
 from pipeline.ingest.manifest import ManifestRow, Status
 from pipeline.paths import SQL_DIR
 from pipeline.warehouse.sqlfiles import statement
+from pipeline.paths import Warehouse
 
 REPO = Path(__file__).resolve().parent.parent
 #: the modules that pass manifest rows hand to hand
@@ -96,7 +97,7 @@ def test_the_ingest_modules_name_statuses_through_the_enum():
 
 
 def test_a_row_stores_its_status_as_plain_text(tmp_path):
-    con = db.connect(tmp_path / "ss2d.duckdb")
+    con = db.connect(Warehouse(tmp_path))
     try:
         row = IngestResult(batch_id="b", source_name="x.csv", status=Status.KEPT, rows=3, cpu_s=0.5)
         assert manifest.upsert(con, [row, {"batch_id": "b", "source_name": "y.csv", "status": "duplicate",
@@ -149,7 +150,7 @@ def test_the_manifest_module_runs_no_inline_sql():
 def test_each_manifest_statement_binds_on_a_warehouse(name, tmp_path):
     """Prepared on a writer's connection (every table as declared): a parse error, a table or
     a column that is not there fails here."""
-    con = db.connect(tmp_path / "ss2d.duckdb")
+    con = db.connect(Warehouse(tmp_path))
     try:
         con.register(manifest.UPSERT_VIEW, tables.arrow_schema(tables.MANIFEST).empty_table())
         con.execute("prepare manifest_statement as " + statement(f"manifest/{name}"))

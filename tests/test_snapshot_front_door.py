@@ -25,7 +25,7 @@ def broken(tmp_path_factory):
     """Enough games for the retrain flow's floors, whose manifest row counts disagree with their partitions."""
     root = tmp_path_factory.mktemp("wh")
     rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("csv"), sum(RETRAIN_MIN_GAMES)), root, "b1")
-    con = db.connect(Warehouse.at(root))
+    con = db.connect(Warehouse(root))
     try:
         con.execute("update manifest set rows = rows + 1")
     finally:

@@ -33,12 +33,12 @@ def test_a_writer_connection_has_every_table_as_declared(tmp_path):
         con.close()
 
 
-def test_the_gateway_takes_a_warehouse_its_root_or_its_file(tmp_path):
+def test_the_gateway_opens_a_warehouse_to_write_then_to_read(tmp_path):
     wh = Warehouse(tmp_path / "wh")
-    assert db.database_of(wh) == db.database_of(str(wh.root)) == db.database_of(wh.database) == wh.database
-    con = db.connect(wh.root)
+    con = db.connect(wh)
     con.close()
-    con = db.connect(wh.database, read_only=True)
+    assert wh.database.is_file()
+    con = db.connect(wh, read_only=True)
     try:
         ref = duckdb.connect()
         ref.execute(f"set memory_limit = '{db.DEFAULT_MEMORY_LIMIT}'")
@@ -64,7 +64,7 @@ def test_old_metrics_and_decisions_tables_take_new_rows(tmp_path):
                 "reason varchar, challenger_mean_pc_ge3 double, champion_mean_pc_ge3 double, eval_id varchar, "
                 "detail json)")
     con.close()
-    con = db.connect(database)
+    con = db.connect(Warehouse(tmp_path))
     try:
         for t in (tables.EVAL_METRICS, tables.MODEL_DECISIONS):
             assert [c[:2] for c in described(con, t.name)] == [c[:2] for c in declared(t)], t.name
@@ -78,7 +78,7 @@ def test_a_column_added_to_a_declaration_reaches_an_old_table(tmp_path):
     con.execute("create table dim_snapshots (snapshot_id varchar primary key, created_at timestamp)")
     con.execute("insert into dim_snapshots values ('s1', timestamp '2026-12-01 00:00:00')")
     con.close()
-    con = db.connect(database)
+    con = db.connect(Warehouse(tmp_path))
     try:
         assert [c[0] for c in described(con, "dim_snapshots")] == list(tables.DIM_SNAPSHOTS.names)
         assert con.execute("select snapshot_id, n_games from dim_snapshots").fetchall() == [("s1", None)]

@@ -174,7 +174,7 @@ def test_assertions_catch_duplicates_and_manifest_drift(tmp_path):
 
 
 def test_empty_warehouse_has_every_object(tmp_path):
-    con = W.open_warehouse(tmp_path / "empty")
+    con = W.open_warehouse(Warehouse(tmp_path / "empty"))
     for name in ("stg_frames", "stg_games", "int_playon_sequences", "int_observations",
                  "int_observation_cells", "fct_windows"):
         assert con.sql(f"select count(*) from {name}").fetchall() == [(0,)], name
@@ -190,7 +190,7 @@ def test_a_moved_warehouse_reads_its_own_lake(tmp_path):
     con.close()
     moved = tmp_path / "elsewhere"
     shutil.move(lake.root, moved)
-    con = db.connect(moved, read_only=True)
+    con = db.connect(Warehouse(moved), read_only=True)
     try:
         n = con.sql("select count(*) from stg_frames").fetchall()[0][0]
         views = con.sql("select sql from duckdb_views() where view_name = 'stg_frames'").fetchall()[0][0]

@@ -245,13 +245,13 @@ def window_observers(snapshot: Snapshot, windows: Windows) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # warehouse
 
-def store_metrics(result: EvalResult, database: str | Path) -> int:
+def store_metrics(result: EvalResult, wh: Warehouse) -> int:
     """Append the metrics to ``eval_metrics`` in the warehouse database (created if missing); returns rows.
     A busy database (another process writing) is waited for (``pipeline.warehouse.db.connect``)."""
     from pipeline.warehouse import db
 
     t = result.table()
-    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.EVAL_METRICS)
+    con = db.connect(wh)  # creates the table (pipeline.warehouse.tables.EVAL_METRICS)
     try:
         con.register("new_metrics", t)
         con.execute(f"insert into {TABLE} by name select * from new_metrics")
@@ -260,10 +260,10 @@ def store_metrics(result: EvalResult, database: str | Path) -> int:
         con.close()
 
 
-def read_metrics(database: str | Path, eval_id: str | None = None) -> pa.Table:
+def read_metrics(wh: Warehouse, eval_id: str | None = None) -> pa.Table:
     from pipeline.warehouse import db
 
-    con = db.connect(database, read_only=True, copy_when_busy=True)
+    con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         q = f"select * from {TABLE}" + (" where eval_id = ?" if eval_id else "")
         return con.execute(q, [eval_id] if eval_id else []).to_arrow_table()

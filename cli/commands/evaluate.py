@@ -38,7 +38,7 @@ def run(args) -> int:
             raise UsageError("nothing to score on", fix="give --snapshot ID|DIR or --batch BATCH_ID")
         snap = resolve_snapshot(args.snapshot, args.warehouse)
         res = evaluate_snapshot(snap, methods, split=args.split, lookback=args.lookback)
-    n = store_metrics(res, wh.database)
+    n = store_metrics(res, wh)
     report = write_report(res, args.report or wh.reports / res.eval_id)
     for m in methods:
         if m.kind == "model":

@@ -39,7 +39,7 @@ def show_last(args) -> int:
         check_id("batch id", args.batch_id)
     import duckdb
 
-    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
+    con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         report = manifest.last_report(con, args.batch_id or None)
     except duckdb.CatalogException:  # a warehouse no ingest has written to yet

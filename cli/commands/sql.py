@@ -211,6 +211,7 @@ def print_stream(reader, out, *, limit: int | None, count: bool) -> int:
 def run(args) -> int:
     from pipeline.warehouse import db
     from pipeline import warehouse as W
+    from pipeline.paths import Warehouse
 
     if args.list:
         for n in W.analysis_names():
@@ -235,7 +236,7 @@ def run(args) -> int:
         except duckdb.ParserException as exc:
             raise UsageError(f"{path}: {str(exc).splitlines()[0]}",
                              fix="fix the query (the warehouse's tables: docs/data-dictionary.md)") from None
-    wh = W.as_warehouse(args.warehouse)
+    wh = Warehouse.at(args.warehouse)
     busy = False
     if not args.no_refresh:
         # the refresh writes (views, the incremental tables): a writer's turn, a short wait (without

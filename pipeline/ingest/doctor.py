@@ -132,7 +132,7 @@ def check_warehouse(wh: Warehouse, *, full: bool = True) -> list[Finding]:
     from pipeline.warehouse import db
 
     running = runlock.running_batches(wh)
-    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
+    con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         rows = manifest.read_rows(con)
         runs = manifest.running_since(con) if running else {}

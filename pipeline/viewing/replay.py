@@ -235,7 +235,7 @@ def game_files(game: str, *, model: str | None = None, warehouse_root: str | Pat
                              fix="give the game's id (ss2d inspect FILE prints it)")
         return check_files([path])
     wh = Warehouse.at(warehouse_root)
-    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
+    con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         rows = manifest.stored_game(con, game)
     finally:

@@ -219,7 +219,7 @@ class RefreshResult:
     seconds: float
 
 
-def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Path = SQL_DIR,
+def refresh(con: duckdb.DuckDBPyConnection, wh: Warehouse, *, sql_dir: Path = SQL_DIR,
             analysis: bool = True, store: bool = True) -> RefreshResult:
     """(Re)create every staging and intermediate object in layer order (the incremental tables
     last: they read the views), and the ``fct_windows`` view over the snapshots' window files
@@ -234,11 +234,10 @@ def refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, sql_dir: Pa
     Every ingest that stores or removes games runs this on its writer connection
     (``flows.ingest.publish_report``), so the database is current for the plain ``duckdb`` CLI."""
     t0 = time.perf_counter()
-    warehouse = as_warehouse(warehouse)
     try:
-        objects = _refresh(con, warehouse, sql_dir, analysis, store)
+        objects = _refresh(con, wh, sql_dir, analysis, store)
     except duckdb.Error:
-        raise_if_damaged(warehouse)
+        raise_if_damaged(wh)
         raise
     return RefreshResult(objects, time.perf_counter() - t0)
 
@@ -257,9 +256,9 @@ def raise_if_damaged(wh: Warehouse) -> None:
                               "to rewrite them")
 
 
-def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path, analysis: bool,
+def _refresh(con: duckdb.DuckDBPyConnection, wh: Warehouse, sql_dir: Path, analysis: bool,
              store: bool) -> dict:
-    params = {"frames_source": frames_source(warehouse)}
+    params = {"frames_source": frames_source(wh)}
     objects = {}
     incremental = []
     for layer in LAYERS:
@@ -282,14 +281,14 @@ def _refresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, sql_dir: Path
                 con.execute(f"create or replace table {name} as\n{query}")
             objects[name] = kind
     for name, text in incremental:
-        objects[name] = refresh_incremental(con, warehouse, name, text, params,
+        objects[name] = refresh_incremental(con, wh, name, text, params,
                                             compute=store and (analysis or name not in ANALYSIS_ONLY))
-    create_windows_view(con, warehouse)
+    create_windows_view(con, wh)
     objects["fct_windows"] = "view"
     return objects
 
 
-def keep_fresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, changed: bool) -> RefreshResult | None:
+def keep_fresh(con: duckdb.DuckDBPyConnection, wh: Warehouse, *, changed: bool) -> RefreshResult | None:
     """What every ingest runs on its writer connection before it closes: the views re-created
     over the lake as it is now (``refresh(store=False)``) when it stored or removed games
     (``changed``) or when a derived object is missing (a warehouse from before this rule), so
@@ -302,7 +301,7 @@ def keep_fresh(con: duckdb.DuckDBPyConnection, warehouse: Warehouse, *, changed:
                   for n in incremental_names())
     if not changed and not missing:
         return None
-    return refresh(con, warehouse, store=False)
+    return refresh(con, wh, store=False)
 
 
 def incremental_names(sql_dir: Path = SQL_DIR) -> list[str]:
@@ -311,9 +310,8 @@ def incremental_names(sql_dir: Path = SQL_DIR) -> list[str]:
             if materialization(p.read_text(), layer) == "incremental"]
 
 
-def open_warehouse(warehouse: Warehouse | str | Path | None = None, **kw) -> duckdb.DuckDBPyConnection:
+def open_warehouse(wh: Warehouse, **kw) -> duckdb.DuckDBPyConnection:
     """``db.connect`` then ``refresh``: a connection on which every layer is current."""
-    wh = as_warehouse(warehouse)
     con = db.connect(wh, **kw)
     refresh(con, wh)
     return con

@@ -132,16 +132,6 @@ def _stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def database_of(where: Warehouse | str | Path | None) -> Path:
-    """The database file of a warehouse: a ``Warehouse``, its root, or the ``.duckdb`` file itself
-    (None: the default root)."""
-    if isinstance(where, Warehouse):
-        return Warehouse(Path(where.root)).database
-    if where is not None and Path(where).suffix == Path(DATABASE_FILE).suffix:
-        return Path(where)
-    return Warehouse.at(where).database
-
-
 def quote_path(p: str | Path) -> str:
     return "'" + str(p).replace("'", "''") + "'"
 
@@ -156,7 +146,7 @@ def search_path(root: Path) -> str:
     return text
 
 
-def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = False, wait_s: float | None = None,
+def connect(wh: Warehouse, *, read_only: bool = False, wait_s: float | None = None,
             copy_when_busy: bool = False, notify: Callable[[str], None] | None = _stderr,
             memory_limit: str | None = DEFAULT_MEMORY_LIMIT, threads: int | None = None,
             confined: bool = False) -> duckdb.DuckDBPyConnection:
@@ -165,7 +155,8 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
 
     Parameters
     ----------
-    where : a ``Warehouse``, its root, or the ``.duckdb`` file (``database_of``).
+    wh : the warehouse (its database is ``wh.database``; the edges - the command line, the flows
+        - make it from a root with ``Warehouse.at``).
     read_only : open read-only (the file must exist).
     wait_s : the longest wait for the lock (default ``lock_wait_s()``, for a reader that may read
         a copy at most ``READER_WAIT_S``); 0 tries once.
@@ -177,7 +168,7 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
     """
     if confined and not read_only:
         raise ValueError("a confined connection is a read-only one")
-    database = database_of(where)
+    database = wh.check_root().database
     con = _open(database, read_only=read_only, wait_s=wait_s, copy_when_busy=copy_when_busy,
                 notify=notify)
     try:
@@ -194,20 +185,19 @@ def connect(where: Warehouse | str | Path | None = None, *, read_only: bool = Fa
             tables.ensure(con)
         tables.portable_views(con, temporary=read_only)
         if confined:
-            confine(con, confined_dirs(database))
+            confine(con, confined_dirs(wh))
             from pipeline import warehouse  # (it imports this module)
 
-            warehouse.confined_views(con, Warehouse(database.parent))
+            warehouse.confined_views(con, wh)
     except BaseException:
         con.close()
         raise
     return con
 
 
-def confined_dirs(database: Path) -> list[Path]:
+def confined_dirs(wh: Warehouse) -> list[Path]:
     """What a confined connection may read: the lake's frames and the snapshots of the warehouse
-    whose database is ``database`` (the directories the views name)."""
-    wh = Warehouse(database.parent)
+    (the directories the views name)."""
     return [wh.frames, wh.snapshots]
 
 
@@ -232,7 +222,6 @@ def confine(con: duckdb.DuckDBPyConnection, read_dirs: list[Path]) -> None:
 def _open(database: Path, *, read_only: bool, wait_s: float | None, copy_when_busy: bool,
           notify: Callable[[str], None] | None) -> duckdb.DuckDBPyConnection:
     """``duckdb.connect`` with the lock wait (and, for a reader, the copy) described above."""
-    Warehouse(database.parent).check_root()
     if read_only and not database.exists():
         raise UsageError(f"no warehouse database at {database}",
                          fix="ingest a batch first (ss2d ingest DIR), or pass --warehouse")

@@ -57,7 +57,7 @@ def test_bad_names_quarantine_their_file_and_the_batch_goes_on(ingest, tmp_path)
 
 
 def test_a_row_the_manifest_cannot_hold_never_fails_the_others(tmp_path):
-    con = db.connect(tmp_path / "ss2d.duckdb")
+    con = db.connect(Warehouse(tmp_path))
     try:
         good = {"batch_id": "b", "source_name": "a.csv", "status": "ingested", "server_port": 6000,
                 "kickoff_time": dt.datetime(2026, 1, 1)}

@@ -35,7 +35,7 @@ def test_only_regular_files_inside_are_read_and_every_entry_is_reported(ingest, 
                        "dangling.csv": "dangling_symlink", "leak.csv": "symlink_outside", "alias.csv": "symlink"}
     leak = next(d for d in report["skipped"] if d["file"] == "leak.csv")
     assert str(secret) in leak["message"] and "outside the batch directory" in leak["message"]
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         rows = manifest.read_batch(con, "b")
         runs = con.execute("select skipped from ingest_runs").fetchall()

@@ -56,7 +56,7 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     # an id of its own: both folders' games are kept
     report = ingest(b, root, batch_id="week1-b")
     assert report["counts"]["ingested"] == 1
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         assert len(manifest.read_batch(con, "week1")) == 2 and len(manifest.read_batch(con, "week1-b")) == 1
     finally:
@@ -66,7 +66,7 @@ def test_another_folder_under_the_same_id_is_refused_and_moves_only_when_asked(i
     report = ingest(b, root, replace_batch=True)
     assert report["moved_from"] == str(a.resolve()) and report["dropped"] == [good_name(1)]
     assert report["counts"]["duplicate"] == 1
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         week1 = manifest.read_batch(con, "week1")
         assert manifest.bound_dir(con, "week1") == str(b.resolve())

@@ -214,7 +214,7 @@ def test_the_build_training_flow_refused_is_one_line(prefect_harness, copy, tmp_
     from pipeline.warehouse import db
 
     broken = copy("broken")
-    con = db.connect(Warehouse.at(broken))
+    con = db.connect(Warehouse(broken))
     try:
         con.execute("update manifest set rows = rows + 1")
     finally:

@@ -118,7 +118,7 @@ def test_a_warehouse_from_before_opens_and_gains_the_columns(tmp_path):
     con.execute("insert into manifest (batch_id, source_name, status, sha256) values ('b', 'x.csv', 'ingested', 'ab')")
     con.execute("insert into ingest_runs (flow_run_id, batch_id, batch_dir) values ('r', 'b', '/data/b')")
     con.close()
-    con = db.connect(database)
+    con = db.connect(Warehouse(tmp_path))
     try:
         assert manifest.read_batch(con, "b")["x.csv"]["parquet_crc32"] is None
         assert manifest.bound_dir(con, "b") == "/data/b"

@@ -34,7 +34,7 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     assert report["counts"]["ingested"] == 2 and report["counts"]["duplicate"] == 1
     assert report["duplicates"] == [{"file": second, "duplicate_of": f"b1/{first}"}]
     assert report["rows"] == good_variant(0).count(b"\n") + good_variant(1).count(b"\n")
-    con = db.connect(wh.database)
+    con = db.connect(wh)
     try:
         rows = _batch(con, "b1")
     finally:
@@ -64,7 +64,7 @@ def test_same_content_twice_is_stored_once(ingest, tmp_path):
     report = ingest(b2, root)
     assert report["counts"]["ingested"] == 1 and report["counts"]["duplicate"] == 1
     assert report["duplicates"] == [{"file": good_name(8), "duplicate_of": f"b1/{other}"}]
-    con = db.connect(wh.database)
+    con = db.connect(wh)
     try:
         rows2 = _batch(con, "b2")
         stored = con.execute("select count(*), count(distinct sha256) from manifest where list_contains(?, status)",

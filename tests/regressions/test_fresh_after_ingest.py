@@ -80,14 +80,14 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
     assert samples(second) == samples(first) + rows["b2"]
 
     # the derived tables equal a refresh from nothing (the incremental ones are exact)
-    con = db.connect(root, read_only=True)
+    con = db.connect(Warehouse(root), read_only=True)
     try:
         kept = {n: con.execute(f"select * from {n} order by all").fetchall() for n in W.incremental_names()}
     finally:
         con.close()
     fresh = tmp_path / "fresh"
     shutil.copytree(root, fresh)
-    con = db.connect(fresh)
+    con = db.connect(Warehouse(fresh))
     try:
         for n in W.incremental_names():
             con.execute(f"drop view {n}")
@@ -101,7 +101,7 @@ def test_every_analysis_runs_in_the_duckdb_cli_after_each_ingest(ingest, tmp_pat
     from cli.main import main
 
     assert main(["sql", "samples_per_pos_count", "--warehouse", str(root)]) == 0
-    con = db.connect(root, read_only=True)
+    con = db.connect(Warehouse(root), read_only=True)
     try:
         assert all(W.pending_games(con, Warehouse(root), n) == 0 for n in W.incremental_names())
     finally:

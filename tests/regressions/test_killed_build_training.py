@@ -37,7 +37,7 @@ def lakes(tmp_path_factory):
 
 
 def _games_rows(root):
-    con = db.connect(root, read_only=True)
+    con = db.connect(Warehouse(root), read_only=True)
     try:
         return con.execute("select * exclude (snapshot_id) from dim_snapshot_games order by game_id").fetchall(), \
             con.execute("select snapshot_id, n_rows, n_games from dim_snapshots").fetchall()
@@ -86,7 +86,7 @@ def test_clean_dead_builds_removes_leftovers(tmp_path):
 
     root = tmp_path / "wh"
     ingest_files(golden_pieces(tmp_path / "csv", 2), root, "b1")
-    wh = Warehouse.at(root)
+    wh = Warehouse(root)
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True).stdout.strip()
     (root / ".tmp" / f"snapshot-sx-{dead}").mkdir(parents=True)
@@ -94,7 +94,7 @@ def test_clean_dead_builds_removes_leftovers(tmp_path):
     (root / ".tmp" / f"snapshot-sy-{os.getppid()}").mkdir()  # a live process (pytest's parent)
     wh.snapshots.mkdir()
     (wh.snapshots / f".old-sz-{dead}").mkdir()
-    con = W.open_warehouse(root)
+    con = W.open_warehouse(wh)
     con.execute("insert into dim_snapshot_games values ('sx', 'g', 'b1', null, 'f.csv', 9, 'train', 10, 0)")
     try:
         removed = clean_dead_builds(wh, con)

@@ -18,7 +18,7 @@ def broken_lake(tmp_path):
     """Two games whose manifest row counts disagree with their partitions."""
     root = tmp_path / "wh"
     ingest_files(golden_pieces(tmp_path / "csv", 2), root, "b1")
-    con = db.connect(Warehouse.at(root))
+    con = db.connect(Warehouse(root))
     try:
         con.execute("update manifest set rows = rows + 1")
     finally:

@@ -64,7 +64,7 @@ def _stored_texts(root: Path) -> list[str]:
     ingest runs' rows, its view definitions, and every JSON file under it (snapshot manifests,
     quarantine reasons, the registry)."""
     texts = []
-    con = db.connect(root, read_only=True)
+    con = db.connect(Warehouse(root), read_only=True)
     try:
         for t in tables.TABLES:
             if t.paths:
@@ -96,7 +96,7 @@ def test_stored_paths_are_relative_and_resolve_under_the_current_root(tmp_path):
     assert file_pattern("snapshots/s1/windows.parquet") == "snapshots/s1/[w]indows.parquet"
     # a root DuckDB's file_search_path cannot name is one line, not a silent wrong lookup
     with pytest.raises(UsageError, match="comma"):
-        db.connect(tmp_path / "a,b")
+        db.connect(Warehouse(tmp_path / "a,b"))
 
 
 def test_a_copy_checks_and_repairs_its_own_files_never_the_originals(ingest, tmp_path, capsys):
@@ -171,7 +171,7 @@ def test_a_moved_warehouse_works_as_before(ingest, tmp_path, capsys):
     assert _cli(capsys, "doctor", "--warehouse", str(w3))[0] == 0
 
     # no path the warehouse stores is absolute (the input batch directory lies outside it)
-    con = db.connect(w3, read_only=True)
+    con = db.connect(Warehouse(w3), read_only=True)
     try:
         for t in tables.TABLES:
             for c in t.paths:
@@ -232,7 +232,7 @@ def test_an_old_copy_with_absolute_paths_is_migrated_without_reading_the_origina
     assert _cli(capsys, "sql", "--file", str(query), "--warehouse", str(w1), "--csv", "--no-refresh")[1] \
         .splitlines()[1] == counts
     # a writer's connection migrates: every stored path relative, the views too
-    con = db.connect(w1)
+    con = db.connect(wh1)
     try:
         for t in tables.TABLES:
             for c in t.paths:
@@ -289,18 +289,18 @@ def test_an_old_view_whose_files_are_gone_never_reads_the_original(tmp_path):
     W.open_warehouse(w0).close()
     w1 = tmp_path / "W1"
     _copy(w0.root, w1)
-    _make_old(Warehouse.at(w1), w0.root)
+    _make_old(Warehouse(w1), w0.root)
     shutil.rmtree(w1 / "lake")
-    con = db.connect(w1, read_only=True)
+    con = db.connect(Warehouse(w1), read_only=True)
     try:
         with pytest.raises(duckdb.Error, match="out of date"):
             con.execute("select count(*) from stg_frames").fetchall()
     finally:
         con.close()
-    con = db.connect(w1)
+    con = db.connect(Warehouse(w1))
     try:
         assert W.object_kind(con, "stg_frames") is None
-        W.refresh(con, Warehouse.at(w1))
+        W.refresh(con, Warehouse(w1))
         assert con.execute("select count(*) from stg_frames").fetchone()[0] == 0
     finally:
         con.close()

@@ -38,7 +38,7 @@ def test_clashing_names_keep_their_copies_and_reasons_apart(ingest, tmp_path):
     old = wh.quarantine_dir("b") / "x.csv"
     shutil.move(wh.path(rows["x.csv"]["quarantine_path"]), old)
     shutil.move(wh.quarantine_reason("b", "x.csv"), str(old) + LEGACY_REASON_SUFFIX)
-    con = db.connect(wh.database)
+    con = db.connect(wh)
     try:
         con.execute("update manifest set quarantine_path = ? where source_name = 'x.csv'", [str(old)])
     finally:

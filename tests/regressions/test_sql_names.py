@@ -9,18 +9,19 @@ import pytest
 from cli.main import main
 from pipeline.warehouse import db
 from pipeline import warehouse as W
+from pipeline.paths import Warehouse
 
 
 @pytest.fixture()
 def wh(tmp_path):
     root = tmp_path / "wh"
-    con = W.open_warehouse(root)
+    con = W.open_warehouse(Warehouse(root))
     con.close()
     return root
 
 
 def _tables(root) -> set[str]:
-    con = db.connect(root, read_only=True)
+    con = db.connect(Warehouse(root), read_only=True)
     try:
         return {r[0] for r in con.execute("select table_name from duckdb_tables()").fetchall()}
     finally:

@@ -12,6 +12,7 @@ import pytest
 from cli.main import main
 from pipeline.warehouse import db
 from pipeline import warehouse as W
+from pipeline.paths import Warehouse
 from tests.test_warehouse import make_lake
 
 #: rows no full fetch could hold (16 GB of int64): a prompt answer shows that only the rows shown were read
@@ -21,7 +22,7 @@ HUGE = 2_000_000_000
 @pytest.fixture()
 def empty_wh(tmp_path):
     root = tmp_path / "wh"
-    W.open_warehouse(root).close()
+    W.open_warehouse(Warehouse(root)).close()
     return root
 
 

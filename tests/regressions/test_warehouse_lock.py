@@ -65,7 +65,7 @@ def ss2d(*argv, env=None, timeout=240):
 def lake(tmp_path):
     root = tmp_path / "wh"
     ingest_files(golden_pieces(tmp_path / "csv", 2), root, "b1")
-    con = W.open_warehouse(root)
+    con = W.open_warehouse(Warehouse(root))
     con.close()
     return root
 
@@ -76,7 +76,7 @@ def test_writer_waits_for_the_lock_and_says_so(lake):
         t0 = time.monotonic()
         from pipeline.warehouse import db
 
-        con = db.connect(Warehouse.at(lake).database, wait_s=60, notify=lines.append)
+        con = db.connect(Warehouse(lake), wait_s=60, notify=lines.append)
         waited = time.monotonic() - t0
         con.close()
         assert h.proc.wait(timeout=30) == 0
@@ -137,7 +137,7 @@ def test_two_ingests_on_one_warehouse(prefect_harness, tmp_path):
         assert p.returncode == 0, err[-3000:]
         assert "Traceback" not in err
         assert "waiting up to" in err
-    con = db.connect(Warehouse.at(root).database)
+    con = db.connect(Warehouse(root))
     try:
         got = con.execute("select batch_id, count(*) from manifest where status = 'ingested' group by 1 "
                           "order by 1").fetchall()
