@@ -121,7 +121,7 @@ def stages(path: Path, *, mcap: bool, compression: str) -> dict:
 
     data = path.read_bytes()
     tmp = Path(tempfile.mkdtemp(prefix="bench-stage-"))
-    wh = Warehouse.at(tmp)
+    wh = Warehouse(tmp)
     best: dict[str, float] = {}
 
     def t(name, fn):
@@ -190,10 +190,11 @@ def parquet_variants(path: Path) -> dict:
 
 def pipeline_serial(files: list[Path], *, mcap: bool, compression: str) -> dict:
     from pipeline.ingest.worker import ingest_file
+    from pipeline.paths import Warehouse
 
     tmp = Path(tempfile.mkdtemp(prefix="bench-serial-"))
     c0, t0 = cpu(), time.perf_counter()
-    res = [ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
+    res = [ingest_file(str(f), "bench", Warehouse(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
            for f in files]
     out = {"cpu_s": cpu() - c0, "wall_s": time.perf_counter() - t0, "rows": sum(r["rows"] or 0 for r in res),
            "statuses": sorted({r["status"] for r in res}),
@@ -320,6 +321,7 @@ def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> d
     several tries is the steadiest estimate, and alternating exposes both sides to the same
     conditions."""
     from pipeline.ingest.worker import ingest_file
+    from pipeline.paths import Warehouse
 
     sch = polars_schema()
     plain = {f: [] for f in files}
@@ -331,7 +333,7 @@ def interleaved(files: list[Path], n: int, *, mcap: bool, compression: str) -> d
             plain_read(f, sch)
             plain[f].append(cpu() - c)
             c = cpu()
-            ingest_file(str(f), "bench", str(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
+            ingest_file(str(f), "bench", Warehouse(tmp), None, mcap=mcap, compression=compression, scene_every=SCENE_EVERY)
             ingest[f].append(cpu() - c)
         shutil.rmtree(tmp, ignore_errors=True)
     p, i = sum(min(v) for v in plain.values()), sum(min(v) for v in ingest.values())

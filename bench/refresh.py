@@ -89,7 +89,7 @@ def one_lake(root: Path, n_games: int, sim: Path, *, first: bool = True) -> dict
         con.close()  # the workers write no database; this process upserts afterwards, as the flow
         rows = []
         ingest_wall, ingest_cpu, _ = timed(lambda: rows.extend(
-            ingest_file(f, NEW_BATCH, str(wh.root), None, flow_run_id="bench-refresh") for f in files))
+            ingest_file(f, NEW_BATCH, wh, None, flow_run_id="bench-refresh") for f in files))
         con = db.connect(wh)
         manifest.upsert(con, rows)
         stored = sum(r["status"] in manifest.STORED_STATUSES for r in rows)

@@ -48,6 +48,7 @@ def _cpu() -> float:
 def make_archive(work: Path, *, cycles: int, real: str | None, seed: int) -> tuple[Path, dict]:
     """A game's archive written by the project's ingest worker; (path, its manifest row)."""
     from pipeline.ingest.worker import ingest_file
+    from pipeline.paths import Warehouse
 
     if real:
         src = Path(real)
@@ -59,7 +60,7 @@ def make_archive(work: Path, *, cycles: int, real: str | None, seed: int) -> tup
         out = work / "csv"
         out.mkdir()
         src = Path(simulate_game(seed, 0, out, n_cycles=cycles)["files"][0]["path"])
-    row = ingest_file(str(src), "bench", str(work / "wh"))
+    row = ingest_file(str(src), "bench", Warehouse(work / "wh"))
     if row["status"] not in ("ingested", "replaced", "unchanged") or not row.get("mcap_path"):
         raise SystemExit(f"bench/replay.py: {src} was not ingested: {row.get('status')} {row.get('message')}")
     return Path(row["mcap_path"]), row

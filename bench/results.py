@@ -66,7 +66,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
             name = format_name(info.kickoff_time + dt.timedelta(seconds=h - 1), info.observer_unum, info.server_port)
             (csv_dir / name).write_bytes(b"".join(part))
             halves.append((i, h, csv_dir / name))
-    rows = [ingest_file(str(p), "real3", str(wh), mcap=False) for _, _, p in halves]
+    rows = [ingest_file(str(p), "real3", Warehouse(wh), mcap=False) for _, _, p in halves]
     con = db.connect(Warehouse(wh))
     try:
         manifest.upsert(con, rows)

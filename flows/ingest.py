@@ -80,8 +80,8 @@ DASHBOARD_ADDRESS = "127.0.0.1:0"
 
 
 def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None,
-                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Path, IngestOptions]:
-    """(batch directory, batch id, warehouse root, options), resolved and checked, or a
+                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Warehouse, IngestOptions]:
+    """(batch directory, batch id, warehouse, options), resolved and checked, or a
     ``UsageError`` naming the parameter, what is wrong and the fix. ``options``: the fields of
     ``IngestOptions`` by name, when ``opts`` is not given. Runs before any work (the CLI calls it
     before Prefect)."""
@@ -95,17 +95,16 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
                        fix="the folder's name is the default batch id: pass --batch-id ID (batch_id=) with a safe one")
     else:
         bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
-    root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
-    return bdir, bid, root, opts
+    wh = Warehouse(Warehouse.at(warehouse_root).check_root().root.expanduser().resolve())
+    return bdir, bid, wh, opts
 
 
-def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
+def check_binding(batch_dir: str, batch_id: str | None, wh: Warehouse, replace_batch: bool) -> None:
     """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
     directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
     Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
 
     bdir = Path(batch_dir).expanduser().resolve()
-    wh = Warehouse.at(warehouse_root)
     if replace_batch or not wh.database.is_file():
         return
     try:
@@ -135,10 +134,9 @@ def _io_error_only(task, task_run, state) -> bool:
 
 
 @task(name="plan_batch", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
-def plan_batch(batch_dir: str, batch_id: str, warehouse_root: str, flow_run_id: str, replace_batch: bool = False) -> dict:
+def plan_batch(batch_dir: str, batch_id: str, wh: Warehouse, flow_run_id: str, replace_batch: bool = False) -> dict:
     """Bind the batch id to its directory (or refuse: ``manifest.BatchDirConflict``), clean
     stale temporaries of this batch, list its files, read what the manifest knows."""
-    wh = Warehouse.at(warehouse_root)
     with closing(db.connect(wh)) as con:
         moved_from = manifest.bind_batch(con, batch_id, batch_dir, flow_run_id, replace=replace_batch)
         stale = sum(remove_stale_temporaries(d) for d in (wh.frames_batch(batch_id), wh.archive_batch(batch_id),
@@ -206,13 +204,12 @@ def _mark_failed(rows: list[ManifestRow], rejected: list[ManifestRow]) -> None:
 
 
 @task(name="process_files", retries=2, retry_delay_seconds=2, retry_condition_fn=_io_error_only)
-def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: str,
+def process_files(plan: dict, batch_id: str, wh: Warehouse, flow_run_id: str,
                   opts: IngestOptions) -> list[IngestResult]:
     """Fan the files out on Dask; upsert the manifest as results arrive; return the results."""
     from tqdm import tqdm
 
     files, known, interrupted = plan["files"], plan["known"], set(plan["interrupted"])
-    wh = Warehouse.at(warehouse_root)
     results: list[IngestResult] = []
     if not files:
         return results
@@ -248,7 +245,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         run_key = uuid.uuid4().hex[:12]
         worker_kw = dict(flow_run_id=flow_run_id, options=opts, pure=False)
         futures = client.map(ingest_files, [[files[i] for i in g] for g in groups], [batch_id] * len(groups),
-                             [str(wh.root)] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
+                             [wh] * len(groups), [[known.get(names[i]) for i in g] for g in groups],
                              key=[f"ingest-{run_key}-{j}" for j in range(len(groups))], **worker_kw)
         by_key = {f.key: g for f, g in zip(futures, groups)}
         bar = tqdm(total=len(files), unit="file", disable=not opts.progress, file=sys.stderr, dynamic_ncols=True)
@@ -262,7 +259,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
                 if len(group) > 1:
                     # the group again, one file a task: only the file that kills its worker fails
                     for i in group:
-                        single = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [known.get(names[i])],
+                        single = client.submit(ingest_files, [files[i]], batch_id, wh, [known.get(names[i])],
                                                key=f"ingest-{run_key}-f{i}", **worker_kw)
                         by_key[single.key] = [i]
                         done.add(single)
@@ -289,7 +286,7 @@ def process_files(plan: dict, batch_id: str, warehouse_root: str, flow_run_id: s
         for name in redo:  # an original whose stored copy another file wrote, or that has none
             i = names.index(name)
             try:
-                res = client.submit(ingest_files, [files[i]], batch_id, str(wh.root), [None],
+                res = client.submit(ingest_files, [files[i]], batch_id, wh, [None],
                                     key=f"ingest-{run_key}-d{i}", **worker_kw).result()[0]
             except Exception as exc:  # noqa: BLE001 - a lost worker: the row as it is, redone next run
                 get_run_logger().warning("could not rewrite %s as the stored copy of its duplicates: %s", name, exc)
@@ -495,10 +492,9 @@ def refresh_derived(con, wh: Warehouse, report: dict) -> dict:
 
 
 @task(name="publish_report", retries=2, retry_delay_seconds=1, retry_condition_fn=_io_error_only)
-def publish_report(report: dict, warehouse_root: str) -> str:
+def publish_report(report: dict, wh: Warehouse) -> str:
     """Refresh the derived layers (``refresh_derived``), mark the run finished in the warehouse
     and publish the report as Prefect artifacts."""
-    wh = Warehouse.at(warehouse_root)
     with closing(db.connect(wh)) as con:
         report["derived"] = refresh_derived(con, wh, report)
         manifest.finish_run(con, report["flow_run_id"], report)
@@ -553,19 +549,18 @@ def ingest(batch_dir: str, batch_id: str | None = None, warehouse_root: str | No
     """
     t0, c0 = time.perf_counter(), cpu_seconds()
     try:
-        bdir, bid, root_path, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
+        bdir, bid, wh, opts = check_parameters(batch_dir, batch_id, warehouse_root, IngestOptions.of(locals()))
     except UsageError as exc:  # one line in the run's final state, no traceback (flows.refusals)
         return refused(exc)
-    root = str(root_path)
     run_id = str(runtime_flow_run.id or f"local-{uuid.uuid4()}")
     logger = get_run_logger()
     # held for the whole run: ``ss2d doctor`` then knows that this batch's fresh outputs are in flight
-    with runlock.holding(Warehouse.at(root), bid):
-        return _run(bdir, bid, root, run_id, opts, logger, t0, c0)
+    with runlock.holding(wh, bid):
+        return _run(bdir, bid, wh, run_id, opts, logger, t0, c0)
 
 
-def _run(bdir: Path, bid: str, root: str, run_id: str, opts: IngestOptions, logger, t0: float, c0: float) -> dict:
-    plan = plan_batch(str(bdir), bid, root, run_id, opts.replace_batch)
+def _run(bdir: Path, bid: str, wh: Warehouse, run_id: str, opts: IngestOptions, logger, t0: float, c0: float) -> dict:
+    plan = plan_batch(str(bdir), bid, wh, run_id, opts.replace_batch)
     logger.info("batch %s: %d files, %d known to the manifest, %d stale temporaries removed", bid,
                 len(plan["files"]), len(plan["known"]), plan["stale_temporaries"])
     warnings = []
@@ -579,13 +574,13 @@ def _run(bdir: Path, bid: str, root: str, run_id: str, opts: IngestOptions, logg
                         + "; nothing was stored")
     for w in warnings:
         logger.warning("batch %s: %s", bid, w)
-    results = process_files(plan, bid, root, run_id, opts)
+    results = process_files(plan, bid, wh, run_id, opts)
     report = build_report(results, batch_id=bid, batch_dir=str(bdir), flow_run_id=run_id,
                           wall_s=time.perf_counter() - t0, orchestration_cpu_s=cpu_seconds() - c0,
                           stale_temporaries=plan["stale_temporaries"], moved_from=plan["moved_from"],
                           dropped=plan["dropped"], skipped=plan["skipped"], warnings=warnings)
-    publish_report(report, root)
-    ingest_completed(report, root)  # new or replaced games: the event that triggers ``retrain``
+    publish_report(report, wh)
+    ingest_completed(report, str(wh.root))  # new or replaced games: the event that triggers ``retrain``
     c = report["counts"]
     logger.info("batch %s: %d ingested, %d replaced, %d unchanged, %d kept (new version rejected), %d quarantined, "
                 "%d failed, %d repaired, %d duplicate", bid, c[Status.INGESTED], c[Status.REPLACED],

@@ -68,7 +68,7 @@ def read_provenance(path: str | Path) -> dict[str, str]:
             and k.decode()[len(META_PREFIX):] in PROVENANCE_KEYS}
 
 
-def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: str, provenance: dict, *,
+def write_frames(table: pa.Table, wh: Warehouse, batch_id: str, game_id: str, provenance: dict, *,
                  compression: str = COMPRESSION) -> dict:
     """Write one game's canonical frames as ``part-0.parquet`` of its partition, atomically.
     Returns ``{"path", "rows", "bytes"}``."""
@@ -79,7 +79,7 @@ def write_frames(table: pa.Table, warehouse: Warehouse, batch_id: str, game_id: 
     md = dict(schema.FRAME_SCHEMA.metadata or {})
     md.update(provenance_metadata({**provenance, **placement(batch_id, game_id)}))
     table = table.replace_schema_metadata(md)
-    dest = warehouse.frames_file(batch_id, game_id)
+    dest = wh.frames_file(batch_id, game_id)
     with atomic_path(dest) as tmp:
         pq.write_table(table, tmp, compression=compression,
                        compression_level=COMPRESSION_LEVEL if compression == "zstd" else None,
@@ -105,11 +105,11 @@ def partition_problem(path: str | Path) -> str | None:
     return None
 
 
-def damaged_partitions(warehouse: Warehouse) -> list[tuple[Path, str]]:
+def damaged_partitions(wh: Warehouse) -> list[tuple[Path, str]]:
     """(path, why) of every lake file that is not a frames partition (``partition_problem``)."""
     out = []
-    if warehouse.frames.exists():
-        for p in sorted(warehouse.frames.glob("*/*/*.parquet")):
+    if wh.frames.exists():
+        for p in sorted(wh.frames.glob("*/*/*.parquet")):
             why = partition_problem(p)
             if why:
                 out.append((p, why))

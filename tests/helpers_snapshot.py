@@ -55,7 +55,7 @@ def ingest_files(files, warehouse_root: str | Path, batch_id: str = "b1") -> lis
     from pipeline.paths import Warehouse
 
     wh = Warehouse.at(warehouse_root)
-    rows = [ingest_file(str(f), batch_id, str(wh.root), mcap=False) for f in files]
+    rows = [ingest_file(str(f), batch_id, wh, mcap=False) for f in files]
     con = db.connect(wh)
     try:
         manifest.upsert(con, rows)

@@ -97,7 +97,7 @@ def _walk1(tmp: Path):
     from tests.helpers_snapshot import golden_pieces
 
     wh = Warehouse.at(tmp / "wh")
-    rows = [ingest_file(str(p), "b1", str(wh.root)) for p in golden_pieces(tmp / "csv", 1)]
+    rows = [ingest_file(str(p), "b1", wh) for p in golden_pieces(tmp / "csv", 1)]
     con = db.connect(wh)
     try:
         manifest.upsert(con, rows)

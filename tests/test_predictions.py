@@ -36,7 +36,7 @@ def trained(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("pred")
     wh = Warehouse.at(tmp / "wh")
-    rows = [ingest_file(str(f), BATCH, str(wh.root), mcap=True) for f in golden_pieces(tmp / "csv", 4)]
+    rows = [ingest_file(str(f), BATCH, wh, mcap=True) for f in golden_pieces(tmp / "csv", 4)]
     con = db.connect(wh)
     try:
         manifest.upsert(con, rows)

@@ -45,7 +45,7 @@ def game(tmp_path_factory, golden_path):
     from training.registry import Registry
 
     root = tmp_path_factory.mktemp("wh")
-    row = ingest_file(str(golden_path), "b1", str(root))
+    row = ingest_file(str(golden_path), "b1", Warehouse(root))
     con = db.connect(Warehouse(root))
     try:
         manifest.upsert(con, [row])

@@ -69,9 +69,9 @@ def run(args) -> int:
     opts = IngestOptions(dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
                          scene=not args.no_scene, progress=not args.no_progress, replace_batch=args.replace_batch,
                          dashboard=args.dashboard, **{k: v for k, v in given.items() if v is not None})
-    check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
+    _, _, wh, _ = check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
     try:
-        check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
+        check_binding(args.batch_dir, args.batch_id, wh, args.replace_batch)
     except BatchDirConflict as exc:
         print(f"ss2d ingest: {exc}", file=sys.stderr)
         return 2

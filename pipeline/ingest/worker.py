@@ -97,47 +97,47 @@ def plan_status(known: ManifestRow | None, sha256: str, *, ok: bool) -> Status:
     return Status.UNCHANGED if known.sha256 == sha256 else Status.REPLACED
 
 
-def quarantine_paths(warehouse: Warehouse, batch_id: str, name: str) -> tuple[Path, Path]:
+def quarantine_paths(wh: Warehouse, batch_id: str, name: str) -> tuple[Path, Path]:
     """A rejected file's copy and its reason (``pipeline.paths``: apart, so names cannot clash)."""
-    return warehouse.quarantine_file(batch_id, name), warehouse.quarantine_reason(batch_id, name)
+    return wh.quarantine_file(batch_id, name), wh.quarantine_reason(batch_id, name)
 
 
-def outputs_damage(known: ManifestRow, warehouse: Warehouse, batch_id: str) -> str | None:
+def outputs_damage(known: ManifestRow, wh: Warehouse, batch_id: str) -> str | None:
     """What is wrong with the outputs the manifest row ``known`` names, by the cheap checks
     (``integrity.check``: present, regular, the recorded size, magic bytes at both ends), or
     None when they are intact. A quarantine copy in the layout before issue 13 counts as
     damaged, so that a re-ingest moves it."""
     if known.status not in STORED_STATUSES and (known.status == Status.QUARANTINED or known.reason):
         q = known.quarantine_path
-        if not q or stored_or_none(warehouse, q) != warehouse.stored(
-                quarantine_paths(warehouse, batch_id, known.source_name)[0]):
+        if not q or stored_or_none(wh, q) != wh.stored(
+                quarantine_paths(wh, batch_id, known.source_name)[0]):
             return "quarantine copy in an old layout"
-        qp = warehouse.path(q)
+        qp = wh.path(q)
         bad = integrity.check(qp, "quarantine", known.bytes)
-        if bad is None and not warehouse.reason_of(qp).is_file():
+        if bad is None and not wh.reason_of(qp).is_file():
             bad = "reason file missing"
-        return None if bad is None else f"{warehouse.stored(qp)}: {bad}"
+        return None if bad is None else f"{wh.stored(qp)}: {bad}"
     for kind, path, size in (("parquet", known.parquet_path, known.parquet_bytes),
                              ("mcap", known.mcap_path, known.mcap_bytes)):
         if kind == "mcap" and not path:
             continue
-        rel = stored_or_none(warehouse, path)
-        bad = integrity.check(warehouse.path(rel), kind, size) if rel else "no path recorded"
+        rel = stored_or_none(wh, path)
+        bad = integrity.check(wh.path(rel), kind, size) if rel else "no path recorded"
         if bad is not None:
             return f"{rel or path}: {bad}"
     return None
 
 
-def stored_or_none(warehouse: Warehouse, path: str | None) -> str | None:
-    """``warehouse.stored(path)``, or None where ``path`` is empty or names no file of this
+def stored_or_none(wh: Warehouse, path: str | None) -> str | None:
+    """``wh.stored(path)``, or None where ``path`` is empty or names no file of this
     warehouse's layout (then it is never read: the file counts as missing)."""
     try:
-        return warehouse.stored(path) if path else None
+        return wh.stored(path) if path else None
     except ValueError:
         return None
 
 
-def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> list[str]:
+def sweep_batch(wh: Warehouse, batch_id: str, referenced: set[str]) -> list[str]:
     """Remove the outputs of batch ``batch_id`` that no manifest row references (the previous
     version of a replaced file, what a killed run wrote for a file that changed since);
     ``referenced``: the paths the rows store (relative to the root, ``Warehouse.stored``).
@@ -149,22 +149,22 @@ def sweep_batch(warehouse: Warehouse, batch_id: str, referenced: set[str]) -> li
     removed: list[str] = []
     # the stored (relative) paths, resolved against this root: a path the manifest stores
     # that names no file of this warehouse protects nothing here
-    referenced = {str(warehouse.root / r) for r in (stored_or_none(warehouse, p) for p in referenced) if r}
-    frames = warehouse.frames_batch(batch_id)
+    referenced = {str(wh.root / r) for r in (stored_or_none(wh, p) for p in referenced) if r}
+    frames = wh.frames_batch(batch_id)
     if frames.is_dir():
         for part in frames.iterdir():
             if part.is_dir() and str(part / FRAMES_FILE) not in referenced:
                 shutil.rmtree(part, ignore_errors=True)
                 removed.append(str(part))
-    arch = warehouse.archive_batch(batch_id)
+    arch = wh.archive_batch(batch_id)
     if arch.is_dir():
         for f in arch.glob("*.mcap"):
             if str(f) not in referenced:
                 f.unlink(missing_ok=True)
                 removed.append(str(f))
-    q = warehouse.quarantine_dir(batch_id)
+    q = wh.quarantine_dir(batch_id)
     if q.is_dir():
-        keep = set(referenced) | {str(warehouse.reason_of(p)) for p in referenced
+        keep = set(referenced) | {str(wh.reason_of(p)) for p in referenced
                                   if Path(p).parent.parent == q or Path(p).parent == q}
         for f in [*q.iterdir(), *(q / QUARANTINE_FILES).glob("*"), *(q / QUARANTINE_REASONS).glob("*")]:
             if f.name.startswith(TMP_MARK) or not f.is_file() or f.is_symlink():
@@ -200,7 +200,7 @@ def cpu_seconds() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def ingest_file(path: str, batch_id: str, warehouse_root: str, known: ManifestRow | None = None, *,
+def ingest_file(path: str, batch_id: str, wh: Warehouse, known: ManifestRow | None = None, *,
                 flow_run_id: str | None = None, options: IngestOptions = DEFAULTS, **changes) -> IngestResult:
     """Ingest one file with ``options`` (``pipeline.ingest.ingest_options``; ``changes``: some of its
     fields given by name instead, e.g. ``mcap=False``); ``known``: the file's manifest row, if
@@ -213,7 +213,6 @@ def ingest_file(path: str, batch_id: str, warehouse_root: str, known: ManifestRo
     if isinstance(known, dict):
         known = ManifestRow.of(known)
     t0, c0 = time.perf_counter(), cpu_seconds()
-    wh = Warehouse.at(warehouse_root)
     p = Path(path)
     # what the manifest, the report and every message call the file: escaped when not UTF-8
     name, source = escaped(p.name), escaped(str(p))
@@ -329,7 +328,7 @@ def _rejected_sha(known: ManifestRow, wh: Warehouse, batch_id: str, name: str) -
     return reason.get("sha256")
 
 
-def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: list[ManifestRow | None],
+def ingest_files(paths: list[str], batch_id: str, wh: Warehouse, knowns: list[ManifestRow | None],
                  **kw) -> list[IngestResult]:
     """``ingest_file`` of several files in a row: one Dask task for a group of files, so that
     the scheduler's ~5 ms per task is paid once per group. A file whose ingest raises (a bug:
@@ -337,7 +336,7 @@ def ingest_files(paths: list[str], batch_id: str, warehouse_root: str, knowns: l
     out = []
     for path, known in zip(paths, knowns):
         try:
-            out.append(ingest_file(path, batch_id, warehouse_root, known, **kw))
+            out.append(ingest_file(path, batch_id, wh, known, **kw))
         except Exception as exc:  # noqa: BLE001 - reported in the file's manifest row
             out.append(worker_error_row(batch_id, escaped(Path(path).name), exc, kw.get("flow_run_id")))
     return out

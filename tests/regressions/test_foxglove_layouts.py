@@ -42,7 +42,7 @@ def test_written_layouts_name_the_files_topics_and_plot_no_nulls(tmp_path, golde
     from training.predictions import write_layouts
 
     wh = Warehouse(tmp_path)
-    row = ingest_file(str(golden_path), "b1", str(tmp_path))
+    row = ingest_file(str(golden_path), "b1", Warehouse(tmp_path))
     con = db.connect(wh)
     try:
         manifest.upsert(con, [row])

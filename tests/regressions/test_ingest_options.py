@@ -12,6 +12,7 @@ import pytest
 
 from pipeline.errors import UsageError
 from pipeline.ingest.ingest_options import DEFAULTS, IngestOptions
+from pipeline.paths import Warehouse
 from tests.test_ingest_batches import GOLDEN, good_name
 
 
@@ -88,7 +89,7 @@ def test_the_worker_checks_options_given_by_name_before_reading(tmp_path):
     f = tmp_path / good_name(1)
     f.write_bytes(GOLDEN.read_bytes())
     with pytest.raises(UsageError, match="scene_every"):
-        ingest_file(str(f), "b", str(tmp_path / "wh"), None, scene_every=0)
+        ingest_file(str(f), "b", Warehouse(tmp_path / "wh"), None, scene_every=0)
     assert not (tmp_path / "wh").exists()
-    row = ingest_file(str(f), "b", str(tmp_path / "wh"), None, options=IngestOptions(mcap=False))
+    row = ingest_file(str(f), "b", Warehouse(tmp_path / "wh"), None, options=IngestOptions(mcap=False))
     assert row["status"] == "ingested" and row["mcap_path"] is None and row["parquet_path"]

@@ -36,7 +36,7 @@ def test_clients_joining_leaving_and_refused_are_reported(tmp_path, golden_path)
     from cli.commands.replay import client_line
     from pipeline.ingest.worker import ingest_file
 
-    row = ingest_file(str(golden_path), "b1", str(tmp_path))
+    row = ingest_file(str(golden_path), "b1", Warehouse(tmp_path))
     events = []
 
     async def join(url):

@@ -66,8 +66,9 @@ def test_memory_stays_flat_for_a_file_over_the_cap(tmp_path):
     code = f"""
 import resource, json
 from pipeline.ingest.worker import ingest_file
+from pipeline.paths import Warehouse
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-r = ingest_file({str(f)!r}, "b", {str(tmp_path / "wh")!r}, None, max_file_bytes=5 * 10 ** 6)
+r = ingest_file({str(f)!r}, "b", Warehouse({str(tmp_path / "wh")!r}), None, max_file_bytes=5 * 10 ** 6)
 after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 print(json.dumps({{"reason": r["reason"], "grew_mb": (after - before) / 1024}}))
 """
