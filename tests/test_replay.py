@@ -158,7 +158,7 @@ def _check_received(got, files, skip=()):
 
 def test_client_receives_the_archive_in_log_time_order(game):
     root, game_id, archive = game
-    files = replay.game_files(game_id, warehouse_root=root)
+    files = replay.game_files(game_id, wh=Warehouse(root))
     assert files == [archive]
     got, stats, r = _serve_to_client(files, speed=200)
     in_file = {topic: len(v) for topic, v in _file_messages(files).items()}
@@ -170,7 +170,7 @@ def test_client_receives_the_archive_in_log_time_order(game):
 
 def test_model_predictions_are_merged_by_log_time(game):
     root, game_id, archive = game
-    files = replay.game_files(game_id, model=MODEL, warehouse_root=root)
+    files = replay.game_files(game_id, model=MODEL, wh=Warehouse(root))
     assert files == [archive, Warehouse(root).predictions_file(MODEL, "b1", game_id)]
     got, stats, r = _serve_to_client(files, speed=200)
     assert not r.skipped
@@ -231,11 +231,11 @@ def test_loop_starts_again_until_stopped(game):
 def test_lookup_mistakes_are_usage_errors(game, tmp_path):
     root, game_id, archive = game
     with pytest.raises(UsageError, match="no game 'gnope'"):
-        replay.game_files("gnope", warehouse_root=root)
+        replay.game_files("gnope", wh=Warehouse(root))
     with pytest.raises(UsageError, match="no predictions of model other"):
-        replay.game_files(game_id, model="other", warehouse_root=root)
+        replay.game_files(game_id, model="other", wh=Warehouse(root))
     with pytest.raises(UsageError, match="--model needs a game id"):
-        replay.game_files(str(archive), model=MODEL, warehouse_root=root)
+        replay.game_files(str(archive), model=MODEL, wh=Warehouse(root))
     (tmp_path / "x.mcap").write_bytes(b"not mcap")
     with pytest.raises(UsageError, match="not a readable MCAP"):
         replay.game_files(str(tmp_path / "x.mcap"))

@@ -41,10 +41,10 @@ def game_predictions(result: EvalResult, method: Method, game_id: str, batch_id:
                     "split": result.split, "lookback": result.lookback, "model_lookback": method.lookback})
 
 
-def write_game_predictions(result: EvalResult, snapshot: Snapshot, warehouse: Warehouse,
+def write_game_predictions(result: EvalResult, snapshot: Snapshot, wh: Warehouse,
                            methods: list[Method] | None = None) -> list[dict]:
     """Write the predictions file of every (model, scored game) of ``result`` to
-    ``warehouse.predictions_file(run id, batch, game)``; returns one summary per file."""
+    ``wh.predictions_file(run id, batch, game)``; returns one summary per file."""
     models = [m for m in (methods or result.methods) if m.kind == "model"]
     if not models:
         return []
@@ -57,24 +57,24 @@ def write_game_predictions(result: EvalResult, snapshot: Snapshot, warehouse: Wa
     out = []
     for game_id in sorted(set(result.windows.game_id.tolist())):
         batch_id = batch_of[game_id]
-        base = layout.game_time_base(warehouse, batch_id, game_id)
+        base = layout.game_time_base(wh, batch_id, game_id)
         for m in models:
             preds = game_predictions(result, m, game_id, batch_id, noisy=noisy)
-            res = layout.write_predictions(preds, warehouse.predictions_file(m.run_id, batch_id, game_id),
+            res = layout.write_predictions(preds, wh.predictions_file(m.run_id, batch_id, game_id),
                                            time_base_ns=base)
             out.append({"model_id": m.run_id, "game_id": game_id, "batch_id": batch_id, **res})
     return out
 
 
-def write_layouts(warehouse: Warehouse, model_ids: list[str]) -> list[dict]:
+def write_layouts(wh: Warehouse, model_ids: list[str]) -> list[dict]:
     """The filled-in Foxglove layout of each model (``Warehouse.predictions_layout``) and, when
     there are exactly two, the layout comparing them (``Warehouse.comparison_layout``); returns
     ``{"kind": "model" | "comparison", "models": [...], "path": str}`` per layout written. With
     three or more models, only each model's: a comparison of two is asked for by scoring two."""
     models = list(dict.fromkeys(model_ids))
-    out = [{"kind": "model", "models": [m], "path": str(layout.write_layout(warehouse.predictions_layout(m), m))}
+    out = [{"kind": "model", "models": [m], "path": str(layout.write_layout(wh.predictions_layout(m), m))}
            for m in models]
     if len(models) == 2:
         out.append({"kind": "comparison", "models": models,
-                    "path": str(layout.write_layout(warehouse.comparison_layout(*models), models))})
+                    "path": str(layout.write_layout(wh.comparison_layout(*models), models))})
     return out

@@ -18,14 +18,16 @@ import threading
 
 
 def run(args) -> int:
+    from pipeline.paths import Warehouse
     from pipeline.viewing import replay
 
+    wh = Warehouse.at(args.warehouse)
     model = None
     if args.model is not None:  # a run id, a unique prefix, champion or latest, as ss2d predict takes
         from training.registry import Registry
 
-        model = Registry(args.warehouse).resolve(args.model)
-    files = replay.game_files(args.game, model=model, warehouse_root=args.warehouse)
+        model = Registry(wh).resolve(args.model)
+    files = replay.game_files(args.game, model=model, wh=wh)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
 

@@ -142,7 +142,7 @@ class GamePredictions:
             raise ValueError(f"{self.game_id}: scored cycles must increase")
 
 
-def game_time_base(warehouse: Warehouse, batch_id: str, game_id: str) -> int:
+def game_time_base(wh: Warehouse, batch_id: str, game_id: str) -> int:
     """The log time of cycle 0 in the game's archive: ``archive.time_base_ns`` of the kick-off
     (the frames partition's provenance) and the first cycle of the frames, as ``write_archive``
     computes it from the same table."""
@@ -151,9 +151,9 @@ def game_time_base(warehouse: Warehouse, batch_id: str, game_id: str) -> int:
     from pipeline import lake
     from pipeline.errors import UsageError
 
-    path = warehouse.frames_file(batch_id, game_id)
+    path = wh.frames_file(batch_id, game_id)
     if not path.exists():
-        raise UsageError(f"game {game_id} of batch {batch_id} is not in the warehouse {warehouse.root} "
+        raise UsageError(f"game {game_id} of batch {batch_id} is not in the warehouse {wh.root} "
                          f"(no {path.name} in its frames partition)", fix="ingest its batch first: ss2d ingest")
     cycles = pq.read_table(path, columns=["cycle"]).column("cycle")
     first = int(cycles[0].as_py()) if len(cycles) else 0

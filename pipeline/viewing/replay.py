@@ -47,6 +47,7 @@ from typing import Callable, Iterator
 
 from pipeline.errors import UsageError
 from pipeline.options import SPEED
+from pipeline.paths import Warehouse
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -219,14 +220,14 @@ def check_files(paths: list[str | Path]) -> list[Path]:
     return out
 
 
-def game_files(game: str, *, model: str | None = None, warehouse_root: str | Path | None = None) -> list[Path]:
+def game_files(game: str, *, model: str | None = None, wh: Warehouse | None = None) -> list[Path]:
     """The files to replay for ``game``: its archive (``Warehouse.archive_file``, the batch from
     the manifest), then, with ``model``, that model's predictions of it
     (``Warehouse.predictions_file``). ``game`` may also be the path of an ``.mcap`` file (then
-    without ``model``). Anything missing is a ``UsageError`` naming it and the fix."""
+    without ``model``; a game id needs ``wh``). Anything missing is a ``UsageError`` naming it and the fix."""
     from pipeline.warehouse import db
     from pipeline.ingest import manifest
-    from pipeline.paths import Warehouse, check_id
+    from pipeline.paths import check_id
 
     path = Path(game).expanduser()
     if game.endswith(".mcap") or path.is_file():
@@ -234,7 +235,8 @@ def game_files(game: str, *, model: str | None = None, warehouse_root: str | Pat
             raise UsageError(f"--model needs a game id, not a file ({game})",
                              fix="give the game's id (ss2d inspect FILE prints it)")
         return check_files([path])
-    wh = Warehouse.at(warehouse_root)
+    if wh is None:
+        raise ValueError(f"game {game!r} is a game id: its warehouse is needed (wh=)")
     con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         rows = manifest.stored_game(con, game)
