@@ -151,7 +151,7 @@ def build_once(root: Path, lookbacks=(5, 10, 15)) -> dict:
     r0s, r0c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     with TreeMemory() as mem:
-        res = build_snapshot(root, lookbacks=lookbacks)
+        res = build_snapshot(Warehouse(root), lookbacks=lookbacks)
     wall = time.perf_counter() - t0
     r1s, r1c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (r1s.ru_utime + r1s.ru_stime - r0s.ru_utime - r0s.ru_stime) + \

@@ -16,16 +16,17 @@ from __future__ import annotations
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 
+from pipeline.paths import Warehouse
 from pipeline.snapshot.spec import DEFAULTS, SnapshotSpec
 
 SPLIT = DEFAULTS.split
 
 
 @task(name="build-snapshot")
-def build(warehouse_root: str | None, parameters: dict) -> dict:
+def build(wh: Warehouse, parameters: dict) -> dict:
     from pipeline.snapshot.build import build_snapshot
 
-    return build_snapshot(warehouse_root, SnapshotSpec.from_parameters(**parameters)).summary()
+    return build_snapshot(wh, SnapshotSpec.from_parameters(**parameters)).summary()
 
 
 @task(name="publish")
@@ -55,13 +56,13 @@ def build_training(warehouse_root: str | None = None, lookbacks: list[int] = lis
     params = {k: v for k, v in locals().items() if k != "warehouse_root"}
     from flows.refusals import refused
     from pipeline.errors import UsageError
-    from pipeline.paths import Warehouse
     from pipeline.snapshot.plan import preflight
 
     try:  # every check that only reads, before a task starts
         spec = SnapshotSpec.from_parameters(**params)
-        preflight(Warehouse.at(warehouse_root), spec)
-        summary = build(warehouse_root, spec.parameters())
+        wh = Warehouse.at(warehouse_root)
+        preflight(wh, spec)
+        summary = build(wh, spec.parameters())
     except UsageError as exc:
         return refused(exc)
     publish(summary)

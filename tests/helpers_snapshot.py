@@ -18,6 +18,7 @@ def golden_snapshot(out: str | Path, *, splits=DEFAULT_SPLITS, lookbacks=(1, 5, 
     """A snapshot built the way users build one: the golden file cut into ``len(splits)`` CSV
     files, ingested by the real worker into a warehouse under ``out``, then the warehouse's
     snapshot builder with an explicit game split. Returns the snapshot directory."""
+    from pipeline.paths import Warehouse
     from pipeline.snapshot.build import build_snapshot
     from pipeline.snapshot.splits import SplitSpec
 
@@ -27,7 +28,7 @@ def golden_snapshot(out: str | Path, *, splits=DEFAULT_SPLITS, lookbacks=(1, 5, 
     spec = SplitSpec(method="games",
                      validation_games=tuple(g for g, s in zip(ids, splits) if s == "validation"),
                      test_games=tuple(g for g, s in zip(ids, splits) if s == "test"))
-    return build_snapshot(out / "warehouse", split=spec, lookbacks=tuple(lookbacks), workers=1, overlap=False).path
+    return build_snapshot(Warehouse(out / "warehouse"), split=spec, lookbacks=tuple(lookbacks), workers=1, overlap=False).path
 
 
 def golden_pieces(folder: str | Path, n: int = 4) -> list[Path]:

@@ -43,7 +43,7 @@ def trained(tmp_path_factory):
     finally:
         con.close()
     ids = [r["game_id"] for r in rows]
-    snap = build_snapshot(wh.root, split=SplitSpec(method="games", validation_games=(ids[2],), test_games=(ids[3],)),
+    snap = build_snapshot(wh, split=SplitSpec(method="games", validation_games=(ids[2],), test_games=(ids[3],)),
                           lookbacks=(1, 5, 10), workers=1, overlap=False).path
     run = train(TrainConfig(snapshot=str(snap), model="dnn1", lookback=5, epochs=1, eval_batches=2,
                             warehouse=str(wh.root), progress=False, num_threads=1))
@@ -78,7 +78,7 @@ def evaluation(wh, run_id):
     from training.evaluate import Method, batch_snapshot, evaluate_snapshot
     from training.registry import Registry
 
-    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")] + model_methods(Registry(wh.root), [run_id])
+    methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")] + model_methods(Registry(wh), [run_id])
     snap = open_snapshot(batch_snapshot(wh, BATCH))
     return evaluate_snapshot(snap, methods, split="test", source_kind="batch", source_id=BATCH), methods[-1]
 

@@ -142,12 +142,12 @@ def test_summary_counts_games_per_split(built):
 
 
 def test_resolve_snapshot_by_id_by_directory_or_one_line(lake, built):
-    assert S.resolve_snapshot("contract", lake.root).snapshot_id == "contract"
+    assert S.resolve_snapshot("contract", lake).snapshot_id == "contract"
     assert S.resolve_snapshot(str(built.path)).manifest.n_rows == built.manifest.n_rows
     with pytest.raises(UsageError, match="not a snapshot id"):
-        S.resolve_snapshot("../nowhere", lake.root)
+        S.resolve_snapshot("../nowhere", lake)
     with pytest.raises(UsageError, match="no manifest.json"):
-        S.resolve_snapshot("missing", lake.root)
+        S.resolve_snapshot("missing", lake)
 
 
 def test_splits_are_declared_once():

@@ -1,6 +1,6 @@
 """One front door for a snapshot build: every caller (the function, ``ss2d build-training`` with
 and without ``--no-flow``, the ``build-training`` flow, the retrain flow, the evaluation
-snapshots) goes through ``build_snapshot(warehouse, spec)``, so none builds over a lake that
+snapshots) goes through ``build_snapshot(wh, spec)``, so none builds over a lake that
 breaks the ``sql/tests`` assertions; and the flow's parameters are ``SnapshotSpec``'s."""
 
 from __future__ import annotations
@@ -43,14 +43,14 @@ def test_the_function_and_the_evaluation_snapshots_refuse_a_broken_lake(broken):
     from training.evaluate import batch_snapshot, game_snapshot
 
     root, gids = broken
-    for call in (lambda: build_snapshot(root, lookbacks=(1,), workers=1),
-                 lambda: build_snapshot(root, SnapshotSpec(lookbacks=(1,), workers=1)),
+    for call in (lambda: build_snapshot(Warehouse(root), lookbacks=(1,), workers=1),
+                 lambda: build_snapshot(Warehouse(root), SnapshotSpec(lookbacks=(1,), workers=1)),
                  lambda: batch_snapshot(Warehouse.at(root), "b1"), lambda: game_snapshot(Warehouse.at(root), gids[0])):
         with pytest.raises(AssertionsFailed, match=BROKEN):
             call()
     # only an explicit field skips them (the builder's own row check still refuses this lake)
     with pytest.raises(ValueError, match="the manifest says") as exc:
-        build_snapshot(root, SnapshotSpec(lookbacks=(1,), workers=1, check=False))
+        build_snapshot(Warehouse(root), SnapshotSpec(lookbacks=(1,), workers=1, check=False))
     assert not isinstance(exc.value, AssertionsFailed)
     assert _no_snapshot(root)
 
@@ -73,7 +73,7 @@ def test_the_flows_refuse_a_broken_lake_in_one_line(broken, prefect_harness):
     assert state.is_failed() and BROKEN in state.message and "\n" not in state.message, state.message
     state = retrain(warehouse_root=str(root), model="dnn1", lookback=5, epochs=1, export_onnx=False, return_state=True)
     assert state.is_failed() and BROKEN in state.message and "\n" not in state.message, state.message
-    assert _no_snapshot(root) and Registry(root).runs() == []
+    assert _no_snapshot(root) and Registry(Warehouse(root)).runs() == []
 
 
 def test_the_flow_parameters_are_the_spec_declared_once():

@@ -18,6 +18,7 @@ from pipeline import warehouse as W
 from pipeline.snapshot.features import make_features
 from pipeline.snapshot import open_snapshot
 from pipeline.snapshot.build import build_snapshot
+from pipeline.paths import Warehouse
 from pipeline.snapshot.splits import SplitSpec, assign_splits
 from tests.test_warehouse import lake_tables, make_lake
 
@@ -177,9 +178,9 @@ def test_other_directories_under_snapshots_are_not_windows(lake, built):
 
 def test_bad_options_fail_before_any_io(tmp_path):
     with pytest.raises(ValueError, match="lookbacks"):
-        build_snapshot(tmp_path / "nowhere", lookbacks=(0,))
+        build_snapshot(Warehouse(tmp_path / "nowhere"), lookbacks=(0,))
     with pytest.raises(ValueError, match="unknown"):
-        build_snapshot(tmp_path / "nowhere", unknown="sentinel")
+        build_snapshot(Warehouse(tmp_path / "nowhere"), unknown="sentinel")
     assert not (tmp_path / "nowhere").exists()
 
 

@@ -271,28 +271,27 @@ def read_metrics(wh: Warehouse, eval_id: str | None = None) -> pa.Table:
         con.close()
 
 
-def batch_snapshot(warehouse: Warehouse, batch_id: str) -> Path:
+def batch_snapshot(wh: Warehouse, batch_id: str) -> Path:
     """An evaluation snapshot of one ingested batch (every game of it in ``test``; the default
     lookbacks), built through the build's front door, checked and recorded like any other."""
     from pipeline.snapshot.build import build_snapshot
     from pipeline.snapshot.plan import check_batch_ids
     from pipeline.snapshot.spec import SnapshotSpec
     from pipeline.snapshot.splits import SplitSpec
-    from pipeline.warehouse import as_warehouse
 
     spec = SnapshotSpec(batches=(batch_id,), split=SplitSpec(method="batch", test_batches=(batch_id,)))
-    check_batch_ids(as_warehouse(warehouse), spec.split, spec.batches, names={"batches": "--batch"})
-    return build_snapshot(warehouse, spec).path
+    check_batch_ids(wh, spec.split, spec.batches, names={"batches": "--batch"})
+    return build_snapshot(wh, spec).path
 
 
-def game_snapshot(warehouse: Warehouse, game_id: str) -> Path:
+def game_snapshot(wh: Warehouse, game_id: str) -> Path:
     """An evaluation snapshot of one ingested game (in ``test``), built like ``batch_snapshot``."""
     from pipeline.snapshot.build import build_snapshot
     from pipeline.snapshot.spec import SnapshotSpec
     from pipeline.snapshot.splits import SplitSpec
 
     spec = SnapshotSpec(games=(game_id,), split=SplitSpec(method="games", test_games=(game_id,)))
-    return build_snapshot(warehouse, spec).path
+    return build_snapshot(wh, spec).path
 
 
 def headline(result: EvalResult) -> list[dict]:

@@ -58,7 +58,7 @@ def run(args) -> int:
     if args.no_flow:  # the flow's one step, in this process
         from pipeline.snapshot.build import build_snapshot
 
-        summary = build_snapshot(args.warehouse, spec).summary()
+        summary = build_snapshot(wh, spec).summary()
     else:
         from flows.build_training import build_training
         from cli.commands.server import flow_api

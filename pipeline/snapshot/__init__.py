@@ -159,16 +159,16 @@ def open_snapshot(path: str | Path) -> Snapshot:
     return Snapshot(path, manifest, feats, windows)
 
 
-def resolve_snapshot(ref: str, warehouse: str | Path | None = None) -> Snapshot:
-    """A snapshot from its directory or its id (under the warehouse's ``snapshots/``); a reference
-    that names neither is a ``UsageError``."""
+def resolve_snapshot(ref: str, wh: Warehouse | None = None) -> Snapshot:
+    """A snapshot from its directory or its id (under ``wh``'s ``snapshots/``; ``wh`` None: a
+    directory only); a reference that names neither is a ``UsageError``."""
     p = Path(ref)
     if not (p / paths.SNAPSHOT_MANIFEST).exists():
-        wh = Warehouse.at(warehouse)
-        if not paths.is_id(ref):
+        if not paths.is_id(ref) or wh is None:
             raise UsageError(f"snapshot {ref!r}: no snapshot directory ({paths.SNAPSHOT_MANIFEST}) there, "
                              f"and not a snapshot id ({paths.ID_PATTERN})",
-                             fix=f"give a snapshot id under {wh.snapshots} or a snapshot's directory")
+                             fix=f"give a snapshot id under {wh.snapshots} or a snapshot's directory" if wh is not None
+                             else "give a snapshot's directory")
         p = wh.snapshot_dir(ref)
         if not (p / paths.SNAPSHOT_MANIFEST).exists():
             raise UsageError(f"snapshot {ref!r}: no {paths.SNAPSHOT_MANIFEST} at {ref} or {p}",

@@ -1,6 +1,6 @@
 """Build a training snapshot from the warehouse (the writer of ``pipeline.snapshot``'s contract).
 
-``build_snapshot(warehouse, spec)`` is the build's one front door (``spec``: a
+``build_snapshot(wh, spec)`` is the build's one front door (``spec``: a
 ``pipeline.snapshot.spec.SnapshotSpec``). After the checks that only read
 (``pipeline.snapshot.plan.preflight``) it holds one connection (the database's lock) through
 three steps: **plan** (``refresh``, the ``sql/tests`` assertions unless ``spec.check`` is False,
@@ -139,7 +139,7 @@ def _exit_with_parent(parent_pid: int) -> None:
         threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None) -> dict:
+def clean_dead_builds(wh: Warehouse, con=None) -> dict:
     """Remove what killed builds left: their temporary folders and replaced snapshots on their way
     out (named with the pid of a process that is gone), and ``dim_snapshot_games`` rows of a
     snapshot that ``dim_snapshots`` does not record. Returns what was removed, by kind.
@@ -147,7 +147,6 @@ def clean_dead_builds(warehouse: Warehouse | str | Path | None = None, con=None)
     A build holds the database's lock from before it makes its folder until after it is moved, so
     while ``con`` (a write connection) is open no other build is half-way; the pid check keeps the
     folders of a live process anyway."""
-    wh = wh_mod.as_warehouse(warehouse)
     removed: dict[str, list[str]] = {"temporary_folders": [], "old_snapshots": [], "unrecorded_snapshot_games": []}
     for parent, kind in ((wh.root / ".tmp", "temporary_folders"), (wh.snapshots, "old_snapshots")):
         if not parent.is_dir():
@@ -194,10 +193,10 @@ class _RowGroups:
             self.pending, self.rows = [], 0
 
 
-def _game_to_file(wh_root: str, game: GamePlan, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
+def _game_to_file(wh: Warehouse, game: GamePlan, unknown: str, row_targets: bool, feat_path: str) -> pa.Table:
     """Worker: one game's features written in place (at its row_start) into the feature file;
     returns its ``rows`` table (small)."""
-    feats, rows = _game_arrays(Warehouse(Path(wh_root)), game, unknown, row_targets)
+    feats, rows = _game_arrays(wh, game, unknown, row_targets)
     data = np.ascontiguousarray(feats, dtype=FEATURE_DTYPE).tobytes()
     fd = os.open(feat_path, os.O_WRONLY)
     try:
@@ -217,7 +216,7 @@ def write_features(wh: Warehouse, plan: BuildPlan, out: Path, *, workers: int = 
     feat_path, rows_path = out / paths.SNAPSHOT_FEATURES, out / paths.SNAPSHOT_ROWS
     with open(feat_path, "wb") as f:
         f.truncate(feature_offset(plan.n_rows))
-    args = (str(wh.root), plan.unknown, plan.row_targets, str(feat_path))
+    args = (wh, plan.unknown, plan.row_targets, str(feat_path))
     with pq.ParquetWriter(rows_path, rows_schema(plan.row_targets), compression="zstd",
                           use_dictionary=["game_id", "batch_id"],
                           use_byte_stream_split=["a_obs_x", "a_obs_y",
@@ -350,15 +349,15 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
     return dest
 
 
-def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: SnapshotSpec | None = None, /,
+def build_snapshot(wh: Warehouse, spec: SnapshotSpec | None = None, /,
                    **fields) -> BuildResult:
     """Materialize a training snapshot of the warehouse under ``snapshots/<snapshot_id>``: the
     one front door of the build (the flow, the command line, retraining and the evaluation
     snapshots all call it).
 
-    ``warehouse`` is the root (default ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``); ``spec`` a
+    ``wh`` is the warehouse (the edges make it from a root: ``Warehouse.at``); ``spec`` a
     ``pipeline.snapshot.spec.SnapshotSpec`` (default its defaults), ``fields`` changes to it by
-    name (``build_snapshot(root, lookbacks=(5,), workers=1)``). In order, on the one connection
+    name (``build_snapshot(wh, lookbacks=(5,), workers=1)``). In order, on the one connection
     it holds: ``preflight`` (reads only: batch ids, stored games, the split's floors), the
     refresh of the SQL layers, the ``sql/tests`` assertions (``assert_sql_tests``, unless
     ``spec.check`` is False), then plan -> write -> publish (the module's docstring).
@@ -366,7 +365,6 @@ def build_snapshot(warehouse: Warehouse | str | Path | None = None, spec: Snapsh
     Returns a ``BuildResult`` (path, manifest, timings in seconds, file sizes in bytes).
     """
     spec = (spec or SnapshotSpec()).replace(**fields) if fields else spec or SnapshotSpec()
-    wh = wh_mod.as_warehouse(warehouse)
     preflight(wh, spec)  # before the first write (the refresh below)
     con = db.connect(wh, memory_limit=spec.memory_limit)
     t = {}

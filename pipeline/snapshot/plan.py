@@ -275,7 +275,7 @@ def no_games(root, batches=None, games=None) -> UsageError:
                       fix="ingest them first, or leave the batches and games unset (every stored game)")
 
 
-def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | None = None, *, con=None) -> int:
+def check_games_stored(wh: Warehouse, batches=None, split: SplitSpec | None = None, *, con=None) -> int:
     """The number of games the manifest stores (of ``batches``), or ``no_games``; with a ``split``
     that has floors (``min_games``), also the split of those games checked against them
     (``pipeline.snapshot.splits.check_split_counts``): the cheap check a run makes before it builds a
@@ -285,9 +285,9 @@ def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | No
     from pipeline.ingest.manifest import stored_game_count
 
     n, pairs = 0, []
-    own = con is None and warehouse.database.is_file()
+    own = con is None and wh.database.is_file()
     if own:
-        con = db.connect(warehouse, read_only=True, copy_when_busy=True)
+        con = db.connect(wh, read_only=True, copy_when_busy=True)
     if con is not None:
         try:
             n = stored_game_count(con, batches)
@@ -297,9 +297,9 @@ def check_games_stored(warehouse: Warehouse, batches=None, split: SplitSpec | No
             if own:
                 con.close()
     if n == 0:
-        raise no_games(warehouse.root, batches)
+        raise no_games(wh.root, batches)
     if pairs:
-        assign_splits(pairs, split, where=where_games(warehouse.root, batches))
+        assign_splits(pairs, split, where=where_games(wh.root, batches))
     return n
 
 
@@ -326,7 +326,7 @@ def where_games(root, batches=None, games=None) -> str:
     return f"{root}" + (f" ({'; '.join(which)})" if which else "")
 
 
-def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = None) -> int:
+def preflight(wh: Warehouse, spec: SnapshotSpec, *, names: dict | None = None) -> int:
     """The checks of a build that only read, made before anything is written (the build makes
     them first; a flow makes them before its tasks, to end ``Failed`` in one line): the batch ids
     named are known (``check_batch_ids``), and games are stored, enough for the split's floors
@@ -335,18 +335,18 @@ def preflight(warehouse: Warehouse, spec: SnapshotSpec, *, names: dict | None = 
     (a copy when the database is busy): the build's own writer connection says it waits."""
     from pipeline.warehouse import db
 
-    con = db.connect(warehouse, read_only=True, copy_when_busy=True, notify=None) \
-        if warehouse.database.is_file() else None
+    con = db.connect(wh, read_only=True, copy_when_busy=True, notify=None) \
+        if wh.database.is_file() else None
     try:
         try:
-            check_batch_ids(warehouse, spec.split, spec.batches, con, names=names)
+            check_batch_ids(wh, spec.split, spec.batches, con, names=names)
         except UsageError:
             try:
-                check_games_stored(warehouse, con=con)
+                check_games_stored(wh, con=con)
             except UsageError:
-                raise no_games(warehouse.root, spec.batches) from None
+                raise no_games(wh.root, spec.batches) from None
             raise
-        return check_games_stored(warehouse, spec.batches, spec.split if spec.games is None else None, con=con)
+        return check_games_stored(wh, spec.batches, spec.split if spec.games is None else None, con=con)
     finally:
         if con is not None:
             con.close()

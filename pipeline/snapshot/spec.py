@@ -1,6 +1,6 @@
 """The options of a snapshot build, declared once: ``SnapshotSpec``, frozen, checked when made.
 
-``pipeline.snapshot.build.build_snapshot(warehouse, spec)`` is the one front door of the build;
+``pipeline.snapshot.build.build_snapshot(wh, spec)`` is the one front door of the build;
 the ``build-training`` flow's parameters, ``ss2d build-training`` (with or without ``--no-flow``),
 the retrain flow and the evaluation snapshots of ``training.evaluate`` all make one
 ``SnapshotSpec`` and pass it there. Making one checks every value (lookbacks, ids, the split),

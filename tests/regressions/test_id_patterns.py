@@ -65,7 +65,7 @@ def test_library_builder_refuses_too(small_warehouse):
     from pipeline.snapshot.build import build_snapshot
 
     with pytest.raises(_usage_error(), match="snapshot id"):
-        build_snapshot(small_warehouse / "wh", snapshot_id="../escaped", lookbacks=(1,), workers=1)
+        build_snapshot(Warehouse(small_warehouse / "wh"), snapshot_id="../escaped", lookbacks=(1,), workers=1)
     assert not (small_warehouse / "wh" / "escaped").exists()
 
 
@@ -96,4 +96,4 @@ def test_run_ids_are_checked(tmp_path, capsys):
     from training.registry import Registry
 
     with pytest.raises(_usage_error()):
-        Registry(tmp_path / "wh").run_dir("../x")
+        Registry(Warehouse(tmp_path / "wh")).run_dir("../x")

@@ -71,8 +71,8 @@ def test_sigkill_mid_build_then_rebuild_equals_clean(lakes):
     rows, snaps = _games_rows(crashed)
     assert rows == [] and snaps == []  # no game of an unrecorded snapshot
 
-    res = build_snapshot(crashed, lookbacks=(1,), snapshot_id="s1", workers=2)
-    ref = build_snapshot(clean, lookbacks=(1,), snapshot_id="s1", workers=2)
+    res = build_snapshot(Warehouse(crashed), lookbacks=(1,), snapshot_id="s1", workers=2)
+    ref = build_snapshot(Warehouse(clean), lookbacks=(1,), snapshot_id="s1", workers=2)
     assert not list(tmp_root.glob("snapshot-*"))
     for name in ("features.f32", "rows.parquet", "windows.parquet"):
         assert (res.path / name).read_bytes() == (ref.path / name).read_bytes(), name

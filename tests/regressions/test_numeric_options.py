@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from cli.main import main
+from pipeline.paths import Warehouse
 
 BAD = [
     ["ingest", "DIR", "--workers", "-1"],
@@ -73,9 +74,9 @@ def test_snapshot_builder_checks_workers_and_lookbacks(tmp_path):
     from pipeline.snapshot.build import build_snapshot
 
     with pytest.raises(UsageError, match="workers must be an integer from 1"):
-        build_snapshot(tmp_path / "wh", workers=0)
+        build_snapshot(Warehouse(tmp_path / "wh"), workers=0)
     with pytest.raises(UsageError, match="lookbacks must be an integer from 1"):
-        build_snapshot(tmp_path / "wh", lookbacks=(5, -1))
+        build_snapshot(Warehouse(tmp_path / "wh"), lookbacks=(5, -1))
     assert not (tmp_path / "wh").exists()
 
 
