@@ -83,12 +83,14 @@ def offline_predictions(warehouse: Path, batch_id: str, run: str):
     from pipeline.snapshot import resolve_snapshot
     from training.data import load_windows
     from training.evaluate import Method, batch_snapshot, predict_windows
+    from pipeline.paths import Warehouse
     from training.registry import Registry
 
-    reg = Registry(warehouse)
+    wh = Warehouse(warehouse)
+    reg = Registry(wh)
     model, cfg = reg.load(run, served=True)
     L = int(cfg["lookback"])
-    snap = resolve_snapshot(str(batch_snapshot(warehouse, batch_id)), warehouse)
+    snap = resolve_snapshot(str(batch_snapshot(wh, batch_id)), wh)
     windows = load_windows(snap, "test", L)
     games = sorted(set(windows.game_id.tolist()))
     if len(games) != 1:

@@ -78,9 +78,10 @@ def main(argv=None) -> int:
     from training.models import N_BLEND, make_denoiser
 
     if args.model:
+        from pipeline.paths import Warehouse
         from training.registry import Registry
 
-        model, cfg = Registry(args.warehouse).load(args.model)
+        model, cfg = Registry(Warehouse.at(args.warehouse)).load(args.model)
         name, L = f"{cfg['model']} ({cfg['run_id']})", int(cfg["lookback"])
     else:
         d = {f.name: f.default for f in TrainConfig.__dataclass_fields__.values()}

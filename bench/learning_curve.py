@@ -147,9 +147,10 @@ def main(argv=None) -> int:
     overrides = parse_overrides(args.recipe)
     if "seed" in overrides:
         p.error("--recipe seed=...: use --seed and --seeds")
+    from pipeline.paths import Warehouse
     from pipeline.snapshot import resolve_snapshot
 
-    base = resolve_snapshot(args.snapshot, args.warehouse).manifest
+    base = resolve_snapshot(args.snapshot, Warehouse.at(args.warehouse)).manifest
     ids = lambda split: [g.game_id for g in base.games_in(split)]  # noqa: E731
     plan = plan_sizes(game_order(ids("train"), args.order_seed), sorted(ids("validation")), sorted(ids("test")), sizes,
                       test_from_train=args.test_from_train, validation_from_train=args.validation_from_train)

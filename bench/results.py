@@ -76,7 +76,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
     last = len(files) - 1
     spec = SplitSpec(method="games", test_games=(gid[(last, 1)], gid[(last, 2)]),
                      validation_games=(gid[(last - 1, 2)],))
-    return build_snapshot(wh, split=spec, lookbacks=tuple(lookbacks)).path
+    return build_snapshot(Warehouse(wh), split=spec, lookbacks=tuple(lookbacks)).path
 
 
 def fmt(v, pct=False):
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
         snap_path = Path(args.snapshot)
         label = args.label or f"snapshot {snap_path}"
     snap = open_snapshot(snap_path)
-    reg = Registry(wh)
+    reg = Registry(Warehouse(wh))
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     runs = []
     for spec in args.models.split(","):

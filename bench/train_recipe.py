@@ -66,6 +66,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
+from pipeline.paths import Warehouse  # noqa: E402
 from pipeline.snapshot.features import held  # noqa: E402
 
 
@@ -98,7 +99,7 @@ def plain_loop(snapshot: str, warehouse: str, lookback: int, minutes: float, clo
     from pipeline.snapshot import resolve_snapshot
 
     torch.manual_seed(seed)
-    snap = resolve_snapshot(snapshot, warehouse)
+    snap = resolve_snapshot(snapshot, Warehouse.at(warehouse))
     tr = WindowDataset.from_snapshot(snap, "train", lookback)
     va = WindowDataset.from_snapshot(snap, "validation", lookback)
     model = PlainLSTM()
@@ -245,8 +246,9 @@ def score_seeds(snapshot: str, warehouse: str, runs: dict, out: Path, *, split: 
     from training.promotion import never_worse_bins
     from training.registry import Registry
 
-    snap = resolve_snapshot(snapshot, warehouse)
-    reg = Registry(warehouse)
+    wh = Warehouse.at(warehouse)
+    snap = resolve_snapshot(snapshot, wh)
+    reg = Registry(wh)
     seeds = sorted(runs)
     has_plain = all("plain" in runs[s] for s in seeds)
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]

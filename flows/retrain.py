@@ -159,7 +159,7 @@ def retrain_concurrency():
 
 
 @task(name="build_training_snapshot")
-def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
+def build_training_snapshot(wh: Warehouse, parameters: dict) -> str:
     """The snapshot of ``pipeline.snapshot.spec.SnapshotSpec.from_parameters(**parameters)``,
     through the build's front door (the ``sql/tests`` assertions included); its directory."""
     from pipeline.snapshot.build import build_snapshot
@@ -167,9 +167,9 @@ def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
 
     spec = SnapshotSpec.from_parameters(**parameters)
     logger = get_run_logger()
-    logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", warehouse_root,
+    logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", wh.root,
                 "all" if spec.batches is None else ", ".join(spec.batches), list(spec.lookbacks))
-    res = build_snapshot(warehouse_root, spec)
+    res = build_snapshot(wh, spec)
     s = res.summary()
     logger.info("snapshot %s: %d rows, games %s, %.0f s", s["snapshot_id"], s["n_rows"], s["games"],
                 s["seconds"].get("total", 0.0))
@@ -177,13 +177,13 @@ def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
 
 
 @task(name="train_challenger")
-def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flow_run_id: str | None = None) -> str:
+def train_challenger(snapshot: str, wh: Warehouse, train_config: dict, flow_run_id: str | None = None) -> str:
     """Train the challenger, one log line per epoch (and a progress line at least once a minute)
     through the run's logger; its registry status says whether it finished, failed or was cancelled."""
     from training.train import TrainConfig, epoch_line, train
 
     logger = get_run_logger()
-    cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse_root, progress=False, **train_config)
+    cfg = TrainConfig(snapshot=snapshot, warehouse=str(wh.root), progress=False, **train_config)
     budget = "no budget" if cfg.max_minutes is None else f"{cfg.max_minutes:g} min on the {cfg.budget_clock} clock"
     logger.info("training challenger %s L=%d, at most %d epochs, %s", cfg.model, cfg.lookback, cfg.epochs, budget)
     res = train(cfg, on_epoch=lambda rec: logger.info("%s", epoch_line(rec)),
@@ -196,14 +196,13 @@ def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flo
 
 
 @task(name="score")
-def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | None) -> dict:
+def score(snapshot: str, wh: Warehouse, challenger: str, champion: str | None) -> dict:
     from pipeline.snapshot import open_snapshot
     from training.evaluate import Method, bootstrap, evaluate_snapshot, store_metrics
     from training.registry import Registry
     from training.report import write_report
 
-    wh = Warehouse.at(warehouse_root)
-    reg = Registry(wh.root)
+    reg = Registry(wh)
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     names = {}
     for role, run_id in (("challenger", challenger), ("champion", champion)):
@@ -288,12 +287,12 @@ def _record_decision_table(wh: Warehouse, decision: dict) -> None:
 
 
 @task(name="decide")
-def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | None, scores: dict,
+def decide(wh: Warehouse, snapshot: str, challenger: str, champion: str | None, scores: dict,
            min_improvement: float, flow_run_id: str | None, export_onnx: bool = True) -> dict:
     from pipeline.snapshot import open_snapshot
     from training.registry import Registry
 
-    reg = Registry(warehouse_root)
+    reg = Registry(wh)
     ch = scores.get("challenger", {}).get("mean_pc_ge3")
     cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
     promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None,
@@ -321,7 +320,7 @@ def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | 
                 "test_games_scored": scores.get("test_games_scored"), "never_worse": scores.get("never_worse"),
                 "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
-    _record_decision_table(Warehouse.at(warehouse_root), decision)
+    _record_decision_table(wh, decision)
     return decision
 
 
@@ -402,27 +401,27 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         if snapshot is None:
             spec = SnapshotSpec(batches=batches, split=split_spec)
             preflight(wh, spec)  # reads only: nothing is created where the warehouse has no games
-            reg = Registry(str(wh.root))
+            reg = Registry(wh)
             champ = (reg.champion() or {}).get("run_id")
             champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
             spec = spec.replace(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback))
-            snapshot = build_training_snapshot(str(wh.root), spec.parameters())
+            snapshot = build_training_snapshot(wh, spec.parameters())
         else:
             check_snapshot_floors(snapshot, split_spec)
     except UsageError as exc:  # one line in the run's final state, no traceback
         return refused(exc)
     logger = get_run_logger()
-    root, snap = str(wh.root), snapshot
-    reg = Registry(root)
+    snap = snapshot
+    reg = Registry(wh)
     champ = (reg.champion() or {}).get("run_id")
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
            "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}
     flow_run_id = str(runtime_flow_run.id) if runtime_flow_run.id else None
-    challenger = train_challenger(snap, root, cfg, flow_run_id)
+    challenger = train_challenger(snap, wh, cfg, flow_run_id)
     logger.info("challenger %s trained; champion %s", challenger, champ)
-    scores = score(snap, root, challenger, champ)
-    decision = decide(root, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
+    scores = score(snap, wh, challenger, champ)
+    decision = decide(wh, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
     create_markdown_artifact(_markdown(decision), key="retrain-decision",
                              description="retrain: challenger vs champion")
     logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])

@@ -145,7 +145,7 @@ def test_evaluate_any_ingested_batch_with_a_registered_model(tmp_path, capsys):
     assert {"last_seen", "kinematic"} <= methods and len(methods) == 3
     t = read_metrics(Warehouse(wh), out["eval_id"])
     assert set(t.column("source_kind").to_pylist()) == {"batch"} and set(t.column("source_id").to_pylist()) == {"b2"}
-    assert Registry(wh).runs()[0]["metrics"]["evaluation"]["eval_id"] == out["eval_id"]
+    assert Registry(Warehouse(wh)).runs()[0]["metrics"]["evaluation"]["eval_id"] == out["eval_id"]
 
 
 def test_paper_case_is_opponent_5_seen_by_player_9():

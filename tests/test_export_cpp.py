@@ -19,6 +19,7 @@ import torch
 from pipeline import schema
 from pipeline.formats.base import to_matrix
 from pipeline.ingest.gamefile import read_game
+from pipeline.paths import Warehouse
 from pipeline.schema import sequence_ids
 from tests.helpers_snapshot import GOLDEN
 
@@ -46,7 +47,7 @@ def register(wh, run_id, name, lookback, target, window, blend, seed=0):
     model = make_denoiser(name, lookback, target=target, dnn_window=window, blend=blend)
     cfg = TrainConfig(snapshot="none", model=name, lookback=lookback, target=target, dnn_window=window,
                       run_id=run_id, warehouse=str(wh), progress=False)
-    reg = Registry(wh)
+    reg = Registry(Warehouse(wh))
     d = reg.create_run(run_id, cfg.to_dict())
     save_checkpoint(d / "best.pt", model, cfg, epoch=0, val_loss=1.0)
     reg.set_status(run_id, "finished")
@@ -111,7 +112,7 @@ def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path
     res, L = e["res"], e["lookback"]
     # the export's own check ran (compiled, compared with torch on synthetic rows) and passed
     assert res["checked"] and res["ok"] and res["max_abs_diff"] < ATOL_M and res["blended"]
-    run_dir = Registry(e["wh"]).run_dir(e["run_id"])
+    run_dir = Registry(Warehouse(e["wh"])).run_dir(e["run_id"])
     assert res["header"] == str(run_dir / "cpp" / "ss2d_denoiser.hpp")
     stored = json.loads((run_dir / "metrics.json").read_text())["cpp"]
     assert stored["ok"] is True and stored["header"] == "models/runs/%s/cpp/ss2d_denoiser.hpp" % e["run_id"]
@@ -127,7 +128,7 @@ def test_cpp_equals_torch_and_onnxruntime_on_a_real_game(exported, key, tmp_path
     ends = np.flatnonzero(np.arange(len(seq)) - first >= L - 1)
     assert np.array_equal(np.flatnonzero(ready), ends) and len(ends) > 100
 
-    model, cfg = Registry(e["wh"]).load(e["run_id"])  # the served model (blend included)
+    model, cfg = Registry(Warehouse(e["wh"])).load(e["run_id"])  # the served model (blend included)
     assert model.blended and cfg["lookback"] == L
     x = gather(make_features_matrix(raw), ends, L)
     with torch.no_grad():
@@ -176,12 +177,12 @@ def test_cpp_perop_equals_ss2d_evaluate_on_the_games_snapshot(exported, tmp_path
     L = e["lookback"]
     snap = resolve_snapshot(str(golden_snapshot(tmp_path / "snap", splits=("test",), lookbacks=(L,))))
     windows = load_windows(snap, "test", L)
-    model, cfg = Registry(e["wh"]).load(e["run_id"], served=True)
+    model, cfg = Registry(Warehouse(e["wh"])).load(e["run_id"], served=True)
     assert model.blended and cfg["model"] == "perop"
     want = predict_windows(snap.features, windows, [Method(e["run_id"], "model", model, L, e["run_id"])])[e["run_id"]]
 
     raw, cycles = golden_rows()
-    ready, xy = run_driver(e["exe"], Registry(e["wh"]).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
+    ready, xy = run_driver(e["exe"], Registry(Warehouse(e["wh"])).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
                            raw, cycles, None, tmp_path)
     # the same windows on both sides: the C++'s estimates at exactly the evaluation's end cycles
     assert np.array_equal(np.sort(cycles[ready]), np.sort(windows.end_cycle.astype(np.int64))) and len(windows) > 100
@@ -283,7 +284,7 @@ def test_push_cycle_resets_as_the_python_agent_window_buffer(exported, tmp_path)
     cycles = np.concatenate([np.arange(s, s + n) for s, n in runs])
     rows = raw[:len(cycles)]
     assert len(rows) == len(cycles)
-    ready, xy = run_driver(e["exe"], Registry(e["wh"]).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
+    ready, xy = run_driver(e["exe"], Registry(Warehouse(e["wh"])).run_dir(e["run_id"]) / "cpp" / "ss2d_denoiser.weights",
                            rows, cycles, None, tmp_path)
 
     buf = WindowBuffer(L)
@@ -295,7 +296,7 @@ def test_push_cycle_resets_as_the_python_agent_window_buffer(exported, tmp_path)
     assert np.array_equal(ready, want_ready)
     # every run restarts the window: a run of n rows gives n - L + 1 estimates (none for n < L)
     assert ready.sum() == sum(max(n - L + 1, 0) for _, n in runs)
-    model, _ = Registry(e["wh"]).load(e["run_id"])
+    model, _ = Registry(Warehouse(e["wh"])).load(e["run_id"])
     x = np.concatenate([w for w in windows if w is not None])
     with torch.no_grad():
         want = model(torch.from_numpy(x)).numpy()

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from pipeline import schema
+from pipeline.paths import Warehouse
 from pipeline.snapshot.features import UNKNOWN_X_SCALED, feature_index
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
@@ -171,7 +172,7 @@ def test_short_perop_training_with_distance_loss_and_ema(snap, tmp_path):
     # the saved model is the average of the weights (validated as such), not the last step's
     from training.registry import Registry, load_checkpoint
 
-    reg = Registry(tmp_path / "wh")
+    reg = Registry(Warehouse(tmp_path / "wh"))
     best = load_checkpoint(reg.checkpoint(r.run_id), "cpu")
     last = load_checkpoint(reg.checkpoint(r.run_id, "last"), "cpu")
     assert last["ema"] is not None and last["ema"]["updates"] > 0

@@ -56,7 +56,7 @@ def game(tmp_path_factory, golden_path):
     assert archive.is_file()
     _write_predictions(wh, "b1", row["game_id"])
     for run in (MODEL, "other"):
-        Registry(root).create_run(run, {"model": "dnn1"})
+        Registry(Warehouse(root)).create_run(run, {"model": "dnn1"})
     return root, row["game_id"], archive
 
 

@@ -7,6 +7,7 @@ import duckdb
 import pytest
 import torch
 
+from pipeline.paths import Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
 from training.registry import Registry
 
@@ -34,7 +35,7 @@ def test_retrain_promotes_better_and_keeps_worse(prefect_harness, ingested):
 
     first = retrain(warehouse_root=str(root), target="absolute", train_overrides=untrained, **fast)
     assert first["promoted"] and first["reason"] == "no champion yet"
-    reg = Registry(root)
+    reg = Registry(Warehouse(root))
     assert reg.champion()["run_id"] == first["challenger"]
 
     snap = str(root / "snapshots" / first["snapshot_id"])  # built by the first run; reused to keep the test short
@@ -84,7 +85,7 @@ def test_retrain_never_decides_on_fewer_games_than_its_floors(prefect_harness, i
     state = retrain(warehouse_root=str(small), return_state=True, **fast)
     assert state.is_failed() and "\n" not in state.message, state.message
     assert f"holds {need - 1} games, fewer than the {need} the split needs" in state.message, state.message
-    assert not (small / "snapshots").exists() and Registry(small).runs() == [] and Registry(small).decisions() == []
+    assert not (small / "snapshots").exists() and Registry(Warehouse(small)).runs() == [] and Registry(Warehouse(small)).decisions() == []
 
     root, split = ingested  # a split below the floors: refused (a split may raise them, never lower them)
     short = {**split, "test_games": split["test_games"][:MIN_TEST_GAMES - 1]}

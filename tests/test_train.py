@@ -9,6 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 
+from pipeline.paths import Warehouse
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
 from training.data import WindowDataset, epoch_order, gather, load_windows
@@ -68,7 +69,7 @@ def test_tiny_training_lowers_the_loss_and_checkpoints_the_config(snap, tmp_path
     assert r.best_val_metrics["pc_ge3"] < h[0]["val_pc_ge3"]
     ck = torch.load(r.run_dir / "best.pt", weights_only=False)
     assert ck["snapshot_id"] == snap.snapshot_id and ck["config"]["model"] == "dnn1" and ck["config"]["lookback"] == 5
-    reg = Registry(tmp_path / "wh")
+    reg = Registry(Warehouse(tmp_path / "wh"))
     assert [x["run_id"] for x in reg.runs()] == [r.run_id]
     model, cfg = reg.load(r.run_id)
     assert cfg["snapshot_id"] == snap.snapshot_id and model(torch.zeros(1, 5, 184)).shape == (1, 22)
@@ -137,7 +138,7 @@ def test_served_blend_is_fitted_and_travels_with_the_checkpoint(snap, tmp_path):
     for b in m["bins"]:
         if b["n"]:
             assert b["served"] <= min(b["model"], b["last_seen"]) + 1e-9  # the grid holds both ends
-    reg = Registry(tmp_path / "wh")
+    reg = Registry(Warehouse(tmp_path / "wh"))
     served, _ = reg.load(r.run_id)
     bare, _ = reg.load(r.run_id, served=False)
     assert served.blend_weights() == pytest.approx(m["weights"]) and bare.blend_weights() is None

@@ -53,6 +53,7 @@ import torch
 
 from pipeline import schema
 from pipeline.errors import UsageError
+from pipeline.paths import Warehouse
 from pipeline.snapshot.features import _HELD_MARGIN, UNKNOWN_SCALED, feature_index
 
 HERE = Path(__file__).resolve().parent / "cpp"
@@ -382,26 +383,26 @@ def check_cpp(model, out_dir: str | Path, lookback: int, *, unknown: str = "pape
             "windows_match": windows_ok, "compiler": Path(cxx).name, "flags": " ".join(CXXFLAGS)}
 
 
-def snapshot_unknown(snapshot_id: str | None, warehouse) -> tuple[str, str]:
+def snapshot_unknown(snapshot_id: str | None, wh: Warehouse) -> tuple[str, str]:
     """(the unknown-position variant the run's snapshot was built with, where it came from)."""
     from pipeline.snapshot import resolve_snapshot
 
     if snapshot_id:
         try:
-            snap = resolve_snapshot(snapshot_id, warehouse)
+            snap = resolve_snapshot(snapshot_id, wh)
             return snap.manifest.parameters.get("unknown", "paper"), f"snapshot {snapshot_id}"
         except (UsageError, OSError, ValueError):
             pass
     return "paper", f"default: snapshot {snapshot_id} not found"
 
 
-def export_registered_cpp(registry, ref: str = "champion", *, path: str | Path | None = None,
-                          warehouse=None) -> dict:
-    """Export a registered run (default: the champion) to ``<run>/cpp/`` and check it."""
+def export_registered_cpp(registry, ref: str = "champion", *, path: str | Path | None = None) -> dict:
+    """Export a registered run (default: the champion) to ``<run>/cpp/`` and check it (its snapshot
+    looked up in the registry's warehouse)."""
     model, cfg = registry.load(ref, served=True)
     architecture(model)  # a Transformer is one line, before any file is written
     out = Path(path) if path else registry.run_dir(cfg["run_id"]) / "cpp"
-    unknown, source = snapshot_unknown(cfg.get("snapshot_id"), warehouse)
+    unknown, source = snapshot_unknown(cfg.get("snapshot_id"), registry.warehouse)
     files = export_cpp(model, int(cfg["lookback"]), out, run_id=cfg["run_id"], unknown=unknown)
     check = check_cpp(model, out, int(cfg["lookback"]), unknown=unknown)
     if check["ok"] is False:

@@ -27,7 +27,8 @@ warehouse's registry is its own.
 Examples
 --------
 >>> import tempfile
->>> r = Registry(tempfile.mkdtemp())
+>>> from pipeline.paths import Warehouse
+>>> r = Registry(Warehouse(tempfile.mkdtemp()))
 >>> r.champion() is None
 True
 """
@@ -134,13 +135,13 @@ def _write_json(path: Path, obj) -> None:
 
 
 class Registry:
-    """The registry of one warehouse (``root`` is the warehouse root or its ``models`` dir)."""
+    """The registry of one warehouse (under its ``models/``)."""
 
-    def __init__(self, root: str | Path | None = None, *, models_dir: str | Path | None = None):
-        self.dir = Path(models_dir) if models_dir is not None else Warehouse.at(root).models
+    def __init__(self, wh: Warehouse):
+        self.dir = wh.models
         self.runs_dir = self.dir / "runs"
         #: the warehouse the registry is in (``models/`` is a folder of its root)
-        self.warehouse = Warehouse(self.dir.parent)
+        self.warehouse = wh
 
     def stored(self, path: str | Path) -> str:
         """How the registry writes a path into its files (metrics, decisions): relative to the

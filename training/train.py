@@ -355,10 +355,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     warning = check_load(threads) if pick_device(cfg.device).type == "cpu" else None
     if warning and cfg.progress:
         print(f"warning: {warning}", file=sys.stderr)
-    snap = resolve_snapshot(cfg.snapshot, cfg.warehouse)
+    wh = Warehouse.at(cfg.warehouse)  # the config names a root (None: the default one)
+    snap = resolve_snapshot(cfg.snapshot, wh)
     cfg.snapshot_id = snap.snapshot_id
-    cfg.snapshot = portable_snapshot(snap, cfg.warehouse, given=cfg.snapshot)
-    registry = registry or Registry(cfg.warehouse)
+    cfg.snapshot = portable_snapshot(snap, wh, given=cfg.snapshot)
+    registry = registry or Registry(wh)
     if resume and not cfg.run_id:
         raise ValueError("resume needs the run id (--run-id)")
     have = sorted(int(L) for L in snap.manifest.lookbacks)
@@ -559,12 +560,11 @@ def config_from_json(path: str | Path) -> TrainConfig:
     return TrainConfig(**json.loads(Path(path).read_text()))
 
 
-def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
+def portable_snapshot(snap, wh: Warehouse, *, given: str) -> str:
     """How a run names its snapshot in what the registry stores (issue 17: nothing inside the
     warehouse absolute): its id when it is this warehouse's ``snapshots/<id>``, its path
     relative to the root when elsewhere inside it, else (a snapshot outside the warehouse)
     what the user gave."""
-    wh = Warehouse.at(warehouse)
     inside = wh.inside(snap.path)
     if inside is None:
         return given
@@ -578,15 +578,14 @@ def stored_config(cfg: TrainConfig) -> dict:
     return {**cfg.to_dict(), "warehouse": None}
 
 
-def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
+def resume_config(path: str | Path, wh: Warehouse) -> TrainConfig:
     """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
     snapshot by its id where this warehouse holds it, a stored relative path against this root
     - never a root the run was stored under (a config written before issue 17 names one)."""
     from pipeline import paths
 
     cfg = config_from_json(path)
-    wh = Warehouse.at(warehouse)
-    cfg.warehouse = None if warehouse is None else str(warehouse)
+    cfg.warehouse = str(wh.root)
     if cfg.snapshot_id and paths.is_id(cfg.snapshot_id) and \
             (wh.snapshot_dir(cfg.snapshot_id) / paths.SNAPSHOT_MANIFEST).exists():
         cfg.snapshot = cfg.snapshot_id

@@ -19,7 +19,7 @@ def run(args) -> int:
     from training.report import write_report
 
     wh = Warehouse.at(args.warehouse)
-    reg = Registry(wh.root)
+    reg = Registry(wh)
     refs = args.model or (["champion"] if reg.champion() else [])
     methods = [] if args.no_baselines else [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     methods += model_methods(reg, refs)
@@ -36,7 +36,7 @@ def run(args) -> int:
     else:
         if not args.snapshot:
             raise UsageError("nothing to score on", fix="give --snapshot ID|DIR or --batch BATCH_ID")
-        snap = resolve_snapshot(args.snapshot, args.warehouse)
+        snap = resolve_snapshot(args.snapshot, wh)
         res = evaluate_snapshot(snap, methods, split=args.split, lookback=args.lookback)
     n = store_metrics(res, wh)
     report = write_report(res, args.report or wh.reports / res.eval_id)

@@ -43,7 +43,7 @@ def run(args) -> int:
 
     wh = Warehouse.at(args.warehouse)
     check_game(wh, args.game)
-    methods = [Method(REFERENCE, "baseline")] + model_methods(Registry(wh.root), [args.model])
+    methods = [Method(REFERENCE, "baseline")] + model_methods(Registry(wh), [args.model])
     snap = open_snapshot(game_snapshot(wh, args.game))
     res = evaluate_snapshot(snap, methods, split="test", lookback=args.lookback, source_kind="game",
                             source_id=args.game)

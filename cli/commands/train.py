@@ -17,24 +17,26 @@ TRAIN_FIELDS = frozenset(f.name for f in dataclasses.fields(TrainConfig)) - {"sn
 
 
 def run_train(args) -> int:
+    from pipeline.paths import Warehouse
     from pipeline.snapshot import resolve_snapshot
     from training.train import TrainConfig, train
 
+    wh = Warehouse.at(args.warehouse)
     if args.run_id is not None:
         check_id("run id", args.run_id, fix="pass a --run-id that matches it")
     if args.snapshot and not args.resume:
-        resolve_snapshot(args.snapshot, args.warehouse)  # a bad reference is one line, before any work
+        resolve_snapshot(args.snapshot, wh)  # a bad reference is one line, before any work
 
     resume = bool(args.resume)
     if resume:
         from training.registry import Registry
         from training.train import resume_config
 
-        reg = Registry(args.warehouse)
+        reg = Registry(wh)
         config = reg.run_dir(args.resume) / "config.json"
         if not config.exists():
             raise UsageError(f"no training run {args.resume!r} in {reg.runs_dir}", fix="see `ss2d models list`")
-        cfg = resume_config(config, args.warehouse)
+        cfg = resume_config(config, wh)
         cfg.epochs = args.epochs if args.epochs is not None else cfg.epochs
         cfg.progress = not args.quiet
         cfg.num_threads = args.threads or cfg.num_threads
@@ -51,16 +53,17 @@ def run_train(args) -> int:
     if args.promote:
         from training.registry import Registry
 
-        Registry(args.warehouse).promote(res.run_id, reason="ss2d train --promote")
+        Registry(wh).promote(res.run_id, reason="ss2d train --promote")
         out["promoted"] = True
     print(json.dumps(out, indent=2))
     return 0
 
 
 def run_models(args) -> int:
+    from pipeline.paths import Warehouse
     from training.registry import Registry
 
-    reg = Registry(args.warehouse)
+    reg = Registry(Warehouse.at(args.warehouse))
     if args.action == "list":
         # the candidates (finished, with weights) and running runs; failed, cancelled and killed
         # runs only with --all, never as candidates
@@ -93,7 +96,7 @@ def run_models(args) -> int:
         if args.format == "cpp":
             from training.export_cpp import export_registered_cpp
 
-            out = export_registered_cpp(reg, args.run or "champion", path=args.output, warehouse=args.warehouse)
+            out = export_registered_cpp(reg, args.run or "champion", path=args.output)
         else:
             from training.export import export_registered
 

@@ -17,6 +17,7 @@ import time
 import pytest
 import torch
 
+from pipeline.paths import Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
 from training.registry import Registry
 
@@ -66,8 +67,8 @@ def test_epoch_lines_and_decision_in_the_flow_run_logs(prefect_harness, ingested
     assert all(d["challenger"] in m for m in logs if EPOCH_LINE.search(m))
     record = next(m for m in logs if m.startswith("decision record:"))
     assert d["challenger"] in record and '"promoted": true' in record
-    assert Registry(root).run_status(d["challenger"])["status"] == "finished"
-    assert Registry(root).run_status(d["challenger"])["flow_run_id"] == d["flow_run_id"]
+    assert Registry(Warehouse(root)).run_status(d["challenger"])["status"] == "finished"
+    assert Registry(Warehouse(root)).run_status(d["challenger"])["flow_run_id"] == d["flow_run_id"]
 
 
 def test_a_tiny_budget_param_is_honoured(prefect_harness, ingested):
@@ -81,7 +82,7 @@ def test_a_tiny_budget_param_is_honoured(prefect_harness, ingested):
                 budget_clock="cpu", split=split, snapshot=str(snap) if snap else None,
                 train_overrides={"eval_batches": 2, "num_threads": 1, "patience": 100000}, export_onnx=False)
     wall = time.monotonic() - t0
-    run = next(r for r in Registry(root).runs() if r["run_id"] == d["challenger"])
+    run = next(r for r in Registry(Warehouse(root)).runs() if r["run_id"] == d["challenger"])
     tr = run["metrics"]["training"]
     assert tr["stopped"] == "time_budget" and tr["budget_clock"] == "cpu", tr["stopped"]
     assert budget_s <= tr["elapsed_s"] < budget_s + 10, tr["elapsed_s"]
@@ -121,7 +122,7 @@ def test_a_failed_challenger_is_marked_and_never_latest(prefect_harness, ingeste
     from flows.retrain import retrain
 
     root, split = ingested
-    reg = Registry(root)
+    reg = Registry(Warehouse(root))
     before = set(r["run_id"] for r in reg.runs())
     latest = reg.resolve("latest")
     state = retrain(warehouse_root=str(root), model="dnn1", lookback=5, epochs=1, split=split,
@@ -145,8 +146,8 @@ def test_an_interrupted_challenger_is_marked_cancelled(ingested):
     from pipeline.snapshot.build import build_snapshot
 
     root, split = ingested
-    snap = build_snapshot(root, lookbacks=(5,), split=split, workers=1).path
-    reg = Registry(root)
+    snap = build_snapshot(Warehouse(root), lookbacks=(5,), split=split, workers=1).path
+    reg = Registry(Warehouse(root))
     latest = reg.resolve("latest") if reg.runs(candidates_only=True) else None
 
     def stop(rec: dict) -> None:

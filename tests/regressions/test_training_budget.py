@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from pipeline import schema
+from pipeline.paths import Warehouse
 from pipeline.snapshot.features import feature_index, make_features_matrix
 from pipeline.snapshot import open_snapshot
 from tests.helpers_snapshot import golden_snapshot
@@ -104,7 +105,7 @@ def test_the_history_comes_from_the_steps_and_the_validation_pass(snap, tmp_path
     from training.registry import Registry, load_checkpoint
 
     val = WindowDataset.from_snapshot(snap, "validation", 5)
-    model, _ = Registry(tmp_path / "wh").load(r.run_id, served=False)
+    model, _ = Registry(Warehouse(tmp_path / "wh")).load(r.run_id, served=False)
     idx = trainer.validation_subset(len(val), 20000, 0)
     _, vl = trainer.validation_pass(model, val, idx, torch.device("cpu"), **trainer.loss_options(cfg))
     best = next(e for e in h if e["epoch"] == r.best_epoch)

@@ -31,7 +31,7 @@ import pytest
 import torch
 
 from cli.main import main
-from pipeline.paths import REPO_ROOT
+from pipeline.paths import REPO_ROOT, Warehouse
 from tests.helpers_snapshot import golden_pieces, ingest_files
 
 torch.set_num_threads(1)
@@ -63,7 +63,7 @@ def wh(tmp_path_factory):
     root = tmp_path_factory.mktemp("wh")
     rows = ingest_files(golden_pieces(tmp_path_factory.mktemp("csv"), 4), root, "b1")
     ids = [r["game_id"] for r in rows]
-    build_snapshot(root, lookbacks=(1, 5), snapshot_id="s1", workers=1, overlap=False,
+    build_snapshot(Warehouse(root), lookbacks=(1, 5), snapshot_id="s1", workers=1, overlap=False,
                    split=SplitSpec(method="games", validation_games=(ids[2],), test_games=(ids[3],)))
     train(TrainConfig(snapshot="s1", warehouse=str(root), model="dnn1", lookback=5, epochs=1, eval_batches=2,
                       num_threads=1, progress=False, run_id="20260101T000000-dnn1-aaaaaa"))
@@ -181,7 +181,7 @@ def test_train_on_a_lookback_the_snapshot_lacks(wh, capsys):
 def test_killed_run_is_never_latest(wh, capsys):
     from training.registry import Registry
 
-    reg = Registry(wh)
+    reg = Registry(Warehouse(wh))
     run_dir = reg.run_dir("20991231T000000-dnn1-killed")
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "train", "--warehouse", str(wh), "--snapshot", "s1",
@@ -214,7 +214,7 @@ def test_failed_run_is_marked_and_never_latest(wh):
     from training.registry import Registry
     from training.train import TrainConfig, train
 
-    reg = Registry(wh)
+    reg = Registry(Warehouse(wh))
     run_id = "20991231T000001-dnn1-failed"
     with pytest.raises(Exception):  # a device this machine does not have: fails after the run is created
         train(TrainConfig(snapshot="s1", warehouse=str(wh), model="dnn1", lookback=5, epochs=1, eval_batches=2,
