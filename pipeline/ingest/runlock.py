@@ -10,7 +10,7 @@ Examples
 --------
 >>> import tempfile
 >>> from pipeline.paths import Warehouse
->>> wh = Warehouse.at(tempfile.mkdtemp())
+>>> wh = Warehouse(tempfile.mkdtemp())
 >>> with holding(wh, "b1"):
 ...     running_batches(wh)
 ['b1']

@@ -69,12 +69,6 @@ KEPT_SUFFIX = "__kept"
 CELLS_GAMES_PER_QUERY = 100
 
 
-def as_warehouse(warehouse: Warehouse | str | Path | None) -> Warehouse:
-    if isinstance(warehouse, Warehouse):
-        return warehouse if isinstance(warehouse.root, Path) else Warehouse(Path(warehouse.root))
-    return Warehouse.at(warehouse)
-
-
 def sql_files(layer: str, sql_dir: Path = SQL_DIR) -> list[Path]:
     return sorted((sql_dir / layer).glob("*.sql"))
 
