@@ -197,7 +197,7 @@ def table_md(cols: list[tuple[str, str]], *, frame_summary: bool = False, table:
 def objects_of_empty_warehouse() -> tuple[dict[str, list[tuple[str, str]]], dict[str, str]]:
     """(columns by object, 'table' | 'view' by object) of a freshly refreshed empty warehouse."""
     with tempfile.TemporaryDirectory() as d:
-        con = W.open_warehouse(Path(d) / "wh")
+        con = W.open_warehouse(paths.Warehouse(Path(d) / "wh"))
         names = [r[0] for r in con.sql("select table_name from duckdb_tables() where schema_name = 'main' "
                                        "union all select view_name from duckdb_views() where schema_name = 'main' "
                                        "and not internal order by 1").fetchall()]
