@@ -1,7 +1,9 @@
 """Where everything is stored, declared once as templates (after lerobot's datasets).
 
 The warehouse root defaults to ``<repo>/warehouse`` and is overridden by ``SS2D_WAREHOUSE``
-or by passing ``root=`` explicitly.
+or by passing a root explicitly. A root becomes a ``Warehouse`` once, at the edge (``Warehouse.at``:
+the command line's ``--warehouse``, a flow's ``warehouse_root`` parameter, a benchmark's argument);
+every library function takes that ``Warehouse`` (``wh: Warehouse``), never a root.
 
 Examples
 --------
@@ -199,6 +201,8 @@ class Warehouse:
 
     @classmethod
     def at(cls, root: str | Path | None = None) -> "Warehouse":
+        """The warehouse at ``root`` (None: ``SS2D_WAREHOUSE`` or ``<repo>/warehouse``): the one
+        conversion of a root, made at the edges; the library takes the result."""
         return cls(Path(root) if root is not None else default_root())
 
     def check_root(self) -> "Warehouse":
