@@ -145,13 +145,13 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
     from pipeline.paths import Warehouse
 
     try:
-        root = Warehouse.at(warehouse).root
+        wh = Warehouse.at(warehouse)
     except Exception:  # noqa: BLE001 - only a name for the message
-        root = None
+        wh = None
     if "duckdb" in sys.modules:  # a DuckDB error exists only once duckdb is imported
         from pipeline.warehouse import db
 
-        problem = db.database_problem(exc, None if root is None else Warehouse(root).database)
+        problem = db.database_problem(exc, None if wh is None else wh.database)
         if problem is not None:
             return str(problem)
     if isinstance(exc, OSError) and exc.filename is not None:
@@ -159,7 +159,7 @@ def known(exc: BaseException, warehouse: str | None = None) -> str | None:
         if exc.errno in _WRITE_REFUSED:
             from pipeline.warehouse.db import write_fix
 
-            inside = root is not None and os.path.abspath(name).startswith(str(root) + os.sep)
+            inside = wh is not None and os.path.abspath(name).startswith(str(wh.root) + os.sep)
             fix = write_fix(exc.strerror or "") if inside else "give a path this user can write to"
             return f"{name}: {exc.strerror}: {fix}"
         if exc.errno in _FULL:
