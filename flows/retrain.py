@@ -50,7 +50,6 @@ triggered it are in the next run's snapshot (the next ingest's, or the nightly o
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
