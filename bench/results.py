@@ -66,7 +66,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
             name = format_name(info.kickoff_time + dt.timedelta(seconds=h - 1), info.observer_unum, info.server_port)
             (csv_dir / name).write_bytes(b"".join(part))
             halves.append((i, h, csv_dir / name))
-    rows = [ingest_file(str(p), "real3", str(wh), mcap=False) for _, _, p in halves]
+    rows = [ingest_file(str(p), "real3", Warehouse(wh), mcap=False) for _, _, p in halves]
     con = db.connect(Warehouse(wh))
     try:
         manifest.upsert(con, rows)
@@ -76,7 +76,7 @@ def real_snapshot(real_dir: Path, out: Path, lookbacks) -> Path:
     last = len(files) - 1
     spec = SplitSpec(method="games", test_games=(gid[(last, 1)], gid[(last, 2)]),
                      validation_games=(gid[(last - 1, 2)],))
-    return build_snapshot(wh, split=spec, lookbacks=tuple(lookbacks)).path
+    return build_snapshot(Warehouse(wh), split=spec, lookbacks=tuple(lookbacks)).path
 
 
 def fmt(v, pct=False):
@@ -115,7 +115,7 @@ def main(argv=None) -> int:
         snap_path = Path(args.snapshot)
         label = args.label or f"snapshot {snap_path}"
     snap = open_snapshot(snap_path)
-    reg = Registry(wh)
+    reg = Registry(Warehouse(wh))
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     runs = []
     for spec in args.models.split(","):
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
                      "stopped": r.stopped, "train_s": round(secs, 1), "best_val_loss": r.best_val_loss})
         print(f"trained {label_m}: {r.epochs_run} epochs in {secs:.0f} s, stopped by {r.stopped}", flush=True)
     res = evaluate_snapshot(snap, methods, split="test")
-    store_metrics(res, Warehouse(wh).database)
+    store_metrics(res, Warehouse(wh))
     from training.report import write_report
     report = write_report(res, Warehouse(wh).reports / res.eval_id)
     head = {h["method"]: h for h in headline(res)}

@@ -152,7 +152,7 @@ def retrain_concurrency():
 
 
 @task(name="build_training_snapshot")
-def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
+def build_training_snapshot(wh: Warehouse, parameters: dict) -> str:
     """The snapshot of ``pipeline.snapshot.spec.SnapshotSpec.from_parameters(**parameters)``,
     through the build's front door (the ``sql/tests`` assertions included); its directory."""
     from pipeline.snapshot.build import build_snapshot
@@ -160,9 +160,9 @@ def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
 
     spec = SnapshotSpec.from_parameters(**parameters)
     logger = get_run_logger()
-    logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", warehouse_root,
+    logger.info("building the training snapshot of %s (batches %s, lookbacks %s)", wh.root,
                 "all" if spec.batches is None else ", ".join(spec.batches), list(spec.lookbacks))
-    res = build_snapshot(warehouse_root, spec)
+    res = build_snapshot(wh, spec)
     s = res.summary()
     logger.info("snapshot %s: %d rows, games %s, %.0f s", s["snapshot_id"], s["n_rows"], s["games"],
                 s["seconds"].get("total", 0.0))
@@ -170,13 +170,13 @@ def build_training_snapshot(warehouse_root: str, parameters: dict) -> str:
 
 
 @task(name="train_challenger")
-def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flow_run_id: str | None = None) -> str:
+def train_challenger(snapshot: str, wh: Warehouse, train_config: dict, flow_run_id: str | None = None) -> str:
     """Train the challenger, one log line per epoch (and a progress line at least once a minute)
     through the run's logger; its registry status says whether it finished, failed or was cancelled."""
     from training.train import TrainConfig, epoch_line, train
 
     logger = get_run_logger()
-    cfg = TrainConfig(snapshot=snapshot, warehouse=warehouse_root, progress=False, **train_config)
+    cfg = TrainConfig(snapshot=snapshot, warehouse=str(wh.root), progress=False, **train_config)
     budget = "no budget" if cfg.max_minutes is None else f"{cfg.max_minutes:g} min on the {cfg.budget_clock} clock"
     logger.info("training challenger %s L=%d, at most %d epochs, %s", cfg.model, cfg.lookback, cfg.epochs, budget)
     res = train(cfg, on_epoch=lambda rec: logger.info("%s", epoch_line(rec)),
@@ -189,22 +189,22 @@ def train_challenger(snapshot: str, warehouse_root: str, train_config: dict, flo
 
 
 @task(name="score")
-def score(snapshot: str, warehouse_root: str, challenger: str, champion: str | None) -> dict:
+def score(snapshot: str, wh: Warehouse, challenger: str, champion: str | None) -> dict:
     """Challenger, champion and both baselines on the snapshot's test games
     (``training.challenge.score_challenger``)."""
     from training.challenge import score_challenger
 
-    return score_challenger(snapshot, Warehouse.at(warehouse_root), challenger, champion,
+    return score_challenger(snapshot, wh, challenger, champion,
                             log=get_run_logger().info)
 
 
 @task(name="decide")
-def decide(warehouse_root: str, snapshot: str, challenger: str, champion: str | None, scores: dict,
+def decide(wh: Warehouse, snapshot: str, challenger: str, champion: str | None, scores: dict,
            min_improvement: float, flow_run_id: str | None, export_onnx: bool = True) -> dict:
     """The promotion rule, the promotion and the decision's record (``training.challenge.decide_and_record``)."""
     from training.challenge import decide_and_record
 
-    return decide_and_record(Warehouse.at(warehouse_root), snapshot, challenger, champion, scores, min_improvement,
+    return decide_and_record(wh, snapshot, challenger, champion, scores, min_improvement,
                              flow_run_id, export_onnx)
 
 
@@ -271,27 +271,27 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         if snapshot is None:
             spec = SnapshotSpec(batches=batches, split=split_spec)
             preflight(wh, spec)  # reads only: nothing is created where the warehouse has no games
-            reg = Registry(str(wh.root))
+            reg = Registry(wh)
             champ = (reg.champion() or {}).get("run_id")
             champ_lookback = reg.load(champ)[1]["lookback"] if champ else lookback
             spec = spec.replace(lookbacks=DEFAULT_LOOKBACKS + (lookback, champ_lookback))
-            snapshot = build_training_snapshot(str(wh.root), spec.parameters())
+            snapshot = build_training_snapshot(wh, spec.parameters())
         else:
             check_snapshot_floors(snapshot, split_spec)
     except UsageError as exc:  # one line in the run's final state, no traceback
         return refused(exc)
     logger = get_run_logger()
-    root, snap = str(wh.root), snapshot
-    reg = Registry(root)
+    snap = snapshot
+    reg = Registry(wh)
     champ = (reg.champion() or {}).get("run_id")
     logger.info("snapshot %s", snap)
     cfg = {"model": model, "lookback": lookback, "target": target, "epochs": epochs, "max_minutes": max_minutes,
            "budget_clock": budget_clock, "seed": seed, **(train_overrides or {})}
     flow_run_id = str(runtime_flow_run.id) if runtime_flow_run.id else None
-    challenger = train_challenger(snap, root, cfg, flow_run_id)
+    challenger = train_challenger(snap, wh, cfg, flow_run_id)
     logger.info("challenger %s trained; champion %s", challenger, champ)
-    scores = score(snap, root, challenger, champ)
-    decision = decide(root, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
+    scores = score(snap, wh, challenger, champ)
+    decision = decide(wh, snap, challenger, champ, scores, min_improvement, flow_run_id, export_onnx)
     create_markdown_artifact(decision_markdown(decision), key="retrain-decision",
                              description="retrain: challenger vs champion")
     logger.info("%s: %s", "promoted" if decision["promoted"] else "kept champion", decision["reason"])

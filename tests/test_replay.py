@@ -45,7 +45,7 @@ def game(tmp_path_factory, golden_path):
     from training.registry import Registry
 
     root = tmp_path_factory.mktemp("wh")
-    row = ingest_file(str(golden_path), "b1", str(root))
+    row = ingest_file(str(golden_path), "b1", Warehouse(root))
     con = db.connect(Warehouse(root))
     try:
         manifest.upsert(con, [row])
@@ -56,7 +56,7 @@ def game(tmp_path_factory, golden_path):
     assert archive.is_file()
     _write_predictions(wh, "b1", row["game_id"])
     for run in (MODEL, "other"):
-        Registry(root).create_run(run, {"model": "dnn1"})
+        Registry(Warehouse(root)).create_run(run, {"model": "dnn1"})
     return root, row["game_id"], archive
 
 
@@ -158,7 +158,7 @@ def _check_received(got, files, skip=()):
 
 def test_client_receives_the_archive_in_log_time_order(game):
     root, game_id, archive = game
-    files = replay.game_files(game_id, warehouse_root=root)
+    files = replay.game_files(game_id, wh=Warehouse(root))
     assert files == [archive]
     got, stats, r = _serve_to_client(files, speed=200)
     in_file = {topic: len(v) for topic, v in _file_messages(files).items()}
@@ -170,7 +170,7 @@ def test_client_receives_the_archive_in_log_time_order(game):
 
 def test_model_predictions_are_merged_by_log_time(game):
     root, game_id, archive = game
-    files = replay.game_files(game_id, model=MODEL, warehouse_root=root)
+    files = replay.game_files(game_id, model=MODEL, wh=Warehouse(root))
     assert files == [archive, Warehouse(root).predictions_file(MODEL, "b1", game_id)]
     got, stats, r = _serve_to_client(files, speed=200)
     assert not r.skipped
@@ -231,11 +231,11 @@ def test_loop_starts_again_until_stopped(game):
 def test_lookup_mistakes_are_usage_errors(game, tmp_path):
     root, game_id, archive = game
     with pytest.raises(UsageError, match="no game 'gnope'"):
-        replay.game_files("gnope", warehouse_root=root)
+        replay.game_files("gnope", wh=Warehouse(root))
     with pytest.raises(UsageError, match="no predictions of model other"):
-        replay.game_files(game_id, model="other", warehouse_root=root)
+        replay.game_files(game_id, model="other", wh=Warehouse(root))
     with pytest.raises(UsageError, match="--model needs a game id"):
-        replay.game_files(str(archive), model=MODEL, warehouse_root=root)
+        replay.game_files(str(archive), model=MODEL, wh=Warehouse(root))
     (tmp_path / "x.mcap").write_bytes(b"not mcap")
     with pytest.raises(UsageError, match="not a readable MCAP"):
         replay.game_files(str(tmp_path / "x.mcap"))

@@ -12,7 +12,6 @@ artifact shows it. The flow (``flows.retrain``) runs them as its ``score`` and `
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from pipeline.paths import Warehouse
 from pipeline.warehouse import tables
@@ -26,7 +25,7 @@ RULE = (f"gain of the mean position error at pos_count >= 3 on the snapshot's te
         f"{NEVER_WORSE_TOLERANCE_M:g} m with its whole interval")
 
 
-def score_challenger(snapshot: str, warehouse: Warehouse, challenger: str, champion: str | None, *,
+def score_challenger(snapshot: str, wh: Warehouse, challenger: str, champion: str | None, *,
                      log=None) -> dict:
     """The challenger (and the champion, if any) with last-seen and kinematic on the test windows
     of ``snapshot``: the metrics into ``eval_metrics``, a report into the warehouse's reports, each
@@ -37,8 +36,7 @@ def score_challenger(snapshot: str, warehouse: Warehouse, challenger: str, champ
     from training.registry import Registry
     from training.report import write_report
 
-    wh = warehouse
-    reg = Registry(wh.root)
+    reg = Registry(wh)
     methods = [Method("last_seen", "baseline"), Method("kinematic", "baseline")]
     names = {}
     for role, run_id in (("challenger", challenger), ("champion", champion)):
@@ -50,7 +48,7 @@ def score_challenger(snapshot: str, warehouse: Warehouse, challenger: str, champ
     if log is not None:
         log(f"scoring {', '.join(m.name for m in methods)} on the test games")
     res = evaluate_snapshot(open_snapshot(snapshot), methods, split="test")
-    store_metrics(res, wh.database)
+    store_metrics(res, wh)
     report = write_report(res, wh.reports / res.eval_id, title=f"retrain: challenger {challenger} vs champion {champion}")
     # relative to the root, like every path the warehouse stores
     out = {"eval_id": res.eval_id, "report": reg.stored(report), "n_test_windows": len(res.windows)}
@@ -109,12 +107,12 @@ def decide_rule(challenger: float | None, champion: float | None, min_improvemen
                   challenger_mean=challenger, champion_mean=champion)
 
 
-def record_decision_table(database: Path, decision: dict) -> None:
+def record_decision_table(wh: Warehouse, decision: dict) -> None:
     """One row of ``model_decisions`` for ``decision`` (its columns from the table's declaration,
     ``pipeline.warehouse.tables.MODEL_DECISIONS``; the whole record as JSON in ``detail``)."""
     from pipeline.warehouse import db
 
-    con = db.connect(database)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
+    con = db.connect(wh)  # creates the table (pipeline.warehouse.tables.MODEL_DECISIONS)
     try:
         row = {n: decision.get(n) for n in tables.MODEL_DECISIONS.names if n not in ("decided_at", "detail")}
         row["detail"] = json.dumps(decision, default=str)
@@ -125,7 +123,7 @@ def record_decision_table(database: Path, decision: dict) -> None:
         con.close()
 
 
-def decide_and_record(warehouse: Warehouse, snapshot: str, challenger: str, champion: str | None, scores: dict,
+def decide_and_record(wh: Warehouse, snapshot: str, challenger: str, champion: str | None, scores: dict,
                       min_improvement: float, flow_run_id: str | None, export_onnx: bool = True) -> dict:
     """The rule on ``scores`` (``score_challenger``): a challenger that wins is promoted (and
     exported to ONNX when ``export_onnx``; a failed export is recorded, the promotion stands); the
@@ -133,7 +131,7 @@ def decide_and_record(warehouse: Warehouse, snapshot: str, challenger: str, cham
     from pipeline.snapshot import open_snapshot
     from training.registry import Registry
 
-    reg = Registry(warehouse.root)
+    reg = Registry(wh)
     ch = scores.get("challenger", {}).get("mean_pc_ge3")
     cp = scores.get("champion", {}).get("mean_pc_ge3") if champion else None
     promote, why = decide_rule(ch, cp, min_improvement, scores.get("gain") if champion else None,
@@ -161,7 +159,7 @@ def decide_and_record(warehouse: Warehouse, snapshot: str, challenger: str, cham
                 "test_games_scored": scores.get("test_games_scored"), "never_worse": scores.get("never_worse"),
                 "report": scores["report"], "onnx": onnx}
     reg.record_decision(decision)
-    record_decision_table(warehouse.database, decision)
+    record_decision_table(wh, decision)
     return decision
 
 

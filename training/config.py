@@ -125,25 +125,23 @@ def config_from_json(path: str | Path) -> TrainConfig:
     return TrainConfig(**json.loads(Path(path).read_text()))
 
 
-def portable_snapshot(snap, warehouse: str | Path | None, *, given: str) -> str:
+def portable_snapshot(snap, wh: Warehouse, *, given: str) -> str:
     """How a run names its snapshot (a ``pipeline.snapshot.Snapshot``) in what the registry
     stores (nothing inside the warehouse absolute): its id when it is this warehouse's
     ``snapshots/<id>``, its path relative to the root when elsewhere inside it, else (a
     snapshot outside the warehouse) what the user gave."""
-    wh = Warehouse.at(warehouse)
     inside = wh.inside(snap.path)
     if inside is None:
         return given
     return snap.snapshot_id if inside == wh.stored(wh.snapshot_dir(snap.snapshot_id)) else inside
 
 
-def resume_config(path: str | Path, warehouse: str | Path | None) -> TrainConfig:
+def resume_config(path: str | Path, wh: Warehouse) -> TrainConfig:
     """The config of a run to resume (its ``config.json``), in the warehouse it is in now: the
     snapshot by its id where this warehouse holds it, a stored relative path against this root
     - never a root the run was stored under (a config written before runs were portable names one)."""
     cfg = config_from_json(path)
-    wh = Warehouse.at(warehouse)
-    cfg.warehouse = None if warehouse is None else str(warehouse)
+    cfg.warehouse = str(wh.root)
     if cfg.snapshot_id and paths.is_id(cfg.snapshot_id) and \
             (wh.snapshot_dir(cfg.snapshot_id) / paths.SNAPSHOT_MANIFEST).exists():
         cfg.snapshot = cfg.snapshot_id

@@ -57,6 +57,7 @@ import torch
 from tqdm.auto import tqdm
 
 from pipeline.errors import UsageError
+from pipeline.paths import Warehouse
 from pipeline.snapshot import resolve_snapshot
 from training import host
 from training.config import TrainConfig, portable_snapshot, stored_config
@@ -275,10 +276,11 @@ def train(cfg: TrainConfig, *, resume: bool = False, registry: Registry | None =
     ``on_epoch(record)`` is called after every epoch (``record["event"] == "epoch"``) and inside
     a long one (``"progress"``); ``run_info`` is recorded in the run's status (e.g. the flow run)."""
     threads, warning = host.claim_threads(cfg.num_threads, cfg.device, say=cfg.progress)
-    snap = resolve_snapshot(cfg.snapshot, cfg.warehouse)
+    wh = Warehouse.at(cfg.warehouse)  # the config names a root (None: the default one)
+    snap = resolve_snapshot(cfg.snapshot, wh)
     cfg.snapshot_id = snap.snapshot_id
-    cfg.snapshot = portable_snapshot(snap, cfg.warehouse, given=cfg.snapshot)
-    registry = registry or Registry(cfg.warehouse)
+    cfg.snapshot = portable_snapshot(snap, wh, given=cfg.snapshot)
+    registry = registry or Registry(wh)
     if resume and not cfg.run_id:
         raise ValueError("resume needs the run id (--run-id)")
     have = sorted(int(L) for L in snap.manifest.lookbacks)

@@ -39,7 +39,7 @@ def show_last(args) -> int:
         check_id("batch id", args.batch_id)
     import duckdb
 
-    con = db.connect(wh.database, read_only=True, copy_when_busy=True)
+    con = db.connect(wh, read_only=True, copy_when_busy=True)
     try:
         report = manifest.last_report(con, args.batch_id or None)
     except duckdb.CatalogException:  # a warehouse no ingest has written to yet
@@ -69,9 +69,9 @@ def run(args) -> int:
     opts = IngestOptions(dask_address=args.dask_address, workers=args.workers, mcap=not args.no_mcap,
                          scene=not args.no_scene, progress=not args.no_progress, replace_batch=args.replace_batch,
                          dashboard=args.dashboard, **{k: v for k, v in given.items() if v is not None})
-    check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
+    _, _, wh, _ = check_parameters(args.batch_dir, args.batch_id, args.warehouse, opts)
     try:
-        check_binding(args.batch_dir, args.batch_id, args.warehouse, args.replace_batch)
+        check_binding(args.batch_dir, args.batch_id, wh, args.replace_batch)
     except BatchDirConflict as exc:
         print(f"ss2d ingest: {exc}", file=sys.stderr)
         return 2

@@ -118,6 +118,7 @@ def run(args) -> int:
     from pipeline.warehouse import db
     from pipeline import warehouse as W
     from pipeline.snapshot.view import renew_windows_view
+    from pipeline.paths import Warehouse
 
     if args.list:
         for n in W.analysis_names():
@@ -142,7 +143,7 @@ def run(args) -> int:
         except duckdb.ParserException as exc:
             raise UsageError(f"{path}: {str(exc).splitlines()[0]}",
                              fix="fix the query (the warehouse's tables: docs/data-dictionary.md)") from None
-    wh = W.as_warehouse(args.warehouse)
+    wh = Warehouse.at(args.warehouse)
     busy = False
     if not args.no_refresh:
         # the refresh writes (views, the incremental tables): a writer's turn, a short wait (without

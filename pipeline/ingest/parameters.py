@@ -20,8 +20,8 @@ from pipeline.warehouse import db
 
 
 def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str | None,
-                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Path, IngestOptions]:
-    """(batch directory, batch id, warehouse root, options), resolved and checked, or a
+                     opts: IngestOptions | None = None, **options) -> tuple[Path, str, Warehouse, IngestOptions]:
+    """(batch directory, batch id, warehouse, options), resolved and checked, or a
     ``UsageError`` naming the parameter, what is wrong and the fix. ``options``: the fields of
     ``IngestOptions`` by name, when ``opts`` is not given. Runs before any work (the CLI calls it
     before Prefect)."""
@@ -35,17 +35,16 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
                        fix="the folder's name is the default batch id: pass --batch-id ID (batch_id=) with a safe one")
     else:
         bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
-    root = Warehouse.at(warehouse_root).check_root().root.expanduser().resolve()
-    return bdir, bid, root, opts
+    wh = Warehouse(Warehouse.at(warehouse_root).check_root().root.expanduser().resolve())
+    return bdir, bid, wh, opts
 
 
-def check_binding(batch_dir: str, batch_id: str | None, warehouse_root: str | None, replace_batch: bool) -> None:
+def check_binding(batch_dir: str, batch_id: str | None, wh: Warehouse, replace_batch: bool) -> None:
     """Before a run: raise ``manifest.BatchDirConflict`` when the batch id belongs to another
     directory (the flow checks again; this lets ``ss2d ingest`` refuse in one line before
     Prefect starts). Skipped where the database cannot be read now (the flow then decides)."""
 
     bdir = Path(batch_dir).expanduser().resolve()
-    wh = Warehouse.at(warehouse_root)
     if replace_batch or not wh.database.is_file():
         return
     try:
