@@ -18,6 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pipeline.warehouse import db  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
+from pipeline.warehouse import queries  # noqa: E402
 from pipeline.paths import Warehouse  # noqa: E402
 
 LONG_VIEW_QUESTION = ("select n_pos_count, count(*) as samples, avg(error) as mean_error "
@@ -43,9 +44,9 @@ def time_analyses(root: Path, *, cold: bool = True) -> dict:
     out["refresh (nothing new)"] = time.perf_counter() - t0
     n_games = con.sql("select count(distinct game_id) from int_playon_sequences").fetchall()[0][0]
     n_cells = con.sql("select count(*) from int_observation_cells").fetchall()[0][0]
-    for name in W.analysis_names():
+    for name in queries.analysis_names():
         t0 = time.perf_counter()
-        t = W.run_query(con, W.analysis_path(name).read_text())
+        t = queries.run_query(con, queries.analysis_path(name).read_text())
         out[name] = time.perf_counter() - t0
         out[name + " rows"] = t.num_rows
     t0 = time.perf_counter()

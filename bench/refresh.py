@@ -42,6 +42,7 @@ sys.path.insert(0, str(REPO / "bench"))
 from pipeline.warehouse import db  # noqa: E402
 from pipeline.ingest import manifest  # noqa: E402
 from pipeline import warehouse as W  # noqa: E402
+from pipeline.warehouse import queries  # noqa: E402
 from pipeline.warehouse.sqlfiles import render  # noqa: E402
 
 NEW_BATCH = "bench-new"
@@ -95,10 +96,10 @@ def one_lake(root: Path, n_games: int, sim: Path, *, first: bool = True) -> dict
         stored = sum(r["status"] in manifest.STORED_STATUSES for r in rows)
         out["ingest"] = (ingest_wall, ingest_cpu, stored)
         out["refresh after ingest"] = timed(lambda: W.keep_fresh(con, wh, changed=True))[:2]
-        query = W.analysis_path("pos_count_distribution").read_text()
-        out["query, new games pending"] = timed(lambda: W.run_query(con, query))[:2]
+        query = queries.analysis_path("pos_count_distribution").read_text()
+        out["query, new games pending"] = timed(lambda: queries.run_query(con, query))[:2]
         out["next full refresh (stores them)"] = timed(lambda: W.refresh(con, wh))[:2]
-        out["query, all stored"] = timed(lambda: W.run_query(con, query))[:2]
+        out["query, all stored"] = timed(lambda: queries.run_query(con, query))[:2]
         n_cells = con.execute("select count(distinct game_id) from int_observation_cells").fetchone()[0]
         assert n_cells == n_games + stored, (n_cells, n_games, stored)
         # the alternative: the ingest's refresh computes the new games' cells itself

@@ -29,7 +29,7 @@ def child(mode: str, root: str, rows: int, limit: int, count: bool) -> dict:
 
     from cli.commands import sql as cmd
     from pipeline.warehouse import db
-    from pipeline import warehouse as W
+    from pipeline.warehouse import queries
     from pipeline.paths import Warehouse
 
     text = f"select * from range({rows});"
@@ -37,9 +37,9 @@ def child(mode: str, root: str, rows: int, limit: int, count: bool) -> dict:
     t0, c0 = time.perf_counter(), time.process_time()
     out = io.StringIO()
     if mode == "stream":
-        cmd.print_stream(W.open_query(con, text), out, limit=limit, count=count)
+        cmd.print_stream(queries.open_query(con, text), out, limit=limit, count=count)
     else:  # the code before: the whole result, every row as a dict, then the first rows printed
-        table = W.open_query(con, text).read_all()
+        table = queries.open_query(con, text).read_all()
         rows_ = table.to_pylist()
         shown = rows_[:limit]
         out.write("\n".join(str(r) for r in shown))

@@ -12,6 +12,7 @@ import pyarrow as pa
 import pytest
 
 from pipeline import warehouse as W
+from pipeline.warehouse import queries
 from pipeline.paths import REPO_ROOT
 from tests.test_warehouse import lake_tables, make_lake
 
@@ -27,7 +28,7 @@ def lake(tmp_path_factory):
 @pytest.fixture(scope="module")
 def answers(lake):
     con = W.open_warehouse(lake)
-    out = {n: W.run_query(con, W.analysis_path(n).read_text()).to_pylist() for n in W.analysis_names()}
+    out = {n: queries.run_query(con, queries.analysis_path(n).read_text()).to_pylist() for n in queries.analysis_names()}
     con.close()
     return out
 
@@ -118,7 +119,7 @@ def test_duckdb_cli_answers_each_analysis_file(lake, answers):
     cli = shutil.which("duckdb", path=str(Path(sys.executable).parent))
     assert cli, "the duckdb command-line tool is a project dependency (duckdb-cli)"
     for name in sorted(REQUIRED):
-        sql = W.analysis_path(name).read_text()
+        sql = queries.analysis_path(name).read_text()
         r = subprocess.run([cli, "-readonly", "-csv", lake.database.name], input=sql, capture_output=True,
                            text=True, timeout=120, cwd=lake.root)
         assert r.returncode == 0 and not r.stderr.strip(), (name, r.stderr)

@@ -117,11 +117,12 @@ def print_stream(reader, out, *, limit: int | None, count: bool) -> int:
 def run(args) -> int:
     from pipeline.warehouse import db
     from pipeline import warehouse as W
+    from pipeline.warehouse import queries
     from pipeline.snapshot.view import renew_windows_view
     from pipeline.paths import Warehouse
 
     if args.list:
-        for n in W.analysis_names():
+        for n in queries.analysis_names():
             print(n)
         return 0
     if not args.name and not args.file and not args.tests:
@@ -131,7 +132,7 @@ def run(args) -> int:
     if args.write and not args.file:
         raise UsageError("--write is for --file only", fix="the analyses and the tests run read-only")
     # what to run is settled before the database is opened
-    path = None if args.tests else Path(args.file) if args.file else W.analysis_path(args.name)
+    path = None if args.tests else Path(args.file) if args.file else queries.analysis_path(args.name)
     if path is not None and not path.is_file():
         raise UsageError(f"no SQL file at {path}", fix="give the path of a .sql file to --file")
     text = path.read_text() if path is not None else None
@@ -139,7 +140,7 @@ def run(args) -> int:
         try:
             # no statement that could write runs read-only (the connection's settings are the
             # first guard: pipeline.warehouse.db.confine)
-            W.check_reads_only(text, str(path))
+            queries.check_reads_only(text, str(path))
         except duckdb.ParserException as exc:
             raise UsageError(f"{path}: {str(exc).splitlines()[0]}",
                              fix="fix the query (the warehouse's tables: docs/data-dictionary.md)") from None
@@ -175,7 +176,7 @@ def run(args) -> int:
             return 0 if all(r.ok for r in results) else 1
         t0 = time.perf_counter()
         try:
-            reader = W.open_query(con, text)
+            reader = queries.open_query(con, text)
             if args.plot:
                 table = reader.read_all()  # the figure draws every row
             elif args.csv:

@@ -14,6 +14,9 @@ the manifest row is upserted, then (``sweep_batch``, in the flow) every output o
 manifest row references is removed. A re-run after a crash sees the old manifest row, redoes
 the file, rewrites identical outputs, and its sweep removes what is left of the old ones.
 
+Over 400 lines on purpose: the per-file job, its quarantine, the damage checks of what it wrote
+and the batch's sweep share that order of writes; split apart, each would have to restate it.
+
 Examples
 --------
 >>> plan_status(None, "abc", ok=True)

@@ -21,6 +21,10 @@ The warehouse decides row order and sequences: the window mart's ``end_row`` is 
 partition, put in cycle order, cut by ``pipeline.schema.sequence_ids``) differ from its plan
 fails the build, naming the game and the first sequence that differs.
 
+Over 400 lines on purpose: every decision a build makes before it writes a byte (the games, the
+split, the ids, the checks that refuse it) is here, so that ``pipeline.snapshot.build`` only
+carries a plan out.
+
 Examples
 --------
 >>> default_snapshot_id({"lookbacks": [5]}, ["abc"])

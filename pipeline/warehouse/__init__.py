@@ -1,5 +1,5 @@
 """The warehouse's SQL runner (dbt-like, without dbt): (re)create the model layers, run the
-assertions and the analyses.
+assertions (the analyses and every read-only query: ``pipeline.warehouse.queries``).
 
 ``warehouse/ss2d.duckdb`` (opened by ``pipeline.warehouse.db.connect``, which also creates the tables
 declared in ``pipeline.warehouse.tables``) holds the staging views over the Parquet lake, the intermediate
@@ -369,70 +369,18 @@ def assert_sql_tests(con, wh: Warehouse) -> list[dict]:
     return [{"test": r.name, "seconds": round(r.seconds, 3)} for r in results]
 
 
-def analysis_path(name: str, sql_dir: Path = SQL_DIR) -> Path:
-    """The file of analysis ``name``, one of ``analysis_names()`` (a name, never a path)."""
-    names = analysis_names(sql_dir)
-    if name not in names:
-        raise UsageError(f"no analysis named {name!r}",
-                         fix=f"use one of `ss2d sql --list` ({', '.join(names)}), or --file PATH for another file")
-    return sql_dir / "analysis" / f"{name}.sql"
-
-
-def analysis_names(sql_dir: Path = SQL_DIR) -> list[str]:
-    return [p.stem for p in sql_files("analysis", sql_dir)]
-
-
-#: the statements a read-only run may hold (DuckDB's parser says which kind each one is): a
-#: SELECT (with, from, values, show, describe, summarize, a pragma that reads). Any other kind
-#: (COPY, EXPORT, INSTALL/LOAD, ATTACH, CREATE, SET, EXPLAIN ANALYZE of one, CALL...) may write.
-READ_ONLY_STATEMENTS = (duckdb.StatementType.SELECT,)
-
-
-def statements(text: str) -> list:
-    """The statements of a SQL text, by DuckDB's own parser (a ``duckdb.ParserException`` for a
-    text it cannot parse); comments-only texts have none."""
-    return list(duckdb.extract_statements(text))
-
-
-def check_reads_only(text: str, where: str) -> None:
-    """A ``UsageError`` naming the first statement of ``text`` that is not a SELECT (it could
-    write a file or the database). The second guard of a read-only run, beside the connection's
-    DuckDB settings (``pipeline.warehouse.db.confine``): those stop any file access outside the lake and
-    the snapshots; this stops a ``COPY``/``EXPORT`` into them."""
-    for i, st in enumerate(statements(text), 1):
-        if st.type not in READ_ONLY_STATEMENTS:
-            first = " ".join(st.query.split())[:60]
-            raise UsageError(f"{where}: statement {i} ({st.type.name}: {first!r}) may write, and queries run read-only",
-                             fix="only SELECT statements run without --write; pass --write to run the file as it is")
-
-
-def open_query(con: duckdb.DuckDBPyConnection, text: str, *, batch_rows: int = 2048) -> pa.RecordBatchReader:
-    """Run a SQL text (several statements allowed) and stream the last one's result: its rows
-    come as DuckDB produces them (``batch_rows`` at a time), never all at once, so a caller that
-    reads a few rows of a huge result holds only those."""
-    sts = statements(text)
-    if not sts:
-        return pa.RecordBatchReader.from_batches(pa.schema([]), [])
-    for st in sts[:-1]:
-        con.execute(st)
-    return con.execute(sts[-1]).to_arrow_reader(batch_rows)
-
-
-def run_query(con: duckdb.DuckDBPyConnection, text: str) -> pa.Table:
-    """Run a SQL text (several statements allowed); the last one's result, whole."""
-    return open_query(con, text).read_all()
-
-
 def check_templates(sql_dir: Path = SQL_DIR) -> list[str]:
     """Every ``.sql`` file under ``sql_dir`` rendered (each value a caller gives replaced by a
     name) and parsed by DuckDB: ``'<file>: <error>'`` for each that fails (none: all good)."""
+    from pipeline.warehouse import queries  # (it imports this module)
+
     bad = []
     for path in sorted(sql_dir.rglob("*.sql")):
         rel = path.relative_to(sql_dir)
         try:
             text = sqlfiles.render(path.read_text(), **dict.fromkeys(sqlfiles.parameters(path.read_text()), "x"))
             if rel.parts[0] != "macros":
-                statements(text)
+                queries.statements(text)
         except Exception as exc:  # noqa: BLE001 - reported, file by file
             bad.append(f"{rel}: {type(exc).__name__}: {exc}".splitlines()[0])
     return bad

@@ -19,7 +19,7 @@ read-only. So:
   file access outside ``confined_dirs`` (the lake's frames and the snapshots, what the views
   read), no extension installed or loaded automatically, and the configuration locked so that no
   statement can ``SET`` any of it back. Statements that would write inside those directories
-  (a ``COPY`` onto a lake file) are refused before they run by ``pipeline.warehouse.check_reads_only``.
+  (a ``COPY`` onto a lake file) are refused before they run by ``pipeline.warehouse.queries.check_reads_only``.
 
 A missing database is created by a writer; a reader is told how to make one. Every connection
 gets the same settings (``DEFAULT_MEMORY_LIMIT``, spill files under the root, ``file_search_path``

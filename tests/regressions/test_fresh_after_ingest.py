@@ -18,6 +18,7 @@ import duckdb
 
 from pipeline.warehouse import db
 from pipeline import warehouse as W
+from pipeline.warehouse import queries
 from pipeline.paths import Warehouse
 
 
@@ -37,7 +38,7 @@ def _run_every_analysis(database: Path, cwd: Path | None = None) -> dict[str, li
                            text=True, timeout=120, cwd=database.parent)
         assert r.returncode == 0 and not r.stderr.strip(), (path.name, r.stderr)
         out[path.stem] = list(csv.DictReader(io.StringIO(r.stdout)))
-    assert set(out) == set(W.analysis_names()) and len(out) >= 5
+    assert set(out) == set(queries.analysis_names()) and len(out) >= 5
     return out
 
 

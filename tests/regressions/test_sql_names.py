@@ -9,6 +9,7 @@ import pytest
 from cli.main import main
 from pipeline.warehouse import db
 from pipeline import warehouse as W
+from pipeline.warehouse import queries
 from pipeline.paths import Warehouse
 
 
@@ -41,7 +42,7 @@ def test_a_name_that_is_a_path_is_refused(wh, tmp_path, capsys):
 def test_every_listed_name_runs(wh, capsys):
     main(["sql", "--list"])
     names = capsys.readouterr().out.split()
-    assert names == W.analysis_names() and names
+    assert names == queries.analysis_names() and names
     assert main(["sql", names[0], "--warehouse", str(wh)]) == 0
 
 
@@ -66,5 +67,5 @@ def test_read_only_file_query_runs(wh, tmp_path, capsys):
 
 
 def test_write_without_file_is_refused(wh, capsys):
-    rc = main(["sql", W.analysis_names()[0], "--write", "--warehouse", str(wh)])
+    rc = main(["sql", queries.analysis_names()[0], "--write", "--warehouse", str(wh)])
     assert rc == 2 and "--write is for --file" in capsys.readouterr().err

@@ -17,6 +17,7 @@ import pytest
 from cli.main import main
 from pipeline.warehouse import db
 from pipeline import warehouse as W
+from pipeline.warehouse import queries
 from tests.test_warehouse import make_lake
 
 
@@ -117,7 +118,7 @@ def test_selects_over_the_lake_still_run(wh, tmp_path, capsys):
     n = int(capsys.readouterr().out.split()[1])
     assert n == sum(r[0] for r in duckdb.sql(
         f"select count(*) from read_parquet({db.quote_path(str(wh.frames) + '/*/*/*.parquet')})").fetchall())
-    for name in W.analysis_names():
+    for name in queries.analysis_names():
         assert main(["sql", name, "--warehouse", str(wh.root)]) == 0, name
 
 
