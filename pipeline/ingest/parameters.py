@@ -48,7 +48,7 @@ def check_binding(batch_dir: str, batch_id: str | None, wh: Warehouse, replace_b
     if replace_batch or not wh.database.is_file():
         return
     try:
-        con = db.connect(wh.database, read_only=True, wait_s=0, notify=None)
+        con = db.connect(wh, read_only=True, wait_s=0, notify=None)
     except (duckdb.Error, UsageError):  # busy now: the flow decides when it holds the lock
         return
     try:
