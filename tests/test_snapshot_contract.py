@@ -20,6 +20,7 @@ from pipeline import warehouse as W
 from pipeline.errors import UsageError
 from pipeline.ingest.gamefile import playon_sequences
 from pipeline.lake import write_frames
+from pipeline.paths import Warehouse
 from pipeline.snapshot.build import build_snapshot, windows_query, write_features
 from pipeline.snapshot.plan import GamePlan, plan_build
 from pipeline.snapshot.splits import SplitSpec
@@ -327,13 +328,13 @@ def test_a_confined_reader_of_a_moved_warehouse_reads_its_windows_or_says_to_ref
     moved = tmp_path / "moved"
     shutil.move(wh.root, moved)
     want = sum(built.manifest.windows["5"].values())
-    con = db.connect(moved, read_only=True, confined=True)
+    con = db.connect(Warehouse(moved), read_only=True, confined=True)
     try:
         assert con.execute("select count(*) from fct_windows").fetchone()[0] == want
     finally:
         con.close()
     shutil.rmtree(moved / "snapshots" / "one")
-    con = db.connect(moved, read_only=True, confined=True)
+    con = db.connect(Warehouse(moved), read_only=True, confined=True)
     try:
         with pytest.raises(duckdb.Error, match="out of date"):
             con.execute("select count(*) from fct_windows").fetchall()
