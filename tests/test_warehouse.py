@@ -23,6 +23,7 @@ import pytest
 from pipeline import schema
 from pipeline.warehouse import db, sqlfiles
 from pipeline import warehouse as W
+from pipeline.warehouse import queries
 from pipeline.ingest.gamefile import read_game
 from pipeline.lake import write_frames
 from pipeline.paths import SQL_DIR, Warehouse
@@ -238,6 +239,6 @@ def test_observation_cells_follow_the_lake(tmp_path):
 
 def test_statements_keep_quoted_semicolons():
     """DuckDB's own parser splits a text (and says each statement's kind)."""
-    sts = W.statements("select ';' as a; -- x;\nselect 2;")
+    sts = queries.statements("select ';' as a; -- x;\nselect 2;")
     assert [" ".join(s.query.split()) for s in sts] == ["select ';' as a", "-- x; select 2;"]
-    assert W.statements("-- a comment only\n") == []
+    assert queries.statements("-- a comment only\n") == []

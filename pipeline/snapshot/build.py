@@ -169,8 +169,7 @@ def clean_dead_builds(wh: Warehouse, con=None) -> dict:
         tables.ensure(con)
         ids = sorted(r[0] for r in con.execute(statement("snapshot/unrecorded_snapshots")).fetchall())
         if ids:
-            con.execute("delete from dim_snapshot_games where snapshot_id not in "
-                        "(select snapshot_id from dim_snapshots)")
+            con.execute(statement("snapshot/drop_unrecorded_games"))
         removed["unrecorded_snapshot_games"] = ids
     finally:
         if own:
@@ -279,8 +278,7 @@ def write_windows(con, plan: BuildPlan, out: Path, *, games_per_query: int = WIN
             for b in con.sql(q).to_arrow_reader(WINDOW_ROWS_PER_GROUP):
                 take.add(pa.Table.from_batches([b]).cast(sch))
         take.flush()
-    summary = con.execute(f"select lookback, split, count(*) from read_parquet({db.quote_path(path)}) "
-                          "group by all").fetchall()
+    summary = con.execute(statement("snapshot/window_counts", windows_file=db.quote_path(path))).fetchall()
     for L, s, n in summary:
         counts[str(L)][s] = int(n)
     return counts
@@ -292,7 +290,8 @@ def _register_games(con, plan: BuildPlan) -> None:
     try:
         con.execute(f"create or replace temp table {BUILD_GAMES_TABLE} as "
                     "select * from dim_snapshot_games limit 0")
-        con.execute(f"insert into {BUILD_GAMES_TABLE} by name select * from _snapshot_games_in")
+        con.execute(statement("snapshot/fill_build_games", games_table=BUILD_GAMES_TABLE,
+                              plan_games="_snapshot_games_in"))
     finally:
         con.unregister("_snapshot_games_in")
 
@@ -338,12 +337,12 @@ def publish(con, wh: Warehouse, manifest: SnapshotManifest, built: Path) -> Path
         os.replace(built, dest)
     con.execute("begin")
     try:
-        con.execute("delete from dim_snapshots where snapshot_id = ?", [sid])
-        con.execute("insert into dim_snapshots values (?, ?, ?, ?, ?, ?)",
+        con.execute(statement("snapshot/forget_snapshot"), [sid])
+        con.execute(statement("snapshot/record_snapshot"),
                     [sid, manifest.created_at, wh.stored(dest), manifest.n_rows, len(manifest.games),
                      json.dumps(manifest.parameters, default=str)])
-        con.execute("delete from dim_snapshot_games where snapshot_id = ?", [sid])
-        con.execute(f"insert into dim_snapshot_games by name select * from {BUILD_GAMES_TABLE}")
+        con.execute(statement("snapshot/forget_snapshot_games"), [sid])
+        con.execute(statement("snapshot/record_snapshot_games", games_table=BUILD_GAMES_TABLE))
         con.execute("commit")
     except Exception:
         con.execute("rollback")

@@ -176,16 +176,16 @@ class BuildPlan:
 def known_batches(wh: Warehouse, con=None) -> list[str]:
     """The batch ids the warehouse's manifest records (sorted; none without a database). Read
     through ``con`` or a read-only connection, so that a check made with it writes nothing."""
-    from pipeline.warehouse import db
+    from pipeline.warehouse import db, object_kind
 
     if con is None and not wh.database.exists():
         return []
     own = con is None
     con = con or db.connect(wh, read_only=True, copy_when_busy=True)
     try:
-        if not con.execute("select count(*) from information_schema.tables where table_name = 'manifest'").fetchone()[0]:
+        if object_kind(con, "manifest") is None:
             return []
-        return sorted(r[0] for r in con.execute("select distinct batch_id from manifest").fetchall())
+        return [r[0] for r in con.execute(statement("snapshot/known_batches")).fetchall()]
     finally:
         if own:
             con.close()
@@ -406,7 +406,7 @@ def existing_snapshot(con, wh: Warehouse, plan: BuildPlan):
     from pipeline.snapshot import open_snapshot
 
     sid = plan.snapshot_id
-    recorded = con.execute("select n_games, created_at from dim_snapshots where snapshot_id = ?", [sid]).fetchone()
+    recorded = con.execute(statement("snapshot/recorded_snapshot"), [sid]).fetchone()
     dest = wh.snapshot_dir(sid)
     if recorded is None or not (dest / paths.SNAPSHOT_MANIFEST).is_file():
         return None

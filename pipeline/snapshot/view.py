@@ -22,6 +22,7 @@ from pipeline.paths import SNAPSHOT_MANIFEST, Warehouse, file_pattern
 from pipeline.snapshot import FILES
 from pipeline.warehouse import declare_windows, object_kind
 from pipeline.warehouse.db import quote_path
+from pipeline.warehouse.sqlfiles import statement
 
 VIEW = "fct_windows"
 
@@ -42,7 +43,7 @@ def windows_files(con, wh: Warehouse) -> list:
     """The window files of the snapshots ``dim_snapshots`` records that are on disk, by snapshot id."""
     if object_kind(con, "dim_snapshots") != "table":
         return []
-    ids = [r[0] for r in con.execute("select snapshot_id from dim_snapshots order by snapshot_id").fetchall()]
+    ids = [r[0] for r in con.execute(statement("snapshot/recorded_ids")).fetchall()]
     return [f for f in (windows_file(wh, i) for i in ids) if f is not None]
 
 
