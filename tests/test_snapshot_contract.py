@@ -340,3 +340,15 @@ def test_a_confined_reader_of_a_moved_warehouse_reads_its_windows_or_says_to_ref
             con.execute("select count(*) from fct_windows").fetchall()
     finally:
         con.close()
+
+
+#: the golden snapshot's id as the builder of every earlier version computed it (a warehouse
+#: records snapshots by this id; an explicit id reused on the same content is a no-op only while
+#: the id stays): what a change to the content id's inputs must not move
+GOLDEN_SNAPSHOT_ID = "s78b960005351"
+
+
+def test_the_same_content_keeps_the_id_earlier_versions_gave_it(tmp_path):
+    from tests.helpers_snapshot import golden_snapshot
+
+    assert S.open_snapshot(golden_snapshot(tmp_path / "g")).snapshot_id == GOLDEN_SNAPSHOT_ID

@@ -59,8 +59,9 @@ from pipeline.snapshot.spec import SnapshotSpec
 from pipeline.snapshot.splits import NO_MIN_GAMES, SplitSpec, assign_splits
 from pipeline.warehouse.sqlfiles import statement
 
-#: the builder's name in a snapshot's ``parameters`` (part of the content id: keep it)
-BUILDER = "pipeline.snapshot.build"
+#: the builder's name in a snapshot's ``parameters``: part of the content id, so it stays the name
+#: the first snapshots recorded (the module has moved since) and the same content keeps its id
+BUILDER = "pipeline.snapshot_build"
 #: the ingest manifest columns a snapshot keeps per game (``SnapshotManifest.sources``)
 SOURCE_COLUMNS = ("batch_id", "source_name", "game_id", "sha256", "layout", "rows", "cycle_min", "cycle_max",
                   "observer_unum", "kickoff_time", "server_port", "status", "parquet_path", "flow_run_id",
