@@ -60,10 +60,11 @@ def make_archive(work: Path, *, cycles: int, real: str | None, seed: int) -> tup
         out = work / "csv"
         out.mkdir()
         src = Path(simulate_game(seed, 0, out, n_cycles=cycles)["files"][0]["path"])
-    row = ingest_file(str(src), "bench", Warehouse(work / "wh"))
+    wh = Warehouse(work / "wh")
+    row = ingest_file(str(src), "bench", wh)
     if row["status"] not in ("ingested", "replaced", "unchanged") or not row.get("mcap_path"):
         raise SystemExit(f"bench/replay.py: {src} was not ingested: {row.get('status')} {row.get('message')}")
-    return Path(row["mcap_path"]), row
+    return wh.path(row["mcap_path"]), row  # the manifest stores it relative to the root
 
 
 async def _client(url: str, expect: int, idle_s: float) -> dict:
