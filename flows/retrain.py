@@ -266,7 +266,7 @@ def retrain(warehouse_root: str | None = None, batches: list[str] | None = None,
         options.FRACTION.check(min_improvement, label="min_improvement")
         for b in batches or ():
             check_id("batch id", b)
-        wh = Warehouse(wh.check_root().root.expanduser().resolve())
+        wh = wh.resolved()
         split_spec = retrain_split(split)
         if snapshot is None:
             spec = SnapshotSpec(batches=batches, split=split_spec)

@@ -214,6 +214,11 @@ class Warehouse:
                 break
         return self
 
+    def resolved(self) -> "Warehouse":
+        """This warehouse checked (``check_root``) and named by its real path (``~`` expanded,
+        links resolved): how a run that others will find again (a flow, a served process) names it."""
+        return Warehouse(self.check_root().root.expanduser().resolve())
+
     def inside(self, path: str | Path) -> str | None:
         """``path`` relative to the root (``/`` separators) when it lies under it, as given or
         with links resolved; else None. A relative ``path`` is taken from the working directory

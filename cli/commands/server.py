@@ -295,7 +295,7 @@ def start(args) -> int:
 
 
 def serve(args) -> int:
-    root = str(Warehouse.at(args.warehouse).check_root().root.expanduser().resolve())
+    root = str(Warehouse.at(args.warehouse).resolved().root)
     pid = _read_pid("serve")
     if pid is not None:
         running = recorded_warehouse()

@@ -35,7 +35,7 @@ def check_parameters(batch_dir: str, batch_id: str | None, warehouse_root: str |
                        fix="the folder's name is the default batch id: pass --batch-id ID (batch_id=) with a safe one")
     else:
         bid = check_id("batch id", batch_id, fix="pass a --batch-id (batch_id=) that matches it")
-    wh = Warehouse(Warehouse.at(warehouse_root).check_root().root.expanduser().resolve())
+    wh = Warehouse.at(warehouse_root).resolved()
     return bdir, bid, wh, opts
 
 
